@@ -1,0 +1,45 @@
+"""Installation script for torchrl_dadp.
+
+Install torch first (``pip install torch==2.13.0`` gives the CPU wheel); an
+unpinned torch pulled in by torchrl would be a multi-GB CUDA build.
+"""
+
+from pathlib import Path
+
+from setuptools import find_packages, setup
+
+ROOT = Path(__file__).parent
+version = {}
+exec((ROOT / "torchrl_dadp" / "_version.py").read_text(), version)
+
+setup(
+    name="torchrl_dadp",
+    version=version["__version__"],
+    description=(
+        "Dynamics-Aligned Diffusion Planning (DADP) for offline RL, "
+        "as TorchRL components"
+    ),
+    long_description=(ROOT / "README.md").read_text(encoding="utf-8"),
+    long_description_content_type="text/markdown",
+    license="MIT",
+    python_requires=">=3.10",
+    packages=find_packages(include=["torchrl_dadp", "torchrl_dadp.*"]),
+    package_data={"torchrl_dadp": ["assets/*", "assets/**/*"]},
+    install_requires=[
+        "torch>=2.11",
+        "torchrl>=0.15",
+        "tensordict>=0.15.2",
+        "gymnasium[mujoco]>=1.2",
+        "gymnasium-robotics>=1.4",
+        "mujoco>=3.2",
+        "hydra-core>=1.3,<1.4",
+        "h5py>=3.10",
+        "tqdm",
+        "matplotlib",
+        "minari>=0.5.3",
+    ],
+    extras_require={
+        "test": ["pytest>=8"],
+        "dev": ["pytest>=8", "ruff"],
+    },
+)

@@ -1,0 +1,171 @@
+"""Shared fixtures: small real-environment datasets written by the tests themselves."""
+
+from __future__ import annotations
+
+import glob
+import os
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+torch.set_num_threads(2)
+
+
+def _hopper_episodes(num_episodes: int, seed: int, max_steps: int = 60) -> list[dict]:
+    """Random-action Hopper-v5 episodes: real dynamics, terminations and timeouts."""
+    env = gym.make("Hopper-v5")
+    env.action_space.seed(seed)
+    episodes = []
+    for i in range(num_episodes):
+        obs, _ = env.reset(seed=seed + i)
+        observations, actions, rewards, terms, truncs = [obs], [], [], [], []
+        qpos = [env.unwrapped.data.qpos.copy()]
+        for t in range(max_steps):
+            action = env.action_space.sample()
+            obs, reward, terminated, truncated, _ = env.step(action)
+            truncated = truncated or t == max_steps - 1
+            observations.append(obs)
+            actions.append(action)
+            rewards.append(reward)
+            terms.append(terminated)
+            truncs.append(truncated and not terminated)
+            qpos.append(env.unwrapped.data.qpos.copy())
+            if terminated or truncated:
+                break
+        episodes.append(
+            {
+                "observations": np.asarray(observations),
+                "actions": np.asarray(actions, dtype=np.float32),
+                "rewards": np.asarray(rewards),
+                "terminations": np.asarray(terms),
+                "truncations": np.asarray(truncs),
+                "infos": {"qpos": np.asarray(qpos)},
+            }
+        )
+    env.close()
+    return episodes
+
+
+def _pointmaze_episodes(num_episodes: int, seed: int, steps: int) -> list[dict]:
+    """Random-action PointMaze_UMaze-v3 episodes with dict observations."""
+    import gymnasium_robotics  # noqa: F401  (registers PointMaze)
+
+    before = set(glob.glob("/tmp/ant_maze*.xml"))
+    env = gym.make("PointMaze_UMaze-v3")
+    for path in set(glob.glob("/tmp/ant_maze*.xml")) - before:
+        os.remove(path)  # gymnasium-robotics leaves its maze XML behind
+    env.action_space.seed(seed)
+    episodes = []
+    for i in range(num_episodes):
+        obs, _ = env.reset(seed=seed + i)
+        keys = ("observation", "achieved_goal", "desired_goal")
+        observations = {k: [obs[k]] for k in keys}
+        actions, rewards, success = [], [], [0.0]
+        for _ in range(steps):
+            action = env.action_space.sample()
+            obs, reward, _, _, info = env.step(action)
+            for k in keys:
+                observations[k].append(obs[k])
+            actions.append(action)
+            rewards.append(reward)
+            success.append(float(info["success"]))
+        episodes.append(
+            {
+                "observations": {k: np.asarray(v) for k, v in observations.items()},
+                "actions": np.asarray(actions, dtype=np.float32),
+                "rewards": np.asarray(rewards),
+                "terminations": np.zeros(steps, dtype=bool),
+                "truncations": np.eye(1, steps, steps - 1, dtype=bool)[0],
+                "infos": {"success": np.asarray(success)},
+            }
+        )
+    env.close()
+    return episodes
+
+
+def d4rl_arrays(episodes: list[dict]) -> dict[str, np.ndarray]:
+    """The D4RL-format arrays holding ``episodes`` back to back."""
+
+    def cat(fn):
+        return np.concatenate([fn(ep) for ep in episodes])
+
+    def obs(ep, key=None):
+        o = ep["observations"]
+        return o[key] if key else o
+
+    flat_key = "observation" if isinstance(episodes[0]["observations"], dict) else None
+    arrays = {
+        "observations": cat(lambda ep: obs(ep, flat_key)[:-1]).astype(np.float32),
+        "next_observations": cat(lambda ep: obs(ep, flat_key)[1:]).astype(np.float32),
+        "actions": cat(lambda ep: ep["actions"]),
+        "rewards": cat(lambda ep: ep["rewards"]).astype(np.float32),
+        "terminals": cat(lambda ep: ep["terminations"]),
+        "timeouts": cat(lambda ep: ep["truncations"]),
+    }
+    if flat_key:
+        for key in ("desired_goal", "achieved_goal"):
+            arrays[key] = cat(lambda ep, k=key: ep["observations"][k][:-1]).astype(np.float32)
+            arrays[f"next_{key}"] = cat(lambda ep, k=key: ep["observations"][k][1:]).astype(
+                np.float32
+            )
+    for key in episodes[0]["infos"]:
+        arrays[f"infos/{key}"] = cat(lambda ep, k=key: ep["infos"][k][:-1])
+    return arrays
+
+
+@pytest.fixture(scope="session")
+def hopper_episodes():
+    return _hopper_episodes(12, seed=0)
+
+
+@pytest.fixture(scope="session")
+def pointmaze_episodes():
+    return _pointmaze_episodes(3, seed=0, steps=40)
+
+
+@pytest.fixture(scope="session")
+def hopper_files(tmp_path_factory, hopper_episodes):
+    """The same Hopper episodes as a D4RL HDF5 file and as a Minari dataset."""
+    from torchrl_dadp.data import write_d4rl_hdf5, write_minari_dataset
+
+    root = tmp_path_factory.mktemp("hopper")
+    d4rl = write_d4rl_hdf5(root / "hopper-random-test.hdf5", d4rl_arrays(hopper_episodes))
+    minari_root = root / "minari"
+    write_minari_dataset(
+        "test/hopper/random-v0",
+        hopper_episodes,
+        root=minari_root,
+        env="Hopper-v5",
+        algorithm_name="random",
+    )
+    return {"d4rl": d4rl, "minari_root": minari_root, "minari_id": "test/hopper/random-v0"}
+
+
+@pytest.fixture(scope="session")
+def pointmaze_files(tmp_path_factory, pointmaze_episodes):
+    from torchrl_dadp.data import write_d4rl_hdf5, write_minari_dataset
+
+    import gymnasium_robotics  # noqa: F401
+
+    root = tmp_path_factory.mktemp("pointmaze")
+    d4rl = write_d4rl_hdf5(root / "pointmaze-test.hdf5", d4rl_arrays(pointmaze_episodes))
+    spaces = gym.spaces
+    box = spaces.Box(-np.inf, np.inf, (2,), np.float64)
+    obs_space = spaces.Dict(
+        {
+            "achieved_goal": box,
+            "desired_goal": box,
+            "observation": spaces.Box(-np.inf, np.inf, (4,), np.float64),
+        }
+    )
+    write_minari_dataset(
+        "test/pointmaze/random-v0",
+        pointmaze_episodes,
+        root=root / "minari",
+        observation_space=obs_space,
+        action_space=spaces.Box(-1.0, 1.0, (2,), np.float32),
+        algorithm_name="random",
+    )
+    return {"d4rl": d4rl, "minari_root": root / "minari", "minari_id": "test/pointmaze/random-v0"}

@@ -1,0 +1,209 @@
+"""load_offline_dataset: D4RL HDF5, Minari, TorchRL buffers and TensorDicts give the same TED buffers."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from conftest import d4rl_arrays
+from tensordict import TensorDict
+from torchrl.data import LazyTensorStorage, ReplayBuffer, TensorDictReplayBuffer
+
+from torchrl_dadp.data import load_offline_dataset, write_d4rl_hdf5
+
+TED_KEYS = [
+    "observation",
+    "action",
+    "episode",
+    ("next", "observation"),
+    ("next", "reward"),
+    ("next", "terminated"),
+    ("next", "truncated"),
+    ("next", "done"),
+]
+
+
+def _assert_same(a: TensorDict, b: TensorDict, keys=TED_KEYS):
+    for key in keys:
+        assert torch.equal(a[key], b[key]), key
+
+
+def _expected_from_episodes(episodes, flat_key=None):
+    def obs(ep):
+        o = ep["observations"]
+        return torch.as_tensor(o[flat_key] if flat_key else o, dtype=torch.float32)
+
+    return {
+        "observation": torch.cat([obs(ep)[:-1] for ep in episodes]),
+        "next_observation": torch.cat([obs(ep)[1:] for ep in episodes]),
+        "action": torch.cat([torch.as_tensor(ep["actions"]) for ep in episodes]),
+        "reward": torch.cat([torch.as_tensor(ep["rewards"], dtype=torch.float32) for ep in episodes]),
+        "episode": torch.cat(
+            [torch.full((len(ep["actions"]),), i) for i, ep in enumerate(episodes)]
+        ),
+        "terminated": torch.cat([torch.as_tensor(ep["terminations"]) for ep in episodes]),
+    }
+
+
+class TestD4RLAndMinari:
+    def test_d4rl_values(self, hopper_files, hopper_episodes):
+        rb = load_offline_dataset(hopper_files["d4rl"])
+        data = rb.transitions
+        exp = _expected_from_episodes(hopper_episodes)
+        assert data.shape[0] == sum(len(ep["actions"]) for ep in hopper_episodes)
+        assert torch.equal(data["observation"], exp["observation"])
+        assert torch.equal(data["next", "observation"], exp["next_observation"])
+        assert torch.equal(data["action"], exp["action"])
+        assert torch.equal(data["next", "reward"].squeeze(-1), exp["reward"])
+        assert torch.equal(data["episode"], exp["episode"])
+        assert torch.equal(data["next", "terminated"].squeeze(-1), exp["terminated"])
+        # every episode ends exactly once, with done = terminated | truncated
+        done = data["next", "done"].squeeze(-1)
+        assert int(done.sum()) == len(hopper_episodes)
+        assert torch.equal(done, (data["next", "terminated"] | data["next", "truncated"]).squeeze(-1))
+        assert rb.metadata["episodes"] == len(hopper_episodes)
+        assert rb.metadata["dropped_steps"] == 0
+        # infos/qpos is aligned with the observation of the same step
+        qpos = torch.cat([torch.as_tensor(ep["infos"]["qpos"][:-1]) for ep in hopper_episodes])
+        assert torch.equal(data["info", "qpos"], qpos)
+
+    def test_minari_equals_d4rl(self, hopper_files):
+        d4rl = load_offline_dataset(hopper_files["d4rl"]).transitions
+        minari = load_offline_dataset(
+            f"minari:{hopper_files['minari_id']}", root=hopper_files["minari_root"]
+        ).transitions
+        assert d4rl.shape == minari.shape
+        _assert_same(d4rl, minari, TED_KEYS + [("info", "qpos")])
+        assert d4rl["observation"].abs().sum() > 0  # the all-zeros trap of MinariExperienceReplay
+
+    def test_minari_equals_minari_load_dataset(self, hopper_files, monkeypatch):
+        import minari
+
+        monkeypatch.setenv("MINARI_DATASETS_PATH", str(hopper_files["minari_root"]))
+        rb = load_offline_dataset(f"minari:{hopper_files['minari_id']}")
+        reference = minari.load_dataset(hopper_files["minari_id"])
+        obs = np.concatenate([ep.observations[:-1] for ep in reference.iterate_episodes()])
+        rew = np.concatenate([ep.rewards for ep in reference.iterate_episodes()])
+        act = np.concatenate([ep.actions for ep in reference.iterate_episodes()])
+        assert torch.equal(rb.transitions["observation"], torch.as_tensor(obs, dtype=torch.float32))
+        assert torch.equal(rb.transitions["action"], torch.as_tensor(act))
+        assert torch.equal(
+            rb.transitions["next", "reward"].squeeze(-1), torch.as_tensor(rew, dtype=torch.float32)
+        )
+        assert rb.metadata["episodes"] == reference.total_episodes
+
+    def test_pointmaze_dict_observations(self, pointmaze_files, pointmaze_episodes):
+        d4rl = load_offline_dataset(pointmaze_files["d4rl"]).transitions
+        minari = load_offline_dataset(
+            f"minari:{pointmaze_files['minari_id']}", root=pointmaze_files["minari_root"]
+        ).transitions
+        goal_keys = ["desired_goal", "achieved_goal", ("next", "desired_goal")]
+        _assert_same(d4rl, minari, TED_KEYS + goal_keys + [("info", "success")])
+        assert minari["observation"].shape[-1] == 4
+        exp = _expected_from_episodes(pointmaze_episodes, flat_key="observation")
+        assert torch.equal(minari["observation"], exp["observation"])
+        goal = torch.cat(
+            [torch.as_tensor(ep["observations"]["desired_goal"][:-1]) for ep in pointmaze_episodes]
+        ).float()
+        assert torch.equal(minari["desired_goal"], goal)
+        # achieved_goal is the agent position
+        assert torch.equal(minari["achieved_goal"], minari["observation"][:, :2])
+
+    def test_minari_data_folder_path(self, hopper_files):
+        path = hopper_files["minari_root"] / hopper_files["minari_id"] / "data"
+        rb = load_offline_dataset(path)
+        assert rb.metadata["steps"] == len(load_offline_dataset(hopper_files["d4rl"]))
+
+
+class TestD4RLResolution:
+    def test_env_var_and_upstream_file_name(self, tmp_path, monkeypatch, hopper_episodes):
+        # "maze2d-umaze-v1" lives upstream as maze2d-umaze-sparse-v1.hdf5
+        write_d4rl_hdf5(tmp_path / "maze2d-umaze-sparse-v1.hdf5", d4rl_arrays(hopper_episodes[:2]))
+        monkeypatch.setenv("D4RL_DATASET_DIR", str(tmp_path))
+        rb = load_offline_dataset("d4rl:maze2d-umaze-v1")
+        assert rb.metadata["source"].endswith("maze2d-umaze-sparse-v1.hdf5")
+        write_d4rl_hdf5(tmp_path / "mine-v0.hdf5", d4rl_arrays(hopper_episodes[:1]))
+        assert load_offline_dataset("d4rl:mine-v0").metadata["episodes"] == 1
+
+    def test_missing_name_lists_paths(self, tmp_path):
+        with pytest.raises(FileNotFoundError, match="hopper-medium-v2.*D4RL_DATASET_DIR"):
+            load_offline_dataset("d4rl:hopper-medium-v2", root=tmp_path)
+
+
+class TestWithoutNextObservations:
+    def test_shift_and_drop_last_step(self, tmp_path, hopper_episodes):
+        arrays = d4rl_arrays(hopper_episodes[:3])
+        del arrays["next_observations"]
+        path = write_d4rl_hdf5(tmp_path / "no-next.hdf5", arrays)
+        rb = load_offline_dataset(path)
+        data = rb.transitions
+        lengths = [len(ep["actions"]) for ep in hopper_episodes[:3]]
+        assert rb.metadata["dropped_steps"] == 3
+        assert data.shape[0] == sum(lengths) - 3
+        assert rb.episode_lengths().tolist() == [n - 1 for n in lengths]
+        same = data["episode"][1:] == data["episode"][:-1]
+        assert torch.equal(data["next", "observation"][:-1][same], data["observation"][1:][same])
+        # the kept steps' next observations are the true ones
+        exp = _expected_from_episodes(hopper_episodes[:3])
+        keep = torch.cat([torch.arange(n) < n - 1 for n in lengths])
+        assert torch.equal(data["next", "observation"], exp["next_observation"][keep])
+
+
+class TestTorchRLSources:
+    def _rollouts(self):
+        from torchrl.envs import GymEnv
+
+        env = GymEnv("Hopper-v5")
+        env.set_seed(0)
+        a = env.rollout(40, break_when_any_done=False)
+        b = env.rollout(40, break_when_any_done=False)
+        env.close()
+        return a, b
+
+    def test_tensordict_and_buffer(self):
+        a, b = self._rollouts()
+        flat = torch.cat([a, b])
+        rb_td = load_offline_dataset(flat).transitions
+        assert torch.equal(rb_td["observation"], flat["observation"].float())
+        assert torch.equal(rb_td["next", "observation"], flat["next", "observation"].float())
+        assert rb_td["episode"].max() >= 1  # the concatenation point is not an episode end ...
+        # ... unless flagged: the stacked [2, T] layout closes each row.
+        stacked = torch.stack([a, b])
+        data = load_offline_dataset(stacked).transitions
+        assert data.shape[0] == 80
+        assert bool(data["next", "done"][39]) and bool(data["next", "done"][79])
+        assert torch.equal(data["observation"][40:], b["observation"].float())
+
+        buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(100))
+        buffer.extend(flat)
+        from_buffer = load_offline_dataset(buffer).transitions
+        _assert_same(rb_td, from_buffer)
+
+    def test_plain_replay_buffer_of_tensordicts(self):
+        a, _ = self._rollouts()
+        rb = ReplayBuffer(storage=LazyTensorStorage(50))
+        rb.extend(a)
+        assert load_offline_dataset(rb).metadata["steps"] == 40
+
+    def test_return_targets_key(self, hopper_files):
+        rb = load_offline_dataset(hopper_files["d4rl"], discount=0.99, terminal_penalty=-100.0)
+        data = rb.transitions
+        last = data["next", "done"].squeeze(-1)
+        r = data["next", "reward"].squeeze(-1) - 100.0 * data["next", "terminated"].squeeze(-1)
+        # at an episode's last step the return is its (penalised) reward
+        assert torch.allclose(data["return_to_go"].squeeze(-1)[last], r[last])
+
+
+class TestSummary:
+    def test_summary_names_the_numbers(self, hopper_files):
+        rb = load_offline_dataset(hopper_files["d4rl"], horizon=8, batch_size=4)
+        text = rb.summary()
+        assert f"{rb.metadata['steps']:,}" in text
+        assert "windows (H=8" in text
+        assert rb.sample().shape == torch.Size([4, 8])
+
+
+if __name__ == "__main__":
+    import sys
+
+    pytest.main([__file__, "--capture", "no", "--exitfirst"] + sys.argv[1:])
