@@ -16,8 +16,7 @@ setup(
     name="torchrl_dadp",
     version=version["__version__"],
     description=(
-        "Dynamics-Aligned Diffusion Planning (DADP) for offline RL, "
-        "as TorchRL components"
+        "Dynamics-Aligned Diffusion Planning (DADP) for offline RL, as TorchRL components"
     ),
     long_description=(ROOT / "README.md").read_text(encoding="utf-8"),
     long_description_content_type="text/markdown",

@@ -145,9 +145,9 @@ def hopper_files(tmp_path_factory, hopper_episodes):
 
 @pytest.fixture(scope="session")
 def pointmaze_files(tmp_path_factory, pointmaze_episodes):
-    from torchrl_dadp.data import write_d4rl_hdf5, write_minari_dataset
-
     import gymnasium_robotics  # noqa: F401
+
+    from torchrl_dadp.data import write_d4rl_hdf5, write_minari_dataset
 
     root = tmp_path_factory.mktemp("pointmaze")
     d4rl = write_d4rl_hdf5(root / "pointmaze-test.hdf5", d4rl_arrays(pointmaze_episodes))

@@ -37,7 +37,9 @@ def _expected_from_episodes(episodes, flat_key=None):
         "observation": torch.cat([obs(ep)[:-1] for ep in episodes]),
         "next_observation": torch.cat([obs(ep)[1:] for ep in episodes]),
         "action": torch.cat([torch.as_tensor(ep["actions"]) for ep in episodes]),
-        "reward": torch.cat([torch.as_tensor(ep["rewards"], dtype=torch.float32) for ep in episodes]),
+        "reward": torch.cat(
+            [torch.as_tensor(ep["rewards"], dtype=torch.float32) for ep in episodes]
+        ),
         "episode": torch.cat(
             [torch.full((len(ep["actions"]),), i) for i, ep in enumerate(episodes)]
         ),
@@ -60,7 +62,9 @@ class TestD4RLAndMinari:
         # every episode ends exactly once, with done = terminated | truncated
         done = data["next", "done"].squeeze(-1)
         assert int(done.sum()) == len(hopper_episodes)
-        assert torch.equal(done, (data["next", "terminated"] | data["next", "truncated"]).squeeze(-1))
+        assert torch.equal(
+            done, (data["next", "terminated"] | data["next", "truncated"]).squeeze(-1)
+        )
         assert rb.metadata["episodes"] == len(hopper_episodes)
         assert rb.metadata["dropped_steps"] == 0
         # infos/qpos is aligned with the observation of the same step

@@ -75,9 +75,7 @@ def write_d4rl_hdf5(
         with h5py.File(tmp, "w") as f:
             for key, value in arrays.items():
                 value = np.asarray(value)
-                f.create_dataset(
-                    key, data=value, compression=compression if value.ndim else None
-                )
+                f.create_dataset(key, data=value, compression=compression if value.ndim else None)
             for key, value in (metadata or {}).items():
                 if isinstance(value, str):
                     value = np.bytes_(value)

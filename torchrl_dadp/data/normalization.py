@@ -103,6 +103,9 @@ class _FieldNormalizer(ObservationNorm):
         """``x · scale + loc``; differentiable."""
         return x * self.scale + self.loc
 
+    def _apply_transform(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.normalize(obs)
+
     def _inv_apply_transform(self, state: torch.Tensor) -> torch.Tensor:
         return self.denormalize(state)
 
@@ -228,7 +231,5 @@ def fit_normalizers(
         keys: list[NestedKey] = [field]
         if ("next", field) in data.keys(include_nested=True):
             keys.append(("next", field))
-        transforms.append(
-            NORMALIZERS[kind].fit(data.get(field), mask=mask, in_keys=keys, eps=eps)
-        )
+        transforms.append(NORMALIZERS[kind].fit(data.get(field), mask=mask, in_keys=keys, eps=eps))
     return Compose(*transforms)

@@ -356,7 +356,9 @@ def _assemble(
             f"{list(obs.shape)} and {list(act.shape)}"
         )
     if rew.numel() != n:
-        raise DatasetError(f"{origin}: 'rewards' has shape {list(rew.shape)}; expected [{n}] or [{n}, 1]")
+        raise DatasetError(
+            f"{origin}: 'rewards' has shape {list(rew.shape)}; expected [{n}] or [{n}, 1]"
+        )
     rew = rew.reshape(n)
     term = _as_tensor(origin, "terminals", arrays["terminals"], torch.bool).reshape(n)
     trunc = (
@@ -366,7 +368,9 @@ def _assemble(
     )
     next_obs = None
     if "next_observations" in arrays:
-        next_obs = _as_tensor(origin, "next_observations", arrays["next_observations"], torch.float32)
+        next_obs = _as_tensor(
+            origin, "next_observations", arrays["next_observations"], torch.float32
+        )
         next_obs = next_obs.reshape(obs.shape)
     for key, value in (("observations", obs), ("actions", act), ("rewards", rew)):
         _check_finite(origin, key, value)
@@ -453,6 +457,8 @@ def transitions_from_tensordict(data: TensorDictBase, origin: str = "TensorDict"
     environment's stream stays contiguous; the last step of each row closes
     an episode.
     """
+    if data.batch_dims == 0 or data.batch_size.numel() == 0:
+        raise DatasetError(f"{origin}: the dataset is empty (batch size {list(data.batch_size)})")
     required = ["observation", "action", ("next", "observation"), ("next", "reward")]
     keys = data.keys(include_nested=True, leaves_only=True)
     missing = [k for k in required if k not in keys]
@@ -462,8 +468,6 @@ def transitions_from_tensordict(data: TensorDictBase, origin: str = "TensorDict"
             "'observation', 'action', ('next', 'observation'), ('next', 'reward') "
             "and ('next', 'terminated') / ('next', 'done')"
         )
-    if data.batch_dims == 0 or data.numel() == 0:
-        raise DatasetError(f"{origin}: the dataset is empty (batch size {list(data.batch_size)})")
     data = data.detach().cpu()
     if data.batch_dims > 1:
         data = data.reshape(-1, data.shape[-1])  # [rows, time]
@@ -520,7 +524,9 @@ def _read_source(source, root) -> tuple[dict, str]:
     if isinstance(source, ReplayBuffer):
         if len(source) == 0:
             raise DatasetError(f"{type(source).__name__}: the replay buffer is empty")
-        return transitions_from_tensordict(source[:], type(source).__name__), f"{type(source).__name__}"
+        return transitions_from_tensordict(
+            source[:], type(source).__name__
+        ), f"{type(source).__name__}"
     if isinstance(source, TensorDictBase):
         return transitions_from_tensordict(source, type(source).__name__), type(source).__name__
     if not isinstance(source, (str, os.PathLike)):

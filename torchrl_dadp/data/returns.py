@@ -51,9 +51,7 @@ def discounted_returns(
     a = reward.reshape(-1).to(torch.float64).clone()
     episode = episode.reshape(-1)
     if episode.shape != a.shape:
-        raise ValueError(
-            f"reward has {a.numel()} steps but episode has {episode.numel()}"
-        )
+        raise ValueError(f"reward has {a.numel()} steps but episode has {episode.numel()}")
     if terminated is not None and terminal_penalty:
         a = a + terminal_penalty * terminated.reshape(-1).to(torch.float64)
     n = a.numel()

@@ -78,8 +78,10 @@ def register_reference_score(
             f"reference scores for {name!r} need ref_max > ref_min, got {ref_min}, {ref_max}"
         )
     key = _canonical(name)
-    if key in _REFERENCES and not overwrite and _REFERENCES[key] != ReferenceScore(
-        float(ref_min), float(ref_max), source
+    if (
+        key in _REFERENCES
+        and not overwrite
+        and _REFERENCES[key] != ReferenceScore(float(ref_min), float(ref_max), source)
     ):
         raise ValueError(f"reference scores for {name!r} exist; pass overwrite=True")
     _REFERENCES[key] = ReferenceScore(float(ref_min), float(ref_max), source)

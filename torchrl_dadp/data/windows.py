@@ -153,8 +153,10 @@ class TrajectoryWindowSampler(SliceSampler):
                 f"no episode is at least horizon={self.horizon} steps long "
                 f"(longest: {int(lengths.max()) if lengths.numel() else 0})"
             )
-        weights = counts.to(torch.float64) if self.weighting == "window" else torch.ones(
-            counts.shape, dtype=torch.float64
+        weights = (
+            counts.to(torch.float64)
+            if self.weighting == "window"
+            else torch.ones(counts.shape, dtype=torch.float64)
         )
         result = (start_idx[keep], stop_idx[keep], lengths[keep], weights)
         self._weights_cache = (lengths, result)

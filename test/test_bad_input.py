@@ -1,0 +1,131 @@
+"""Every malformed dataset raises one clear error naming the file, key or value."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from conftest import d4rl_arrays
+from tensordict import TensorDict
+
+from torchrl_dadp.data import DatasetError, load_offline_dataset, write_d4rl_hdf5
+
+
+@pytest.fixture
+def arrays(hopper_episodes):
+    return d4rl_arrays(hopper_episodes[:4])
+
+
+def _write(tmp_path, arrays, name="bad.hdf5"):
+    return write_d4rl_hdf5(tmp_path / name, arrays)
+
+
+def test_missing_file(tmp_path):
+    path = tmp_path / "nope.hdf5"
+    with pytest.raises(FileNotFoundError, match=str(path)):
+        load_offline_dataset(path)
+
+
+def test_not_hdf5(tmp_path):
+    path = tmp_path / "corrupt.hdf5"
+    path.write_bytes(b"this is not an HDF5 file")
+    with pytest.raises(DatasetError, match="corrupt.hdf5: not a readable HDF5 file"):
+        load_offline_dataset(path)
+
+
+@pytest.mark.parametrize("key", ["observations", "actions", "rewards", "terminals"])
+def test_missing_required_key(tmp_path, arrays, key):
+    del arrays[key]
+    path = _write(tmp_path, arrays)
+    with pytest.raises(DatasetError, match=rf"bad.hdf5: missing required key\(s\) \['{key}'\]"):
+        load_offline_dataset(path)
+
+
+@pytest.mark.parametrize(
+    "key", ["actions", "rewards", "terminals", "timeouts", "next_observations"]
+)
+def test_mismatched_lengths(tmp_path, arrays, key):
+    arrays[key] = arrays[key][:-3]
+    n = len(arrays["observations"])
+    path = _write(tmp_path, arrays)
+    with pytest.raises(DatasetError, match=rf"'{key}' has {n - 3} rows but 'observations' has {n}"):
+        load_offline_dataset(path)
+
+
+@pytest.mark.parametrize("key", ["observations", "actions", "rewards", "next_observations"])
+@pytest.mark.parametrize("value", [np.nan, np.inf])
+def test_non_finite_values(tmp_path, arrays, key, value):
+    arrays[key] = arrays[key].copy()
+    arrays[key][5] = value
+    path = _write(tmp_path, arrays)
+    with pytest.raises(
+        DatasetError, match=rf"'{key}' holds \d+ NaN/Inf value\(s\), first at step 5"
+    ):
+        load_offline_dataset(path)
+
+
+def test_empty_dataset(tmp_path, arrays):
+    empty = {k: v[:0] for k, v in arrays.items()}
+    path = _write(tmp_path, empty)
+    with pytest.raises(DatasetError, match="bad.hdf5: the dataset is empty"):
+        load_offline_dataset(path)
+    with pytest.raises(DatasetError, match="empty"):
+        load_offline_dataset(TensorDict({}, [0]))
+
+
+def test_horizon_longer_than_every_episode(tmp_path, arrays):
+    path = _write(tmp_path, arrays)
+    longest = int(load_offline_dataset(path).episode_lengths().max())
+    with pytest.raises(
+        DatasetError,
+        match=rf"horizon={longest + 1} is longer than every episode \(longest: {longest}",
+    ):
+        load_offline_dataset(path, horizon=longest + 1, batch_size=2)
+    with pytest.warns(UserWarning, match="appear in a window"):
+        rb = load_offline_dataset(path, horizon=longest, batch_size=2)
+    assert rb.sample().shape == (2, longest)
+
+
+@pytest.mark.parametrize("source", ["hf:someone/data", "s3:bucket/key.hdf5", "D4RLX:hopper"])
+def test_unknown_prefix(source):
+    with pytest.raises(DatasetError, match="unknown source prefix"):
+        load_offline_dataset(source)
+
+
+def test_missing_minari_dataset(tmp_path):
+    with pytest.raises(
+        FileNotFoundError, match="Minari dataset 'D4RL/pointmaze/umaze-v2' not found"
+    ):
+        load_offline_dataset("minari:D4RL/pointmaze/umaze-v2", root=tmp_path)
+
+
+def test_tensordict_missing_keys():
+    td = TensorDict({"observation": torch.zeros(4, 2)}, [4])
+    with pytest.raises(DatasetError, match=r"missing key\(s\) \['action'"):
+        load_offline_dataset(td)
+
+
+def test_bad_source_type():
+    with pytest.raises(TypeError, match="source must be"):
+        load_offline_dataset(42)
+
+
+@pytest.mark.parametrize("horizon", [0, -3, 2.5])
+def test_bad_horizon(tmp_path, arrays, horizon):
+    path = _write(tmp_path, arrays)
+    with pytest.raises(ValueError, match="horizon must be a positive int"):
+        load_offline_dataset(path, horizon=horizon, batch_size=2)
+
+
+def test_write_is_atomic(tmp_path, arrays):
+    path = tmp_path / "data.hdf5"
+    bad = dict(arrays)
+    bad["infos/broken"] = np.array([object()], dtype=object)  # h5py cannot store objects
+    with pytest.raises(TypeError):
+        write_d4rl_hdf5(path, bad)
+    assert list(tmp_path.iterdir()) == []  # neither the file nor a temporary is left
+    write_d4rl_hdf5(path, arrays)
+    with pytest.raises(FileExistsError, match="overwrite=True"):
+        write_d4rl_hdf5(path, arrays)
+    write_d4rl_hdf5(path, arrays, overwrite=True)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["data.hdf5"]
