@@ -7,7 +7,11 @@ from torchrl_dadp.data.episodes import (
     goal_departures,
 )
 from torchrl_dadp.data.errors import DatasetError
-from torchrl_dadp.data.formats import write_d4rl_hdf5, write_minari_dataset
+from torchrl_dadp.data.formats import (
+    d4rl_arrays_from_transitions,
+    write_d4rl_hdf5,
+    write_minari_dataset,
+)
 from torchrl_dadp.data.normalization import (
     GaussianNormalizer,
     LimitsNormalizer,
@@ -39,6 +43,7 @@ __all__ = [
     "OfflineReplayBuffer",
     "ReferenceScore",
     "TrajectoryWindowSampler",
+    "d4rl_arrays_from_transitions",
     "discounted_returns",
     "episode_ids_from_ends",
     "episode_lengths",

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["write_d4rl_hdf5", "write_minari_dataset", "atomic_path"]
+__all__ = ["write_d4rl_hdf5", "write_minari_dataset", "atomic_path", "d4rl_arrays_from_transitions"]
 
 
 @contextlib.contextmanager
@@ -42,6 +42,32 @@ def atomic_path(path: str | os.PathLike, *, overwrite: bool = False) -> Iterator
     finally:
         if tmp.exists():
             tmp.unlink()
+
+
+def d4rl_arrays_from_transitions(data) -> dict[str, np.ndarray]:
+    """D4RL-format arrays of TED transitions ``[N]`` as :func:`load_offline_dataset` stores them.
+
+    Every episode end that is not a termination becomes a ``timeouts`` flag, so
+    the file re-loads with the same episodes.
+    """
+    arrays = {
+        "observations": data["observation"].numpy(),
+        "actions": data["action"].numpy(),
+        "rewards": data["next", "reward"].reshape(-1).numpy(),
+        "next_observations": data["next", "observation"].numpy(),
+        "terminals": data["next", "terminated"].reshape(-1).numpy(),
+        "timeouts": (data["next", "done"] & ~data["next", "terminated"]).reshape(-1).numpy(),
+    }
+    for key in ("desired_goal", "achieved_goal"):
+        if key in data.keys():
+            arrays[key] = data[key].numpy()
+            if ("next", key) in data.keys(include_nested=True):
+                arrays[f"next_{key}"] = data["next", key].numpy()
+    if "info" in data.keys():
+        for key, value in data["info"].items(include_nested=True, leaves_only=True):
+            name = "/".join(key) if isinstance(key, tuple) else key
+            arrays[f"infos/{name}"] = value.numpy()
+    return arrays
 
 
 def write_d4rl_hdf5(

@@ -1,0 +1,31 @@
+"""The README's Quickstart is what CI runs, and it never pulls an unpinned torch."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _quickstart_commands() -> list[str]:
+    text = (ROOT / "README.md").read_text()
+    section = text.split("## Quickstart", 1)[1].split("\n## ", 1)[0]
+    block = re.search(r"```bash\n(.*?)```", section, re.S).group(1)
+    return [line for line in block.splitlines() if line.strip() and not line.startswith("#")]
+
+
+def test_quickstart_has_two_commands_pinning_torch():
+    commands = _quickstart_commands()
+    assert len(commands) == 2
+    for command in commands:
+        assert "torch==2.13.0" in command, command
+    assert "pytest" in commands[1]
+
+
+def test_ci_runs_the_readme_test_command():
+    out = subprocess.run(
+        ["bash", str(ROOT / ".ci" / "run"), "--print"], capture_output=True, text=True, check=True
+    )
+    assert out.stdout.strip() == _quickstart_commands()[1]
