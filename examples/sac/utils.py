@@ -1,0 +1,102 @@
+"""Factories for the SAC example (TorchRL sota-implementations layout)."""
+
+from __future__ import annotations
+
+import torch
+from tensordict.nn import TensorDictModule
+from torch import nn
+from torchrl.collectors import Collector
+from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.envs import Compose, DoubleToFloat, GymEnv, RewardSum, StepCounter, TransformedEnv
+from torchrl.modules import MLP, ValueOperator
+from torchrl.objectives import SACLoss, SoftUpdate
+
+from torchrl_dadp.data.generation.locomotion import make_sac_actor
+
+# ====================================================================
+# Environment
+# ----------------------------------------------------------------------
+
+
+def make_environment(cfg, seed_offset: int = 0):
+    env = TransformedEnv(
+        GymEnv(cfg.env.name), Compose(DoubleToFloat(), StepCounter(), RewardSum())
+    )
+    env.set_seed(cfg.env.seed + seed_offset)
+    return env
+
+
+# ====================================================================
+# Model, loss, collector, buffer
+# ----------------------------------------------------------------------
+
+
+def make_sac_agent(cfg, env):
+    obs_dim = env.observation_spec["observation"].shape[-1]
+    act_dim = env.action_spec.shape[-1]
+    actor = make_sac_actor(obs_dim, act_dim, hidden_sizes=cfg.network.hidden_sizes)
+    qnet = MLP(
+        in_features=obs_dim + act_dim,
+        out_features=1,
+        num_cells=list(cfg.network.hidden_sizes),
+        activation_class=nn.ReLU,
+    )
+    qvalue = ValueOperator(qnet, in_keys=["observation", "action"])
+    with torch.no_grad():
+        td = env.fake_tensordict()
+        actor(td)
+        qvalue(td)
+    return actor, qvalue
+
+
+def make_loss(cfg, actor, qvalue, action_spec):
+    loss = SACLoss(
+        actor,
+        qvalue,
+        num_qvalue_nets=2,
+        loss_function="l2",
+        alpha_init=cfg.optim.alpha_init,
+        delay_qvalue=True,
+        action_spec=action_spec,
+    )
+    loss.make_value_estimator(gamma=cfg.optim.gamma)
+    return loss, SoftUpdate(loss, tau=cfg.optim.tau)
+
+
+def make_optimizer(cfg, loss):
+    return torch.optim.Adam(loss.parameters(), lr=cfg.optim.lr)
+
+
+def make_collector(cfg, actor):
+    return Collector(
+        lambda: make_environment(cfg),
+        actor,
+        frames_per_batch=cfg.collector.frames_per_batch,
+        total_frames=cfg.collector.total_frames,
+        init_random_frames=cfg.collector.init_random_frames,
+    )
+
+
+def make_replay_buffer(cfg):
+    return TensorDictReplayBuffer(
+        storage=LazyTensorStorage(cfg.collector.total_frames),
+        batch_size=cfg.replay_buffer.batch_size,
+    )
+
+
+# ====================================================================
+# Evaluation
+# ----------------------------------------------------------------------
+
+
+@torch.no_grad()
+def evaluate(env, actor, episodes: int) -> list[float]:
+    """Returns of ``episodes`` stochastic-policy episodes (the data-collection mode)."""
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    returns = []
+    with set_exploration_type(ExplorationType.RANDOM):
+        for _ in range(episodes):
+            rollout = env.rollout(1000, actor, break_when_any_done=True)
+            returns.append(rollout["next", "reward"].sum().item())
+    return returns

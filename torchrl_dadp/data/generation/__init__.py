@@ -1,0 +1,19 @@
+"""Dataset generators: Maze2D with the D4RL recipe, MuJoCo locomotion with the D4RL protocol."""
+
+from torchrl_dadp.data.generation.locomotion import (
+    LEVELS,
+    load_actor_checkpoint,
+    make_sac_actor,
+    rollout_episodes,
+    save_actor_checkpoint,
+    select_checkpoints,
+)
+
+__all__ = [
+    "LEVELS",
+    "load_actor_checkpoint",
+    "make_sac_actor",
+    "rollout_episodes",
+    "save_actor_checkpoint",
+    "select_checkpoints",
+]
