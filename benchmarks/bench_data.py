@@ -58,7 +58,9 @@ def main() -> None:
         path = Path(tmp) / "bench.hdf5"
         t0 = time.perf_counter()
         make_file(path, args.steps)
-        print(f"wrote {args.steps:,} transitions ({path.stat().st_size / 1e6:.0f} MB) in {time.perf_counter() - t0:.1f} s")
+        print(
+            f"wrote {args.steps:,} transitions ({path.stat().st_size / 1e6:.0f} MB) in {time.perf_counter() - t0:.1f} s"
+        )
 
         load_times = []
         for _ in range(args.repeats):
@@ -77,7 +79,9 @@ def main() -> None:
     sample = statistics.median(sample_times) * 1e3
     print(f"episodes {rb.metadata['episodes']:,}, windows {rb.metadata['windows']['windows']:,}")
     print(f"load + window sampler   {load:6.2f} s   (target 15 s; ratio to target {load / 15:.2f})")
-    print(f"sample 64x32 windows    {sample:6.2f} ms  (target 5 ms; ratio to target {sample / 5:.2f})")
+    print(
+        f"sample 64x32 windows    {sample:6.2f} ms  (target 5 ms; ratio to target {sample / 5:.2f})"
+    )
 
 
 if __name__ == "__main__":

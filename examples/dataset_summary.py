@@ -72,7 +72,9 @@ def main() -> None:
         f"std {batch['observation'][valid].std():.3f}"
     )
     returns = (
-        rb.transitions["next", "reward"].squeeze(-1).new_zeros(rb.metadata["episodes"])
+        rb.transitions["next", "reward"]
+        .squeeze(-1)
+        .new_zeros(rb.metadata["episodes"])
         .index_add_(0, rb.transitions["episode"], rb.transitions["next", "reward"].squeeze(-1))
     )
     name = args.env.split("-")[0].lower()

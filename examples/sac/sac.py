@@ -59,7 +59,11 @@ def main(cfg):
         frames += batch.numel()
         bar.update(batch.numel())
         buffer.extend(batch)
-        history.append(batch.select("observation", "action", "next", ("collector", "traj_ids"), strict=False).clone())
+        history.append(
+            batch.select(
+                "observation", "action", "next", ("collector", "traj_ids"), strict=False
+            ).clone()
+        )
         metrics = {}
         if frames >= cfg.collector.init_random_frames:
             n_updates = int(batch.numel() * cfg.optim.utd_ratio)

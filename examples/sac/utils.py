@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import torch
-from tensordict.nn import TensorDictModule
 from torch import nn
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
@@ -19,9 +18,7 @@ from torchrl_dadp.data.generation.locomotion import make_sac_actor
 
 
 def make_environment(cfg, seed_offset: int = 0):
-    env = TransformedEnv(
-        GymEnv(cfg.env.name), Compose(DoubleToFloat(), StepCounter(), RewardSum())
-    )
+    env = TransformedEnv(GymEnv(cfg.env.name), Compose(DoubleToFloat(), StepCounter(), RewardSum()))
     env.set_seed(cfg.env.seed + seed_offset)
     return env
 

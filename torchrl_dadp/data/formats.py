@@ -143,7 +143,7 @@ def write_minari_dataset(
     import minari
     from minari.data_collector.episode_buffer import EpisodeBuffer
 
-    root = Path(root)
+    root = Path(root).resolve()
     final = root / dataset_id
     if final.exists() and not overwrite:
         raise FileExistsError(f"{final} exists; pass overwrite=True to replace it")

@@ -383,7 +383,8 @@ def _assemble(
         ends = term | trunc
     if maze2d_goal is not None:
         ends = goal_departures(obs[:, :2], maze2d_goal, radius=goal_radius) | term
-        segmentation = f"maze2d goal departures (goal={list(maze2d_goal)}, radius={goal_radius})"
+        goal = [round(float(g), 6) for g in maze2d_goal]
+        segmentation = f"maze2d goal departures (goal={goal}, radius={goal_radius})"
     else:
         segmentation = "stored episode boundaries"
     ends[-1] = True

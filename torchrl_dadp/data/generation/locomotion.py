@@ -159,7 +159,9 @@ def rollout_episodes(
         env.action_space.seed(seed + 1000 + i)
     low, high = envs[0].action_space.low, envs[0].action_space.high
     if actor is not None and not (np.all(low == -1.0) and np.all(high == 1.0)):
-        raise ValueError(f"{env_name}: SAC actors here emit actions in [-1, 1], the env wants [{low}, {high}]")
+        raise ValueError(
+            f"{env_name}: SAC actors here emit actions in [-1, 1], the env wants [{low}, {high}]"
+        )
     current = [_empty_episode() for _ in envs]
     done_eps: list[dict] = []
     collected = 0
@@ -215,7 +217,9 @@ def _empty_episode() -> dict[str, list]:
 def _sample_actions(actor, obs: np.ndarray, generator: torch.Generator) -> np.ndarray:
     from tensordict import TensorDict
 
-    td = actor[0](TensorDict({"observation": torch.as_tensor(obs, dtype=torch.float32)}, [len(obs)]))
+    td = actor[0](
+        TensorDict({"observation": torch.as_tensor(obs, dtype=torch.float32)}, [len(obs)])
+    )
     loc, scale = td["loc"], td["scale"]
     noise = torch.randn(loc.shape, generator=generator)
     return torch.tanh(loc + scale * noise).numpy().astype(np.float32)

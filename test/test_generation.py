@@ -1,0 +1,291 @@
+"""Dataset generators: Maze2D recipe sanity, re-simulation, relabelling, locomotion protocol, CLI."""
+
+from __future__ import annotations
+
+import glob
+
+import numpy as np
+import pytest
+import torch
+
+from torchrl_dadp.data import load_offline_dataset, normalized_score, read_d4rl_hdf5
+from torchrl_dadp.data.generate import main as generate_main
+from torchrl_dadp.data.generation.locomotion import (
+    load_actor_checkpoint,
+    make_sac_actor,
+    rollout_episodes,
+    save_actor_checkpoint,
+    select_checkpoints,
+)
+from torchrl_dadp.data.generation.maze2d import (
+    QIterationPlanner,
+    WaypointController,
+    generate_maze2d,
+)
+from torchrl_dadp.envs import MAZES, make_maze2d_env, make_maze2d_gym
+from torchrl_dadp.envs.maze2d import _make_point_maze
+
+
+@pytest.fixture(scope="module")
+def umaze():
+    return generate_maze2d("umaze", steps=20_000, seed=0, progress=False)
+
+
+class TestMaze2D:
+    def test_positions_never_in_walls_and_actions_in_bounds(self, umaze):
+        arrays, _ = umaze
+        assert not MAZES["umaze"].in_wall(arrays["observations"][:, :2]).any()
+        assert not MAZES["umaze"].in_wall(arrays["next_observations"][:, :2]).any()
+        assert arrays["actions"].min() >= -1.0 and arrays["actions"].max() <= 1.0
+        # noise std 0.5 clipped: actions often saturate, and are not all saturated
+        saturated = (np.abs(arrays["actions"]) == 1.0).mean()
+        assert 0.05 < saturated < 0.95
+
+    @pytest.mark.parametrize("maze", ["medium", "large"])
+    def test_larger_mazes_stay_out_of_walls(self, maze):
+        arrays, _ = generate_maze2d(maze, steps=5_000, seed=1, progress=False)
+        assert not MAZES[maze].in_wall(arrays["observations"][:, :2]).any()
+
+    def test_goal_switch_rate_matches_d4rl(self, umaze):
+        arrays, _ = umaze
+        # D4RL maze2d-umaze-v1: 12,459 switches in 1M steps, one per ~80 steps
+        steps_per_switch = len(arrays["timeouts"]) / arrays["timeouts"].sum()
+        assert 65 < steps_per_switch < 100
+        assert not arrays["terminals"].any()
+
+    def test_resimulation_reproduces_next_observation(self, umaze):
+        arrays, _ = umaze
+        env = _make_point_maze(MAZES["umaze"])
+        env.reset(seed=0)
+        point = env.unwrapped.point_env
+        rng = np.random.default_rng(0)
+        for t in rng.choice(len(arrays["actions"]), size=200, replace=False):
+            point.set_state(
+                arrays["infos/qpos"][t].astype(np.float64),
+                arrays["infos/qvel"][t].astype(np.float64),
+            )
+            obs, *_ = point.step(arrays["actions"][t])
+            np.testing.assert_allclose(obs, arrays["next_observations"][t], atol=1e-5)
+        env.close()
+        # the stream is continuous: next observation t is observation t + 1
+        np.testing.assert_array_equal(arrays["next_observations"][:-1], arrays["observations"][1:])
+
+    def test_rewards_follow_relabel_rule(self, umaze):
+        arrays, meta = umaze
+        goal = MAZES["umaze"].eval_goal
+        d = np.linalg.norm(arrays["next_observations"][:, :2] - goal, axis=-1)
+        np.testing.assert_array_equal(arrays["rewards"], (d <= 0.5).astype(np.float32))
+        assert arrays["rewards"].sum() > 100  # the goal is visited
+        assert (meta["eval_goal_x"], meta["eval_goal_y"]) == pytest.approx(tuple(goal))
+        dense, _ = generate_maze2d("umaze", steps=500, seed=0, reward_type="dense", progress=False)
+        d = np.linalg.norm(dense["next_observations"][:, :2] - goal, axis=-1)
+        np.testing.assert_allclose(dense["rewards"], np.exp(-d), rtol=1e-6)
+
+    def test_same_seed_same_data(self):
+        a, _ = generate_maze2d("umaze", steps=3000, seed=5, progress=False)
+        b, _ = generate_maze2d("umaze", steps=3000, seed=5, progress=False)
+        c, _ = generate_maze2d("umaze", steps=3000, seed=6, progress=False)
+        for key in a:
+            np.testing.assert_array_equal(a[key], b[key])
+        assert not np.array_equal(a["actions"], c["actions"])
+
+    def test_planner_shortest_paths(self):
+        planner = QIterationPlanner(MAZES["umaze"])
+        # U-Maze: from the bottom-left (3, 1) to the goal (1, 1) goes round the U
+        assert planner.path((3, 1), (1, 1)) == [(3, 2), (3, 3), (2, 3), (1, 3), (1, 2), (1, 1)]
+        assert planner.path((1, 1), (1, 1)) == []
+
+    def test_noise_free_controller_reaches_goal(self):
+        env = make_maze2d_gym("umaze")
+        obs, _ = env.reset(seed=0, options={"start": MAZES["umaze"].nominal_point((3, 1))})
+        controller = WaypointController(MAZES["umaze"], np.random.default_rng(0))
+        rewards = []
+        for _ in range(300):
+            state = obs["observation"]
+            action, _ = controller(state[:2], state[2:], obs["desired_goal"])
+            obs, reward, *_ = env.step(action)
+            rewards.append(reward)
+        env.close()
+        # from the far end of the U it arrives within 200 steps and then stays at the goal
+        first = rewards.index(1.0)
+        assert first < 200 and all(r == 1.0 for r in rewards[first:])
+
+
+class TestEvalEnvs:
+    def test_single_task_goal_horizon_success(self):
+        before = set(glob.glob("/tmp/ant_maze*.xml"))
+        env = make_maze2d_env("umaze", seed=0)
+        assert set(glob.glob("/tmp/ant_maze*.xml")) <= before  # no XML left behind
+        td = env.rollout(1000, break_when_any_done=True)
+        assert td.shape[0] == 300  # D4RL umaze horizon
+        goal = torch.as_tensor(MAZES["umaze"].eval_goal, dtype=torch.float32)
+        assert torch.allclose(td["desired_goal"], goal.expand(300, 2))
+        d = (td["next", "observation"][:, :2] - goal).norm(dim=-1)
+        assert torch.equal(td["next", "success"].squeeze(-1), d <= 0.5)
+        assert torch.equal(td["next", "reward"].squeeze(-1), (d <= 0.5).float())
+        assert not td["next", "terminated"].any()
+        assert env.reset()["desired_goal"].shape == (2,)
+        env.close()
+
+    def test_multi2d_goal_changes_per_episode(self):
+        env = make_maze2d_env("umaze", multi_goal=True, seed=0)
+        goals = torch.stack([env.reset()["desired_goal"] for _ in range(6)])
+        assert len({tuple(g.tolist()) for g in goals}) == 6
+        assert not MAZES["umaze"].in_wall(goals.numpy()).any()
+        env.close()
+
+    def test_reference_scores_shipped(self):
+        for maze in ("umaze", "medium", "large"):
+            assert normalized_score(f"maze2d-{maze}-pointmaze", 0.0) < 0
+            assert normalized_score(f"multi2d-{maze}-pointmaze", 1e4) > 100
+
+    def test_unknown_maze(self):
+        with pytest.raises(ValueError, match="unknown maze 'tiny'"):
+            make_maze2d_env("tiny")
+
+
+class TestLocomotion:
+    def test_episodes_end_at_timeout_or_termination(self):
+        arrays = rollout_episodes(
+            "Hopper-v5", None, steps=600, seed=0, num_envs=2, max_episode_steps=40, progress=False
+        )
+        assert len(arrays["actions"]) == 600
+        ends = np.flatnonzero(arrays["terminals"] | arrays["timeouts"])
+        assert ends[-1] == 599
+        lengths = np.diff(np.r_[-1, ends])
+        # full-length episodes end with a timeout, shorter ones with a termination (the last may be cut)
+        for end, length in zip(ends[:-1], lengths[:-1]):
+            assert length <= 40
+            assert arrays["timeouts"][end] == (length == 40 and not arrays["terminals"][end])
+            assert arrays["terminals"][end] or length == 40
+        assert not (arrays["terminals"] & arrays["timeouts"]).any()
+
+    def test_actor_rollouts_deterministic_and_in_bounds(self, tmp_path):
+        torch.manual_seed(0)
+        actor = make_sac_actor(11, 3)
+        path = save_actor_checkpoint(
+            tmp_path / "a.pt",
+            actor,
+            env_name="Hopper-v5",
+            frames=1,
+            eval_return=0.0,
+            observation_dim=11,
+            action_dim=3,
+            hidden_sizes=[256, 256],
+        )
+        loaded, meta = load_actor_checkpoint(path)
+        assert meta["frames"] == 1
+        a = rollout_episodes("Hopper-v5", loaded, steps=300, seed=3, num_envs=3, progress=False)
+        b = rollout_episodes("Hopper-v5", actor, steps=300, seed=3, num_envs=3, progress=False)
+        for key in a:
+            np.testing.assert_array_equal(a[key], b[key])
+        assert np.abs(a["actions"]).max() <= 1.0
+        np.testing.assert_array_equal(a["infos/qpos"].shape, (300, 6))
+
+    def test_select_checkpoints(self):
+        index = [
+            {"frames": f, "eval_return": r}
+            for f, r in [(10, 300.0), (20, 1000.0), (30, 1200.0), (40, 2500.0)]
+        ]
+        chosen = select_checkpoints(index, "Hopper-v5")
+        assert chosen["medium"]["frames"] == 20  # nearest 3234.3 / 3 = 1078.1
+        assert chosen["expert"]["frames"] == 40
+
+    def test_bad_checkpoint(self, tmp_path):
+        bad = tmp_path / "bad.pt"
+        torch.save({"weights": 1}, bad)
+        with pytest.raises(ValueError, match="not a torchrl_dadp SAC actor checkpoint"):
+            load_actor_checkpoint(bad)
+        with pytest.raises(FileNotFoundError):
+            load_actor_checkpoint(tmp_path / "missing.pt")
+
+
+class TestCLI:
+    def test_maze2d_d4rl_and_minari(self, tmp_path, capsys):
+        out = tmp_path / "umaze.hdf5"
+        assert (
+            generate_main(
+                ["maze2d", "--maze", "umaze", "--steps", "2000", "--seed", "0", "--out", str(out)]
+            )
+            == 0
+        )
+        rb = load_offline_dataset(out)
+        assert rb.metadata["steps"] == 2000
+        again = generate_main(["maze2d", "--steps", "2000", "--out", str(out)])
+        assert again == 2 and "exists; pass --overwrite" in capsys.readouterr().err
+        assert generate_main(["maze2d", "--steps", "2000", "--out", str(out), "--overwrite"]) == 0
+        root = tmp_path / "minari"
+        assert (
+            generate_main(["maze2d", "--steps", "2000", "--format", "minari", "--out", str(root)])
+            == 0
+        )
+        from_minari = load_offline_dataset("minari:maze2d/umaze-sparse-v0", root=root).transitions
+        from_d4rl = rb.transitions
+        for key in (
+            "observation",
+            "action",
+            ("next", "observation"),
+            ("next", "reward"),
+            "episode",
+        ):
+            assert torch.equal(from_minari[key], from_d4rl[key]), key
+
+    def test_same_seed_identical_file(self, tmp_path):
+        paths = [tmp_path / f"{i}.hdf5" for i in range(2)]
+        for p in paths:
+            assert generate_main(["maze2d", "--steps", "1500", "--seed", "4", "--out", str(p)]) == 0
+        assert paths[0].read_bytes() == paths[1].read_bytes()
+
+    def test_locomotion_random(self, tmp_path):
+        out = tmp_path / "hopper-random.hdf5"
+        code = generate_main(
+            [
+                "locomotion",
+                "--env",
+                "Hopper-v5",
+                "--level",
+                "random",
+                "--steps",
+                "800",
+                "--out",
+                str(out),
+            ]
+        )
+        assert code == 0
+        arrays = read_d4rl_hdf5(out)
+        assert len(arrays["actions"]) == 800
+
+    @pytest.mark.parametrize(
+        "argv,message",
+        [
+            (["locomotion", "--env", "Nope-v0", "--level", "random"], "unknown env 'Nope-v0'"),
+            (["locomotion", "--level", "expertish"], "unknown level 'expertish'"),
+            (["locomotion", "--level", "medium-replay"], "medium-replay needs"),
+            (["maze2d", "--steps", "0"], "--steps must be positive"),
+        ],
+    )
+    def test_errors_are_one_line(self, tmp_path, capsys, argv, message):
+        assert generate_main(argv + ["--out", str(tmp_path / "x.hdf5")]) == 2
+        err = capsys.readouterr().err.strip()
+        assert message in err and len(err.splitlines()) == 1
+        assert not (tmp_path / "x.hdf5").exists()
+
+    def test_output_under_a_file(self, tmp_path, capsys):
+        blocker = tmp_path / "file"
+        blocker.write_text("x")
+        assert generate_main(["maze2d", "--steps", "100", "--out", str(blocker / "a.hdf5")]) == 2
+        assert "is a file, not a folder" in capsys.readouterr().err
+
+    def test_unwritable_output(self, tmp_path, capsys):
+        import os
+
+        locked = tmp_path / "locked"
+        locked.mkdir()
+        os.chmod(locked, 0o500)
+        try:
+            if os.access(locked, os.W_OK):
+                pytest.skip("running as a user that can write anywhere")
+            assert generate_main(["maze2d", "--steps", "100", "--out", str(locked / "a.hdf5")]) == 2
+            assert "not writable" in capsys.readouterr().err
+        finally:
+            os.chmod(locked, 0o700)

@@ -1,0 +1,267 @@
+"""Command line for the dataset generators.
+
+    python -m torchrl_dadp.data.generate maze2d --maze umaze --steps 20000 --seed 0 --out umaze.hdf5
+    python -m torchrl_dadp.data.generate maze2d --maze umaze --format minari --out ~/.minari/datasets
+    python -m torchrl_dadp.data.generate locomotion --env Hopper-v5 --level medium --steps 1000000 --out hopper-medium.hdf5
+
+``--format d4rl`` (default) writes one D4RL-format HDF5 file at ``--out``;
+``--format minari`` writes a Minari dataset ``--dataset-id`` under the
+datasets root ``--out``. Existing outputs are refused unless ``--overwrite``.
+Locomotion ``medium`` / ``medium-expert`` use the SAC actors shipped in
+``torchrl_dadp/assets/sac/<env>/`` (or a SAC run folder given by ``--run``);
+``medium-replay`` needs the run's ``replay.hdf5`` (``--run``). Bad arguments
+exit with status 2 and a one-line message.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from torchrl_dadp.data.errors import DatasetError
+
+__all__ = ["main", "ASSETS", "sac_assets_dir"]
+
+ASSETS = Path(__file__).resolve().parents[1] / "assets"
+
+
+def sac_assets_dir(env_name: str) -> Path:
+    """Where the shipped SAC actors of ``env_name`` live."""
+    return ASSETS / "sac" / env_name
+
+
+def _check_output(args) -> None:
+    out = Path(args.out)
+    if args.format == "d4rl":
+        if out.exists() and not args.overwrite:
+            raise FileExistsError(f"{out} exists; pass --overwrite to replace it")
+        parent = out.parent
+    else:
+        if (out / args.dataset_id).exists() and not args.overwrite:
+            raise FileExistsError(f"{out / args.dataset_id} exists; pass --overwrite to replace it")
+        parent = out
+    probe = parent
+    while not probe.exists():
+        probe = probe.parent
+    if not probe.is_dir():
+        raise NotADirectoryError(f"cannot write to {parent}: {probe} is a file, not a folder")
+    if not os.access(probe, os.W_OK):
+        raise PermissionError(f"cannot write to {parent}: the folder is not writable")
+
+
+def _write(args, arrays: dict, metadata: dict, episodes_fn, env) -> Path:
+    from torchrl_dadp.data.formats import write_d4rl_hdf5, write_minari_dataset
+
+    if args.format == "d4rl":
+        return write_d4rl_hdf5(args.out, arrays, metadata=metadata, overwrite=args.overwrite)
+    return write_minari_dataset(
+        args.dataset_id,
+        episodes_fn(arrays),
+        root=args.out,
+        algorithm_name=metadata.get("generator"),
+        author="torchrl_dadp",
+        description=json.dumps(metadata),
+        overwrite=args.overwrite,
+        **env,
+    )
+
+
+def _stream_episodes(arrays: dict) -> list[dict]:
+    """Minari episodes of a D4RL-format locomotion stream (episodes end at terminals/timeouts)."""
+    ends = np.flatnonzero(arrays["terminals"] | arrays["timeouts"])
+    episodes, start = [], 0
+    for end in ends:
+        sl = slice(start, end + 1)
+        obs = np.concatenate(
+            [arrays["observations"][sl], arrays["next_observations"][end : end + 1]]
+        )
+        episodes.append(
+            {
+                "observations": obs.astype(np.float64),
+                "actions": arrays["actions"][sl],
+                "rewards": arrays["rewards"][sl],
+                "terminations": arrays["terminals"][sl],
+                "truncations": arrays["timeouts"][sl],
+            }
+        )
+        start = end + 1
+    return episodes
+
+
+def _maze2d(args) -> Path:
+    from gymnasium import spaces
+
+    from torchrl_dadp.data.generation.maze2d import generate_maze2d, maze2d_episodes
+    from torchrl_dadp.envs.maze2d import maze_spec
+
+    spec = maze_spec(args.maze)
+    args.dataset_id = args.dataset_id or f"maze2d/{args.maze}-{args.reward}-v0"
+    _check_output(args)
+    arrays, metadata = generate_maze2d(
+        args.maze, steps=args.steps, seed=args.seed, noise_std=args.noise, reward_type=args.reward
+    )
+    env = {
+        "observation_space": spaces.Box(-np.inf, np.inf, (4,), np.float64),
+        "action_space": spaces.Box(-1.0, 1.0, (2,), np.float32),
+    }
+    path = _write(args, arrays, metadata, maze2d_episodes, env)
+    print(
+        f"wrote {path}: {len(arrays['actions']):,} steps, {int(arrays['timeouts'].sum()):,} goal switches, "
+        f"eval goal {spec.eval_goal.round(3).tolist()}"
+    )
+    return path
+
+
+def _load_selection(env_name: str, run: str | None) -> tuple[dict, Path]:
+    """The medium / expert checkpoints: from a SAC run's index.json, or the shipped assets."""
+    from torchrl_dadp.data.generation.locomotion import select_checkpoints
+
+    if run is not None:
+        run = Path(run)
+        index_path = run / "index.json"
+        if not index_path.is_file():
+            raise FileNotFoundError(
+                f"{index_path} not found: --run must be a SAC run folder (examples/sac)"
+            )
+        selection = select_checkpoints(json.loads(index_path.read_text()), env_name)
+        for key in ("medium", "expert"):
+            selection[key]["file"] = selection[key]["path"]
+        return selection, run
+    assets = sac_assets_dir(env_name)
+    path = assets / "selection.json"
+    if not path.is_file():
+        shipped = (
+            sorted(p.name for p in (ASSETS / "sac").glob("*")) if (ASSETS / "sac").is_dir() else []
+        )
+        raise FileNotFoundError(
+            f"no SAC actors shipped for {env_name!r} (have: {shipped or 'none'}); train one with "
+            "examples/sac/sac.py and pass its folder as --run"
+        )
+    return json.loads(path.read_text()), assets
+
+
+def _locomotion(args) -> Path:
+    from torchrl_dadp.data.generation.locomotion import (
+        LEVELS,
+        load_actor_checkpoint,
+        rollout_episodes,
+    )
+    from torchrl_dadp.data.offline import read_d4rl_hdf5
+
+    if args.level not in LEVELS:
+        raise ValueError(f"unknown level {args.level!r}; expected one of {list(LEVELS)}")
+    if args.level == "medium-replay" and args.run is None:
+        raise ValueError("medium-replay needs the SAC run's replay buffer: pass --run RUN_FOLDER")
+    args.dataset_id = args.dataset_id or f"{args.env.split('-')[0].lower()}/{args.level}-v0"
+    _check_output(args)
+    import gymnasium as gym
+
+    try:
+        gym.spec(args.env)
+    except gym.error.Error as err:
+        raise ValueError(f"unknown env {args.env!r} ({err})") from err
+    metadata = {
+        "generator": "torchrl_dadp.data.generation.locomotion (D4RL protocol)",
+        "env_id": args.env,
+        "level": args.level,
+        "seed": args.seed,
+    }
+    rollout = dict(steps=args.steps, seed=args.seed, num_envs=args.num_envs)
+    if args.level == "random":
+        arrays = rollout_episodes(args.env, None, **rollout)
+    else:
+        selection, root = _load_selection(args.env, args.run)
+        medium = selection["medium"]
+        metadata.update(medium_frames=medium["frames"], medium_eval_return=medium["eval_return"])
+        if args.level == "medium-replay":
+            replay = read_d4rl_hdf5(Path(args.run) / "replay.hdf5")
+            cut = min(int(medium["frames"]), len(replay["actions"]))
+            arrays = {
+                k: v[:cut]
+                for k, v in replay.items()
+                if np.ndim(v) and len(v) == len(replay["actions"])
+            }
+            arrays["timeouts"] = arrays["timeouts"].copy()
+            if not (arrays["terminals"][-1] or arrays["timeouts"][-1]):
+                arrays["timeouts"][-1] = True
+        else:
+            actor, _ = load_actor_checkpoint(root / medium["file"])
+            arrays = rollout_episodes(args.env, actor, **rollout)
+            if args.level == "medium-expert":
+                expert = selection["expert"]
+                metadata.update(
+                    expert_frames=expert["frames"], expert_eval_return=expert["eval_return"]
+                )
+                actor, _ = load_actor_checkpoint(root / expert["file"])
+                rollout["seed"] = args.seed + 1_000_000
+                more = rollout_episodes(args.env, actor, **rollout)
+                arrays = {k: np.concatenate([arrays[k], more[k]]) for k in arrays}
+    env = {"env": args.env}
+    path = _write(args, arrays, metadata, _stream_episodes, env)
+    ends = arrays["terminals"] | arrays["timeouts"]
+    starts = np.r_[0, np.flatnonzero(ends)[:-1] + 1]
+    returns = np.add.reduceat(arrays["rewards"].astype(np.float64), starts)
+    from torchrl_dadp.data.scores import normalized_score
+
+    print(
+        f"wrote {path}: {len(arrays['actions']):,} steps, {len(starts):,} episodes, mean return "
+        f"{returns.mean():.1f} (D4RL-normalized {normalized_score(args.env, returns.mean()):.1f})"
+    )
+    return path
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="python -m torchrl_dadp.data.generate", description=__doc__.split("\n\n")[0]
+    )
+    sub = parser.add_subparsers(dest="kind", required=True)
+
+    def common(p):
+        p.add_argument("--steps", type=int, default=None, help="number of transitions")
+        p.add_argument("--seed", type=int, default=0)
+        p.add_argument("--out", required=True, help="HDF5 file (d4rl) or datasets root (minari)")
+        p.add_argument("--format", choices=("d4rl", "minari"), default="d4rl")
+        p.add_argument("--dataset-id", default=None, help="Minari dataset id")
+        p.add_argument("--overwrite", action="store_true")
+
+    maze = sub.add_parser("maze2d", help="Maze2D with D4RL's waypoint-controller recipe")
+    maze.add_argument("--maze", choices=("umaze", "medium", "large"), default="umaze")
+    maze.add_argument("--reward", choices=("sparse", "dense"), default="sparse")
+    maze.add_argument("--noise", type=float, default=0.5, help="Gaussian action noise std")
+    common(maze)
+
+    loco = sub.add_parser("locomotion", help="MuJoCo locomotion with the D4RL protocol")
+    loco.add_argument("--env", default="Hopper-v5")
+    loco.add_argument(
+        "--level", default="medium", help="random, medium, medium-replay, medium-expert"
+    )
+    loco.add_argument(
+        "--run", default=None, help="SAC run folder (examples/sac) instead of shipped actors"
+    )
+    loco.add_argument("--num-envs", type=int, default=8)
+    common(loco)
+    return parser
+
+
+def main(argv=None) -> int:
+    args = _parser().parse_args(argv)
+    if args.steps is None and args.kind == "locomotion":
+        args.steps = 1_000_000
+    if args.steps is not None and args.steps < 1:
+        print(f"error: --steps must be positive, got {args.steps}", file=sys.stderr)
+        return 2
+    try:
+        (_maze2d if args.kind == "maze2d" else _locomotion)(args)
+    except (ValueError, OSError, DatasetError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,24 @@
+"""Evaluation environments: Maze2D / Multi2D on PointMaze v3, MuJoCo locomotion."""
+
+from torchrl_dadp.envs.locomotion import LOCOMOTION_ENVS, make_locomotion_env
+from torchrl_dadp.envs.maze2d import (
+    D4RL_OFFSET,
+    MAZES,
+    Maze2DTask,
+    MazeSpec,
+    make_maze2d_env,
+    make_maze2d_gym,
+    maze_spec,
+)
+
+__all__ = [
+    "D4RL_OFFSET",
+    "LOCOMOTION_ENVS",
+    "MAZES",
+    "Maze2DTask",
+    "MazeSpec",
+    "make_locomotion_env",
+    "make_maze2d_env",
+    "make_maze2d_gym",
+    "maze_spec",
+]
