@@ -243,7 +243,7 @@ def _parser() -> argparse.ArgumentParser:
     loco.add_argument(
         "--run", default=None, help="SAC run folder (examples/sac) instead of shipped actors"
     )
-    loco.add_argument("--num-envs", type=int, default=8)
+    loco.add_argument("--num-envs", type=int, default=16)
     common(loco)
     return parser
 

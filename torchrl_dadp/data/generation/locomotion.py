@@ -134,7 +134,7 @@ def rollout_episodes(
     *,
     steps: int,
     seed: int,
-    num_envs: int = 8,
+    num_envs: int = 16,
     max_episode_steps: int = MAX_EPISODE_STEPS,
     progress: bool = True,
 ) -> dict[str, np.ndarray]:
@@ -162,6 +162,7 @@ def rollout_episodes(
         raise ValueError(
             f"{env_name}: SAC actors here emit actions in [-1, 1], the env wants [{low}, {high}]"
         )
+    net = None if actor is None else actor[0].module  # MLP + NormalParamExtractor, no TensorDict
     current = [_empty_episode() for _ in envs]
     done_eps: list[dict] = []
     collected = 0
@@ -171,7 +172,7 @@ def rollout_episodes(
         if actor is None:
             actions = rng.uniform(low, high, size=(num_envs, len(low))).astype(np.float32)
         else:
-            actions = _sample_actions(actor, obs, generator)
+            actions = _sample_actions(net, obs, generator)
         for i, env in enumerate(envs):
             ep = current[i]
             ep["qpos"].append(env.unwrapped.data.qpos.copy())
@@ -214,13 +215,9 @@ def _empty_episode() -> dict[str, list]:
     return {k: [] for k in ("obs", "next_obs", "act", "rew", "term", "trunc", "qpos", "qvel")}
 
 
-def _sample_actions(actor, obs: np.ndarray, generator: torch.Generator) -> np.ndarray:
-    from tensordict import TensorDict
-
-    td = actor[0](
-        TensorDict({"observation": torch.as_tensor(obs, dtype=torch.float32)}, [len(obs)])
-    )
-    loc, scale = td["loc"], td["scale"]
+def _sample_actions(net: nn.Module, obs: np.ndarray, generator: torch.Generator) -> np.ndarray:
+    """tanh(loc + scale·ε): a TanhNormal sample on [-1, 1], from the actor's raw network."""
+    loc, scale = net(torch.from_numpy(obs.astype(np.float32)))
     noise = torch.randn(loc.shape, generator=generator)
     return torch.tanh(loc + scale * noise).numpy().astype(np.float32)
 
