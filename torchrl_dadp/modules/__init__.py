@@ -1,0 +1,47 @@
+"""Modules: tensor-only networks, the diffusion process, world models and TensorDict wrappers."""
+
+from torchrl_dadp.modules.diffusion import (
+    DDIMSampler,
+    DDPMSampler,
+    DiffusionProcess,
+    Inpainting,
+    TrajectoryDiffusion,
+    cosine_beta_schedule,
+    sample_loop,
+)
+from torchrl_dadp.modules.layout import TransitionLayout
+from torchrl_dadp.modules.models import (
+    DynamicsVAE,
+    ForwardDynamicsVAE,
+    InverseDynamicsVAE,
+    ReturnPredictor,
+    TemporalUnet,
+)
+from torchrl_dadp.modules.world_model import (
+    ForwardModelStep,
+    GoalReward,
+    ReturnAdvantage,
+    VAEWorldModelEnv,
+    make_vae_world_model,
+)
+
+__all__ = [
+    "DDIMSampler",
+    "DDPMSampler",
+    "DiffusionProcess",
+    "DynamicsVAE",
+    "ForwardDynamicsVAE",
+    "ForwardModelStep",
+    "GoalReward",
+    "Inpainting",
+    "InverseDynamicsVAE",
+    "ReturnAdvantage",
+    "ReturnPredictor",
+    "TemporalUnet",
+    "TrajectoryDiffusion",
+    "TransitionLayout",
+    "VAEWorldModelEnv",
+    "cosine_beta_schedule",
+    "make_vae_world_model",
+    "sample_loop",
+]

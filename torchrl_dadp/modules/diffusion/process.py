@@ -1,0 +1,316 @@
+"""The Gaussian diffusion process over trajectories (paper §3.2, Eqs. 3–4, 21).
+
+Three pieces, each usable alone:
+
+* :class:`DiffusionProcess`: the schedule as float32 buffers (computed in
+  float64; names as Diffuser's), ``q_sample``, the posterior
+  ``q(τ^{i-1} | τ^i, τ^0)`` and the model's reverse mean/variance. It owns no
+  network.
+* :class:`DDPMSampler` / :class:`DDIMSampler`: the reverse steps
+  ``(i, i_prev)`` and, for a model output, the mean μ and variance Σ of
+  ``p(τ^{i_prev} | τ^i)``. DDIM (Song et al. 2021) uses fewer steps than
+  training; ``eta`` scales its noise (``eta = 1`` is DDPM-like).
+* :func:`sample_loop`: the one reverse loop. Each step computes μ, Σ from the
+  denoiser, lets an optional ``guide`` move the mean (DADP's Eq. 19 acts on
+  μ), draws ``τ^{i-1} ~ N(μ, Σ)``, then re-imposes the inpainting constraints
+  (Eq. 20) — they hold exactly after every step. A ``pre_guide`` acting on
+  the noisy sample before the denoiser serves Diffuser's original rule.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Literal
+
+import torch
+from torch import nn
+
+from torchrl_dadp.modules.diffusion.schedules import BETA_SCHEDULES
+
+__all__ = [
+    "DiffusionProcess",
+    "DDPMSampler",
+    "DDIMSampler",
+    "Inpainting",
+    "sample_loop",
+    "extract",
+    "SampleOutput",
+]
+
+
+def extract(values: torch.Tensor, t: torch.Tensor, x_shape: torch.Size) -> torch.Tensor:
+    """``values[t]`` reshaped to broadcast against ``x`` (``t`` is ``[*batch]``)."""
+    out = values.gather(0, t.reshape(-1)).reshape(t.shape)
+    return out.reshape(*t.shape, *([1] * (len(x_shape) - t.ndim)))
+
+
+class DiffusionProcess(nn.Module):
+    """A discrete Gaussian diffusion with ``num_steps`` steps.
+
+    Keyword Args:
+        num_steps (int): training diffusion steps N. Defaults to ``20``.
+        beta_schedule (str): ``"cosine"`` (Diffuser's) or ``"linear"``.
+        prediction_type (str): what the network predicts: ``"epsilon"`` (the
+            noise, Eq. 21; default) or ``"sample"`` (τ^0, Diffuser's
+            ``predict_epsilon=False``).
+        clip_denoised (bool): clamp the predicted τ^0 to ``[-clip_range, clip_range]``
+            (Diffuser's Maze2D setting with Limits normalization). Defaults to ``False``.
+
+    Buffers (float32): ``betas``, ``alphas_cumprod``, ``alphas_cumprod_prev``,
+    ``sqrt_alphas_cumprod``, ``sqrt_one_minus_alphas_cumprod``,
+    ``sqrt_recip_alphas_cumprod``, ``sqrt_recipm1_alphas_cumprod``,
+    ``posterior_variance``, ``posterior_log_variance_clipped``,
+    ``posterior_mean_coef1``, ``posterior_mean_coef2``.
+
+    Examples:
+        >>> process = DiffusionProcess(num_steps=10)
+        >>> x0 = torch.randn(4, 8, 3)
+        >>> t = torch.full((4,), 9)
+        >>> x_t = process.q_sample(x0, t, torch.randn_like(x0))
+        >>> x_t.shape
+        torch.Size([4, 8, 3])
+    """
+
+    def __init__(
+        self,
+        *,
+        num_steps: int = 20,
+        beta_schedule: str = "cosine",
+        prediction_type: Literal["epsilon", "sample"] = "epsilon",
+        clip_denoised: bool = False,
+        clip_range: float = 1.0,
+    ):
+        super().__init__()
+        if not isinstance(num_steps, int) or num_steps < 1:
+            raise ValueError(f"num_steps must be a positive int, got {num_steps!r}")
+        if beta_schedule not in BETA_SCHEDULES:
+            raise ValueError(f"unknown beta_schedule {beta_schedule!r}; expected one of {sorted(BETA_SCHEDULES)}")
+        if prediction_type not in ("epsilon", "sample"):
+            raise ValueError(f"prediction_type must be 'epsilon' or 'sample', got {prediction_type!r}")
+        self.num_steps = num_steps
+        self.beta_schedule = beta_schedule
+        self.prediction_type = prediction_type
+        self.clip_denoised = clip_denoised
+        self.clip_range = clip_range
+
+        betas = BETA_SCHEDULES[beta_schedule](num_steps)
+        alphas = 1.0 - betas
+        ac = torch.cumprod(alphas, 0)
+        ac_prev = torch.cat([torch.ones(1, dtype=torch.float64), ac[:-1]])
+        posterior_variance = betas * (1.0 - ac_prev) / (1.0 - ac)
+        buffers = {
+            "betas": betas,
+            "alphas_cumprod": ac,
+            "alphas_cumprod_prev": ac_prev,
+            "sqrt_alphas_cumprod": ac.sqrt(),
+            "sqrt_one_minus_alphas_cumprod": (1.0 - ac).sqrt(),
+            "sqrt_recip_alphas_cumprod": (1.0 / ac).sqrt(),
+            "sqrt_recipm1_alphas_cumprod": (1.0 / ac - 1).sqrt(),
+            "posterior_variance": posterior_variance,
+            "posterior_log_variance_clipped": posterior_variance.clamp_min(1e-20).log(),
+            "posterior_mean_coef1": betas * ac_prev.sqrt() / (1.0 - ac),
+            "posterior_mean_coef2": (1.0 - ac_prev) * alphas.sqrt() / (1.0 - ac),
+        }
+        for name, value in buffers.items():
+            self.register_buffer(name, value.to(torch.float32))
+
+    def extra_repr(self) -> str:
+        return (
+            f"num_steps={self.num_steps}, beta_schedule={self.beta_schedule!r}, "
+            f"prediction_type={self.prediction_type!r}, clip_denoised={self.clip_denoised}"
+        )
+
+    def q_sample(self, x0: torch.Tensor, t: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
+        """``τ^i = √ᾱ_i τ^0 + √(1 − ᾱ_i) ε``."""
+        return extract(self.sqrt_alphas_cumprod, t, x0.shape) * x0 + extract(
+            self.sqrt_one_minus_alphas_cumprod, t, x0.shape
+        ) * noise
+
+    def training_target(self, x0: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
+        """What the network regresses: ``ε`` or ``τ^0``."""
+        return noise if self.prediction_type == "epsilon" else x0
+
+    def predict_start(self, x_t: torch.Tensor, t: torch.Tensor, model_output: torch.Tensor) -> torch.Tensor:
+        """``τ̂^0`` from the model output (clamped when ``clip_denoised``)."""
+        if self.prediction_type == "epsilon":
+            x0 = extract(self.sqrt_recip_alphas_cumprod, t, x_t.shape) * x_t - extract(
+                self.sqrt_recipm1_alphas_cumprod, t, x_t.shape
+            ) * model_output
+        else:
+            x0 = model_output
+        if self.clip_denoised:
+            x0 = x0.clamp(-self.clip_range, self.clip_range)
+        return x0
+
+    def predict_noise(self, x_t: torch.Tensor, t: torch.Tensor, x0: torch.Tensor) -> torch.Tensor:
+        """``ε̂ = (τ^i / √ᾱ_i − τ̂^0) / √(1/ᾱ_i − 1)``."""
+        return (extract(self.sqrt_recip_alphas_cumprod, t, x_t.shape) * x_t - x0) / extract(
+            self.sqrt_recipm1_alphas_cumprod, t, x_t.shape
+        )
+
+    def q_posterior(self, x0: torch.Tensor, x_t: torch.Tensor, t: torch.Tensor):
+        """Mean, variance and clipped log-variance of ``q(τ^{i-1} | τ^i, τ^0)``."""
+        mean = extract(self.posterior_mean_coef1, t, x_t.shape) * x0 + extract(
+            self.posterior_mean_coef2, t, x_t.shape
+        ) * x_t
+        return (
+            mean,
+            extract(self.posterior_variance, t, x_t.shape),
+            extract(self.posterior_log_variance_clipped, t, x_t.shape),
+        )
+
+
+@dataclass
+class _Step:
+    """One reverse step: mean, variance, predicted τ^0 and the Σ^i that scales guidance."""
+
+    mean: torch.Tensor
+    variance: torch.Tensor
+    x0: torch.Tensor
+    guide_variance: torch.Tensor
+
+
+class DDPMSampler:
+    """Ancestral DDPM steps ``N-1, …, 0`` with the posterior variance (Diffuser's ``p_sample``).
+
+    Σ^i is the posterior variance (``exp(posterior_log_variance_clipped)``);
+    the last step adds no noise.
+    """
+
+    def __init__(self, process: DiffusionProcess):
+        self.process = process
+
+    def steps(self) -> list[tuple[int, int]]:
+        n = self.process.num_steps
+        return [(i, i - 1) for i in range(n - 1, -1, -1)]
+
+    def step(self, model_output, x_t, t: torch.Tensor, t_prev: int) -> _Step:
+        x0 = self.process.predict_start(x_t, t, model_output)
+        mean, _, log_var = self.process.q_posterior(x0, x_t, t)
+        variance = log_var.exp() if t_prev >= 0 else torch.zeros_like(log_var)
+        return _Step(mean, variance, x0, variance)
+
+
+class DDIMSampler:
+    """DDIM steps on an evenly spaced subsequence of the training steps.
+
+    Args:
+        process: the trained :class:`DiffusionProcess`.
+
+    Keyword Args:
+        num_steps (int): sampling steps (≤ training steps).
+        eta (float): noise scale; ``0`` is deterministic DDIM, ``1`` matches
+            DDPM's posterior variance on the full schedule.
+    """
+
+    def __init__(self, process: DiffusionProcess, *, num_steps: int | None = None, eta: float = 0.0):
+        n = process.num_steps
+        num_steps = n if num_steps is None else num_steps
+        if not 1 <= num_steps <= n:
+            raise ValueError(f"DDIM num_steps must be in [1, {n}], got {num_steps}")
+        if eta < 0:
+            raise ValueError(f"eta must be non-negative, got {eta}")
+        self.process = process
+        self.eta = eta
+        self.timesteps = sorted({round(v) for v in torch.linspace(0, n - 1, num_steps).tolist()}, reverse=True)
+
+    def steps(self) -> list[tuple[int, int]]:
+        ts = self.timesteps
+        return [(t, ts[k + 1] if k + 1 < len(ts) else -1) for k, t in enumerate(ts)]
+
+    def step(self, model_output, x_t, t: torch.Tensor, t_prev: int) -> _Step:
+        p = self.process
+        x0 = p.predict_start(x_t, t, model_output)
+        eps = p.predict_noise(x_t, t, x0)
+        ab = extract(p.alphas_cumprod, t, x_t.shape)
+        ab_prev = (
+            extract(p.alphas_cumprod, torch.full_like(t, t_prev), x_t.shape)
+            if t_prev >= 0
+            else torch.ones_like(ab)
+        )
+        # σ² of the jump at eta = 1 (the DDPM posterior variance on the full schedule)
+        full = (1 - ab_prev) / (1 - ab) * (1 - ab / ab_prev)
+        variance = self.eta**2 * full
+        mean = ab_prev.sqrt() * x0 + (1 - ab_prev - variance).clamp_min(0).sqrt() * eps
+        # guidance is scaled by the eta = 1 variance, so it still acts when eta = 0
+        return _Step(mean, variance, x0, full)
+
+
+@dataclass
+class Inpainting:
+    """Conditioning by inpainting: ``x ← where(mask, values, x)`` (Diffuser's ``apply_conditioning``).
+
+    ``mask`` (bool) and ``values`` broadcast against ``[*batch, horizon, transition_dim]``.
+    """
+
+    mask: torch.Tensor
+    values: torch.Tensor
+
+    def apply(self, x: torch.Tensor) -> torch.Tensor:
+        return torch.where(self.mask, self.values.to(x.dtype), x)
+
+
+@dataclass
+class SampleOutput:
+    """Result of :func:`sample_loop`: the final τ^0, and the chain when asked for."""
+
+    trajectory: torch.Tensor
+    chain: list[torch.Tensor] | None = None
+
+
+MeanGuide = Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]
+
+
+def sample_loop(
+    denoiser: Callable[[torch.Tensor, torch.Tensor], torch.Tensor],
+    sampler: DDPMSampler | DDIMSampler,
+    shape: torch.Size | tuple[int, ...],
+    *,
+    conditioning: Inpainting | None = None,
+    guide: MeanGuide | None = None,
+    pre_guide: Callable[[torch.Tensor, torch.Tensor], torch.Tensor] | None = None,
+    generator: torch.Generator | None = None,
+    device: torch.device | str | None = None,
+    return_chain: bool = False,
+) -> SampleOutput:
+    """Reverse diffusion from ``N(0, I)`` (Algorithm 1, lines 2–11).
+
+    At each step: ``μ, Σ`` from the denoiser (line 4); ``μ ← guide(μ, Σ^i, i)``
+    if given (lines 5–8, e.g. ``μ + αΣ^i g``; for DDIM Σ^i is the step's
+    variance at ``eta = 1``, so guidance acts for any eta); ``τ^{i-1} = μ + √Σ·z`` (line 9);
+    inpainting re-imposed (line 10). ``pre_guide(τ^i, i)`` runs before the
+    denoiser (Diffuser's gradient step on the noisy sample).
+
+    Args:
+        denoiser: ``(x, t) -> model output``.
+        sampler: a :class:`DDPMSampler` or :class:`DDIMSampler`.
+        shape: ``[*batch, horizon, transition_dim]``.
+    """
+    process = sampler.process
+    device = device if device is not None else process.betas.device
+    x = torch.randn(shape, generator=generator, device=device, dtype=process.betas.dtype)
+    if conditioning is not None:
+        x = conditioning.apply(x)
+    chain = [x] if return_chain else None
+    batch = tuple(shape[:-2])
+    for i, i_prev in sampler.steps():
+        t = torch.full(batch, i, device=device, dtype=torch.long)
+        if pre_guide is not None:
+            x = pre_guide(x, t)
+            if conditioning is not None:
+                x = conditioning.apply(x)
+        out = sampler.step(denoiser(x, t), x, t, i_prev)
+        mean = out.mean
+        if guide is not None:
+            mean = guide(mean, out.guide_variance, t)
+        if i_prev >= 0:
+            noise = torch.randn(x.shape, generator=generator, device=device, dtype=x.dtype)
+            x = mean + out.variance.sqrt() * noise
+        else:
+            x = mean
+        if conditioning is not None:
+            x = conditioning.apply(x)
+        if return_chain:
+            chain.append(x)
+    return SampleOutput(x, chain)

@@ -1,0 +1,104 @@
+"""The transition layout: how (observation, action) steps are packed into one trajectory tensor."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import torch
+
+from torchrl_dadp.modules.diffusion.process import Inpainting
+
+__all__ = ["TransitionLayout"]
+
+
+@dataclass(frozen=True)
+class TransitionLayout:
+    """Packing of a window ``τ = (s_0, a_0, …, s_{H-1}, a_{H-1})`` into ``[*batch, horizon, transition_dim]``.
+
+    ``order="action_first"`` (default) is Diffuser's ``[action | observation]``;
+    ``"observation_first"`` is CleanDiffuser's ``[observation | action]``. Every
+    module that splits a trajectory goes through this one object.
+
+    Examples:
+        >>> layout = TransitionLayout(observation_dim=4, action_dim=2)
+        >>> x = layout.pack(torch.ones(3, 8, 4), torch.zeros(3, 8, 2))
+        >>> x.shape, x[0, 0].tolist()
+        (torch.Size([3, 8, 6]), [0.0, 0.0, 1.0, 1.0, 1.0, 1.0])
+        >>> obs, act = layout.unpack(x)
+        >>> obs.shape, act.shape
+        (torch.Size([3, 8, 4]), torch.Size([3, 8, 2]))
+    """
+
+    observation_dim: int
+    action_dim: int
+    order: Literal["action_first", "observation_first"] = "action_first"
+
+    def __post_init__(self):
+        if self.observation_dim < 1 or self.action_dim < 1:
+            raise ValueError(
+                f"observation_dim and action_dim must be positive, got {self.observation_dim}, {self.action_dim}"
+            )
+        if self.order not in ("action_first", "observation_first"):
+            raise ValueError(f"order must be 'action_first' or 'observation_first', got {self.order!r}")
+
+    @property
+    def transition_dim(self) -> int:
+        return self.observation_dim + self.action_dim
+
+    @property
+    def observation_slice(self) -> slice:
+        if self.order == "action_first":
+            return slice(self.action_dim, self.transition_dim)
+        return slice(0, self.observation_dim)
+
+    @property
+    def action_slice(self) -> slice:
+        if self.order == "action_first":
+            return slice(0, self.action_dim)
+        return slice(self.observation_dim, self.transition_dim)
+
+    def pack(self, observation: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        if observation.shape[-1] != self.observation_dim or action.shape[-1] != self.action_dim:
+            raise ValueError(
+                f"expected observation [..., {self.observation_dim}] and action [..., {self.action_dim}], "
+                f"got {list(observation.shape)} and {list(action.shape)}"
+            )
+        parts = (action, observation) if self.order == "action_first" else (observation, action)
+        return torch.cat(parts, dim=-1)
+
+    def unpack(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        return x[..., self.observation_slice], x[..., self.action_slice]
+
+    def inpainting(
+        self,
+        horizon: int,
+        *,
+        observation: torch.Tensor | None = None,
+        goal: torch.Tensor | None = None,
+    ) -> Inpainting:
+        """Constraints C of Eq. 20: ``s_0 = observation`` and, if given, ``s_{H-1} = goal``.
+
+        ``goal`` may cover the first ``k ≤ observation_dim`` observation
+        entries (e.g. Maze2D's ``(x, y)``, or ``(x, y, 0, 0)`` as Diffuser).
+        Returns masks and values that broadcast against ``[*batch, horizon, transition_dim]``.
+        """
+        ref = observation if observation is not None else goal
+        if ref is None:
+            raise ValueError("inpainting needs an observation, a goal, or both")
+        batch = ref.shape[:-1]
+        mask = torch.zeros(horizon, self.transition_dim, dtype=torch.bool, device=ref.device)
+        values = torch.zeros(*batch, horizon, self.transition_dim, dtype=ref.dtype, device=ref.device)
+        start = self.observation_slice.start
+        if observation is not None:
+            if observation.shape[-1] != self.observation_dim:
+                raise ValueError(f"observation must have {self.observation_dim} entries, got {observation.shape[-1]}")
+            mask[0, self.observation_slice] = True
+            values[..., 0, self.observation_slice] = observation
+        if goal is not None:
+            k = goal.shape[-1]
+            if k > self.observation_dim:
+                raise ValueError(f"goal has {k} entries, more than observation_dim={self.observation_dim}")
+            mask[horizon - 1, start : start + k] = True
+            values[..., horizon - 1, start : start + k] = goal
+        return Inpainting(mask, values)
