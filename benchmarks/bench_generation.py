@@ -41,7 +41,9 @@ def main() -> None:
         t0 = time.perf_counter()
         rollout_episodes("Hopper-v5", policy, steps=args.rollout_steps, seed=0, progress=False)
         rate = args.rollout_steps / (time.perf_counter() - t0)
-        print(f"Hopper-v5 rollouts, {name}: {rate:,.0f} steps/s (target 2000; ratio {rate / 2000:.2f})")
+        print(
+            f"Hopper-v5 rollouts, {name}: {rate:,.0f} steps/s (target 2000; ratio {rate / 2000:.2f})"
+        )
 
 
 if __name__ == "__main__":

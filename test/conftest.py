@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import torch
 
-torch.set_num_threads(2)
+torch.set_num_threads(1)  # tiny models gain nothing from threads; avoids oversubscription
 
 
 def _hopper_episodes(num_episodes: int, seed: int, max_steps: int = 60) -> list[dict]:

@@ -40,7 +40,9 @@ class TransitionLayout:
                 f"observation_dim and action_dim must be positive, got {self.observation_dim}, {self.action_dim}"
             )
         if self.order not in ("action_first", "observation_first"):
-            raise ValueError(f"order must be 'action_first' or 'observation_first', got {self.order!r}")
+            raise ValueError(
+                f"order must be 'action_first' or 'observation_first', got {self.order!r}"
+            )
 
     @property
     def transition_dim(self) -> int:
@@ -88,17 +90,23 @@ class TransitionLayout:
             raise ValueError("inpainting needs an observation, a goal, or both")
         batch = ref.shape[:-1]
         mask = torch.zeros(horizon, self.transition_dim, dtype=torch.bool, device=ref.device)
-        values = torch.zeros(*batch, horizon, self.transition_dim, dtype=ref.dtype, device=ref.device)
+        values = torch.zeros(
+            *batch, horizon, self.transition_dim, dtype=ref.dtype, device=ref.device
+        )
         start = self.observation_slice.start
         if observation is not None:
             if observation.shape[-1] != self.observation_dim:
-                raise ValueError(f"observation must have {self.observation_dim} entries, got {observation.shape[-1]}")
+                raise ValueError(
+                    f"observation must have {self.observation_dim} entries, got {observation.shape[-1]}"
+                )
             mask[0, self.observation_slice] = True
             values[..., 0, self.observation_slice] = observation
         if goal is not None:
             k = goal.shape[-1]
             if k > self.observation_dim:
-                raise ValueError(f"goal has {k} entries, more than observation_dim={self.observation_dim}")
+                raise ValueError(
+                    f"goal has {k} entries, more than observation_dim={self.observation_dim}"
+                )
             mask[horizon - 1, start : start + k] = True
             values[..., horizon - 1, start : start + k] = goal
         return Inpainting(mask, values)

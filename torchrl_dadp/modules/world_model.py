@@ -35,7 +35,9 @@ class ForwardModelStep(nn.Module):
     ``denormalize`` (e.g. :class:`~torchrl_dadp.data.GaussianNormalizer`); ``None`` means identity.
     """
 
-    def __init__(self, vae: ForwardDynamicsVAE, observation_normalizer=None, action_normalizer=None):
+    def __init__(
+        self, vae: ForwardDynamicsVAE, observation_normalizer=None, action_normalizer=None
+    ):
         super().__init__()
         self.vae = vae
         self.observation_normalizer = observation_normalizer
@@ -101,7 +103,9 @@ def make_vae_world_model(
         in_keys=["observation", "action"],
         out_keys=["observation"],
     )
-    return WorldModelWrapper(transition, TensorDictModule(reward, in_keys=["observation"], out_keys=["reward"]))
+    return WorldModelWrapper(
+        transition, TensorDictModule(reward, in_keys=["observation"], out_keys=["reward"])
+    )
 
 
 class VAEWorldModelEnv(ModelBasedEnvBase):
@@ -131,7 +135,9 @@ class VAEWorldModelEnv(ModelBasedEnvBase):
     ):
         super().__init__(world_model, device=device, batch_size=batch_size)
         shape = self.batch_size
-        self.observation_spec = Composite(observation=Unbounded((*shape, observation_dim)), shape=shape)
+        self.observation_spec = Composite(
+            observation=Unbounded((*shape, observation_dim)), shape=shape
+        )
         self.state_spec = Composite(observation=Unbounded((*shape, observation_dim)), shape=shape)
         self.action_spec = Bounded(action_low, action_high, (*shape, action_dim))
         self.reward_spec = Unbounded((*shape, 1))
@@ -142,5 +148,12 @@ class VAEWorldModelEnv(ModelBasedEnvBase):
         if tensordict is not None and "observation" in tensordict.keys():
             out.set("observation", tensordict.get("observation"))
         else:
-            out.set("observation", torch.zeros(*batch, *self.observation_spec["observation"].shape[len(self.batch_size):], device=self.device))
+            out.set(
+                "observation",
+                torch.zeros(
+                    *batch,
+                    *self.observation_spec["observation"].shape[len(self.batch_size) :],
+                    device=self.device,
+                ),
+            )
         return out

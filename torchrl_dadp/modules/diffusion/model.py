@@ -61,6 +61,17 @@ class TrajectoryDiffusion(nn.Module):
             )
         self.denoiser = denoiser
         self.layout = layout
+        self.hparams = {
+            "num_steps": num_steps,
+            "beta_schedule": beta_schedule,
+            "prediction_type": prediction_type,
+            "clip_denoised": clip_denoised,
+            "layout": {
+                "observation_dim": layout.observation_dim,
+                "action_dim": layout.action_dim,
+                "order": layout.order,
+            },
+        }
         self.process = DiffusionProcess(
             num_steps=num_steps,
             beta_schedule=beta_schedule,
@@ -72,7 +83,13 @@ class TrajectoryDiffusion(nn.Module):
         """The denoiser's output for noisy trajectories ``x`` at steps ``t``."""
         return self.denoiser(x, t)
 
-    def sampler(self, kind: Literal["ddpm", "ddim"] = "ddpm", *, num_steps: int | None = None, eta: float = 0.0):
+    def sampler(
+        self,
+        kind: Literal["ddpm", "ddim"] = "ddpm",
+        *,
+        num_steps: int | None = None,
+        eta: float = 0.0,
+    ):
         """A :class:`DDPMSampler` or :class:`DDIMSampler` for this model's process."""
         if kind == "ddpm":
             if num_steps not in (None, self.process.num_steps):

@@ -85,9 +85,13 @@ class DiffusionProcess(nn.Module):
         if not isinstance(num_steps, int) or num_steps < 1:
             raise ValueError(f"num_steps must be a positive int, got {num_steps!r}")
         if beta_schedule not in BETA_SCHEDULES:
-            raise ValueError(f"unknown beta_schedule {beta_schedule!r}; expected one of {sorted(BETA_SCHEDULES)}")
+            raise ValueError(
+                f"unknown beta_schedule {beta_schedule!r}; expected one of {sorted(BETA_SCHEDULES)}"
+            )
         if prediction_type not in ("epsilon", "sample"):
-            raise ValueError(f"prediction_type must be 'epsilon' or 'sample', got {prediction_type!r}")
+            raise ValueError(
+                f"prediction_type must be 'epsilon' or 'sample', got {prediction_type!r}"
+            )
         self.num_steps = num_steps
         self.beta_schedule = beta_schedule
         self.prediction_type = prediction_type
@@ -123,20 +127,24 @@ class DiffusionProcess(nn.Module):
 
     def q_sample(self, x0: torch.Tensor, t: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
         """``τ^i = √ᾱ_i τ^0 + √(1 − ᾱ_i) ε``."""
-        return extract(self.sqrt_alphas_cumprod, t, x0.shape) * x0 + extract(
-            self.sqrt_one_minus_alphas_cumprod, t, x0.shape
-        ) * noise
+        return (
+            extract(self.sqrt_alphas_cumprod, t, x0.shape) * x0
+            + extract(self.sqrt_one_minus_alphas_cumprod, t, x0.shape) * noise
+        )
 
     def training_target(self, x0: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
         """What the network regresses: ``ε`` or ``τ^0``."""
         return noise if self.prediction_type == "epsilon" else x0
 
-    def predict_start(self, x_t: torch.Tensor, t: torch.Tensor, model_output: torch.Tensor) -> torch.Tensor:
+    def predict_start(
+        self, x_t: torch.Tensor, t: torch.Tensor, model_output: torch.Tensor
+    ) -> torch.Tensor:
         """``τ̂^0`` from the model output (clamped when ``clip_denoised``)."""
         if self.prediction_type == "epsilon":
-            x0 = extract(self.sqrt_recip_alphas_cumprod, t, x_t.shape) * x_t - extract(
-                self.sqrt_recipm1_alphas_cumprod, t, x_t.shape
-            ) * model_output
+            x0 = (
+                extract(self.sqrt_recip_alphas_cumprod, t, x_t.shape) * x_t
+                - extract(self.sqrt_recipm1_alphas_cumprod, t, x_t.shape) * model_output
+            )
         else:
             x0 = model_output
         if self.clip_denoised:
@@ -151,9 +159,10 @@ class DiffusionProcess(nn.Module):
 
     def q_posterior(self, x0: torch.Tensor, x_t: torch.Tensor, t: torch.Tensor):
         """Mean, variance and clipped log-variance of ``q(τ^{i-1} | τ^i, τ^0)``."""
-        mean = extract(self.posterior_mean_coef1, t, x_t.shape) * x0 + extract(
-            self.posterior_mean_coef2, t, x_t.shape
-        ) * x_t
+        mean = (
+            extract(self.posterior_mean_coef1, t, x_t.shape) * x0
+            + extract(self.posterior_mean_coef2, t, x_t.shape) * x_t
+        )
         return (
             mean,
             extract(self.posterior_variance, t, x_t.shape),
@@ -204,7 +213,9 @@ class DDIMSampler:
             DDPM's posterior variance on the full schedule.
     """
 
-    def __init__(self, process: DiffusionProcess, *, num_steps: int | None = None, eta: float = 0.0):
+    def __init__(
+        self, process: DiffusionProcess, *, num_steps: int | None = None, eta: float = 0.0
+    ):
         n = process.num_steps
         num_steps = n if num_steps is None else num_steps
         if not 1 <= num_steps <= n:
@@ -213,7 +224,9 @@ class DDIMSampler:
             raise ValueError(f"eta must be non-negative, got {eta}")
         self.process = process
         self.eta = eta
-        self.timesteps = sorted({round(v) for v in torch.linspace(0, n - 1, num_steps).tolist()}, reverse=True)
+        self.timesteps = sorted(
+            {round(v) for v in torch.linspace(0, n - 1, num_steps).tolist()}, reverse=True
+        )
 
     def steps(self) -> list[tuple[int, int]]:
         ts = self.timesteps

@@ -28,7 +28,9 @@ def cosine_beta_schedule(num_steps: int, s: float = 0.008) -> torch.Tensor:
     return betas.clamp(0, 0.999)
 
 
-def linear_beta_schedule(num_steps: int, beta_start: float = 1e-4, beta_end: float = 2e-2) -> torch.Tensor:
+def linear_beta_schedule(
+    num_steps: int, beta_start: float = 1e-4, beta_end: float = 2e-2
+) -> torch.Tensor:
     """DDPM's linear schedule, float64."""
     if num_steps < 1:
         raise ValueError(f"num_steps must be positive, got {num_steps}")

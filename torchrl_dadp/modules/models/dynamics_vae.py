@@ -67,10 +67,20 @@ class DynamicsVAE(nn.Module):
         log_std_range: tuple[float, float] = (-10.0, 2.0),
     ):
         super().__init__()
-        for name, value in (("input_dim", input_dim), ("target_dim", target_dim), ("latent_dim", latent_dim)):
+        for name, value in (
+            ("input_dim", input_dim),
+            ("target_dim", target_dim),
+            ("latent_dim", latent_dim),
+        ):
             if not isinstance(value, int) or value < 1:
                 raise ValueError(f"{name} must be a positive int, got {value!r}")
         self.input_dim, self.target_dim, self.latent_dim = input_dim, target_dim, latent_dim
+        self.hparams = {
+            "hidden_dim": hidden_dim,
+            "latent_dim": latent_dim,
+            "num_layers": num_layers,
+            "log_std_range": list(log_std_range),
+        }
         self.log_std_range = log_std_range
         self.encoder = _mlp(input_dim, 2 * latent_dim, hidden_dim, num_layers)
         self.decoder = _mlp(latent_dim, 2 * target_dim, hidden_dim, num_layers)
@@ -86,16 +96,22 @@ class DynamicsVAE(nn.Module):
     def forward(self, x: torch.Tensor, *, generator: torch.Generator | None = None) -> VAEOutput:
         """Encode, sample ``z = μ + σ·ε`` (reparameterization), decode."""
         z_mean, z_log_std = self.encode(x)
-        eps = torch.randn(z_mean.shape, generator=generator, device=z_mean.device, dtype=z_mean.dtype)
+        eps = torch.randn(
+            z_mean.shape, generator=generator, device=z_mean.device, dtype=z_mean.dtype
+        )
         z = z_mean + z_log_std.exp() * eps
         y_mean, y_log_std = self.decode(z)
-        return VAEOutput(z_mean=z_mean, z_log_std=z_log_std, z=z, y_mean=y_mean, y_log_std=y_log_std)
+        return VAEOutput(
+            z_mean=z_mean, z_log_std=z_log_std, z=z, y_mean=y_mean, y_log_std=y_log_std
+        )
 
     def decoded_mean(self, x: torch.Tensor) -> torch.Tensor:
         """Decoder mean at the posterior mean ``z = E[q(z|x)]``."""
         return self.decode(self.encode(x)[0])[0]
 
-    def decoded_variance(self, x: torch.Tensor, *, num_samples: int = 0, generator=None) -> torch.Tensor:
+    def decoded_variance(
+        self, x: torch.Tensor, *, num_samples: int = 0, generator=None
+    ) -> torch.Tensor:
         """Predictive variance of the decoder's target space.
 
         ``num_samples=0``: the decoder variance at ``z = E[q(z|x)]``; otherwise
@@ -105,14 +121,18 @@ class DynamicsVAE(nn.Module):
         z_mean, z_log_std = self.encode(x)
         if num_samples == 0:
             return (2 * self.decode(z_mean)[1]).exp()
-        eps = torch.randn((num_samples, *z_mean.shape), generator=generator, device=x.device, dtype=x.dtype)
+        eps = torch.randn(
+            (num_samples, *z_mean.shape), generator=generator, device=x.device, dtype=x.dtype
+        )
         means, log_stds = self.decode(z_mean + z_log_std.exp() * eps)
         return (2 * log_stds).exp().mean(0) + means.var(0, correction=0)
 
     @staticmethod
     def gaussian_nll(y: torch.Tensor, mean: torch.Tensor, log_std: torch.Tensor) -> torch.Tensor:
         """``−log N(y; mean, σ²)`` summed over the last dimension."""
-        return (0.5 * ((y - mean) / log_std.exp()) ** 2 + log_std + 0.5 * math.log(2 * math.pi)).sum(-1)
+        return (
+            0.5 * ((y - mean) / log_std.exp()) ** 2 + log_std + 0.5 * math.log(2 * math.pi)
+        ).sum(-1)
 
     @staticmethod
     def kl_to_prior(z_mean: torch.Tensor, z_log_std: torch.Tensor) -> torch.Tensor:
@@ -136,6 +156,9 @@ class ForwardDynamicsVAE(DynamicsVAE):
         super().__init__(observation_dim + action_dim, observation_dim, **kwargs)
         self.observation_dim, self.action_dim = observation_dim, action_dim
         self.residual = residual
+        self.hparams.update(
+            observation_dim=observation_dim, action_dim=action_dim, residual=residual
+        )
 
     def inputs_targets(self, observation, action, next_observation):
         """``(x, y_decoder)`` for training: ``y`` is ``s' − s`` when residual."""
@@ -148,7 +171,9 @@ class ForwardDynamicsVAE(DynamicsVAE):
 
     def predict(self, observation: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """The mean predictor ``M_f(s_t, a_t) ≈ s_{t+1}`` (Eq. 12)."""
-        return self.to_prediction(self.decoded_mean(torch.cat([observation, action], -1)), observation, action)
+        return self.to_prediction(
+            self.decoded_mean(torch.cat([observation, action], -1)), observation, action
+        )
 
     def energy_residual(self, observation, action, next_observation) -> torch.Tensor:
         """``M_f(s_t, a_t) − s_{t+1}``, the per-step residual of E^F (Eq. 16)."""
@@ -169,6 +194,7 @@ class InverseDynamicsVAE(DynamicsVAE):
     def __init__(self, observation_dim: int, action_dim: int, **kwargs):
         super().__init__(2 * observation_dim, action_dim, **kwargs)
         self.observation_dim, self.action_dim = observation_dim, action_dim
+        self.hparams.update(observation_dim=observation_dim, action_dim=action_dim)
 
     def inputs_targets(self, observation, action, next_observation):
         return torch.cat([observation, next_observation], dim=-1), action

@@ -15,7 +15,13 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
-__all__ = ["SinusoidalPosEmb", "Conv1dBlock", "ResidualTemporalBlock", "TemporalUnet", "ReturnPredictor"]
+__all__ = [
+    "SinusoidalPosEmb",
+    "Conv1dBlock",
+    "ResidualTemporalBlock",
+    "TemporalUnet",
+    "ReturnPredictor",
+]
 
 
 class SinusoidalPosEmb(nn.Module):
@@ -51,11 +57,16 @@ class ResidualTemporalBlock(nn.Module):
     def __init__(self, in_channels: int, out_channels: int, embed_dim: int, kernel_size: int = 5):
         super().__init__()
         self.blocks = nn.ModuleList(
-            [Conv1dBlock(in_channels, out_channels, kernel_size), Conv1dBlock(out_channels, out_channels, kernel_size)]
+            [
+                Conv1dBlock(in_channels, out_channels, kernel_size),
+                Conv1dBlock(out_channels, out_channels, kernel_size),
+            ]
         )
         self.time_mlp = nn.Sequential(nn.Mish(), nn.Linear(embed_dim, out_channels))
         self.residual_conv = (
-            nn.Conv1d(in_channels, out_channels, 1) if in_channels != out_channels else nn.Identity()
+            nn.Conv1d(in_channels, out_channels, 1)
+            if in_channels != out_channels
+            else nn.Identity()
         )
 
     def forward(self, x: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
@@ -103,7 +114,9 @@ class _LinearAttention(nn.Module):
 
 
 def _time_mlp(dim: int) -> nn.Sequential:
-    return nn.Sequential(SinusoidalPosEmb(dim), nn.Linear(dim, dim * 4), nn.Mish(), nn.Linear(dim * 4, dim))
+    return nn.Sequential(
+        SinusoidalPosEmb(dim), nn.Linear(dim, dim * 4), nn.Mish(), nn.Linear(dim * 4, dim)
+    )
 
 
 def _flatten_batch(x: torch.Tensor, t: torch.Tensor, name: str, transition_dim: int):
@@ -163,6 +176,14 @@ class TemporalUnet(nn.Module):
             raise ValueError(f"dim must be a multiple of 8 (GroupNorm(8)), got {dim}")
         self.transition_dim = transition_dim
         self.dim_mults = tuple(dim_mults)
+        #: constructor arguments, for checkpoints
+        self.hparams = {
+            "transition_dim": transition_dim,
+            "dim": dim,
+            "dim_mults": list(self.dim_mults),
+            "kernel_size": kernel_size,
+            "attention": attention,
+        }
         self.horizon_multiple = 2 ** (len(self.dim_mults) - 1)
         dims = [transition_dim, *(dim * m for m in self.dim_mults)]
         in_out = list(zip(dims[:-1], dims[1:]))
@@ -200,7 +221,9 @@ class TemporalUnet(nn.Module):
                     ]
                 )
             )
-        self.final_conv = nn.Sequential(Conv1dBlock(dim, dim, kernel_size), nn.Conv1d(dim, transition_dim, 1))
+        self.final_conv = nn.Sequential(
+            Conv1dBlock(dim, dim, kernel_size), nn.Conv1d(dim, transition_dim, 1)
+        )
 
     def check_horizon(self, horizon: int) -> None:
         """Raise a ``ValueError`` unless the U-Net can halve ``horizon`` at every level."""
@@ -264,9 +287,18 @@ class ReturnPredictor(nn.Module):
         super().__init__()
         if (dim * dim_mults[-1]) % 32:
             # the extra blocks use a half and a quarter of the last channels, each GroupNorm(8)
-            raise ValueError(f"dim * dim_mults[-1] must be a multiple of 32, got {dim * dim_mults[-1]}")
+            raise ValueError(
+                f"dim * dim_mults[-1] must be a multiple of 32, got {dim * dim_mults[-1]}"
+            )
         self.transition_dim = transition_dim
         self.horizon = horizon
+        self.hparams = {
+            "transition_dim": transition_dim,
+            "horizon": horizon,
+            "dim": dim,
+            "dim_mults": list(dim_mults),
+            "kernel_size": kernel_size,
+        }
         dims = [transition_dim, *(dim * m for m in dim_mults)]
         self.time_mlp = _time_mlp(dim)
         self.blocks = nn.ModuleList()
@@ -289,11 +321,15 @@ class ReturnPredictor(nn.Module):
         self.mid_down2 = nn.Conv1d(mid // 4, mid // 4, 3, 2, 1)
         length = (((length + 1) // 2) + 1) // 2
         fc_dim = mid // 4 * length
-        self.final_block = nn.Sequential(nn.Linear(fc_dim + dim, fc_dim // 2), nn.Mish(), nn.Linear(fc_dim // 2, 1))
+        self.final_block = nn.Sequential(
+            nn.Linear(fc_dim + dim, fc_dim // 2), nn.Mish(), nn.Linear(fc_dim // 2, 1)
+        )
 
     def forward(self, x: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
         if x.shape[-2] != self.horizon:
-            raise ValueError(f"ReturnPredictor was built for horizon {self.horizon}, got {x.shape[-2]}")
+            raise ValueError(
+                f"ReturnPredictor was built for horizon {self.horizon}, got {x.shape[-2]}"
+            )
         h, t, batch = _flatten_batch(x, t, "ReturnPredictor", self.transition_dim)
         emb = self.time_mlp(t)
         for block1, block2, down in self.blocks:

@@ -1,0 +1,249 @@
+"""One checkpoint file per trained component: weights, normalizers and resolved hyperparameters.
+
+Loading needs no dataset (Diffuser's loader rebuilds its dataset to recover
+the normalizer): the normalizer statistics travel in the file. Files are
+written atomically (temporary file + rename), and loading into mismatched
+dimensions raises a :class:`CheckpointError` naming the file and the sizes.
+
+Components: ``"diffusion"`` (:class:`~torchrl_dadp.modules.TrajectoryDiffusion`
+over a :class:`~torchrl_dadp.modules.TemporalUnet`, with its EMA weights),
+``"return"`` (:class:`~torchrl_dadp.modules.ReturnPredictor` and its target
+normalization), ``"dynamics"`` (a forward or inverse dynamics VAE).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from torchrl_dadp.data.formats import atomic_path
+from torchrl_dadp.data.normalization import NORMALIZERS
+from torchrl_dadp.modules import (
+    ForwardDynamicsVAE,
+    InverseDynamicsVAE,
+    ReturnPredictor,
+    TemporalUnet,
+    TrajectoryDiffusion,
+    TransitionLayout,
+)
+
+__all__ = [
+    "CheckpointError",
+    "save_checkpoint",
+    "load_checkpoint",
+    "save_diffusion_checkpoint",
+    "load_diffusion_checkpoint",
+    "save_return_checkpoint",
+    "load_return_checkpoint",
+    "save_dynamics_checkpoint",
+    "load_dynamics_checkpoint",
+]
+
+FORMAT_VERSION = 1
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that cannot be loaded as asked (wrong component, dimensions or content)."""
+
+
+def _normalizers_state(normalizers: Mapping[str, Any] | None) -> dict:
+    out = {}
+    for field, norm in (normalizers or {}).items():
+        out[field] = {
+            "kind": norm.kind,
+            "loc": norm.loc.detach().cpu(),
+            "scale": norm.scale.detach().cpu(),
+        }
+    return out
+
+
+def _normalizers_from_state(state: Mapping[str, Any]) -> dict:
+    out = {}
+    for field, entry in state.items():
+        cls = NORMALIZERS[entry["kind"]]
+        keys = [field, ("next", field)] if field == "observation" else [field]
+        out[field] = cls(entry["loc"], entry["scale"], in_keys=keys)
+    return out
+
+
+def save_checkpoint(
+    path: str | os.PathLike,
+    *,
+    component: str,
+    state: Mapping[str, Any],
+    hparams: Mapping[str, Any],
+    normalizers: Mapping[str, Any] | None = None,
+    extra: Mapping[str, Any] | None = None,
+    overwrite: bool = True,
+) -> Path:
+    """Write ``{component, state, hparams, normalizers, extra}`` atomically with ``torch.save``."""
+    payload = {
+        "format_version": FORMAT_VERSION,
+        "component": component,
+        "state": dict(state),
+        "hparams": dict(hparams),
+        "normalizers": _normalizers_state(normalizers),
+        "extra": dict(extra or {}),
+    }
+    path = Path(path)
+    with atomic_path(path, overwrite=overwrite) as tmp:
+        torch.save(payload, tmp)
+    return path
+
+
+def load_checkpoint(path: str | os.PathLike, *, component: str | None = None) -> dict:
+    """Read a checkpoint; ``component`` checks its kind."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"checkpoint not found: {path}")
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as err:  # torch raises several types for truncated or foreign files
+        raise CheckpointError(
+            f"{path}: not a readable checkpoint ({type(err).__name__}: {err})"
+        ) from err
+    if not isinstance(payload, dict) or "component" not in payload:
+        raise CheckpointError(f"{path}: not a torchrl_dadp checkpoint (no 'component' entry)")
+    if component is not None and payload["component"] != component:
+        raise CheckpointError(
+            f"{path}: holds a {payload['component']!r} checkpoint, expected {component!r}"
+        )
+    payload["normalizers"] = _normalizers_from_state(payload.get("normalizers", {}))
+    payload["path"] = path
+    return payload
+
+
+def _check_dims(path, hparams, observation_dim, action_dim):
+    for name, expected in (("observation_dim", observation_dim), ("action_dim", action_dim)):
+        if expected is not None and hparams[name] != expected:
+            raise CheckpointError(
+                f"{path}: checkpoint has {name}={hparams[name]}, but {expected} was expected "
+                "(was it trained on another environment?)"
+            )
+
+
+def _load_state(path, module, state):
+    try:
+        module.load_state_dict(state)
+    except RuntimeError as err:
+        raise CheckpointError(f"{path}: weights do not fit the model ({err})") from err
+
+
+# ---------------------------------------------------------------------------
+
+
+def save_diffusion_checkpoint(
+    path,
+    model: TrajectoryDiffusion,
+    *,
+    ema_state: Mapping[str, torch.Tensor] | None = None,
+    normalizers=None,
+    extra=None,
+) -> Path:
+    """Save a trajectory diffusion model (and its EMA weights, e.g. ``loss.target_diffusion_model_params``)."""
+    state = {"model": model.state_dict()}
+    if ema_state is not None:
+        state["ema"] = {k: v.detach().cpu() for k, v in ema_state.items()}
+    hparams = {**model.hparams, "denoiser": model.denoiser.hparams}
+    return save_checkpoint(
+        path,
+        component="diffusion",
+        state=state,
+        hparams=hparams,
+        normalizers=normalizers,
+        extra=extra,
+    )
+
+
+def load_diffusion_checkpoint(path, *, use_ema: bool = True, observation_dim=None, action_dim=None):
+    """Rebuild ``(model, normalizers, checkpoint)``; EMA weights are loaded when present and ``use_ema``."""
+    ckpt = load_checkpoint(path, component="diffusion")
+    hp = ckpt["hparams"]
+    _check_dims(ckpt["path"], hp["layout"], observation_dim, action_dim)
+    layout = TransitionLayout(**hp["layout"])
+    den = dict(hp["denoiser"])
+    denoiser = TemporalUnet(den.pop("transition_dim"), **den)
+    model = TrajectoryDiffusion(
+        denoiser,
+        layout,
+        num_steps=hp["num_steps"],
+        beta_schedule=hp["beta_schedule"],
+        prediction_type=hp["prediction_type"],
+        clip_denoised=hp["clip_denoised"],
+    )
+    state = ckpt["state"]
+    _load_state(ckpt["path"], model, state["ema"] if use_ema and "ema" in state else state["model"])
+    return model, ckpt["normalizers"], ckpt
+
+
+def save_return_checkpoint(
+    path,
+    predictor: ReturnPredictor,
+    *,
+    target_loc: float,
+    target_scale: float,
+    normalizers=None,
+    extra=None,
+):
+    hparams = {
+        **predictor.hparams,
+        "target_loc": float(target_loc),
+        "target_scale": float(target_scale),
+    }
+    return save_checkpoint(
+        path,
+        component="return",
+        state={"model": predictor.state_dict()},
+        hparams=hparams,
+        normalizers=normalizers,
+        extra=extra,
+    )
+
+
+def load_return_checkpoint(path, *, transition_dim=None, horizon=None):
+    """Rebuild ``(predictor, (target_loc, target_scale), normalizers, checkpoint)``."""
+    ckpt = load_checkpoint(path, component="return")
+    hp = dict(ckpt["hparams"])
+    for name, expected in (("transition_dim", transition_dim), ("horizon", horizon)):
+        if expected is not None and hp[name] != expected:
+            raise CheckpointError(
+                f"{ckpt['path']}: checkpoint has {name}={hp[name]}, but {expected} was expected"
+            )
+    target = (hp.pop("target_loc"), hp.pop("target_scale"))
+    predictor = ReturnPredictor(hp.pop("transition_dim"), hp.pop("horizon"), **hp)
+    _load_state(ckpt["path"], predictor, ckpt["state"]["model"])
+    return predictor, target, ckpt["normalizers"], ckpt
+
+
+def save_dynamics_checkpoint(path, vae, *, normalizers=None, extra=None):
+    hparams = {**vae.hparams, "kind": vae.kind}
+    return save_checkpoint(
+        path,
+        component="dynamics",
+        state={"model": vae.state_dict()},
+        hparams=hparams,
+        normalizers=normalizers,
+        extra=extra,
+    )
+
+
+def load_dynamics_checkpoint(
+    path, *, kind: str | None = None, observation_dim=None, action_dim=None
+):
+    """Rebuild ``(vae, normalizers, checkpoint)``; ``kind`` (``"forward"``/``"inverse"``) is checked."""
+    ckpt = load_checkpoint(path, component="dynamics")
+    hp = dict(ckpt["hparams"])
+    if kind is not None and hp["kind"] != kind:
+        raise CheckpointError(f"{ckpt['path']}: holds a {hp['kind']} dynamics VAE, expected {kind}")
+    _check_dims(ckpt["path"], hp, observation_dim, action_dim)
+    vae_kind = hp.pop("kind")
+    hp["log_std_range"] = tuple(hp["log_std_range"])
+    obs_dim, act_dim = hp.pop("observation_dim"), hp.pop("action_dim")
+    cls = ForwardDynamicsVAE if vae_kind == "forward" else InverseDynamicsVAE
+    vae = cls(obs_dim, act_dim, **hp)
+    _load_state(ckpt["path"], vae, ckpt["state"]["model"])
+    return vae, ckpt["normalizers"], ckpt

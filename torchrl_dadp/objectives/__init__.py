@@ -1,0 +1,7 @@
+"""Loss modules, one per trainable part: diffusion, return predictor, dynamics VAEs."""
+
+from torchrl_dadp.objectives.diffusion import DiffusionLoss
+from torchrl_dadp.objectives.dynamics import DynamicsVAELoss, dynamics_test_mse
+from torchrl_dadp.objectives.returns import ReturnLoss
+
+__all__ = ["DiffusionLoss", "DynamicsVAELoss", "ReturnLoss", "dynamics_test_mse"]

@@ -1,0 +1,192 @@
+"""The dynamics VAE loss: negative ELBO (Eq. 10) plus the mean-prediction MSE (Eq. 13)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from tensordict import TensorDict, TensorDictBase, TensorDictParams
+from tensordict.nn import dispatch
+from tensordict.utils import NestedKey
+from torchrl.objectives import LossModule
+
+from torchrl_dadp.modules.models.dynamics_vae import DynamicsVAE
+from torchrl_dadp.objectives.diffusion import reduce_loss
+
+__all__ = ["DynamicsVAELoss", "dynamics_test_mse"]
+
+
+class DynamicsVAELoss(LossModule):
+    """Train M_f or M_i: ``−ELBO + mse_weight · ‖M(x) − y‖²``.
+
+    ``−ELBO = E_{q(z|x)}[−log p(y|z)] + kl_weight · KL(q(z|x) ‖ N(0, I))``
+    (Eq. 10; one reparameterized sample; ``kl_weight = 1`` is the ELBO), and
+    the MSE of the mean predictor (Eq. 13) trains the guidance signal itself.
+    Works on transitions ``[B]`` or windows ``[B, H]`` (then
+    ``("next", "observation")`` pairs with ``observation`` step by step, and the
+    validity mask drops padded steps).
+
+    Args:
+        vae (DynamicsVAE): a :class:`~torchrl_dadp.modules.ForwardDynamicsVAE`
+            or :class:`~torchrl_dadp.modules.InverseDynamicsVAE`.
+
+    Keyword Args:
+        kl_weight (float): Defaults to ``1.0``.
+        mse_weight (float): Defaults to ``1.0``.
+        reduction (str): Defaults to ``"mean"``.
+
+    Examples:
+        >>> from torchrl_dadp.modules import ForwardDynamicsVAE
+        >>> loss = DynamicsVAELoss(ForwardDynamicsVAE(4, 2))
+        >>> batch = TensorDict({"observation": torch.randn(8, 4), "action": torch.randn(8, 2),
+        ...                     ("next", "observation"): torch.randn(8, 4)}, [8])
+        >>> sorted(k for k in loss(batch).keys() if k.startswith("loss_"))
+        ['loss_kl', 'loss_mse', 'loss_reconstruction']
+    """
+
+    @dataclass
+    class _AcceptedKeys:
+        """Configurable input keys.
+
+        Attributes:
+            observation (NestedKey): ``s_t``. Defaults to ``"observation"``.
+            action (NestedKey): ``a_t``. Defaults to ``"action"``.
+            next_observation (NestedKey): ``s_{t+1}``. Defaults to ``("next", "observation")``.
+            mask (NestedKey): step validity (optional). Defaults to ``("collector", "mask")``.
+        """
+
+        observation: NestedKey = "observation"
+        action: NestedKey = "action"
+        next_observation: NestedKey = ("next", "observation")
+        mask: NestedKey = ("collector", "mask")
+
+    tensor_keys: _AcceptedKeys
+    default_keys = _AcceptedKeys
+    out_keys = ["loss_reconstruction", "loss_kl", "loss_mse", "mse", "kl"]
+
+    vae: DynamicsVAE
+    vae_params: TensorDictParams
+    target_vae_params: TensorDictParams
+
+    def __init__(
+        self,
+        vae: DynamicsVAE,
+        *,
+        kl_weight: float = 1.0,
+        mse_weight: float = 1.0,
+        reduction: str = "mean",
+    ):
+        self._in_keys = None
+        super().__init__()
+        if kl_weight < 0 or mse_weight < 0:
+            raise ValueError(
+                f"kl_weight and mse_weight must be non-negative, got {kl_weight}, {mse_weight}"
+            )
+        reduce_loss(torch.zeros(1), reduction)
+        self.convert_to_functional(vae, "vae")
+        self.kl_weight = kl_weight
+        self.mse_weight = mse_weight
+        self.reduction = reduction
+
+    def _forward_value_estimator_keys(self, **kwargs) -> None:
+        self._in_keys = None
+
+    @property
+    def in_keys(self):
+        if self._in_keys is None:
+            k = self.tensor_keys
+            self._in_keys = [k.observation, k.action, k.next_observation]
+        return self._in_keys
+
+    @in_keys.setter
+    def in_keys(self, value):
+        self._in_keys = value
+
+    @dispatch
+    def forward(self, tensordict: TensorDictBase) -> TensorDict:
+        k = self.tensor_keys
+        obs, act, nxt = (
+            tensordict.get(k.observation),
+            tensordict.get(k.action),
+            tensordict.get(k.next_observation),
+        )
+        mask = tensordict.get(k.mask, None)
+        valid = (
+            torch.ones(obs.shape[:-1], device=obs.device)
+            if mask is None
+            else mask.reshape(obs.shape[:-1]).to(obs.dtype)
+        )
+        with self.vae_params.to_module(self.vae):
+            x, y = self.vae.inputs_targets(obs, act, nxt)
+            out = self.vae(x)
+            nll = self.vae.gaussian_nll(y, out["y_mean"], out["y_log_std"])
+            kl = self.vae.kl_to_prior(out["z_mean"], out["z_log_std"])
+            mean_pred = self.vae.decode(out["z_mean"])[0]
+        mse = ((mean_pred - y) ** 2).mean(-1)  # ‖M(x) − y‖² / dim: residual or not, the same error
+        denom = valid.sum().clamp_min(1.0) if self.reduction == "mean" else None
+
+        def reduce(v):
+            v = v * valid
+            if self.reduction == "mean":
+                return v.sum() / denom
+            return reduce_loss(v, self.reduction)
+
+        return TensorDict(
+            {
+                "loss_reconstruction": reduce(nll),
+                "loss_kl": self.kl_weight * reduce(kl),
+                "loss_mse": self.mse_weight * reduce(mse),
+                "mse": reduce(mse).detach() if self.reduction != "none" else mse.detach(),
+                "kl": reduce(kl).detach() if self.reduction != "none" else kl.detach(),
+            },
+            batch_size=[],
+        )
+
+
+@torch.no_grad()
+def dynamics_test_mse(
+    vae: DynamicsVAE,
+    observation: torch.Tensor,
+    action: torch.Tensor,
+    next_observation: torch.Tensor,
+    *,
+    observation_normalizer=None,
+    action_normalizer=None,
+) -> dict[str, float]:
+    """Held-out MSE of the mean predictor, per element, in normalized and raw units (Table 4).
+
+    Inputs are raw; the VAE works in the normalized space given by the
+    normalizers (identity when ``None``). Also returns the baselines the
+    predictor must beat: copying the state (forward) or predicting the mean
+    action of the held-out set (inverse).
+    """
+
+    def norm(n, x):
+        return x if n is None else n.normalize(x)
+
+    def denorm(n, x):
+        return x if n is None else n.denormalize(x)
+
+    obs_n, act_n, nxt_n = (
+        norm(observation_normalizer, observation),
+        norm(action_normalizer, action),
+        norm(observation_normalizer, next_observation),
+    )
+    if vae.kind == "forward":
+        pred_n = vae.predict(obs_n, act_n)
+        target_n, target, pred = nxt_n, next_observation, denorm(observation_normalizer, pred_n)
+        base_n, base = obs_n, observation
+        baseline = "copy the state"
+    else:
+        pred_n = vae.predict(obs_n, nxt_n)
+        target_n, target, pred = act_n, action, denorm(action_normalizer, pred_n)
+        base_n = act_n.mean(0, keepdim=True).expand_as(act_n)
+        base = action.mean(0, keepdim=True).expand_as(action)
+        baseline = "mean action"
+    return {
+        "mse_normalized": float(((pred_n - target_n) ** 2).mean()),
+        "mse_raw": float(((pred - target) ** 2).mean()),
+        "baseline": baseline,
+        "baseline_mse_normalized": float(((base_n - target_n) ** 2).mean()),
+        "baseline_mse_raw": float(((base - target) ** 2).mean()),
+    }
