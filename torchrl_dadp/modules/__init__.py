@@ -24,6 +24,7 @@ from torchrl_dadp.modules.world_model import (
     VAEWorldModelEnv,
     make_vae_world_model,
 )
+from torchrl_dadp.modules.wrappers import dynamics_module, trajectory_module
 
 __all__ = [
     "DDIMSampler",
@@ -42,6 +43,8 @@ __all__ = [
     "TransitionLayout",
     "VAEWorldModelEnv",
     "cosine_beta_schedule",
+    "dynamics_module",
     "make_vae_world_model",
     "sample_loop",
+    "trajectory_module",
 ]

@@ -1,0 +1,33 @@
+# Train the forward and inverse dynamics VAEs (paper §3.4, App. C.3) and report held-out MSE (Table 4).
+data:
+  source: null          # a dataset source for load_offline_dataset; null generates Maze2D below
+  maze: umaze
+  steps: 200_000
+  seed: 0
+  cache: datasets       # generated files go here (relative to the run folder's parent)
+  test_fraction: 0.1    # held out by episode order: the last 10 % of transitions
+
+dynamics:
+  hidden_dim: 256
+  latent_dim: 32
+  kl_weight: 1.0
+  mse_weight: 1.0
+  residual: true        # forward model predicts s' - s
+
+optim:
+  lr: 1.0e-3
+  batch_size: 64
+  steps: 20_000
+
+logger:
+  backend: csv
+  exp_name: dynamics_${data.maze}
+
+seed: 0
+threads: 2
+
+hydra:
+  run:
+    dir: outputs/dynamics/${data.maze}
+  job:
+    chdir: true
