@@ -48,7 +48,9 @@ def main() -> None:
     loss = DiffusionLoss(model, action_weight=10.0)
     ema = SoftUpdate(loss, eps=0.995)
     opt = torch.optim.Adam(loss.parameters(), lr=2e-4)
-    batch = TensorDict({"observation": torch.randn(32, 32, 11), "action": torch.randn(32, 32, 3)}, [32, 32])
+    batch = TensorDict(
+        {"observation": torch.randn(32, 32, 11), "action": torch.randn(32, 32, 3)}, [32, 32]
+    )
 
     def train_step():
         out = loss(batch)

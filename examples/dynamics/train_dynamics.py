@@ -55,16 +55,28 @@ def main(cfg):
                 for key in ("loss_reconstruction", "loss_kl", "loss_mse"):
                     logger.log_scalar(f"{kind}/{key}", out[key].item(), step=step)
         report = dynamics_test_mse(
-            vae, test["observation"], test["action"], test["next", "observation"],
-            observation_normalizer=obs_norm, action_normalizer=act_norm,
+            vae,
+            test["observation"],
+            test["action"],
+            test["next", "observation"],
+            observation_normalizer=obs_norm,
+            action_normalizer=act_norm,
         )
-        save_dynamics_checkpoint(f"{kind}.pt", vae, normalizers={"observation": obs_norm, "action": act_norm},
-                                 extra={"test_mse": report, "steps": cfg.optim.steps})
-        paper = PAPER_TABLE4.get(cfg.data.maze, (float("nan"),) * 2)[k] if cfg.data.source is None else float("nan")
+        save_dynamics_checkpoint(
+            f"{kind}.pt",
+            vae,
+            normalizers={"observation": obs_norm, "action": act_norm},
+            extra={"test_mse": report, "steps": cfg.optim.steps},
+        )
+        paper = (
+            PAPER_TABLE4.get(cfg.data.maze, (float("nan"),) * 2)[k]
+            if cfg.data.source is None
+            else float("nan")
+        )
         rows.append((kind, report, paper))
 
     lines = [
-        f"| model | test MSE (normalized) | test MSE (raw) | baseline | baseline MSE (raw) | paper Table 4 |",
+        "| model | test MSE (normalized) | test MSE (raw) | baseline | baseline MSE (raw) | paper Table 4 |",
         "|---|---|---|---|---|---|",
     ]
     for kind, r, paper in rows:

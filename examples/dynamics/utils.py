@@ -59,12 +59,16 @@ def normalized(data, obs_norm, act_norm):
 def make_vae(cfg, kind: str, observation_dim: int, action_dim: int):
     kwargs = dict(hidden_dim=cfg.dynamics.hidden_dim, latent_dim=cfg.dynamics.latent_dim)
     if kind == "forward":
-        return ForwardDynamicsVAE(observation_dim, action_dim, residual=cfg.dynamics.residual, **kwargs)
+        return ForwardDynamicsVAE(
+            observation_dim, action_dim, residual=cfg.dynamics.residual, **kwargs
+        )
     return InverseDynamicsVAE(observation_dim, action_dim, **kwargs)
 
 
 def make_loss(cfg, vae):
-    return DynamicsVAELoss(vae, kl_weight=cfg.dynamics.kl_weight, mse_weight=cfg.dynamics.mse_weight)
+    return DynamicsVAELoss(
+        vae, kl_weight=cfg.dynamics.kl_weight, mse_weight=cfg.dynamics.mse_weight
+    )
 
 
 def make_optimizer(cfg, loss):
