@@ -1,7 +1,15 @@
 """Loss modules, one per trainable part: diffusion, return predictor, dynamics VAEs."""
 
+from torchrl_dadp.objectives.common import KeyedLossModule, reduce_loss
 from torchrl_dadp.objectives.diffusion import DiffusionLoss
 from torchrl_dadp.objectives.dynamics import DynamicsVAELoss, dynamics_test_mse
 from torchrl_dadp.objectives.returns import ReturnLoss
 
-__all__ = ["DiffusionLoss", "DynamicsVAELoss", "ReturnLoss", "dynamics_test_mse"]
+__all__ = [
+    "DiffusionLoss",
+    "DynamicsVAELoss",
+    "KeyedLossModule",
+    "ReturnLoss",
+    "dynamics_test_mse",
+    "reduce_loss",
+]

@@ -8,24 +8,14 @@ import torch
 from tensordict import TensorDict, TensorDictBase, TensorDictParams
 from tensordict.nn import dispatch
 from tensordict.utils import NestedKey
-from torchrl.objectives import LossModule
 
 from torchrl_dadp.modules.diffusion.model import TrajectoryDiffusion
+from torchrl_dadp.objectives.common import KeyedLossModule, reduce_loss
 
-__all__ = ["DiffusionLoss", "reduce_loss"]
-
-
-def reduce_loss(per_sample: torch.Tensor, reduction: str) -> torch.Tensor:
-    if reduction == "mean":
-        return per_sample.mean()
-    if reduction == "sum":
-        return per_sample.sum()
-    if reduction == "none":
-        return per_sample
-    raise ValueError(f"reduction must be 'mean', 'sum' or 'none', got {reduction!r}")
+__all__ = ["DiffusionLoss"]
 
 
-class DiffusionLoss(LossModule):
+class DiffusionLoss(KeyedLossModule):
     """Denoising loss of a :class:`~torchrl_dadp.modules.TrajectoryDiffusion` on ``[batch, horizon]`` windows.
 
     ``L = E_{τ, ε, i} Σ_{t,d} w_{t,d} m_t (f_θ(τ^i, i) − y)² / (H·D)`` with
@@ -78,6 +68,7 @@ class DiffusionLoss(LossModule):
     tensor_keys: _AcceptedKeys
     default_keys = _AcceptedKeys
     out_keys = ["loss_diffusion", "a0_loss"]
+    _in_key_fields = ("observation", "action", "mask")
 
     diffusion_model: TrajectoryDiffusion
     diffusion_model_params: TensorDictParams
@@ -91,7 +82,6 @@ class DiffusionLoss(LossModule):
         condition_on_goal: bool = False,
         reduction: str = "mean",
     ):
-        self._in_keys = None
         super().__init__()
         if action_weight < 0:
             raise ValueError(f"action_weight must be non-negative, got {action_weight}")
@@ -101,23 +91,6 @@ class DiffusionLoss(LossModule):
         self.action_weight = action_weight
         self.condition_on_goal = condition_on_goal
         self.reduction = reduction
-
-    def _forward_value_estimator_keys(self, **kwargs) -> None:
-        self._in_keys = None
-
-    @property
-    def in_keys(self):
-        if self._in_keys is None:
-            self._in_keys = [
-                self.tensor_keys.observation,
-                self.tensor_keys.action,
-                self.tensor_keys.mask,
-            ]
-        return self._in_keys
-
-    @in_keys.setter
-    def in_keys(self, value):
-        self._in_keys = value
 
     def ema_state_dict(self) -> dict[str, torch.Tensor]:
         """The EMA (target) weights as a ``state_dict`` of the diffusion model, for checkpoints."""

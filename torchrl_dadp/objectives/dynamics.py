@@ -8,15 +8,14 @@ import torch
 from tensordict import TensorDict, TensorDictBase, TensorDictParams
 from tensordict.nn import dispatch
 from tensordict.utils import NestedKey
-from torchrl.objectives import LossModule
 
 from torchrl_dadp.modules.models.dynamics_vae import DynamicsVAE
-from torchrl_dadp.objectives.diffusion import reduce_loss
+from torchrl_dadp.objectives.common import KeyedLossModule, reduce_loss
 
 __all__ = ["DynamicsVAELoss", "dynamics_test_mse"]
 
 
-class DynamicsVAELoss(LossModule):
+class DynamicsVAELoss(KeyedLossModule):
     """Train M_f or M_i: ``−ELBO + mse_weight · ‖M(x) − y‖²``.
 
     ``−ELBO = E_{q(z|x)}[−log p(y|z)] + kl_weight · KL(q(z|x) ‖ N(0, I))``
@@ -63,6 +62,7 @@ class DynamicsVAELoss(LossModule):
     tensor_keys: _AcceptedKeys
     default_keys = _AcceptedKeys
     out_keys = ["loss_reconstruction", "loss_kl", "loss_mse", "mse", "kl"]
+    _in_key_fields = ("observation", "action", "next_observation")
 
     vae: DynamicsVAE
     vae_params: TensorDictParams
@@ -76,7 +76,6 @@ class DynamicsVAELoss(LossModule):
         mse_weight: float = 1.0,
         reduction: str = "mean",
     ):
-        self._in_keys = None
         super().__init__()
         if kl_weight < 0 or mse_weight < 0:
             raise ValueError(
@@ -87,20 +86,6 @@ class DynamicsVAELoss(LossModule):
         self.kl_weight = kl_weight
         self.mse_weight = mse_weight
         self.reduction = reduction
-
-    def _forward_value_estimator_keys(self, **kwargs) -> None:
-        self._in_keys = None
-
-    @property
-    def in_keys(self):
-        if self._in_keys is None:
-            k = self.tensor_keys
-            self._in_keys = [k.observation, k.action, k.next_observation]
-        return self._in_keys
-
-    @in_keys.setter
-    def in_keys(self, value):
-        self._in_keys = value
 
     @dispatch
     def forward(self, tensordict: TensorDictBase) -> TensorDict:

@@ -8,17 +8,16 @@ import torch
 from tensordict import TensorDict, TensorDictBase, TensorDictParams
 from tensordict.nn import dispatch
 from tensordict.utils import NestedKey
-from torchrl.objectives import LossModule
 
 from torchrl_dadp.modules.diffusion.process import DiffusionProcess
 from torchrl_dadp.modules.layout import TransitionLayout
 from torchrl_dadp.modules.models.temporal_unet import ReturnPredictor
-from torchrl_dadp.objectives.diffusion import reduce_loss
+from torchrl_dadp.objectives.common import KeyedLossModule, reduce_loss
 
 __all__ = ["ReturnLoss"]
 
 
-class ReturnLoss(LossModule):
+class ReturnLoss(KeyedLossModule):
     """MSE between J(τ^i, i) and the Gaussian-normalized discounted return of the window.
 
     The target is ``(R − target_loc) / target_scale`` with ``R`` the discounted
@@ -66,6 +65,7 @@ class ReturnLoss(LossModule):
     tensor_keys: _AcceptedKeys
     default_keys = _AcceptedKeys
     out_keys = ["loss_return", "return_pred_mean", "return_target_mean"]
+    _in_key_fields = ("observation", "action", "return_to_go")
 
     return_predictor: ReturnPredictor
     return_predictor_params: TensorDictParams
@@ -81,7 +81,6 @@ class ReturnLoss(LossModule):
         target_scale: float = 1.0,
         reduction: str = "mean",
     ):
-        self._in_keys = None
         super().__init__()
         if not target_scale > 0:
             raise ValueError(f"target_scale must be positive, got {target_scale}")
@@ -98,23 +97,6 @@ class ReturnLoss(LossModule):
         """Mean and std (population, clamped ≥ 1e-6) of the window-start returns."""
         returns = returns.reshape(-1).double()
         return float(returns.mean()), float(returns.std(correction=0).clamp_min(1e-6))
-
-    def _forward_value_estimator_keys(self, **kwargs) -> None:
-        self._in_keys = None
-
-    @property
-    def in_keys(self):
-        if self._in_keys is None:
-            self._in_keys = [
-                self.tensor_keys.observation,
-                self.tensor_keys.action,
-                self.tensor_keys.return_to_go,
-            ]
-        return self._in_keys
-
-    @in_keys.setter
-    def in_keys(self, value):
-        self._in_keys = value
 
     @dispatch
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
