@@ -10,7 +10,7 @@ data:
 dynamics:
   hidden_dim: 256
   latent_dim: 32
-  kl_weight: 1.0
+  kl_weight: 0.1        # 1.0 is the plain ELBO; 0.1 keeps more of x in z (see README, Table 4)
   mse_weight: 1.0
   residual: true        # forward model predicts s' - s
 
