@@ -9,6 +9,7 @@ from torchrl_dadp.modules.diffusion import (
     cosine_beta_schedule,
     sample_loop,
 )
+from torchrl_dadp.modules.guidance import DADPGuide, DynamicsEnergy
 from torchrl_dadp.modules.layout import TransitionLayout
 from torchrl_dadp.modules.models import (
     DynamicsVAE,
@@ -27,6 +28,8 @@ from torchrl_dadp.modules.world_model import (
 from torchrl_dadp.modules.wrappers import dynamics_module, trajectory_module
 
 __all__ = [
+    "DADPGuide",
+    "DynamicsEnergy",
     "DDIMSampler",
     "DDPMSampler",
     "DiffusionProcess",

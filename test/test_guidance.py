@@ -1,0 +1,169 @@
+"""DADP guidance (Eqs. 16–19): closed form, finite differences, effect on sampled plans, constraints."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from torchrl_dadp.modules import (
+    DADPGuide,
+    DynamicsEnergy,
+    ForwardDynamicsVAE,
+    InverseDynamicsVAE,
+    ReturnPredictor,
+    TemporalUnet,
+    TrajectoryDiffusion,
+    TransitionLayout,
+)
+
+LAYOUT = TransitionLayout(4, 2)
+
+
+def _model(num_steps=10):
+    torch.manual_seed(0)
+    net = TemporalUnet(6, dim=8, dim_mults=(1, 2))
+    return TrajectoryDiffusion(net, LAYOUT, num_steps=num_steps)
+
+
+def _energies(dtype=torch.float32):
+    torch.manual_seed(1)
+    fwd = DynamicsEnergy(ForwardDynamicsVAE(4, 2, hidden_dim=32, latent_dim=8).to(dtype), LAYOUT)
+    inv = DynamicsEnergy(InverseDynamicsVAE(4, 2, hidden_dim=32, latent_dim=8).to(dtype), LAYOUT)
+    return fwd, inv
+
+
+def test_energy_closed_form():
+    fwd, inv = _energies()
+    x = torch.randn(3, 8, 6)
+    obs, act = LAYOUT.unpack(x)
+    want_f = ((fwd.vae.predict(obs[:, :-1], act[:, :-1]) - obs[:, 1:]) ** 2).sum((-1, -2))
+    want_i = ((inv.vae.predict(obs[:, :-1], obs[:, 1:]) - act[:, :-1]) ** 2).sum((-1, -2))
+    torch.testing.assert_close(fwd(x), want_f)
+    torch.testing.assert_close(inv(x), want_i)
+    # variance weighting has mean 1 over each window
+    weighted = DynamicsEnergy(fwd.vae, LAYOUT, weighting="variance")
+    torch.testing.assert_close(weighted.weights(x).mean(-1), torch.ones(3))
+
+
+def test_gradient_matches_finite_differences():
+    fwd, inv = _energies(torch.float64)
+    J = ReturnPredictor(6, 8, dim=8, dim_mults=(1, 4)).double()
+    guide = DADPGuide(
+        return_predictor=J, forward_energy=fwd, inverse_energy=inv, lam=0.9, beta_f=0.3, beta_i=0.2
+    )
+    mu = torch.randn(2, 8, 6, dtype=torch.float64)
+    t = torch.tensor([4, 4])
+    g = guide.gradient(mu, t)
+    eps = 1e-6
+    for idx in [(0, 0, 0), (0, 3, 2), (1, 7, 5), (1, 4, 1)]:
+        up, down = mu.clone(), mu.clone()
+        up[idx] += eps
+        down[idx] -= eps
+        numeric = (guide.objective(up, t)[0].sum() - guide.objective(down, t)[0].sum()) / (2 * eps)
+        assert g[idx].item() == pytest.approx(numeric.item(), rel=1e-5, abs=1e-8)
+
+
+def test_guided_mean_is_mu_plus_alpha_sigma_g():
+    fwd, _ = _energies()
+    guide = DADPGuide(forward_energy=fwd, beta_f=0.5, alpha=2.0)
+    mu, var, t = torch.randn(2, 8, 6), torch.full((2, 1, 1), 0.05), torch.tensor([3, 3])
+    torch.testing.assert_close(guide(mu, var, t), mu + 2.0 * var * guide.gradient(mu, t))
+
+
+def test_zero_weights_equal_unguided_sampling():
+    model = _model()
+    fwd, inv = _energies()
+    s0 = torch.randn(4, 4)
+    guide = DADPGuide(forward_energy=fwd, inverse_energy=inv, beta_f=0.0, beta_i=0.0)
+    plain = model.sample(horizon=8, observation=s0, generator=torch.Generator().manual_seed(7))
+    guided = model.sample(
+        horizon=8, observation=s0, guide=guide, generator=torch.Generator().manual_seed(7)
+    )
+    assert torch.equal(plain.trajectory, guided.trajectory)
+
+
+class GaussianDenoiser(torch.nn.Module):
+    """The exact ε-prediction for data τ^0 ~ N(0, I): E[ε | τ^i] = √(1 − ᾱ_i) τ^i."""
+
+    transition_dim = 6
+
+    def __init__(self, process):
+        super().__init__()
+        self.process = process
+
+    def forward(self, x, t):
+        from torchrl_dadp.modules.diffusion.process import extract
+
+        return extract(self.process.sqrt_one_minus_alphas_cumprod, t, x.shape) * x
+
+
+@pytest.mark.parametrize("kind", ["forward", "inverse"])
+def test_alignment_lowers_energy_of_sampled_plans(kind):
+    # a denoiser that responds to τ^i as a trained one does, so guidance shifts persist
+    model = TrajectoryDiffusion(torch.nn.Identity(), LAYOUT, num_steps=20)
+    model.denoiser = GaussianDenoiser(model.process)
+    fwd, inv = _energies()
+    energy = fwd if kind == "forward" else inv
+    s0 = torch.randn(32, 4)
+    kwargs = (
+        {"forward_energy": fwd, "beta_f": 1.0}
+        if kind == "forward"
+        else {"inverse_energy": inv, "beta_i": 1.0}
+    )
+    base = model.sample(
+        horizon=8, observation=s0, generator=torch.Generator().manual_seed(3)
+    ).trajectory
+    aligned = model.sample(
+        horizon=8,
+        observation=s0,
+        guide=DADPGuide(**kwargs),
+        generator=torch.Generator().manual_seed(3),
+    ).trajectory
+    with torch.no_grad():
+        assert energy(aligned).mean() < 0.5 * energy(base).mean()
+
+
+def test_constraints_hold_after_every_guided_step():
+    model = _model()
+    fwd, _ = _energies()
+    s0, goal = torch.randn(3, 4), torch.randn(3, 4)
+    out = model.sample(
+        horizon=8,
+        observation=s0,
+        goal=goal,
+        guide=DADPGuide(forward_energy=fwd, beta_f=50.0),
+        return_chain=True,
+    )
+    sl = LAYOUT.observation_slice
+    for x in out.chain:
+        assert torch.equal(x[:, 0, sl], s0) and torch.equal(x[:, -1, sl], goal)
+
+
+def test_non_finite_gradient_is_skipped_with_warning():
+    fwd, _ = _energies()
+    guide = DADPGuide(forward_energy=fwd, beta_f=1.0)
+    mu = torch.randn(2, 8, 6)
+    mu[1, 2, 3] = float("nan")
+    with pytest.warns(RuntimeWarning, match="non-finite gradient for 1 trajectories"):
+        out = guide(mu, torch.full((2, 1, 1), 0.1), torch.tensor([2, 2]))
+    assert torch.equal(out[1][~torch.isnan(mu[1])], mu[1][~torch.isnan(mu[1])])
+    assert guide.skipped == 1
+
+
+@pytest.mark.parametrize(
+    "kwargs,match",
+    [
+        ({"beta_f": -0.1}, "beta_f must be a finite non-negative"),
+        ({"lam": float("nan")}, "lam must be a finite non-negative"),
+        ({"beta_i": 1.0}, "beta_i=1.0 > 0 needs its model"),
+        ({"lam": 1.0}, "lam=1.0 > 0 needs its model"),
+    ],
+)
+def test_bad_weights(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        DADPGuide(**kwargs)
+
+
+def test_energy_dims_must_match_layout():
+    with pytest.raises(ValueError, match="do not match the layout"):
+        DynamicsEnergy(ForwardDynamicsVAE(5, 2), LAYOUT)

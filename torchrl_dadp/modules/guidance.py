@@ -1,0 +1,214 @@
+"""DADP guidance: return and dynamics-alignment terms and the guided mean (paper Eqs. 16–19).
+
+Everything here works on normalized trajectories ``[*batch, horizon, transition_dim]``
+packed by a :class:`~torchrl_dadp.modules.TransitionLayout`, the space the
+diffusion model and the VAEs share (open point 5). A window of ``H`` steps
+holds ``T = H − 1`` transitions ``(s_t, a_t, s_{t+1})``.
+
+* :class:`DynamicsEnergy`: ``E^F = Σ_t γ_t ‖M_f(s_t, a_t) − s_{t+1}‖²`` (Eq. 16) or
+  ``E^I = Σ_t γ_t ‖M_i(s_t, s_{t+1}) − a_t‖²`` (Eq. 17); ``γ_t = 1`` by default
+  (the paper), or the inverse predictive variance of the VAE (the paper's
+  future work).
+* :class:`DADPGuide`: ``g = ∇_μ(λJ(μ) − β_F E^F(μ) − β_I E^I(μ))`` (Eq. 18) and the
+  guided mean ``μ + αΣ^i g`` (Eq. 19). The gradient is taken with respect to
+  the denoised mean μ (Algorithm 1, line 8), not through the denoiser: μ is
+  detached first. ``β = 0`` and ``λ = 0`` leave μ untouched (plain Diffuser).
+"""
+
+from __future__ import annotations
+
+import warnings
+from typing import Literal
+
+import torch
+from torch import nn
+
+from torchrl_dadp.modules.layout import TransitionLayout
+from torchrl_dadp.modules.models.dynamics_vae import DynamicsVAE
+from torchrl_dadp.modules.models.temporal_unet import ReturnPredictor
+
+__all__ = ["DynamicsEnergy", "DADPGuide"]
+
+
+class DynamicsEnergy(nn.Module):
+    """The dynamics inconsistency of planned trajectories under a learned VAE (Eqs. 16–17).
+
+    Args:
+        vae (DynamicsVAE): a forward (E^F) or inverse (E^I) dynamics VAE.
+        layout (TransitionLayout): how trajectories are packed.
+
+    Keyword Args:
+        weighting (str): ``"uniform"`` (γ_t = 1, default) or ``"variance"``
+            (γ_t = 1 / mean predictive variance of step t, normalized to mean 1
+            over the window; the paper's future work).
+
+    Examples:
+        >>> from torchrl_dadp.modules import ForwardDynamicsVAE, TransitionLayout
+        >>> energy = DynamicsEnergy(ForwardDynamicsVAE(4, 2), TransitionLayout(4, 2))
+        >>> energy(torch.randn(3, 8, 6)).shape, energy.per_step(torch.randn(3, 8, 6)).shape
+        (torch.Size([3]), torch.Size([3, 7]))
+    """
+
+    def __init__(
+        self,
+        vae: DynamicsVAE,
+        layout: TransitionLayout,
+        *,
+        weighting: Literal["uniform", "variance"] = "uniform",
+    ):
+        super().__init__()
+        if vae.kind not in ("forward", "inverse"):
+            raise ValueError(f"expected a forward or inverse dynamics VAE, got kind {vae.kind!r}")
+        if (vae.observation_dim, vae.action_dim) != (layout.observation_dim, layout.action_dim):
+            raise ValueError(
+                f"VAE dims (observation {vae.observation_dim}, action {vae.action_dim}) do not match the layout's "
+                f"({layout.observation_dim}, {layout.action_dim})"
+            )
+        if weighting not in ("uniform", "variance"):
+            raise ValueError(f"weighting must be 'uniform' or 'variance', got {weighting!r}")
+        self.vae = vae
+        self.layout = layout
+        self.weighting = weighting
+        self.kind = vae.kind
+
+    def _transitions(self, x: torch.Tensor):
+        obs, act = self.layout.unpack(x)
+        return obs[..., :-1, :], act[..., :-1, :], obs[..., 1:, :]
+
+    def per_step(self, x: torch.Tensor) -> torch.Tensor:
+        """``‖M(·) − target‖²`` per transition, ``[*batch, horizon − 1]``."""
+        s, a, s_next = self._transitions(x)
+        return self.vae.energy_residual(s, a, s_next).pow(2).sum(-1)
+
+    def weights(self, x: torch.Tensor) -> torch.Tensor | None:
+        """γ_t (``None`` for uniform weights)."""
+        if self.weighting == "uniform":
+            return None
+        s, a, s_next = self._transitions(x)
+        inputs, _ = self.vae.inputs_targets(s, a, s_next)
+        with torch.no_grad():
+            inv = 1.0 / self.vae.decoded_variance(inputs).mean(-1)
+        return inv / inv.mean(-1, keepdim=True)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """``E(τ) = Σ_t γ_t ‖·‖²``, ``[*batch]``."""
+        e = self.per_step(x)
+        w = self.weights(x)
+        return (e if w is None else e * w).sum(-1)
+
+
+class DADPGuide(nn.Module):
+    """Eq. 18–19: ``μ ← μ + α Σ^i ∇_μ(λJ(μ, i) − β_F E^F(μ) − β_I E^I(μ))``.
+
+    Called by :func:`~torchrl_dadp.modules.sample_loop` as ``guide(μ, Σ^i, i)``.
+    J is evaluated at the noise level of ``τ^{i−1}`` (step ``max(i − 1, 0)``),
+    since μ is the mean of ``τ^{i−1}``. Non-finite gradients are zeroed with a
+    warning (counted in ``skipped``), so a diverged model never poisons a plan.
+
+    Keyword Args:
+        return_predictor (ReturnPredictor, optional): J; needed when ``lam > 0``.
+        forward_energy, inverse_energy (DynamicsEnergy, optional): E^F, E^I;
+            needed when their β is positive. Both may be set (the paper's open
+            question of combining F and I).
+        alpha (float): step size α. Defaults to ``1.0`` (the paper's).
+        lam (float): return weight λ. Defaults to ``0.0``.
+        beta_f, beta_i (float): alignment weights. Default to ``0.0``.
+
+    Examples:
+        >>> from torchrl_dadp.modules import ForwardDynamicsVAE, TransitionLayout
+        >>> layout = TransitionLayout(4, 2)
+        >>> guide = DADPGuide(forward_energy=DynamicsEnergy(ForwardDynamicsVAE(4, 2), layout), beta_f=0.5)
+        >>> mu = torch.randn(2, 8, 6)
+        >>> new = guide(mu, torch.full((2, 1, 1), 0.1), torch.tensor([3, 3]))
+        >>> new.shape, bool((new != mu).any())
+        (torch.Size([2, 8, 6]), True)
+    """
+
+    def __init__(
+        self,
+        *,
+        return_predictor: ReturnPredictor | None = None,
+        forward_energy: DynamicsEnergy | None = None,
+        inverse_energy: DynamicsEnergy | None = None,
+        alpha: float = 1.0,
+        lam: float = 0.0,
+        beta_f: float = 0.0,
+        beta_i: float = 0.0,
+    ):
+        super().__init__()
+        for name, value in (("alpha", alpha), ("lam", lam), ("beta_f", beta_f), ("beta_i", beta_i)):
+            if not (
+                isinstance(value, (int, float))
+                and value >= 0
+                and value == value
+                and value != float("inf")
+            ):
+                raise ValueError(f"{name} must be a finite non-negative number, got {value!r}")
+        for name, weight, module in (
+            ("lam", lam, return_predictor),
+            ("beta_f", beta_f, forward_energy),
+            ("beta_i", beta_i, inverse_energy),
+        ):
+            if weight > 0 and module is None:
+                raise ValueError(
+                    f"{name}={weight} > 0 needs its model (return_predictor / forward_energy / inverse_energy)"
+                )
+        if forward_energy is not None and forward_energy.kind != "forward":
+            raise ValueError("forward_energy must wrap a ForwardDynamicsVAE")
+        if inverse_energy is not None and inverse_energy.kind != "inverse":
+            raise ValueError("inverse_energy must wrap an InverseDynamicsVAE")
+        self.return_predictor = return_predictor
+        self.forward_energy = forward_energy
+        self.inverse_energy = inverse_energy
+        self.alpha, self.lam, self.beta_f, self.beta_i = (
+            float(alpha),
+            float(lam),
+            float(beta_f),
+            float(beta_i),
+        )
+        self.skipped = 0
+
+    @property
+    def active(self) -> bool:
+        return self.alpha > 0 and (self.lam > 0 or self.beta_f > 0 or self.beta_i > 0)
+
+    def objective(
+        self, mu: torch.Tensor, t: torch.Tensor
+    ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """``λJ − β_F E^F − β_I E^I`` per trajectory ``[*batch]``, with its parts."""
+        parts: dict[str, torch.Tensor] = {}
+        total = torch.zeros(mu.shape[:-2], device=mu.device, dtype=mu.dtype)
+        if self.lam > 0:
+            parts["return"] = self.return_predictor(mu, (t - 1).clamp_min(0))
+            total = total + self.lam * parts["return"]
+        if self.beta_f > 0:
+            parts["energy_forward"] = self.forward_energy(mu)
+            total = total - self.beta_f * parts["energy_forward"]
+        if self.beta_i > 0:
+            parts["energy_inverse"] = self.inverse_energy(mu)
+            total = total - self.beta_i * parts["energy_inverse"]
+        return total, parts
+
+    def gradient(self, mu: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+        """``g = ∇_μ(λJ − βE)`` (Eq. 18); μ is detached, so nothing flows into the denoiser."""
+        with torch.enable_grad():
+            mu = mu.detach().requires_grad_(True)
+            total, _ = self.objective(mu, t)
+            (grad,) = torch.autograd.grad(total.sum(), mu)
+        finite = torch.isfinite(grad).flatten(-2).all(-1)
+        if not bool(finite.all()):
+            self.skipped += int((~finite).sum())
+            warnings.warn(
+                f"DADP guidance: non-finite gradient for {int((~finite).sum())} trajectories at step "
+                f"{int(t.reshape(-1)[0])}; their guidance is skipped",
+                RuntimeWarning,
+                stacklevel=2,
+            )
+            grad = torch.where(finite[..., None, None], grad, torch.zeros_like(grad))
+        return grad
+
+    def forward(self, mean: torch.Tensor, variance: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+        """The guided mean ``μ + αΣ^i g`` (Eq. 19); ``mean`` itself when the guide is inactive."""
+        if not self.active:
+            return mean
+        return mean + self.alpha * variance * self.gradient(mean, t)
