@@ -167,3 +167,68 @@ def test_bad_weights(kwargs, match):
 def test_energy_dims_must_match_layout():
     with pytest.raises(ValueError, match="do not match the layout"):
         DynamicsEnergy(ForwardDynamicsVAE(5, 2), LAYOUT)
+
+
+def test_guidance_loss_parts_closed_form():
+    from tensordict import TensorDict
+
+    from torchrl_dadp.objectives import DADPGuidanceLoss
+
+    fwd, inv = _energies()
+    J = ReturnPredictor(6, 8, dim=8, dim_mults=(1, 4))
+    guide = DADPGuide(
+        return_predictor=J, forward_energy=fwd, inverse_energy=inv, lam=0.8, beta_f=0.3, beta_i=0.2
+    )
+    loss = DADPGuidanceLoss(guide, LAYOUT)
+    x = torch.randn(5, 8, 6)
+    obs, act = LAYOUT.unpack(x)
+    out = loss(TensorDict({"observation": obs, "action": act}, [5, 8]))
+    with torch.no_grad():
+        ef, ei, j = fwd(x), inv(x), J(x, torch.zeros(5, dtype=torch.long))
+    torch.testing.assert_close(out["loss_dynamics"], 0.3 * ef.mean() + 0.2 * ei.mean())
+    torch.testing.assert_close(out["loss_return"], -0.8 * j.mean())
+    torch.testing.assert_close(out["objective"], (0.8 * j - 0.3 * ef - 0.2 * ei).mean())
+    torch.testing.assert_close(out["energy_forward_per_step"].sum(-1), ef)
+    # minimising the loss ascends the guidance objective: its gradient is -g
+    mu = x.clone().requires_grad_(True)
+    o, a = LAYOUT.unpack(mu)
+    td = TensorDict({"observation": o, "action": a}, [5, 8])
+    (loss(td)["loss_dynamics"] + loss(td)["loss_return"]).backward()
+    torch.testing.assert_close(
+        mu.grad * 5, -guide.gradient(x, torch.ones(5, dtype=torch.long)), rtol=1e-4, atol=1e-5
+    )
+
+
+def test_make_guide_variants():
+    from torchrl_dadp.modules import make_guide
+
+    fwd, inv = _energies()
+    J = ReturnPredictor(6, 8, dim=8, dim_mults=(1, 4))
+    common = dict(return_predictor=J, forward_energy=fwd, inverse_energy=inv, lam=0.9, beta=0.1)
+    g, pre = make_guide("diffuser", **common)
+    assert pre is None and (g.lam, g.beta_f, g.beta_i) == (0.9, 0.0, 0.0)
+    g, _ = make_guide("dadp-f", **common)
+    assert (g.beta_f, g.beta_i) == (0.1, 0.0) and g.inverse_energy is None
+    g, _ = make_guide("dadp-i", **common)
+    assert (g.beta_f, g.beta_i) == (0.0, 0.1)
+    g, _ = make_guide("dadp-fi", **common, beta_f=0.5)
+    assert (g.beta_f, g.beta_i) == (0.5, 0.1)
+    g, _ = make_guide("dadp-f", forward_energy=fwd, beta=0.2)  # no J: λ is 0 (Maze2D)
+    assert g.lam == 0.0
+    with pytest.raises(ValueError, match="unknown variant 'dadp-x'"):
+        make_guide("dadp-x", **common)
+
+
+def test_diffuser_value_guide_step():
+    from torchrl_dadp.modules import DiffuserValueGuide, DiffusionProcess
+
+    J = ReturnPredictor(6, 8, dim=8, dim_mults=(1, 4))
+    process = DiffusionProcess(num_steps=10)
+    guide = DiffuserValueGuide(J, process, scale=0.5, n_guide_steps=1, t_stopgrad=2)
+    x = torch.randn(2, 8, 6)
+    t = torch.tensor([5, 1])
+    out = guide(x, t)
+    xg = x.clone().requires_grad_(True)
+    (grad,) = torch.autograd.grad(J(xg, t).sum(), xg)
+    torch.testing.assert_close(out[0], x[0] + 0.5 * process.posterior_variance[5] * grad[0])
+    assert torch.equal(out[1], x[1])  # t < t_stopgrad: no guidance

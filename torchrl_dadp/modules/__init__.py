@@ -9,7 +9,13 @@ from torchrl_dadp.modules.diffusion import (
     cosine_beta_schedule,
     sample_loop,
 )
-from torchrl_dadp.modules.guidance import DADPGuide, DynamicsEnergy
+from torchrl_dadp.modules.guidance import (
+    VARIANTS,
+    DADPGuide,
+    DiffuserValueGuide,
+    DynamicsEnergy,
+    make_guide,
+)
 from torchrl_dadp.modules.layout import TransitionLayout
 from torchrl_dadp.modules.models import (
     DynamicsVAE,
@@ -28,6 +34,9 @@ from torchrl_dadp.modules.world_model import (
 from torchrl_dadp.modules.wrappers import dynamics_module, trajectory_module
 
 __all__ = [
+    "VARIANTS",
+    "DiffuserValueGuide",
+    "make_guide",
     "DADPGuide",
     "DynamicsEnergy",
     "DDIMSampler",

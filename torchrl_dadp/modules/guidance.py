@@ -27,7 +27,7 @@ from torchrl_dadp.modules.layout import TransitionLayout
 from torchrl_dadp.modules.models.dynamics_vae import DynamicsVAE
 from torchrl_dadp.modules.models.temporal_unet import ReturnPredictor
 
-__all__ = ["DynamicsEnergy", "DADPGuide"]
+__all__ = ["DynamicsEnergy", "DADPGuide", "DiffuserValueGuide", "VARIANTS", "make_guide"]
 
 
 class DynamicsEnergy(nn.Module):
@@ -212,3 +212,105 @@ class DADPGuide(nn.Module):
         if not self.active:
             return mean
         return mean + self.alpha * variance * self.gradient(mean, t)
+
+
+class DiffuserValueGuide(nn.Module):
+    """Diffuser's original value guidance (``n_step_guided_p_sample``), for comparison with DADP.
+
+    Before each denoising step, ``n_guide_steps`` times: ``g = ∇_{τ^i} J(τ^i, i)``,
+    scaled by the posterior variance of step i (Diffuser's fix 3d7361c: variance,
+    not std) when ``scale_grad_by_std``, zeroed for ``i < t_stopgrad``, then
+    ``τ^i ← τ^i + scale·g`` and the constraints re-imposed. Unlike DADP, the
+    gradient is taken at the noisy sample τ^i, not at the denoised mean.
+    Used as ``sample_loop(..., pre_guide=DiffuserValueGuide(...))``.
+
+    Keyword Args:
+        scale (float): Defaults to ``0.1`` (Diffuser's locomotion config).
+        n_guide_steps (int): Defaults to ``2``.
+        t_stopgrad (int): Defaults to ``2``.
+        scale_grad_by_std (bool): Defaults to ``True``.
+    """
+
+    def __init__(
+        self,
+        return_predictor: ReturnPredictor,
+        process,
+        *,
+        scale: float = 0.1,
+        n_guide_steps: int = 2,
+        t_stopgrad: int = 2,
+        scale_grad_by_std: bool = True,
+    ):
+        super().__init__()
+        if scale < 0 or n_guide_steps < 0:
+            raise ValueError(
+                f"scale and n_guide_steps must be non-negative, got {scale}, {n_guide_steps}"
+            )
+        self.return_predictor = return_predictor
+        self.process = process
+        self.scale, self.n_guide_steps, self.t_stopgrad = scale, n_guide_steps, t_stopgrad
+        self.scale_grad_by_std = scale_grad_by_std
+
+    def forward(self, x: torch.Tensor, t: torch.Tensor, project=lambda v: v) -> torch.Tensor:
+        from torchrl_dadp.modules.diffusion.process import extract
+
+        for _ in range(self.n_guide_steps):
+            with torch.enable_grad():
+                xg = x.detach().requires_grad_(True)
+                (grad,) = torch.autograd.grad(self.return_predictor(xg, t).sum(), xg)
+            if self.scale_grad_by_std:
+                grad = extract(self.process.posterior_variance, t, x.shape) * grad
+            grad = torch.where(
+                (t < self.t_stopgrad).reshape(*t.shape, 1, 1), torch.zeros_like(grad), grad
+            )
+            x = project(x.detach() + self.scale * grad)
+        return x
+
+
+VARIANTS = ("diffuser", "dadp-f", "dadp-i", "dadp-fi", "diffuser-value")
+
+
+def make_guide(
+    variant: str,
+    *,
+    return_predictor: ReturnPredictor | None = None,
+    forward_energy: DynamicsEnergy | None = None,
+    inverse_energy: DynamicsEnergy | None = None,
+    process=None,
+    alpha: float = 1.0,
+    lam: float = 1.0,
+    beta: float = 0.1,
+    beta_f: float | None = None,
+    beta_i: float | None = None,
+    **diffuser_kwargs,
+) -> tuple[DADPGuide | None, DiffuserValueGuide | None]:
+    """``(guide, pre_guide)`` for :func:`~torchrl_dadp.modules.sample_loop`, by variant name.
+
+    * ``"diffuser"``: λJ on μ, β = 0 (the paper's "w/o alignment" ablation; λ = 0 is unguided Diffuser).
+    * ``"dadp-f"`` / ``"dadp-i"``: λJ − βE^F / λJ − βE^I (Eq. 18).
+    * ``"dadp-fi"``: λJ − β_F E^F − β_I E^I (``beta_f``, ``beta_i`` default to ``beta``).
+    * ``"diffuser-value"``: Diffuser's original rule (:class:`DiffuserValueGuide`); needs ``process``.
+
+    J is optional for the DADP variants (λ is then 0, e.g. Maze2D with goal inpainting only).
+    """
+    if variant not in VARIANTS:
+        raise ValueError(f"unknown variant {variant!r}; expected one of {list(VARIANTS)}")
+    lam = lam if return_predictor is not None else 0.0
+    if variant == "diffuser-value":
+        if return_predictor is None or process is None:
+            raise ValueError(
+                "variant 'diffuser-value' needs a return_predictor and the diffusion process"
+            )
+        return None, DiffuserValueGuide(return_predictor, process, **diffuser_kwargs)
+    b_f = (beta if beta_f is None else beta_f) if variant in ("dadp-f", "dadp-fi") else 0.0
+    b_i = (beta if beta_i is None else beta_i) if variant in ("dadp-i", "dadp-fi") else 0.0
+    guide = DADPGuide(
+        return_predictor=return_predictor,
+        forward_energy=forward_energy if b_f > 0 else None,
+        inverse_energy=inverse_energy if b_i > 0 else None,
+        alpha=alpha,
+        lam=lam,
+        beta_f=b_f,
+        beta_i=b_i,
+    )
+    return guide, None

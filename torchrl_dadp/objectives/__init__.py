@@ -3,9 +3,11 @@
 from torchrl_dadp.objectives.common import KeyedLossModule, reduce_loss
 from torchrl_dadp.objectives.diffusion import DiffusionLoss
 from torchrl_dadp.objectives.dynamics import DynamicsVAELoss, dynamics_test_mse
+from torchrl_dadp.objectives.guidance import DADPGuidanceLoss
 from torchrl_dadp.objectives.returns import ReturnLoss
 
 __all__ = [
+    "DADPGuidanceLoss",
     "DiffusionLoss",
     "DynamicsVAELoss",
     "KeyedLossModule",

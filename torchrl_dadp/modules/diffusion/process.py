@@ -282,7 +282,7 @@ def sample_loop(
     *,
     conditioning: Inpainting | None = None,
     guide: MeanGuide | None = None,
-    pre_guide: Callable[[torch.Tensor, torch.Tensor], torch.Tensor] | None = None,
+    pre_guide: Callable[..., torch.Tensor] | None = None,
     generator: torch.Generator | None = None,
     device: torch.device | str | None = None,
     return_chain: bool = False,
@@ -292,8 +292,9 @@ def sample_loop(
     At each step: ``μ, Σ`` from the denoiser (line 4); ``μ ← guide(μ, Σ^i, i)``
     if given (lines 5–8, e.g. ``μ + αΣ^i g``; for DDIM Σ^i is the step's
     variance at ``eta = 1``, so guidance acts for any eta); ``τ^{i-1} = μ + √Σ·z`` (line 9);
-    inpainting re-imposed (line 10). ``pre_guide(τ^i, i)`` runs before the
-    denoiser (Diffuser's gradient step on the noisy sample).
+    inpainting re-imposed (line 10). ``pre_guide(τ^i, i, project)`` runs before
+    the denoiser (Diffuser's gradient steps on the noisy sample; ``project``
+    re-imposes the constraints between its inner steps).
 
     Args:
         denoiser: ``(x, t) -> model output``.
@@ -305,14 +306,16 @@ def sample_loop(
     x = torch.randn(shape, generator=generator, device=device, dtype=process.betas.dtype)
     if conditioning is not None:
         x = conditioning.apply(x)
+
+    def project(v: torch.Tensor) -> torch.Tensor:
+        return conditioning.apply(v) if conditioning is not None else v
+
     chain = [x] if return_chain else None
     batch = tuple(shape[:-2])
     for i, i_prev in sampler.steps():
         t = torch.full(batch, i, device=device, dtype=torch.long)
         if pre_guide is not None:
-            x = pre_guide(x, t)
-            if conditioning is not None:
-                x = conditioning.apply(x)
+            x = project(pre_guide(x, t, project))
         out = sampler.step(denoiser(x, t), x, t, i_prev)
         mean = out.mean
         if guide is not None:
