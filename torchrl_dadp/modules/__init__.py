@@ -24,6 +24,7 @@ from torchrl_dadp.modules.models import (
     ReturnPredictor,
     TemporalUnet,
 )
+from torchrl_dadp.modules.planner import DADPPlanner
 from torchrl_dadp.modules.world_model import (
     ForwardModelStep,
     GoalReward,
@@ -34,6 +35,7 @@ from torchrl_dadp.modules.world_model import (
 from torchrl_dadp.modules.wrappers import dynamics_module, trajectory_module
 
 __all__ = [
+    "DADPPlanner",
     "VARIANTS",
     "DiffuserValueGuide",
     "make_guide",

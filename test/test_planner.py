@@ -1,0 +1,162 @@
+"""DADPPlanner as a TorchRL policy: rollouts on PointMaze and Hopper, batches, resets, bounds."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from tensordict import TensorDict
+
+from torchrl_dadp.data import GaussianNormalizer
+from torchrl_dadp.envs import make_locomotion_env, make_maze2d_env
+from torchrl_dadp.modules import (
+    DADPPlanner,
+    DynamicsEnergy,
+    ForwardDynamicsVAE,
+    ReturnPredictor,
+    TemporalUnet,
+    TrajectoryDiffusion,
+    TransitionLayout,
+    make_guide,
+)
+
+
+def _parts(obs_dim, act_dim, horizon=8, num_steps=4):
+    torch.manual_seed(0)
+    layout = TransitionLayout(obs_dim, act_dim)
+    model = TrajectoryDiffusion(
+        TemporalUnet(layout.transition_dim, dim=8, dim_mults=(1, 2)), layout, num_steps=num_steps
+    )
+    J = ReturnPredictor(layout.transition_dim, horizon, dim=8, dim_mults=(1, 4))
+    energy = DynamicsEnergy(
+        ForwardDynamicsVAE(obs_dim, act_dim, hidden_dim=32, latent_dim=8), layout
+    )
+    return model, J, energy
+
+
+def test_pointmaze_rollout_tracks_goal_conditioned_plan():
+    model, _, _ = _parts(4, 2)
+    obs_norm = GaussianNormalizer(torch.zeros(4), torch.full((4,), 2.0))
+    planner = DADPPlanner(
+        model,
+        horizon=8,
+        num_candidates=2,
+        replan_every=None,
+        action_mode="track",
+        observation_normalizer=obs_norm,
+        goal_key="desired_goal",
+    )
+    env = make_maze2d_env("umaze", seed=0)
+    td = env.rollout(12, policy=planner)
+    env.close()
+    assert td.shape == (12,)
+    assert td["action"].abs().max() <= 1.0
+    plan = td["planner", "trajectory"]
+    obs_slice = model.layout.observation_slice
+    first_plan = plan[0, :, obs_slice]
+    torch.testing.assert_close(
+        first_plan[0], td["observation"][0], atol=1e-5, rtol=0
+    )  # s_0 = current state
+    torch.testing.assert_close(
+        first_plan[-1, :2], td["desired_goal"][0], atol=1e-5, rtol=0
+    )  # s_T = goal
+    torch.testing.assert_close(first_plan[-1, 2:], torch.zeros(2), atol=1e-5, rtol=0)
+    # planned once: the same plan all episode, steps counting up
+    assert torch.equal(plan[5], plan[0])
+    assert td["planner", "step"].squeeze(-1).tolist() == list(range(12))
+    # Diffuser's tracking rule on the second step
+    nxt = first_plan[2]
+    want = (nxt[:2] - td["observation"][1, :2]) + (nxt[2:] - td["observation"][1, 2:])
+    torch.testing.assert_close(td["action"][1], want.clamp(-1, 1), atol=1e-5, rtol=0)
+
+
+@pytest.mark.parametrize("variant", ["diffuser", "dadp-f"])
+def test_hopper_closed_loop_with_guidance_and_ranking(variant):
+    model, J, energy = _parts(11, 3)
+    guide, pre = make_guide(variant, return_predictor=J, forward_energy=energy, lam=0.9, beta=0.1)
+    planner = DADPPlanner(
+        model, horizon=8, guide=guide, pre_guide=pre, return_predictor=J, num_candidates=4
+    )
+    env = make_locomotion_env("Hopper-v5", seed=0)
+    td = env.rollout(6, policy=planner)
+    env.close()
+    assert (td["planner", "step"] == 0).all()  # replans every step
+    obs_plan, act_plan = model.layout.unpack(td["planner", "trajectory"])
+    torch.testing.assert_close(obs_plan[:, 0], td["observation"], atol=1e-5, rtol=0)
+    torch.testing.assert_close(td["action"], act_plan[:, 0].clamp(-1, 1))
+
+
+def test_open_loop_every_k_steps_and_reset_at_episode_start():
+    model, _, _ = _parts(11, 3)
+    planner = DADPPlanner(model, horizon=8, num_candidates=2, replan_every=4)
+    env = make_locomotion_env("Hopper-v5", seed=1)
+    td = env.rollout(10, policy=planner, break_when_any_done=False)
+    steps = td["planner", "step"].squeeze(-1)
+    done = td["next", "done"].squeeze(-1)
+    if not done.any():
+        assert steps.tolist() == [0, 1, 2, 3, 0, 1, 2, 3, 0, 1]
+    plans = td["planner", "trajectory"]
+    assert torch.equal(plans[1], plans[0]) and not torch.equal(plans[4], plans[0])
+    # a new episode (is_init) replans at once
+    state = TensorDict(
+        {"observation": td["observation"][3], "is_init": torch.ones(1, dtype=torch.bool)}, []
+    )
+    assert planner(state)["planner", "step"].item() == 0
+    env.close()
+
+
+def test_parallel_env_batch():
+    from functools import partial
+
+    from torchrl.envs import ParallelEnv
+
+    model, _, _ = _parts(11, 3)
+    planner = DADPPlanner(model, horizon=8, num_candidates=2)
+    env = ParallelEnv(2, partial(make_locomotion_env, "Hopper-v5"))
+    env.set_seed(0)
+    try:
+        td = env.rollout(4, policy=planner)
+    finally:
+        env.close()
+    assert td.batch_size == (2, 4)
+    assert td["planner", "trajectory"].shape == (2, 4, 8, 14)
+    obs_plan, _ = model.layout.unpack(td["planner", "trajectory"])
+    torch.testing.assert_close(obs_plan[:, :, 0], td["observation"], atol=1e-5, rtol=0)
+
+
+def test_collector():
+    from torchrl.collectors import Collector
+
+    model, _, _ = _parts(11, 3)
+    planner = DADPPlanner(model, horizon=8, num_candidates=2, replan_every=2)
+    collector = Collector(
+        lambda: make_locomotion_env("Hopper-v5"), planner, frames_per_batch=6, total_frames=12
+    )
+    batches = [b for b in collector]
+    collector.shutdown()
+    assert len(batches) == 2 and batches[0]["action"].shape[-1] == 3
+
+
+def test_diverged_model_falls_back_within_bounds():
+    model, _, _ = _parts(11, 3)
+    with torch.no_grad():
+        model.denoiser.final_conv[1].bias.fill_(float("inf"))
+    planner = DADPPlanner(model, horizon=8, num_candidates=2, action_low=-0.5, action_high=0.5)
+    with pytest.warns(RuntimeWarning, match="non-finite action"):
+        td = planner(TensorDict({"observation": torch.zeros(2, 11)}, [2]))
+    assert torch.equal(td["action"], torch.zeros(2, 3)) and planner.fallbacks == 2
+
+
+@pytest.mark.parametrize(
+    "kwargs,match",
+    [
+        ({"replan_every": 20}, "exceeds the plan horizon"),
+        ({"num_candidates": 0}, "must be >= 1"),
+        ({"action_mode": "teleport"}, "action_mode"),
+        ({"horizon": 7}, "not divisible"),
+    ],
+)
+def test_bad_planner_arguments(kwargs, match):
+    model, _, _ = _parts(11, 3)
+    args = {"horizon": 8, **kwargs}
+    with pytest.raises(ValueError, match=match):
+        DADPPlanner(model, **args)
