@@ -42,8 +42,12 @@ def build(batch: int):
     inv = DynamicsEnergy(InverseDynamicsVAE(11, 3), layout)
     planners = {}
     for variant in VARIANTS:
-        guide, pre = make_guide(variant, return_predictor=J, forward_energy=fwd, inverse_energy=inv, lam=0.9, beta=0.1)
-        planners[variant] = DADPPlanner(model, horizon=32, guide=guide, pre_guide=pre, return_predictor=J, num_candidates=batch)
+        guide, pre = make_guide(
+            variant, return_predictor=J, forward_energy=fwd, inverse_energy=inv, lam=0.9, beta=0.1
+        )
+        planners[variant] = DADPPlanner(
+            model, horizon=32, guide=guide, pre_guide=pre, return_predictor=J, num_candidates=batch
+        )
     return planners
 
 

@@ -160,3 +160,46 @@ def test_bad_planner_arguments(kwargs, match):
     args = {"horizon": 8, **kwargs}
     with pytest.raises(ValueError, match=match):
         DADPPlanner(model, **args)
+
+
+def test_evaluator_scores_and_inconsistency(tmp_path):
+    from torchrl_dadp.envs import (
+        MAZES,
+        evaluate_policy,
+        plan_inconsistency,
+        plot_inconsistency,
+        plot_maze_plans,
+    )
+
+    model, _, _ = _parts(4, 2)
+    planner = DADPPlanner(
+        model,
+        horizon=8,
+        num_candidates=2,
+        replan_every=4,
+        action_mode="plan",
+        goal_key="desired_goal",
+    )
+    env = make_maze2d_env("umaze", seed=0, max_episode_steps=20)
+    summary, episodes = evaluate_policy(
+        env, planner, num_episodes=3, max_steps=20, score_name="maze2d-umaze-pointmaze", seed=0
+    )
+    assert summary["episodes"] == 3 and episodes["episode_length"].tolist() == [20, 20, 20]
+    from torchrl_dadp.data import normalized_score
+
+    want = normalized_score(
+        "maze2d-umaze-pointmaze", episodes["episode_reward"].reshape(-1).double().mean().item()
+    )
+    assert summary["score_mean"] == pytest.approx(want)
+    # E_eval: planned vs executed next states (executed actions are the planned ones)
+    rollout = env.rollout(8, policy=planner)
+    err = plan_inconsistency(rollout, model.layout)
+    obs_plan, _ = model.layout.unpack(rollout["planner", "trajectory"][0])
+    assert err[0].item() == pytest.approx(
+        (obs_plan[1] - rollout["next", "observation"][0]).norm().item(), rel=1e-5
+    )
+    assert rollout["planner", "inconsistency"].shape == (8, 1)
+    a = plot_maze_plans(rollout, MAZES["umaze"], model.layout, tmp_path / "plans.png")
+    b = plot_inconsistency({"diffuser": err.tolist()}, tmp_path / "eval.png")
+    assert a.stat().st_size > 1000 and b.stat().st_size > 1000
+    env.close()

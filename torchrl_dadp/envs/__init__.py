@@ -1,5 +1,13 @@
 """Evaluation environments: Maze2D / Multi2D on PointMaze v3, MuJoCo locomotion."""
 
+from torchrl_dadp.envs.evaluation import (
+    bootstrap_interval,
+    evaluate_policy,
+    plan_inconsistency,
+    plot_inconsistency,
+    plot_maze_plans,
+    score_summary,
+)
 from torchrl_dadp.envs.locomotion import LOCOMOTION_ENVS, make_locomotion_env
 from torchrl_dadp.envs.maze2d import (
     D4RL_OFFSET,
@@ -12,6 +20,12 @@ from torchrl_dadp.envs.maze2d import (
 )
 
 __all__ = [
+    "bootstrap_interval",
+    "evaluate_policy",
+    "plan_inconsistency",
+    "plot_inconsistency",
+    "plot_maze_plans",
+    "score_summary",
     "D4RL_OFFSET",
     "LOCOMOTION_ENVS",
     "MAZES",

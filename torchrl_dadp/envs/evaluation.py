@@ -1,0 +1,193 @@
+"""Evaluation: normalized scores through TorchRL's ``Evaluator``, plan inconsistency E_eval (Eq. 9), plots."""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+import torch
+from tensordict import TensorDictBase
+
+from torchrl_dadp.data.scores import normalized_score
+
+__all__ = [
+    "evaluate_policy",
+    "score_summary",
+    "bootstrap_interval",
+    "plan_inconsistency",
+    "plot_maze_plans",
+    "plot_inconsistency",
+]
+
+
+def bootstrap_interval(
+    values, *, confidence: float = 0.95, samples: int = 2000, seed: int = 0
+) -> tuple[float, float]:
+    """Percentile bootstrap interval of the mean."""
+    values = np.asarray(values, dtype=np.float64)
+    rng = np.random.default_rng(seed)
+    means = rng.choice(values, size=(samples, len(values)), replace=True).mean(1)
+    lo, hi = np.quantile(means, [(1 - confidence) / 2, (1 + confidence) / 2])
+    return float(lo), float(hi)
+
+
+def score_summary(returns, name: str) -> dict[str, float]:
+    """Mean ± standard error of normalized scores (Diffuser's ``read_results``), with a bootstrap interval.
+
+    Examples:
+        >>> s = score_summary([161.86, 23.85], "maze2d-umaze-v1")
+        >>> round(s["score_mean"], 3), round(s["score_se"], 3)
+        (50.0, 50.0)
+    """
+    returns = np.asarray(returns, dtype=np.float64)
+    scores = np.asarray(normalized_score(name, returns), dtype=np.float64)
+    n = len(scores)
+    se = float(scores.std(ddof=1) / math.sqrt(n)) if n > 1 else float("nan")
+    lo, hi = bootstrap_interval(scores) if n > 1 else (float("nan"), float("nan"))
+    return {
+        "episodes": n,
+        "return_mean": float(returns.mean()),
+        "score_mean": float(scores.mean()),
+        "score_se": se,
+        "score_ci_low": lo,
+        "score_ci_high": hi,
+    }
+
+
+def evaluate_policy(
+    env,
+    policy,
+    *,
+    num_episodes: int,
+    max_steps: int,
+    score_name: str,
+    seed: int | None = 0,
+    backend: str = "thread",
+) -> tuple[dict[str, float], TensorDictBase]:
+    """Run ``num_episodes`` episodes through :class:`torchrl.collectors.Evaluator` and summarize the scores.
+
+    Returns ``(summary, episodes)``: :func:`score_summary` of the episode
+    returns and the Evaluator's per-episode TensorDict. With a ``seed``, two
+    policies evaluated alike start each episode from the same state.
+    """
+    from torchrl.collectors import Evaluator
+
+    evaluator = Evaluator(
+        env,
+        policy,
+        num_trajectories=num_episodes,
+        max_steps=max_steps,
+        backend=backend,
+        dump_video=False,
+    )
+    try:
+        episodes = evaluator.evaluate_episodes(seed=seed)
+    finally:
+        evaluator.shutdown()
+    return score_summary(episodes["episode_reward"].reshape(-1).tolist(), score_name), episodes
+
+
+def plan_inconsistency(
+    rollout: TensorDictBase,
+    layout,
+    *,
+    plan_key=("planner", "trajectory"),
+    step_key=("planner", "step"),
+) -> torch.Tensor:
+    """E_eval per executed step (Eq. 9): ``‖s_{t+1, plan} − s_{t+1, sim}‖₂``.
+
+    For each step of a planner rollout, the planned next state (the plan
+    made at the last replanning step, advanced by the steps executed since)
+    against the state the simulator reached. With ``action_mode="plan"`` the
+    executed actions are the planned ones, so this is Eq. 9's simulator
+    roll-out of the plan. The sum over steps is E_eval; the series is Fig. 3b.
+
+    Returns:
+        ``[*batch, T]`` errors; also written to the rollout at ``("planner", "inconsistency")``.
+    """
+    plans = rollout.get(plan_key)
+    steps = rollout.get(step_key).squeeze(-1)
+    horizon = plans.shape[-2]
+    plan_obs, _ = layout.unpack(plans)
+    nxt = (steps + 1).clamp_max(horizon - 1)
+    planned = plan_obs.gather(
+        -2, nxt[..., None, None].expand(*nxt.shape, 1, plan_obs.shape[-1])
+    ).squeeze(-2)
+    err = (planned - rollout.get(("next", "observation"))).norm(dim=-1)
+    rollout.set(("planner", "inconsistency"), err.unsqueeze(-1))
+    return err
+
+
+def _save(fig, path: str | os.PathLike) -> Path:
+    from torchrl_dadp.data.formats import atomic_path
+
+    path = Path(path)
+    with atomic_path(path, overwrite=True) as tmp:
+        fig.savefig(tmp, format=path.suffix.lstrip(".") or "png", dpi=120, bbox_inches="tight")
+    return path
+
+
+def plot_maze_plans(rollout: TensorDictBase, spec, layout, path, *, title: str = "") -> Path:
+    """Planned vs executed paths on the maze map (Fig. 3a), saved as an image."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5, 5))
+    rows, cols = spec.shape
+    for r, c in np.argwhere(spec.walls):
+        x, y = spec.cell_centre((r, c))
+        ax.add_patch(plt.Rectangle((x - 0.5, y - 0.5), 1, 1, color="0.3"))
+    executed = rollout["observation"][..., :2].reshape(-1, 2).numpy()
+    ax.plot(executed[:, 0], executed[:, 1], "-", color="tab:blue", lw=2, label="executed")
+    steps = rollout["planner", "step"].reshape(-1)
+    plans = rollout["planner", "trajectory"].reshape(
+        -1, *rollout["planner", "trajectory"].shape[-2:]
+    )
+    for i in torch.nonzero(steps == 0).reshape(-1).tolist()[:20]:
+        plan_obs, _ = layout.unpack(plans[i])
+        ax.plot(
+            plan_obs[:, 0].numpy(),
+            plan_obs[:, 1].numpy(),
+            "--",
+            color="tab:orange",
+            lw=1,
+            label="planned" if i == 0 else None,
+        )
+    goal = rollout.get("desired_goal", None)
+    if goal is not None:
+        g = goal.reshape(-1, 2)[0].numpy()
+        ax.plot(*g, "*", color="tab:red", ms=15, label="goal")
+    ax.set_xlim(-cols / 2, cols / 2)
+    ax.set_ylim(-rows / 2, rows / 2)
+    ax.set_aspect("equal")
+    ax.legend(loc="upper right", fontsize=8)
+    ax.set_title(title)
+    path = _save(fig, path)
+    plt.close(fig)
+    return path
+
+
+def plot_inconsistency(
+    series: Mapping[str, Sequence[float]], path, *, title: str = "E_eval per step"
+) -> Path:
+    """E_eval over time for several variants (Fig. 3b), saved as an image."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    for name, values in series.items():
+        ax.plot(np.asarray(values), label=name)
+    ax.set_xlabel("environment step")
+    ax.set_ylabel("‖s_plan − s_sim‖")
+    ax.set_title(title)
+    ax.legend()
+    path = _save(fig, path)
+    plt.close(fig)
+    return path
