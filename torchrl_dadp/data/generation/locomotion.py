@@ -43,6 +43,7 @@ __all__ = [
     "load_actor_checkpoint",
     "select_checkpoints",
     "rollout_episodes",
+    "export_actors",
 ]
 
 LEVELS = ("random", "medium", "medium-replay", "medium-expert")
@@ -220,6 +221,33 @@ def _sample_actions(net: nn.Module, obs: np.ndarray, generator: torch.Generator)
     loc, scale = net(torch.from_numpy(obs.astype(np.float32)))
     noise = torch.randn(loc.shape, generator=generator)
     return torch.tanh(loc + scale * noise).numpy().astype(np.float32)
+
+
+def export_actors(run: str | os.PathLike, env_name: str, out_dir: str | os.PathLike) -> dict:
+    """Copy a SAC run's medium and expert actors to ``out_dir`` with ``selection.json``.
+
+    ``selection.json`` records both chosen checkpoints (file, frames, evaluation
+    returns), the target return and the run's whole evaluation history, so the
+    shipped actors regenerate the datasets without the run folder.
+    """
+    import shutil
+
+    from torchrl_dadp.data.formats import atomic_path
+
+    run, out_dir = Path(run), Path(out_dir)
+    index = json.loads((run / "index.json").read_text())
+    selection = select_checkpoints(index, env_name)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    for key in ("medium", "expert"):
+        shutil.copy2(run / selection[key]["path"], out_dir / f"{key}.pt")
+        selection[key] = {**selection[key], "file": f"{key}.pt"}
+    selection["env_name"] = env_name
+    selection["history"] = [
+        {"frames": e["frames"], "eval_return": e["eval_return"], "wall_s": e.get("wall_s")} for e in index
+    ]
+    with atomic_path(out_dir / "selection.json", overwrite=True) as tmp:
+        tmp.write_text(json.dumps(selection, indent=1) + "\n")
+    return selection
 
 
 def write_index(path: str | os.PathLike, entries: Sequence[dict]) -> None:
