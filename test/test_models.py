@@ -537,3 +537,9 @@ class TestTrainedDynamics:
         action = td["action"]
         assert action.abs().max() <= 1.0
         assert action[0] < 0  # heads west, towards the goal
+        from torchrl.modules import CEMPlanner
+
+        cem = CEMPlanner(env, planning_horizon=10, optim_steps=3, num_candidates=64, top_k=8)
+        with torch.no_grad():
+            td = cem(TensorDict({"observation": torch.cat([start, torch.zeros(2)])}, []))
+        assert td["action"][0] < 0
