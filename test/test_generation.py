@@ -289,3 +289,24 @@ class TestCLI:
             assert "not writable" in capsys.readouterr().err
         finally:
             os.chmod(locked, 0o700)
+
+
+class TestShippedActors:
+    def test_hopper_actors_regenerate_medium_data(self, tmp_path):
+        import json
+
+        from torchrl_dadp.data.generate import sac_assets_dir
+
+        assets = sac_assets_dir("Hopper-v5")
+        selection = json.loads((assets / "selection.json").read_text())
+        assert abs(selection["medium"]["eval_return"] - 3234.3 / 3) < 100  # D4RL's medium: 1/3 of expert
+        assert selection["expert"]["eval_return"] >= selection["medium"]["eval_return"]
+        out = tmp_path / "hopper-medium.hdf5"
+        argv = ["locomotion", "--env", "Hopper-v5", "--level", "medium", "--steps", "3000", "--out", str(out)]
+        assert generate_main(argv) == 0
+        arrays = read_d4rl_hdf5(out)
+        ends = np.flatnonzero(arrays["terminals"] | arrays["timeouts"])
+        starts = np.r_[0, ends[:-1] + 1]
+        returns = np.add.reduceat(arrays["rewards"].astype(np.float64), starts)
+        # random Hopper episodes return about 18; the medium actor hops
+        assert returns[:-1].mean() > 300
