@@ -129,3 +129,11 @@ def test_write_is_atomic(tmp_path, arrays):
         write_d4rl_hdf5(path, arrays)
     write_d4rl_hdf5(path, arrays, overwrite=True)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["data.hdf5"]
+
+
+def test_arrays_source(arrays):
+    rb = load_offline_dataset(arrays)
+    assert rb.metadata["source"] == "arrays" and rb.metadata["steps"] == len(arrays["actions"])
+    del arrays["terminals"]
+    with pytest.raises(DatasetError, match=r"arrays: missing required key\(s\) \['terminals'\]"):
+        load_offline_dataset(arrays)

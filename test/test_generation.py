@@ -299,10 +299,22 @@ class TestShippedActors:
 
         assets = sac_assets_dir("Hopper-v5")
         selection = json.loads((assets / "selection.json").read_text())
-        assert abs(selection["medium"]["eval_return"] - 3234.3 / 3) < 100  # D4RL's medium: 1/3 of expert
+        assert (
+            abs(selection["medium"]["eval_return"] - 3234.3 / 3) < 100
+        )  # D4RL's medium: 1/3 of expert
         assert selection["expert"]["eval_return"] >= selection["medium"]["eval_return"]
         out = tmp_path / "hopper-medium.hdf5"
-        argv = ["locomotion", "--env", "Hopper-v5", "--level", "medium", "--steps", "3000", "--out", str(out)]
+        argv = [
+            "locomotion",
+            "--env",
+            "Hopper-v5",
+            "--level",
+            "medium",
+            "--steps",
+            "3000",
+            "--out",
+            str(out),
+        ]
         assert generate_main(argv) == 0
         arrays = read_d4rl_hdf5(out)
         ends = np.flatnonzero(arrays["terminals"] | arrays["timeouts"])

@@ -41,30 +41,12 @@ def _normalized_windows(rb, obs_norm, act_norm):
     return batch
 
 
-def _arrays_td(arrays):
-    from tensordict import TensorDict
-
-    return TensorDict(
-        {
-            "observation": torch.as_tensor(arrays["observations"]),
-            "action": torch.as_tensor(arrays["actions"]),
-            "next": {
-                "observation": torch.as_tensor(arrays["next_observations"]),
-                "reward": torch.as_tensor(arrays["rewards"]).unsqueeze(-1),
-                "terminated": torch.as_tensor(arrays["terminals"]).unsqueeze(-1),
-                "done": torch.as_tensor(arrays["terminals"] | arrays["timeouts"]).unsqueeze(-1),
-            },
-        },
-        [len(arrays["actions"])],
-    )
-
-
 @pytest.fixture(scope="module")
 def maze_components():
     torch.manual_seed(0)
     arrays, _ = generate_maze2d("umaze", steps=20_000, seed=0, progress=False)
     rb = load_offline_dataset(
-        _arrays_td(arrays), horizon=32, batch_size=32, maze2d_goal=MAZES["umaze"].eval_goal
+        arrays, horizon=32, batch_size=32, maze2d_goal=MAZES["umaze"].eval_goal
     )
     data = rb.transitions
     obs_norm, act_norm = (
@@ -148,7 +130,7 @@ def test_maze_planner_open_and_closed_loop(maze_components, replan_every):
 def test_hopper_planner_with_trained_parts():
     torch.manual_seed(0)
     arrays = rollout_episodes("Hopper-v5", None, steps=4000, seed=0, num_envs=4, progress=False)
-    rb = load_offline_dataset(_arrays_td(arrays), horizon=8, batch_size=32, pad=True, discount=0.99)
+    rb = load_offline_dataset(arrays, horizon=8, batch_size=32, pad=True, discount=0.99)
     data = rb.transitions
     obs_norm, act_norm = (
         GaussianNormalizer.fit(data["observation"]),

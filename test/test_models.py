@@ -419,7 +419,7 @@ def umaze_vaes():
     from torchrl_dadp.data.generation.maze2d import generate_maze2d
 
     arrays, _ = generate_maze2d("umaze", steps=20_000, seed=0, progress=False)
-    data = load_offline_dataset(_td_from_arrays(arrays)).transitions
+    data = load_offline_dataset(arrays).transitions
     n = data.shape[0]
     train, test = data[: int(0.9 * n)], data[int(0.9 * n) :]
     obs_norm = GaussianNormalizer.fit(train["observation"])
@@ -447,24 +447,6 @@ def umaze_vaes():
             opt.step()
         vaes[cls.kind] = vae
     return vaes, test, obs_norm, act_norm
-
-
-def _td_from_arrays(arrays):
-    import torch as _t
-
-    n = len(arrays["actions"])
-    return TensorDict(
-        {
-            "observation": _t.as_tensor(arrays["observations"]),
-            "action": _t.as_tensor(arrays["actions"]),
-            "next": {
-                "observation": _t.as_tensor(arrays["next_observations"]),
-                "reward": _t.as_tensor(arrays["rewards"]).unsqueeze(-1),
-                "done": _t.as_tensor(arrays["timeouts"]).unsqueeze(-1),
-            },
-        },
-        [n],
-    )
 
 
 class TestTrainedDynamics:

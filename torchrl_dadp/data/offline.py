@@ -530,10 +530,17 @@ def _read_source(source, root) -> tuple[dict, str]:
         ), f"{type(source).__name__}"
     if isinstance(source, TensorDictBase):
         return transitions_from_tensordict(source, type(source).__name__), type(source).__name__
+    if isinstance(source, Mapping):
+        missing = [k for k in D4RL_REQUIRED_KEYS if k not in source]
+        if missing:
+            raise DatasetError(
+                f"arrays: missing required key(s) {missing}; expected D4RL keys {list(D4RL_REQUIRED_KEYS)}"
+            )
+        return dict(source), "arrays"
     if not isinstance(source, (str, os.PathLike)):
         raise TypeError(
-            f"source must be a path, 'd4rl:<name>', 'minari:<id>', a ReplayBuffer or a "
-            f"TensorDict; got {type(source).__name__}"
+            f"source must be a path, 'd4rl:<name>', 'minari:<id>', a ReplayBuffer, a "
+            f"TensorDict or a mapping of D4RL arrays; got {type(source).__name__}"
         )
     text = os.fspath(source)
     match = _PREFIX.match(text) if isinstance(text, str) else None
@@ -577,7 +584,7 @@ def load_offline_dataset(
             ``$D4RL_DATASET_DIR`` or ``~/.d4rl/datasets``); ``"minari:<id>"``
             (under ``$MINARI_DATASETS_PATH`` or ``~/.minari/datasets``), or a
             Minari ``data`` folder; a TorchRL replay buffer or TensorDict of
-            transitions.
+            transitions; a mapping of D4RL-named arrays (what the generators return).
 
     Keyword Args:
         horizon (int, optional): attach a :class:`TrajectoryWindowSampler` of

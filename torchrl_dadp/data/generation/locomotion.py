@@ -243,7 +243,8 @@ def export_actors(run: str | os.PathLike, env_name: str, out_dir: str | os.PathL
         selection[key] = {**selection[key], "file": f"{key}.pt"}
     selection["env_name"] = env_name
     selection["history"] = [
-        {"frames": e["frames"], "eval_return": e["eval_return"], "wall_s": e.get("wall_s")} for e in index
+        {"frames": e["frames"], "eval_return": e["eval_return"], "wall_s": e.get("wall_s")}
+        for e in index
     ]
     with atomic_path(out_dir / "selection.json", overwrite=True) as tmp:
         tmp.write_text(json.dumps(selection, indent=1) + "\n")
