@@ -129,6 +129,11 @@ def test_write_is_atomic(tmp_path, arrays):
         write_d4rl_hdf5(path, arrays)
     write_d4rl_hdf5(path, arrays, overwrite=True)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["data.hdf5"]
+    import os
+
+    umask = os.umask(0)
+    os.umask(umask)
+    assert path.stat().st_mode & 0o777 == 0o666 & ~umask  # not mkstemp's private 0600
 
 
 def test_arrays_source(arrays):
