@@ -146,6 +146,16 @@ def test_diverged_model_falls_back_within_bounds():
     assert torch.equal(td["action"], torch.zeros(2, 3)) and planner.fallbacks == 2
 
 
+def test_bounds_from_the_env_action_spec():
+    from torchrl.data import Bounded
+
+    model, _, _ = _parts(11, 3)
+    spec = Bounded(torch.tensor([-0.1, -0.2, -0.3]), torch.tensor([0.1, 0.2, 0.3]), (3,))
+    planner = DADPPlanner(model, horizon=8, num_candidates=2, action_spec=spec)
+    action = planner(TensorDict({"observation": torch.randn(4, 11) * 5}, [4]))["action"]
+    assert (action.abs() <= torch.tensor([0.1, 0.2, 0.3]) + 1e-7).all()
+
+
 @pytest.mark.parametrize(
     "kwargs,match",
     [

@@ -55,6 +55,7 @@ class DADPPlanner(TensorDictModuleBase):
         goal_key (NestedKey, optional): goal entry (e.g. ``"desired_goal"``); inpainted as the last
             state, padded with zeros to ``observation_dim`` (Diffuser's ``(x, y, 0, 0)``).
         action_low, action_high: action bounds (floats or tensors). Default to ``-1`` and ``1``.
+        action_spec: a TorchRL bounded spec (e.g. ``env.action_spec``); its bounds replace the two above.
         sampler, num_sample_steps, eta: forwarded to :meth:`TrajectoryDiffusion.sample`.
         observation_key, action_key, plan_key: TensorDict keys.
 
@@ -84,6 +85,7 @@ class DADPPlanner(TensorDictModuleBase):
         goal_key: NestedKey | None = None,
         action_low: float | torch.Tensor = -1.0,
         action_high: float | torch.Tensor = 1.0,
+        action_spec=None,
         sampler: Literal["ddpm", "ddim"] = "ddpm",
         num_sample_steps: int | None = None,
         eta: float = 0.0,
