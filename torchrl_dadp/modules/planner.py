@@ -122,6 +122,8 @@ class DADPPlanner(TensorDictModuleBase):
         self.observation_normalizer = observation_normalizer
         self.action_normalizer = action_normalizer
         self.goal_key = goal_key
+        if action_spec is not None:
+            action_low, action_high = action_spec.space.low, action_spec.space.high
         self.register_buffer(
             "action_low",
             torch.as_tensor(action_low, dtype=torch.float32).expand(layout.action_dim).clone(),
