@@ -116,3 +116,28 @@ def test_train_dynamics(tmp_path):
 
 if __name__ == "__main__":
     pytest.main([__file__, "--capture", "no", "--exitfirst"] + sys.argv[1:])
+
+
+@pytest.mark.parametrize("task", ["smoke", "smoke-hopper"])
+def test_dadp_pipeline_stages_and_skip(tmp_path, task):
+    run = tmp_path / "run"
+    args = [
+        str(ROOT / "examples" / "dadp" / "dadp.py"),
+        f"task={task}",
+        "threads=1",
+        f"data.cache={tmp_path / 'cache'}",
+        f"hydra.run.dir={run}",
+    ]
+    out = _run(args, tmp_path)
+    for variant in ("diffuser", "dadp-f", "dadp-i"):
+        assert f"| {variant} |" in out
+    stages = sorted(p.name for p in (run / "checkpoints").iterdir())
+    assert stages == (
+        ["diffusion.pt", "forward.pt", "inverse.pt", "return.pt"]
+        if task == "smoke-hopper"
+        else ["diffusion.pt", "forward.pt", "inverse.pt"]
+    )
+    assert (run / "results.md").exists() and (run / "e_eval.png").exists()
+    mtimes = {p.name: p.stat().st_mtime_ns for p in (run / "checkpoints").iterdir()}
+    _run(args, tmp_path)  # every stage's checkpoint exists: nothing is retrained
+    assert {p.name: p.stat().st_mtime_ns for p in (run / "checkpoints").iterdir()} == mtimes

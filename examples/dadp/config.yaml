@@ -1,0 +1,83 @@
+# DADP end to end: dataset -> diffusion (+EMA) -> return predictor -> dynamics VAEs -> evaluation.
+# Every stage writes a checkpoint under the run folder and is skipped when it exists.
+defaults:
+  - _self_
+  - task: maze2d-umaze   # task files override the values below
+
+env:
+  kind: maze2d          # maze2d | locomotion (set by the task)
+  name: umaze           # maze name or Gymnasium id
+  multi_goal: false
+  max_episode_steps: null
+
+data:
+  source: null          # null: generate (maze2d) or use the shipped SAC actors (locomotion)
+  level: medium         # locomotion level when generating
+  steps: 200_000
+  seed: 0
+  cache: datasets       # generated files, relative to the directory dadp.py is started from
+  horizon: 32
+  pad: false
+  goal_segmentation: true   # maze2d: Diffuser's goal-departure episodes
+  normalizer: limits    # limits | gaussian
+
+diffusion:
+  dim: 32
+  dim_mults: [1, 2, 4]
+  num_steps: 20
+  prediction_type: epsilon
+  clip_denoised: false
+  action_weight: 1.0
+  condition_on_goal: true
+  lr: 2.0e-4
+  batch_size: 32
+  steps: 2000
+  ema_decay: 0.995
+
+return_model:
+  enabled: false
+  dim: 32
+  dim_mults: [1, 2, 4, 8]
+  discount: 0.99
+  terminal_penalty: 0.0
+  lr: 2.0e-4
+  batch_size: 32
+  steps: 1000
+
+dynamics:
+  hidden_dim: 256
+  latent_dim: 32
+  kl_weight: 0.1
+  lr: 1.0e-3
+  batch_size: 64
+  steps: 3000
+
+guidance:
+  alpha: 1.0
+  lam: 0.0
+  beta: 0.1
+
+planner:
+  num_candidates: 1
+  replan_every: null    # null: plan once per episode (Diffuser's Maze2D protocol)
+  action_mode: track    # track | plan
+  sampler: ddpm
+  num_sample_steps: null
+
+eval:
+  episodes: 20
+  seed: 0
+  variants: [diffuser, dadp-f, dadp-i]
+
+logger:
+  backend: csv
+  exp_name: dadp_${env.name}
+
+seed: 0
+threads: 2
+
+hydra:
+  run:
+    dir: outputs/dadp/${env.kind}-${env.name}
+  job:
+    chdir: true

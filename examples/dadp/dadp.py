@@ -1,0 +1,177 @@
+"""DADP end to end (paper §3, Algorithm 1): train the parts, then evaluate diffuser, dadp-f and dadp-i.
+
+    python examples/dadp/dadp.py                        # task=maze2d-umaze
+    python examples/dadp/dadp.py task=smoke             # seconds, for tests
+
+Stages, each writing ``checkpoints/<stage>.pt`` in the run folder and skipped
+when that file exists: dataset (generated once into ``data.cache``),
+diffusion (+EMA, :class:`~torchrl_dadp.objectives.DiffusionLoss` and
+``SoftUpdate``), return predictor (when ``return_model.enabled``), forward and
+inverse VAEs, evaluation. The evaluation runs every variant on the same
+seeded episodes through TorchRL's ``Evaluator`` and prints a table: variant,
+normalized score mean ± s.e. (our env's references), the D4RL-constant score,
+E_eval. It also saves ``results.md`` and Fig. 3-style plots.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import hydra
+import torch
+from torchrl.objectives import SoftUpdate
+from torchrl.record.loggers import get_logger
+
+from torchrl_dadp.checkpoints import (
+    load_diffusion_checkpoint,
+    load_dynamics_checkpoint,
+    load_return_checkpoint,
+    save_diffusion_checkpoint,
+    save_dynamics_checkpoint,
+    save_return_checkpoint,
+)
+from torchrl_dadp.data import normalized_score
+from torchrl_dadp.envs import (
+    MAZES,
+    evaluate_policy,
+    plan_inconsistency,
+    plot_inconsistency,
+    plot_maze_plans,
+)
+from torchrl_dadp.objectives import DiffusionLoss, DynamicsVAELoss, ReturnLoss
+
+
+@hydra.main(config_path="", config_name="config", version_base="1.3")
+def main(cfg):
+    import utils
+
+    torch.set_num_threads(cfg.threads)
+    torch.manual_seed(cfg.seed)
+    logger = get_logger(cfg.logger.backend, logger_name="logs", experiment_name=cfg.logger.exp_name)
+    ckpt = Path("checkpoints")
+    ckpt.mkdir(exist_ok=True)
+
+    # ---- dataset
+    path = utils.make_dataset_path(cfg)
+    rb = utils.make_replay_buffer(cfg, path, cfg.diffusion.batch_size)
+    data = rb.transitions
+    layout = utils.make_layout(data)
+    normalizers = utils.make_normalizers(cfg, data)
+
+    def sample(batch_size):
+        rb_stage = (
+            rb
+            if batch_size == cfg.diffusion.batch_size
+            else utils.make_replay_buffer(cfg, path, batch_size)
+        )
+        return lambda: utils.normalized_batch(rb_stage.sample(), normalizers)
+
+    # ---- diffusion model (+EMA)
+    if not (ckpt / "diffusion.pt").exists():
+        model = utils.make_diffusion(cfg, layout)
+        loss = DiffusionLoss(
+            model,
+            action_weight=cfg.diffusion.action_weight,
+            condition_on_goal=cfg.diffusion.condition_on_goal,
+        )
+        ema = SoftUpdate(loss, eps=cfg.diffusion.ema_decay)
+        utils.train(
+            loss,
+            sample(cfg.diffusion.batch_size),
+            steps=cfg.diffusion.steps,
+            lr=cfg.diffusion.lr,
+            keys=["loss_diffusion"],
+            desc="diffusion",
+            logger=logger,
+            updater=ema,
+        )
+        save_diffusion_checkpoint(
+            ckpt / "diffusion.pt", model, ema_state=loss.ema_state_dict(), normalizers=normalizers
+        )
+    model, normalizers, _ = load_diffusion_checkpoint(ckpt / "diffusion.pt")
+
+    # ---- return predictor
+    J = None
+    if cfg.return_model.enabled:
+        if not (ckpt / "return.pt").exists():
+            J = utils.make_return_predictor(cfg, layout)
+            loc, scale = ReturnLoss.fit_target(data["return_to_go"])
+            loss = ReturnLoss(J, model.process, layout, target_loc=loc, target_scale=scale)
+            utils.train(
+                loss,
+                sample(cfg.return_model.batch_size),
+                steps=cfg.return_model.steps,
+                lr=cfg.return_model.lr,
+                keys=["loss_return"],
+                desc="return",
+                logger=logger,
+            )
+            save_return_checkpoint(ckpt / "return.pt", J, target_loc=loc, target_scale=scale)
+        J, _, _, _ = load_return_checkpoint(ckpt / "return.pt")
+
+    # ---- dynamics VAEs
+    vaes = {}
+    for kind in ("forward", "inverse"):
+        if not (ckpt / f"{kind}.pt").exists():
+            vae = utils.make_vae(cfg, kind, layout)
+            loss = DynamicsVAELoss(vae, kl_weight=cfg.dynamics.kl_weight)
+            utils.train(
+                loss,
+                sample(cfg.dynamics.batch_size),
+                steps=cfg.dynamics.steps,
+                lr=cfg.dynamics.lr,
+                keys=["loss_reconstruction", "loss_kl", "loss_mse"],
+                desc=f"{kind} VAE",
+                logger=logger,
+            )
+            save_dynamics_checkpoint(ckpt / f"{kind}.pt", vae, normalizers=normalizers)
+        vaes[kind], _, _ = load_dynamics_checkpoint(ckpt / f"{kind}.pt", kind=kind)
+
+    # ---- evaluation
+    env = utils.make_environment(cfg, cfg.eval.seed)
+    max_steps = cfg.env.max_episode_steps or (
+        MAZES[cfg.env.name].horizon if cfg.env.kind == "maze2d" else 1000
+    )
+    name = utils.score_name(cfg)
+    d4rl_name = f"maze2d-{cfg.env.name}-v1" if cfg.env.kind == "maze2d" else cfg.env.name
+    rows, series = [], {}
+    for variant in cfg.eval.variants:
+        planner = utils.make_planner(
+            cfg, variant, model, normalizers, return_predictor=J, vaes=vaes
+        )
+        summary, episodes = evaluate_policy(
+            env,
+            planner,
+            num_episodes=cfg.eval.episodes,
+            max_steps=max_steps,
+            score_name=name,
+            seed=cfg.eval.seed,
+        )
+        env.set_seed(cfg.eval.seed)
+        rollout = env.rollout(max_steps, policy=planner)
+        series[variant] = plan_inconsistency(rollout, layout).tolist()
+        if cfg.env.kind == "maze2d":
+            plot_maze_plans(
+                rollout, MAZES[cfg.env.name], layout, f"plans_{variant}.png", title=variant
+            )
+        d4rl_score = normalized_score(d4rl_name, summary["return_mean"])
+        rows.append((variant, summary, d4rl_score, sum(series[variant])))
+        if logger is not None:
+            logger.log_scalar(f"eval/{variant}/score", summary["score_mean"], step=0)
+    env.close()
+    plot_inconsistency(series, "e_eval.png")
+    lines = [
+        f"| variant | score ({name}) mean ± s.e. | D4RL-constant score | E_eval (one episode) | episodes |",
+        "|---|---|---|---|---|",
+    ]
+    for variant, s, d4rl, e_eval in rows:
+        lines.append(
+            f"| {variant} | {s['score_mean']:.1f} ± {s['score_se']:.1f} | {d4rl:.1f} | {e_eval:.2f} | {s['episodes']} |"
+        )
+    table = "\n".join(lines)
+    print(table)
+    Path("results.md").write_text(table + "\n")
+
+
+if __name__ == "__main__":
+    main()
