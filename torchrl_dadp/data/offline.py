@@ -85,14 +85,15 @@ class OfflineReplayBuffer(TensorDictReplayBuffer):
     sizes, segmentation and, with a window sampler, the window statistics.
     """
 
-    def __init__(self, *, metadata: dict[str, Any], **kwargs):
-        super().__init__(**kwargs)
+    def __init__(self, transitions: TensorDictBase, *, metadata: dict[str, Any], **kwargs):
+        super().__init__(storage=TensorStorage(transitions), **kwargs)
+        self._transitions = transitions
         self.metadata = metadata
 
     @property
     def transitions(self) -> TensorDictBase:
         """The stored transitions ``[N]``, untransformed."""
-        return self.storage._storage
+        return self._transitions
 
     def episode_lengths(self) -> torch.Tensor:
         """Lengths of the stored episodes, in order."""
@@ -667,8 +668,8 @@ def load_offline_dataset(
         sampler = RandomSampler()
         rb_batch = batch_size
     return OfflineReplayBuffer(
+        data,
         metadata=metadata,
-        storage=TensorStorage(data),
         sampler=sampler,
         batch_size=rb_batch,
         prefetch=prefetch,
