@@ -26,8 +26,8 @@ setup(
     package_data={"torchrl_dadp": ["assets/*", "assets/**/*"]},
     install_requires=[
         "torch>=2.11",
-        "torchrl>=0.15",
-        "tensordict>=0.15.2",
+        "torchrl>=0.15,<0.16",  # TrajectoryWindowSampler extends SliceSampler hooks of 0.15
+        "tensordict>=0.15.2,<0.16",
         "gymnasium[mujoco]>=1.2",
         "gymnasium-robotics>=1.4",
         "mujoco>=3.2",

@@ -21,6 +21,11 @@ never crossing an episode end, with this policy:
 
 Inside a window ``observation[t + 1] == ("next", "observation")[t]`` on every
 valid step, since windows never cross an episode.
+
+The sampler overrides ``SliceSampler.sample`` only to choose the episodes
+(it passes ``traj_idx`` to SliceSampler's own slicing); those hooks are
+private in torchrl 0.15, hence the ``torchrl<0.16`` pin in ``setup.py``, and
+the tests check the behaviour.
 """
 
 from __future__ import annotations
