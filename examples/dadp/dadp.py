@@ -53,18 +53,14 @@ def main(cfg):
 
     # ---- dataset
     path = utils.make_dataset_path(cfg)
-    rb = utils.make_replay_buffer(cfg, path, cfg.diffusion.batch_size)
+    rb = utils.make_replay_buffer(cfg, path)
     data = rb.transitions
     layout = utils.make_layout(data)
     normalizers = utils.make_normalizers(cfg, data)
 
     def sample(batch_size):
-        rb_stage = (
-            rb
-            if batch_size == cfg.diffusion.batch_size
-            else utils.make_replay_buffer(cfg, path, batch_size)
-        )
-        return lambda: utils.normalized_batch(rb_stage.sample(), normalizers)
+        # one buffer serves every stage: its batch size counts steps, batch_size * horizon
+        return lambda: utils.normalized_batch(rb.sample(batch_size * cfg.data.horizon), normalizers)
 
     # ---- diffusion model (+EMA)
     if not (ckpt / "diffusion.pt").exists():

@@ -69,7 +69,7 @@ def make_dataset_path(cfg) -> Path:
     return path
 
 
-def make_replay_buffer(cfg, path, batch_size: int):
+def make_replay_buffer(cfg, path, batch_size: int | None = None):
     goal = (
         MAZES[cfg.env.name].eval_goal
         if cfg.env.kind == "maze2d" and cfg.data.goal_segmentation
