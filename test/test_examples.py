@@ -114,16 +114,13 @@ def test_train_dynamics(tmp_path):
     assert (run / "forward.pt").exists() and (run / "inverse.pt").exists()
 
 
-if __name__ == "__main__":
-    pytest.main([__file__, "--capture", "no", "--exitfirst"] + sys.argv[1:])
-
-
-@pytest.mark.parametrize("task", ["smoke", "smoke-hopper"])
+@pytest.mark.parametrize("task", ["maze2d-umaze", "hopper-medium"])
 def test_dadp_pipeline_stages_and_skip(tmp_path, task):
     run = tmp_path / "run"
     args = [
         str(ROOT / "examples" / "dadp" / "dadp.py"),
         f"task={task}",
+        "preset=smoke",
         "threads=1",
         f"data.cache={tmp_path / 'cache'}",
         f"hydra.run.dir={run}",
@@ -134,10 +131,66 @@ def test_dadp_pipeline_stages_and_skip(tmp_path, task):
     stages = sorted(p.name for p in (run / "checkpoints").iterdir())
     assert stages == (
         ["diffusion.pt", "forward.pt", "inverse.pt", "return.pt"]
-        if task == "smoke-hopper"
+        if task == "hopper-medium"
         else ["diffusion.pt", "forward.pt", "inverse.pt"]
     )
     assert (run / "results.md").exists() and (run / "e_eval.png").exists()
     mtimes = {p.name: p.stat().st_mtime_ns for p in (run / "checkpoints").iterdir()}
     _run(args, tmp_path)  # every stage's checkpoint exists: nothing is retrained
     assert {p.name: p.stat().st_mtime_ns for p in (run / "checkpoints").iterdir()} == mtimes
+    assert (run / "logs" / "dadp_umaze_diffusion" / "scalars").exists() or task != "maze2d-umaze"
+
+
+DADP_TASKS = sorted(p.stem for p in (ROOT / "examples" / "dadp" / "task").glob("*.yaml"))
+
+
+def _compose(overrides):
+    from hydra import compose, initialize_config_dir
+
+    with initialize_config_dir(str(ROOT / "examples" / "dadp"), version_base="1.3"):
+        return compose("config", overrides=overrides)
+
+
+def test_dadp_task_group_is_complete():
+    mazes = [f"{k}-{m}" for k in ("maze2d", "multi2d") for m in ("umaze", "medium", "large")]
+    mujoco = [
+        f"{e}-{d}"
+        for e in ("hopper", "walker2d", "halfcheetah")
+        for d in ("medium", "medium-replay", "medium-expert")
+    ]
+    assert DADP_TASKS == sorted(mazes + mujoco)
+
+
+@pytest.mark.parametrize("task", DADP_TASKS)
+def test_dadp_paper_preset_has_the_paper_settings(task):
+    cfg = _compose([f"task={task}", "preset=paper"])
+    if task.startswith(("maze2d", "multi2d")):
+        maze = task.split("-")[1]
+        # Diffuser's Maze2D horizons and diffusion steps (the paper defers to them)
+        assert (cfg.data.horizon, cfg.diffusion.num_steps) == {
+            "umaze": (128, 64),
+            "medium": (256, 256),
+            "large": (384, 256),
+        }[maze]
+        assert cfg.env.multi_goal == task.startswith("multi2d")
+        assert not cfg.return_model.enabled
+    else:
+        assert (cfg.data.horizon, cfg.diffusion.num_steps) == (32, 20)  # App. C: N = 20
+        assert cfg.return_model.enabled and cfg.guidance.lam == 0.9
+        assert cfg.data.level == task.split("-", 1)[1]
+    # App. C.1 optimizers
+    assert (cfg.diffusion.lr, cfg.diffusion.batch_size) == (2e-4, 32)
+    assert (cfg.dynamics.lr, cfg.dynamics.batch_size, cfg.dynamics.latent_dim) == (1e-3, 64, 32)
+    assert cfg.eval.episodes >= 20
+
+
+def test_dadp_presets_override_the_task():
+    paper = _compose(["task=hopper-medium", "preset=paper"])
+    cpu = _compose(["task=hopper-medium", "preset=cpu"])
+    smoke = _compose(["task=hopper-medium", "preset=smoke"])
+    assert paper.diffusion.steps > cpu.diffusion.steps > smoke.diffusion.steps
+    assert smoke.data.level == "random"
+
+
+if __name__ == "__main__":
+    pytest.main([__file__, "--capture", "no", "--exitfirst"] + sys.argv[1:])

@@ -1,8 +1,13 @@
 # DADP end to end: dataset -> diffusion (+EMA) -> return predictor -> dynamics VAEs -> evaluation.
 # Every stage writes a checkpoint under the run folder and is skipped when it exists.
+# Composition: these defaults < task/<task> (the paper's settings for the task) < preset/<preset>
+# (cpu: 2-core sizes, paper: the task's values, smoke: seconds) < preset_task/<preset>_<task>
+# (a task tuned by measurement for a preset, when there is one).
 defaults:
   - _self_
-  - task: maze2d-umaze   # task files override the values below
+  - task: maze2d-umaze
+  - preset: cpu
+  - optional preset_task: ${preset}_${task}
 
 env:
   kind: maze2d          # maze2d | locomotion (set by the task)
@@ -13,6 +18,7 @@ env:
 data:
   source: null          # null: generate (maze2d) or use the shipped SAC actors (locomotion)
   level: medium         # locomotion level when generating
+  run: null             # SAC run folder (examples/sac) for medium-replay, or instead of the shipped actors
   steps: 200_000
   seed: 0
   cache: datasets       # generated files, relative to the directory dadp.py is started from
@@ -56,11 +62,15 @@ guidance:
   alpha: 1.0
   lam: 0.0
   beta: 0.1
+  beta_forward: null    # per-variant β (null: beta)
+  beta_inverse: null
 
 planner:
-  num_candidates: 1
+  num_candidates: 1     # ranked by J: tasks without a return model plan one
   replan_every: null    # null: plan once per episode (Diffuser's Maze2D protocol)
-  action_mode: track    # track | plan
+  action_mode: track    # plan | track | follow
+  follow_gains: [10.0, 1.0]   # follow: PD gains (the Maze2D data controller's)
+  lookahead: 0.25       # follow: distance to the followed plan point
   sampler: ddpm
   num_sample_steps: null
 
@@ -69,15 +79,21 @@ eval:
   seed: 0
   variants: [diffuser, dadp-f, dadp-i]
 
+optim:
+  clip_norm: null       # gradient-norm clipping in every stage (null: none)
+
 logger:
-  backend: csv
+  backend: csv          # csv | tensorboard | wandb | none
   exp_name: dadp_${env.name}
+  log_interval: 50      # updates between logged losses
+
+checkpoint_interval: 500   # updates between trainer checkpoints (resume after an interruption)
 
 seed: 0
 threads: 2
 
 hydra:
   run:
-    dir: outputs/dadp/${env.kind}-${env.name}
+    dir: outputs/dadp/${hydra:runtime.choices.task}/${hydra:runtime.choices.preset}
   job:
     chdir: true

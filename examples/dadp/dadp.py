@@ -20,7 +20,6 @@ from pathlib import Path
 import hydra
 import torch
 from torchrl.objectives import SoftUpdate
-from torchrl.record.loggers import get_logger
 
 from torchrl_dadp.checkpoints import (
     load_diffusion_checkpoint,
@@ -47,7 +46,6 @@ def main(cfg):
 
     torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.seed)
-    logger = get_logger(cfg.logger.backend, logger_name="logs", experiment_name=cfg.logger.exp_name)
     ckpt = Path("checkpoints")
     ckpt.mkdir(exist_ok=True)
 
@@ -58,10 +56,6 @@ def main(cfg):
     layout = utils.make_layout(data)
     normalizers = utils.make_normalizers(cfg, data)
 
-    def sample(batch_size):
-        # one buffer serves every stage: its batch size counts steps, batch_size * horizon
-        return lambda: utils.normalized_batch(rb.sample(batch_size * cfg.data.horizon), normalizers)
-
     # ---- diffusion model (+EMA)
     if not (ckpt / "diffusion.pt").exists():
         model = utils.make_diffusion(cfg, layout)
@@ -71,19 +65,11 @@ def main(cfg):
             condition_on_goal=cfg.diffusion.condition_on_goal,
         )
         ema = SoftUpdate(loss, eps=cfg.diffusion.ema_decay)
-        utils.train(
-            loss,
-            sample(cfg.diffusion.batch_size),
-            steps=cfg.diffusion.steps,
-            lr=cfg.diffusion.lr,
-            keys=["loss_diffusion"],
-            desc="diffusion",
-            logger=logger,
-            updater=ema,
-        )
+        utils.train_stage(cfg, "diffusion", loss, rb, normalizers, cfg.diffusion, ema=ema)
         save_diffusion_checkpoint(
             ckpt / "diffusion.pt", model, ema_state=loss.ema_state_dict(), normalizers=normalizers
         )
+        utils.finish_stage("diffusion")
     model, normalizers, _ = load_diffusion_checkpoint(ckpt / "diffusion.pt")
 
     # ---- return predictor
@@ -93,16 +79,9 @@ def main(cfg):
             J = utils.make_return_predictor(cfg, layout)
             loc, scale = ReturnLoss.fit_target(data["return_to_go"])
             loss = ReturnLoss(J, model.process, layout, target_loc=loc, target_scale=scale)
-            utils.train(
-                loss,
-                sample(cfg.return_model.batch_size),
-                steps=cfg.return_model.steps,
-                lr=cfg.return_model.lr,
-                keys=["loss_return"],
-                desc="return",
-                logger=logger,
-            )
+            utils.train_stage(cfg, "return", loss, rb, normalizers, cfg.return_model)
             save_return_checkpoint(ckpt / "return.pt", J, target_loc=loc, target_scale=scale)
+            utils.finish_stage("return")
         J, _, _, _ = load_return_checkpoint(ckpt / "return.pt")
 
     # ---- dynamics VAEs
@@ -111,25 +90,16 @@ def main(cfg):
         if not (ckpt / f"{kind}.pt").exists():
             vae = utils.make_vae(cfg, kind, layout)
             loss = DynamicsVAELoss(vae, kl_weight=cfg.dynamics.kl_weight)
-            utils.train(
-                loss,
-                sample(cfg.dynamics.batch_size),
-                steps=cfg.dynamics.steps,
-                lr=cfg.dynamics.lr,
-                keys=["loss_reconstruction", "loss_kl", "loss_mse"],
-                desc=f"{kind} VAE",
-                logger=logger,
-            )
+            utils.train_stage(cfg, kind, loss, rb, normalizers, cfg.dynamics)
             save_dynamics_checkpoint(ckpt / f"{kind}.pt", vae, normalizers=normalizers)
+            utils.finish_stage(kind)
         vaes[kind], _, _ = load_dynamics_checkpoint(ckpt / f"{kind}.pt", kind=kind)
 
     # ---- evaluation
-    env = utils.make_environment(cfg, cfg.eval.seed)
-    max_steps = cfg.env.max_episode_steps or (
-        MAZES[cfg.env.name].horizon if cfg.env.kind == "maze2d" else 1000
-    )
-    name = utils.score_name(cfg)
-    d4rl_name = f"maze2d-{cfg.env.name}-v1" if cfg.env.kind == "maze2d" else cfg.env.name
+    logger = utils.make_logger(cfg, "eval")
+    task = utils.make_task(cfg)
+    env = task.make_env(cfg.eval.seed)
+    max_steps, name, d4rl_name = task.max_steps, task.score_name, task.d4rl_score_name
     rows, series = [], {}
     for variant in cfg.eval.variants:
         planner = utils.make_planner(
@@ -153,7 +123,8 @@ def main(cfg):
         d4rl_score = normalized_score(d4rl_name, summary["return_mean"])
         rows.append((variant, summary, d4rl_score, sum(series[variant])))
         if logger is not None:
-            logger.log_scalar(f"eval/{variant}/score", summary["score_mean"], step=0)
+            logger.log_scalar(f"{variant}/score", summary["score_mean"], step=0)
+            logger.log_scalar(f"{variant}/e_eval", sum(series[variant]), step=0)
     env.close()
     plot_inconsistency(series, "e_eval.png")
     lines = [

@@ -2,19 +2,19 @@
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 
-import torch
-import tqdm
 from hydra.utils import get_original_cwd
+from torchrl.record.loggers import get_logger
 
 from torchrl_dadp.data import (
     GaussianNormalizer,
     LimitsNormalizer,
     load_offline_dataset,
-    write_d4rl_hdf5,
 )
-from torchrl_dadp.envs import MAZES, make_locomotion_env, make_maze2d_env
+from torchrl_dadp.data.generate import cached_dataset
+from torchrl_dadp.envs import MAZES, EvalTask
 from torchrl_dadp.modules import (
     DADPPlanner,
     DynamicsEnergy,
@@ -26,6 +26,7 @@ from torchrl_dadp.modules import (
     TransitionLayout,
     make_guide,
 )
+from torchrl_dadp.trainers import make_offline_trainer
 
 # ====================================================================
 # Data
@@ -36,37 +37,15 @@ def make_dataset_path(cfg) -> Path:
     """The dataset file: ``cfg.data.source``, or one generated once into the cache."""
     if cfg.data.source is not None:
         return Path(cfg.data.source)
-    cache = Path(get_original_cwd()) / cfg.data.cache
-    if cfg.env.kind == "maze2d":
-        path = cache / f"maze2d-{cfg.env.name}-{cfg.data.steps}-seed{cfg.data.seed}.hdf5"
-        if not path.exists():
-            from torchrl_dadp.data.generation.maze2d import generate_maze2d
-
-            arrays, meta = generate_maze2d(cfg.env.name, steps=cfg.data.steps, seed=cfg.data.seed)
-            write_d4rl_hdf5(path, arrays, metadata=meta)
-        return path
-    path = cache / f"{cfg.env.name}-{cfg.data.level}-{cfg.data.steps}-seed{cfg.data.seed}.hdf5"
-    if not path.exists():
-        from torchrl_dadp.data.generate import main as generate
-
-        code = generate(
-            [
-                "locomotion",
-                "--env",
-                cfg.env.name,
-                "--level",
-                cfg.data.level,
-                "--steps",
-                str(cfg.data.steps),
-                "--seed",
-                str(cfg.data.seed),
-                "--out",
-                str(path),
-            ]
-        )
-        if code:
-            raise SystemExit(code)
-    return path
+    return cached_dataset(
+        cfg.env.kind,
+        cfg.env.name,
+        cache=Path(get_original_cwd()) / cfg.data.cache,
+        steps=cfg.data.steps,
+        seed=cfg.data.seed,
+        level=cfg.data.level,
+        run=cfg.data.run,
+    )
 
 
 def make_replay_buffer(cfg, path, batch_size: int | None = None):
@@ -145,19 +124,41 @@ def make_vae(cfg, kind: str, layout):
 # ----------------------------------------------------------------------
 
 
-def train(loss, sample, *, steps: int, lr: float, keys, desc: str, logger=None, updater=None):
-    """Adam on the sum of ``keys``; tqdm progress and logged losses every 50 steps."""
-    optimizer = torch.optim.Adam(loss.parameters(), lr=lr)
-    for step in tqdm.trange(steps, desc=desc):
-        out = loss(sample())
-        total = sum(out[k] for k in keys)
-        optimizer.zero_grad()
-        total.backward()
-        optimizer.step()
-        if updater is not None:
-            updater.step()
-        if logger is not None and step % 50 == 0:
-            logger.log_scalar(f"{desc}/loss", total.item(), step=step)
+def make_logger(cfg, stage: str):
+    """One TorchRL logger per stage (CSV by default; ``logger.backend=tensorboard|wandb``)."""
+    if cfg.logger.backend in (None, "", "none"):
+        return None
+    return get_logger(
+        cfg.logger.backend, logger_name="logs", experiment_name=f"{cfg.logger.exp_name}_{stage}"
+    )
+
+
+def train_stage(cfg, stage: str, loss, rb, normalizers, section, *, ema=None):
+    """Train ``loss`` in a TorchRL Trainer; its state is saved every ``checkpoint_interval``
+    updates under ``checkpoints/<stage>_trainer`` and resumed from there after an interruption.
+    ``section`` is the stage's config (``batch_size``, ``steps``, ``lr``)."""
+    trainer = make_offline_trainer(
+        loss,
+        rb,
+        batch_size=section.batch_size,
+        horizon=cfg.data.horizon,
+        steps=section.steps,
+        lr=section.lr,
+        normalizers=normalizers,
+        target_updater=ema,
+        logger=make_logger(cfg, stage),
+        log_interval=cfg.logger.log_interval,
+        save_file=Path("checkpoints") / f"{stage}_trainer",
+        save_interval=cfg.checkpoint_interval,
+        clip_norm=cfg.optim.clip_norm,
+    )
+    trainer.train()
+    return trainer
+
+
+def finish_stage(stage: str) -> None:
+    """Drop the trainer state once the stage's component checkpoint is written."""
+    shutil.rmtree(Path("checkpoints") / f"{stage}_trainer", ignore_errors=True)
 
 
 # ====================================================================
@@ -165,15 +166,15 @@ def train(loss, sample, *, steps: int, lr: float, keys, desc: str, logger=None, 
 # ----------------------------------------------------------------------
 
 
-def make_environment(cfg, seed: int):
-    if cfg.env.kind == "maze2d":
-        return make_maze2d_env(
-            cfg.env.name,
-            multi_goal=cfg.env.multi_goal,
-            max_episode_steps=cfg.env.max_episode_steps,
-            seed=seed,
-        )
-    return make_locomotion_env(cfg.env.name, seed=seed)
+def make_task(cfg) -> EvalTask:
+    """The evaluation task (env, episode length, score names), shared with the baselines."""
+    return EvalTask(
+        cfg.env.kind,
+        cfg.env.name,
+        multi_goal=cfg.env.multi_goal,
+        level=cfg.data.level,
+        max_episode_steps=cfg.env.max_episode_steps,
+    )
 
 
 def make_planner(cfg, variant, model, normalizers, *, return_predictor=None, vaes=None):
@@ -188,6 +189,8 @@ def make_planner(cfg, variant, model, normalizers, *, return_predictor=None, vae
         alpha=cfg.guidance.alpha,
         lam=cfg.guidance.lam,
         beta=cfg.guidance.beta,
+        beta_f=cfg.guidance.beta_forward,
+        beta_i=cfg.guidance.beta_inverse,
     )
     return DADPPlanner(
         model,
@@ -195,18 +198,14 @@ def make_planner(cfg, variant, model, normalizers, *, return_predictor=None, vae
         guide=guide,
         pre_guide=pre_guide,
         return_predictor=return_predictor,
-        num_candidates=cfg.planner.num_candidates,
+        num_candidates=cfg.planner.num_candidates if return_predictor is not None else 1,
         replan_every=cfg.planner.replan_every,
         action_mode=cfg.planner.action_mode,
+        follow_gains=tuple(cfg.planner.follow_gains),
+        lookahead=cfg.planner.lookahead,
         observation_normalizer=normalizers["observation"],
         action_normalizer=normalizers["action"],
         goal_key="desired_goal" if cfg.env.kind == "maze2d" else None,
         sampler=cfg.planner.sampler,
         num_sample_steps=cfg.planner.num_sample_steps,
     )
-
-
-def score_name(cfg) -> str:
-    if cfg.env.kind == "maze2d":
-        return f"{'multi2d' if cfg.env.multi_goal else 'maze2d'}-{cfg.env.name}-pointmaze"
-    return cfg.env.name

@@ -25,7 +25,7 @@ import numpy as np
 
 from torchrl_dadp.data.errors import DatasetError
 
-__all__ = ["main", "ASSETS", "sac_assets_dir"]
+__all__ = ["main", "ASSETS", "sac_assets_dir", "cached_dataset"]
 
 ASSETS = Path(__file__).resolve().parents[1] / "assets"
 
@@ -246,6 +246,47 @@ def _parser() -> argparse.ArgumentParser:
     loco.add_argument("--num-envs", type=int, default=16)
     common(loco)
     return parser
+
+
+def cached_dataset(
+    kind: str,
+    name: str,
+    *,
+    cache: str | os.PathLike,
+    steps: int,
+    seed: int = 0,
+    level: str = "medium",
+    run: str | os.PathLike | None = None,
+) -> Path:
+    """A generated D4RL-format file under ``cache``, generated on first use (the examples' data stage).
+
+    ``kind="maze2d"``: ``name`` is the maze (``maze2d-<name>-<steps>-seed<seed>.hdf5``);
+    ``kind="locomotion"``: ``name`` is the Gymnasium id and ``level`` the dataset
+    (``<name>-<level>-<steps>-seed<seed>.hdf5``; ``run`` a SAC run folder). The file
+    is written atomically, so an interrupted generation leaves nothing to reuse.
+    Generation errors raise :class:`~torchrl_dadp.data.DatasetError`.
+    """
+    cache = Path(cache)
+    if kind == "maze2d":
+        path = cache / f"maze2d-{name}-{steps}-seed{seed}.hdf5"
+        argv = ["maze2d", "--maze", name]
+    elif kind == "locomotion":
+        path = cache / f"{name}-{level}-{steps}-seed{seed}.hdf5"
+        argv = ["locomotion", "--env", name, "--level", level]
+        argv += [] if run is None else ["--run", str(run)]
+    else:
+        raise ValueError(f"kind must be 'maze2d' or 'locomotion', got {kind!r}")
+    if path.exists():
+        return path
+    cache.mkdir(parents=True, exist_ok=True)
+    args = _parser().parse_args(
+        argv + ["--steps", str(steps), "--seed", str(seed), "--out", str(path)]
+    )
+    try:
+        (_maze2d if kind == "maze2d" else _locomotion)(args)
+    except (ValueError, OSError) as err:
+        raise DatasetError(f"generating {path}: {err}") from err
+    return path
 
 
 def main(argv=None) -> int:

@@ -18,8 +18,10 @@ from torchrl_dadp.envs.maze2d import (
     make_maze2d_gym,
     maze_spec,
 )
+from torchrl_dadp.envs.tasks import EvalTask
 
 __all__ = [
+    "EvalTask",
     "bootstrap_interval",
     "evaluate_policy",
     "plan_inconsistency",

@@ -16,6 +16,13 @@ Action modes:
   next planned state (positions and velocities are the first and second
   ``action_dim`` observation entries), holding the last planned position
   with zero velocity once the plan is used up.
+* ``"follow"`` (path following): the plan's positions as a path, executed
+  by the PD controller that generated the Maze2D data,
+  ``a = k_p (p* − p) − k_d v``, where ``p*`` is the first planned position at
+  least ``lookahead`` away beyond the planned point nearest to the agent
+  (progress along the plan never goes back). Unlike ``"track"`` it does not
+  fall behind a plan that dwells and then hurries (the stall-then-jump plans
+  of an undertrained model); it still runs into any wall the plan crosses.
 
 Actions are clamped to the action bounds; a non-finite action (a diverged
 model) is replaced by zeros with a warning and counted in ``fallbacks``.
@@ -50,7 +57,10 @@ class DADPPlanner(TensorDictModuleBase):
         num_candidates (int): plans sampled per decision. Defaults to ``64``.
         replan_every (int or None): environment steps per plan. Defaults to ``1``;
             ``None`` plans once per episode (Diffuser's Maze2D evaluation).
-        action_mode (str): ``"plan"`` or ``"track"``. Defaults to ``"plan"``.
+        action_mode (str): ``"plan"``, ``"track"`` or ``"follow"``. Defaults to ``"plan"``.
+        follow_gains (tuple): ``(k_p, k_d)`` of ``"follow"``. Defaults to ``(10.0, 1.0)``
+            (D4RL's Maze2D waypoint controller).
+        lookahead (float): distance to the followed point, in position units. Defaults to ``0.25``.
         observation_normalizer, action_normalizer: the normalizers the model was trained with.
         goal_key (NestedKey, optional): goal entry (e.g. ``"desired_goal"``); inpainted as the last
             state, padded with zeros to ``observation_dim`` (Diffuser's ``(x, y, 0, 0)``).
@@ -79,7 +89,9 @@ class DADPPlanner(TensorDictModuleBase):
         return_predictor=None,
         num_candidates: int = 64,
         replan_every: int | None = 1,
-        action_mode: Literal["plan", "track"] = "plan",
+        action_mode: Literal["plan", "track", "follow"] = "plan",
+        follow_gains: tuple[float, float] = (10.0, 1.0),
+        lookahead: float = 0.25,
         observation_normalizer=None,
         action_normalizer=None,
         goal_key: NestedKey | None = None,
@@ -98,17 +110,21 @@ class DADPPlanner(TensorDictModuleBase):
             raise ValueError(
                 f"num_candidates and replan_every must be >= 1, got {num_candidates}, {replan_every}"
             )
-        if action_mode not in ("plan", "track"):
-            raise ValueError(f"action_mode must be 'plan' or 'track', got {action_mode!r}")
+        if action_mode not in ("plan", "track", "follow"):
+            raise ValueError(
+                f"action_mode must be 'plan', 'track' or 'follow', got {action_mode!r}"
+            )
+        if lookahead < 0:
+            raise ValueError(f"lookahead must be >= 0, got {lookahead}")
         if replan_every is not None and replan_every > horizon:
             raise ValueError(f"replan_every={replan_every} exceeds the plan horizon {horizon}")
         denoiser_check = getattr(diffusion_model.denoiser, "check_horizon", None)
         if denoiser_check is not None:
             denoiser_check(horizon)
         layout = diffusion_model.layout
-        if action_mode == "track" and layout.observation_dim < 2 * layout.action_dim:
+        if action_mode != "plan" and layout.observation_dim < 2 * layout.action_dim:
             raise ValueError(
-                "action_mode='track' needs observations (position, velocity) of 2 * action_dim entries"
+                f"action_mode={action_mode!r} needs observations (position, velocity) of 2 * action_dim entries"
             )
         self.model = diffusion_model
         self.layout = layout
@@ -119,6 +135,8 @@ class DADPPlanner(TensorDictModuleBase):
         self.num_candidates = num_candidates
         self.replan_every = replan_every
         self.action_mode = action_mode
+        self.follow_gains = tuple(float(g) for g in follow_gains)
+        self.lookahead = float(lookahead)
         self.observation_normalizer = observation_normalizer
         self.action_normalizer = action_normalizer
         self.goal_key = goal_key
@@ -143,6 +161,7 @@ class DADPPlanner(TensorDictModuleBase):
         """Forget every stored plan."""
         self._plans: torch.Tensor | None = None  # raw units [N, H, D]
         self._steps: torch.Tensor | None = None  # steps executed from each plan [N]
+        self._progress: torch.Tensor | None = None  # "follow": plan index reached [N]
 
     # ------------------------------------------------------------------
 
@@ -192,10 +211,31 @@ class DADPPlanner(TensorDictModuleBase):
         if self.action_mode == "plan":
             return plan_act[idx, steps.clamp_max(self.horizon - 1)]
         a = self.layout.action_dim
+        if self.action_mode == "follow":
+            return self._follow(obs, plan_obs[..., :a])
         nxt = steps + 1
         target = plan_obs[idx, nxt.clamp_max(self.horizon - 1)].clone()
         target[nxt >= self.horizon, a : 2 * a] = 0.0  # past the plan: hold the last position
         return (target[:, :a] - obs[:, :a]) + (target[:, a : 2 * a] - obs[:, a : 2 * a])
+
+    def _follow(self, obs: torch.Tensor, path: torch.Tensor) -> torch.Tensor:
+        """PD control towards the point ``lookahead`` ahead on the planned path ``[n, H, a]``."""
+        a = path.shape[-1]
+        pos, vel = obs[:, :a], obs[:, a : 2 * a]
+        index = torch.arange(self.horizon, device=obs.device)
+        behind = index[None] < self._progress[:, None]
+        dist = (path - pos[:, None]).norm(dim=-1)
+        nearest = dist.masked_fill(behind, float("inf")).argmin(-1)
+        self._progress = torch.maximum(self._progress, nearest)
+        ahead = (index[None] > self._progress[:, None]) & (dist >= self.lookahead)
+        # first qualifying point, else the plan's end
+        first = torch.where(
+            ahead, index[None], torch.full_like(dist, self.horizon, dtype=torch.long)
+        )
+        target_index = first.min(-1).values.clamp_max(self.horizon - 1)
+        target = path[torch.arange(obs.shape[0], device=obs.device), target_index]
+        kp, kd = self.follow_gains
+        return kp * (target - pos) - kd * vel
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         obs = tensordict.get(self.observation_key)
@@ -210,6 +250,7 @@ class DADPPlanner(TensorDictModuleBase):
                 n, self.horizon, self.layout.transition_dim, device=obs.device
             )
             self._steps = torch.full((n,), self.horizon, dtype=torch.long, device=obs.device)
+            self._progress = torch.zeros(n, dtype=torch.long, device=obs.device)
             need = torch.ones(n, dtype=torch.bool, device=obs.device)
         elif self.replan_every is None:
             need = torch.zeros(n, dtype=torch.bool, device=obs.device)
@@ -222,6 +263,7 @@ class DADPPlanner(TensorDictModuleBase):
             rows = need.nonzero().squeeze(-1)
             self._plans[rows] = self._plan(obs[rows], None if goal is None else goal[rows])
             self._steps[rows] = 0
+            self._progress[rows] = 0
         action = self._action(obs, self._plans, self._steps)
         finite = torch.isfinite(action).all(-1)
         if not bool(finite.all()):

@@ -1,0 +1,49 @@
+# TorchRL offline baselines on the DADP example's data and evaluation.
+defaults:
+  - _self_
+  - task: maze2d-umaze
+  - algo: iql
+
+env:
+  kind: maze2d
+  name: umaze
+  multi_goal: false
+  max_episode_steps: null
+
+data:                   # must match the DADP run compared against (examples/dadp, preset=cpu)
+  source: null          # null: the generated file in data.cache (generated when absent)
+  level: medium
+  run: null
+  steps: 200_000
+  seed: 0
+  cache: datasets
+
+network:
+  hidden: 256
+  layers: 2
+
+optim:
+  steps: 20_000
+  batch_size: 256
+  lr: 3.0e-4
+  gamma: 0.99
+  tau: 0.005
+
+eval:
+  episodes: 20
+  seed: 0
+
+logger:
+  backend: csv          # csv | tensorboard | wandb | none
+  exp_name: ${algo.name}_${env.name}
+  log_interval: 500
+
+checkpoint_interval: 5000
+seed: 0
+threads: 2
+
+hydra:
+  run:
+    dir: outputs/baselines/${hydra:runtime.choices.task}/${algo.name}
+  job:
+    chdir: true

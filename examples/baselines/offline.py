@@ -1,0 +1,103 @@
+"""TorchRL offline baselines on DADP's data and evaluation: IQL, CQL, TD3+BC, BC, MPPI.
+
+    python examples/baselines/offline.py algo=iql                 # task=maze2d-umaze
+    python examples/baselines/offline.py algo=mppi
+    python examples/baselines/offline.py algo=td3bc task=hopper-medium
+
+The dataset is the DADP example's (same ``data.cache`` file: same generator,
+size and seed), the evaluation is the same (:class:`~torchrl_dadp.envs.EvalTask`:
+same env, seeded episodes, normalized score). IQL, CQL, TD3+BC and BC are
+TorchRL's loss modules, trained in TorchRL's ``Trainer`` through
+:func:`~torchrl_dadp.trainers.make_offline_trainer` (single transitions,
+target networks by ``SoftUpdate``); MPPI is TorchRL's ``MPPIPlanner`` over the
+forward VAE M_f trained here on the same data. Prints one table row and writes
+``results.md`` in the run folder.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import hydra
+import torch
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.record.loggers import get_logger
+
+from torchrl_dadp.data import normalized_score
+from torchrl_dadp.envs import evaluate_policy
+from torchrl_dadp.trainers import make_offline_trainer
+
+
+@hydra.main(config_path="", config_name="config", version_base="1.3")
+def main(cfg):
+    import utils
+
+    torch.set_num_threads(cfg.threads)
+    torch.manual_seed(cfg.seed)
+    logger = None
+    if cfg.logger.backend not in (None, "", "none"):
+        logger = get_logger(
+            cfg.logger.backend, logger_name="logs", experiment_name=cfg.logger.exp_name
+        )
+    task = utils.make_task(cfg)
+    rb = utils.make_replay_buffer(cfg)
+    env = task.make_env(cfg.eval.seed)
+
+    def train(loss, steps, batch_size, lr, target_updater=None, normalizers=None, horizon=None):
+        trainer = make_offline_trainer(
+            loss,
+            rb,
+            batch_size=batch_size,
+            horizon=horizon,
+            steps=steps,
+            lr=lr,
+            normalizers=normalizers,
+            target_updater=target_updater,
+            logger=logger,
+            log_interval=cfg.logger.log_interval,
+            save_file=Path(f"{cfg.algo.name}_trainer"),
+            save_interval=cfg.checkpoint_interval,
+        )
+        trainer.train()
+
+    if cfg.algo.name == "mppi":
+        policy = utils.make_mppi(
+            cfg,
+            rb,
+            lambda loss, normalizers: train(
+                loss,
+                cfg.algo.vae_steps,
+                cfg.algo.vae_batch_size,
+                cfg.algo.vae_lr,
+                normalizers=normalizers,
+            ),
+        )
+    else:
+        obs_dim = rb.transitions["observation"].shape[-1]
+        loss, policy, target_updater = utils.make_loss(cfg, obs_dim, env.action_spec)
+        train(loss, cfg.optim.steps, cfg.optim.batch_size, cfg.optim.lr, target_updater)
+
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        summary, _ = evaluate_policy(
+            env,
+            policy,
+            num_episodes=cfg.eval.episodes,
+            max_steps=task.max_steps,
+            score_name=task.score_name,
+            seed=cfg.eval.seed,
+        )
+    env.close()
+    d4rl = normalized_score(task.d4rl_score_name, summary["return_mean"])
+    if logger is not None:
+        logger.log_scalar("evaluation/score", summary["score_mean"], step=0)
+    row = (
+        f"| {cfg.algo.name} | {summary['score_mean']:.1f} ± {summary['score_se']:.1f} | "
+        f"{d4rl:.1f} | {summary['episodes']} |"
+    )
+    header = f"| algorithm | score ({task.score_name}) mean ± s.e. | D4RL-constant score | episodes |\n|---|---|---|---|"
+    print(header + "\n" + row)
+    Path("results.md").write_text(header + "\n" + row + "\n")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,3 @@
+# @package _global_
+env: {kind: locomotion, name: Hopper-v5}
+data: {level: medium-replay}

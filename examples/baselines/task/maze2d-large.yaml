@@ -1,0 +1,2 @@
+# @package _global_
+env: {kind: maze2d, name: large, multi_goal: false}

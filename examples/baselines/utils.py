@@ -1,0 +1,205 @@
+"""Factories for the offline baselines (TorchRL sota-implementations layout): TorchRL's own
+IQL, CQL, TD3+BC and BC losses, and MPPI through TorchRL's ``MPPIPlanner`` over the learned
+forward VAE -- on the DADP example's dataset, evaluated on the same episodes."""
+
+from __future__ import annotations
+
+import torch
+from hydra.utils import get_original_cwd
+from tensordict.nn import (
+    InteractionType,
+    NormalParamExtractor,
+    TensorDictModule,
+    TensorDictSequential,
+)
+from torch import nn
+from torchrl.modules import MLP, ProbabilisticActor, TanhModule, TanhNormal, ValueOperator
+from torchrl.objectives import BCLoss, CQLLoss, IQLLoss, SoftUpdate, TD3BCLoss
+
+from torchrl_dadp.data import GaussianNormalizer, load_offline_dataset
+from torchrl_dadp.data.generate import cached_dataset
+from torchrl_dadp.envs import MAZES, EvalTask
+from torchrl_dadp.modules import (
+    ForwardDynamicsVAE,
+    GoalReward,
+    ReturnAdvantage,
+    VAEWorldModelEnv,
+    make_vae_world_model,
+)
+from torchrl_dadp.objectives import DynamicsVAELoss
+
+ALGOS = ("iql", "cql", "td3bc", "bc", "mppi")
+
+# ====================================================================
+# Data and evaluation task
+# ----------------------------------------------------------------------
+
+
+def make_task(cfg) -> EvalTask:
+    return EvalTask(
+        cfg.env.kind,
+        cfg.env.name,
+        multi_goal=cfg.env.multi_goal,
+        level=cfg.data.level,
+        max_episode_steps=cfg.env.max_episode_steps,
+    )
+
+
+def make_replay_buffer(cfg):
+    """Single transitions of the same file the DADP example trains on (same cache, name, seed)."""
+    if cfg.env.multi_goal:
+        raise ValueError(
+            "the baselines are single-task (their networks see the observation only); "
+            "Multi2D needs goal-conditioned networks"
+        )
+    source = cfg.data.source or cached_dataset(
+        cfg.env.kind,
+        cfg.env.name,
+        cache=f"{get_original_cwd()}/{cfg.data.cache}",
+        steps=cfg.data.steps,
+        seed=cfg.data.seed,
+        level=cfg.data.level,
+        run=cfg.data.run,
+    )
+    return load_offline_dataset(source, batch_size=cfg.optim.batch_size)
+
+
+# ====================================================================
+# Networks and losses
+# ----------------------------------------------------------------------
+
+
+def _mlp(cfg, in_features, out_features):
+    return MLP(
+        in_features=in_features,
+        out_features=out_features,
+        num_cells=[cfg.network.hidden] * cfg.network.layers,
+        activation_class=nn.ReLU,
+    )
+
+
+def make_stochastic_actor(cfg, obs_dim, action_spec):
+    """TanhNormal actor, deterministic (its mode) when evaluated."""
+    net = nn.Sequential(_mlp(cfg, obs_dim, 2 * action_spec.shape[-1]), NormalParamExtractor())
+    module = TensorDictModule(net, in_keys=["observation"], out_keys=["loc", "scale"])
+    return ProbabilisticActor(
+        module,
+        in_keys=["loc", "scale"],
+        spec=action_spec,
+        distribution_class=TanhNormal,
+        distribution_kwargs={
+            "low": action_spec.space.low,
+            "high": action_spec.space.high,
+            "tanh_loc": False,
+        },
+        default_interaction_type=InteractionType.DETERMINISTIC,
+        return_log_prob=False,
+    )
+
+
+def make_deterministic_actor(cfg, obs_dim, action_spec):
+    """MLP → tanh squashed into the action bounds (TD3+BC, BC)."""
+    net = TensorDictModule(
+        _mlp(cfg, obs_dim, action_spec.shape[-1]), in_keys=["observation"], out_keys=["param"]
+    )
+    squash = TanhModule(
+        in_keys=["param"],
+        out_keys=["action"],
+        low=action_spec.space.low,
+        high=action_spec.space.high,
+    )
+    return TensorDictSequential(net, squash)
+
+
+def make_loss(cfg, obs_dim, action_spec):
+    """``(loss, policy, target_updater)`` for ``cfg.algo.name``."""
+    name, a = cfg.algo.name, cfg.algo
+    act_dim = action_spec.shape[-1]
+    qvalue = ValueOperator(_mlp(cfg, obs_dim + act_dim, 1), in_keys=["observation", "action"])
+    if name in ("iql", "cql"):
+        actor = make_stochastic_actor(cfg, obs_dim, action_spec)
+        if name == "iql":
+            value = ValueOperator(_mlp(cfg, obs_dim, 1), in_keys=["observation"])
+            loss = IQLLoss(
+                actor,
+                qvalue,
+                value,
+                num_qvalue_nets=2,
+                temperature=a.temperature,
+                expectile=a.expectile,
+                loss_function="l2",
+            )
+        else:
+            loss = CQLLoss(
+                actor,
+                qvalue,
+                temperature=a.temperature,
+                min_q_weight=a.min_q_weight,
+                with_lagrange=False,
+                loss_function="l2",
+                action_spec=action_spec,
+            )
+        loss.make_value_estimator(gamma=cfg.optim.gamma)
+        return loss, actor, SoftUpdate(loss, tau=cfg.optim.tau)
+    actor = make_deterministic_actor(cfg, obs_dim, action_spec)
+    if name == "td3bc":
+        loss = TD3BCLoss(
+            actor,
+            qvalue,
+            action_spec=action_spec,
+            num_qvalue_nets=2,
+            alpha=a.alpha,
+            policy_noise=a.policy_noise,
+            noise_clip=a.noise_clip,
+            loss_function="l2",
+        )
+        loss.make_value_estimator(gamma=cfg.optim.gamma)
+        return loss, actor, SoftUpdate(loss, tau=cfg.optim.tau)
+    if name == "bc":
+        return BCLoss(actor, loss_function="l2"), actor, None
+    raise ValueError(f"unknown algo {name!r}; expected one of {ALGOS}")
+
+
+# ====================================================================
+# MPPI over the learned forward VAE
+# ----------------------------------------------------------------------
+
+
+def make_mppi(cfg, rb, vae_steps_fn):
+    """TorchRL's ``MPPIPlanner`` in an imagined env stepping M_f (trained here on the same data),
+    scored by the known Maze2D goal reward (dense: minus the distance to the goal)."""
+    from torchrl.modules import MPPIPlanner
+
+    if cfg.env.kind != "maze2d":
+        raise ValueError(
+            "mppi needs a known reward model; it is provided for Maze2D (the goal reward), "
+            f"not for {cfg.env.name!r}"
+        )
+    data = rb.transitions
+    obs_dim, act_dim = data["observation"].shape[-1], data["action"].shape[-1]
+    normalizers = {
+        "observation": GaussianNormalizer.fit(data["observation"]),
+        "action": GaussianNormalizer.fit(data["action"]),
+    }
+    vae = ForwardDynamicsVAE(
+        obs_dim, act_dim, hidden_dim=cfg.algo.vae_hidden, latent_dim=cfg.algo.vae_latent
+    )
+    vae_steps_fn(DynamicsVAELoss(vae, kl_weight=cfg.algo.kl_weight), normalizers)
+    goal = torch.as_tensor(MAZES[cfg.env.name].eval_goal, dtype=torch.float32)
+    world = make_vae_world_model(
+        vae,
+        GoalReward(goal, dense=True),
+        observation_normalizer=normalizers["observation"],
+        action_normalizer=normalizers["action"],
+    )
+    env = VAEWorldModelEnv(world, obs_dim, act_dim)
+    planner = MPPIPlanner(
+        env,
+        ReturnAdvantage(),
+        temperature=cfg.algo.temperature,
+        planning_horizon=cfg.algo.planning_horizon,
+        optim_steps=cfg.algo.optim_steps,
+        num_candidates=cfg.algo.num_candidates,
+        top_k=cfg.algo.top_k,
+    )
+    return planner

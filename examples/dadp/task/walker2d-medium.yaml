@@ -1,0 +1,14 @@
+# @package _global_
+# Walker2d-v5 medium. Paper / Diffuser locomotion settings: H = 32, N = 20, U-Net (1, 2, 4, 8),
+# a_0 loss weight 10, Gaussian normalization, padded episode ends, return predictor J
+# (discount 0.997, terminal penalty -100) ranking 64 candidates, replanning every step,
+# lambda 0.9, beta 0.1, 100 episodes. Generated data needs SAC actors for Walker2d-v5
+# (shipped: Hopper-v5) and medium-replay a SAC run folder (data.run); or pass data.source.
+env: {kind: locomotion, name: Walker2d-v5}
+data: {level: medium, steps: 1_000_000, horizon: 32, pad: true, normalizer: gaussian, goal_segmentation: false}
+diffusion: {dim: 32, dim_mults: [1, 2, 4, 8], num_steps: 20, prediction_type: epsilon, clip_denoised: false, action_weight: 10.0, condition_on_goal: false, steps: 1_000_000}
+return_model: {enabled: true, discount: 0.997, terminal_penalty: -100.0, steps: 200_000}
+dynamics: {steps: 200_000}
+guidance: {alpha: 1.0, lam: 0.9, beta: 0.1}
+planner: {action_mode: plan, replan_every: 1, num_candidates: 64}
+eval: {episodes: 100}

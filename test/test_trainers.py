@@ -1,0 +1,190 @@
+"""DADP losses inside TorchRL's Trainer: window hook, EMA hook, evaluation hook, checkpoint + resume."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from torchrl.objectives import SoftUpdate
+from torchrl.record.loggers import CSVLogger
+
+from torchrl_dadp.data import LimitsNormalizer, load_offline_dataset
+from torchrl_dadp.data.generation.maze2d import generate_maze2d
+from torchrl_dadp.envs import MAZES, make_maze2d_env
+from torchrl_dadp.modules import (
+    DADPPlanner,
+    ForwardDynamicsVAE,
+    TemporalUnet,
+    TrajectoryDiffusion,
+    TransitionLayout,
+)
+from torchrl_dadp.objectives import DiffusionLoss, DynamicsVAELoss
+from torchrl_dadp.trainers import (
+    OfflineUpdates,
+    PlannerEvaluationHook,
+    WindowBatchHook,
+    make_offline_trainer,
+)
+
+
+@pytest.fixture(scope="module")
+def maze_buffer():
+    arrays, _ = generate_maze2d("umaze", steps=5_000, seed=0, progress=False)
+    rb = load_offline_dataset(arrays, horizon=8, maze2d_goal=MAZES["umaze"].eval_goal)
+    data = rb.transitions
+    normalizers = {
+        "observation": LimitsNormalizer.fit(data["observation"]),
+        "action": LimitsNormalizer.fit(data["action"]),
+    }
+    return rb, normalizers
+
+
+def _diffusion_loss():
+    torch.manual_seed(0)
+    model = TrajectoryDiffusion(
+        TemporalUnet(6, dim=8, dim_mults=(1, 2)), TransitionLayout(4, 2), num_steps=4
+    )
+    return DiffusionLoss(model)
+
+
+def test_window_hook_returns_normalized_windows(maze_buffer):
+    rb, normalizers = maze_buffer
+    batch = WindowBatchHook(rb, batch_size=5, horizon=8, normalizers=normalizers)()
+    assert batch.batch_size == torch.Size([5, 8])
+    # limits normalization maps the data into [-1, 1]; raw positions reach beyond it
+    assert batch["observation"].abs().max() <= 1.0 + 1e-5
+    assert batch["action"].abs().max() <= 1.0 + 1e-5
+    raw = normalizers["observation"].denormalize(batch["observation"])
+    # consecutive steps of a window are consecutive steps of the dataset
+    assert torch.allclose(
+        normalizers["observation"].denormalize(batch["next", "observation"][:, :-1]),
+        raw[:, 1:],
+        atol=1e-5,
+    )
+    with pytest.raises(ValueError, match="batch_size"):
+        WindowBatchHook(rb, batch_size=0, horizon=8)
+
+
+def test_offline_updates_counts_and_resumes():
+    updates = OfflineUpdates(3)
+    assert [b.batch_size for b in updates] == [torch.Size([1])] * 3
+    resumed = OfflineUpdates(5)
+    resumed.load_state_dict({"completed": 3})
+    assert len(list(resumed)) == 2
+    with pytest.raises(ValueError, match="total"):
+        OfflineUpdates(-1)
+
+
+def test_trainer_lowers_the_vae_loss(maze_buffer, tmp_path):
+    rb, normalizers = maze_buffer
+    torch.manual_seed(0)
+    loss = DynamicsVAELoss(ForwardDynamicsVAE(4, 2, hidden_dim=64, latent_dim=8), kl_weight=0.1)
+    hook = WindowBatchHook(rb, batch_size=16, horizon=8, normalizers=normalizers)
+    fixed = hook()
+    before = float(loss(fixed)["loss_mse"].detach())
+    logger = CSVLogger("vae", log_dir=str(tmp_path))
+    trainer = make_offline_trainer(
+        loss,
+        rb,
+        batch_size=16,
+        horizon=8,
+        steps=300,
+        lr=1e-3,
+        normalizers=normalizers,
+        logger=logger,
+        log_interval=10,
+        progress_bar=False,
+    )
+    trainer.train()
+    assert trainer._optim_count == 300
+    assert float(loss(fixed)["loss_mse"].detach()) < 0.2 * before
+    logged = list((tmp_path / "vae" / "scalars").glob("loss_mse*"))
+    assert logged and len(logged[0].read_text().splitlines()) > 5
+
+
+def test_ema_hook_follows_soft_update_formula(maze_buffer):
+    rb, normalizers = maze_buffer
+    loss = _diffusion_loss()
+    ema = SoftUpdate(loss, eps=0.9)
+    target = next(iter(loss.target_diffusion_model_params.values(True, True))).clone()
+    trainer = make_offline_trainer(
+        loss,
+        rb,
+        batch_size=4,
+        horizon=8,
+        steps=1,
+        lr=1e-2,
+        normalizers=normalizers,
+        target_updater=ema,
+        progress_bar=False,
+    )
+    trainer.train()
+    online = next(iter(loss.diffusion_model_params.values(True, True)))
+    updated = next(iter(loss.target_diffusion_model_params.values(True, True)))
+    assert torch.allclose(updated, 0.9 * target + 0.1 * online.detach(), atol=1e-6)
+
+
+def test_trainer_checkpoint_resumes_remaining_updates(maze_buffer, tmp_path):
+    rb, normalizers = maze_buffer
+    file = tmp_path / "trainer"
+    kwargs = dict(batch_size=4, horizon=8, lr=1e-3, normalizers=normalizers, progress_bar=False)
+    loss = _diffusion_loss()
+    trainer = make_offline_trainer(loss, rb, steps=4, save_file=file, save_interval=2, **kwargs)
+    trainer.train()
+    saved = {k: v.clone() for k, v in loss.state_dict().items()}
+    assert file.exists()
+
+    # a new process: fresh weights, same file -> the saved weights and the round counter come back
+    resumed_loss = _diffusion_loss()
+    torch.nn.init.zeros_(next(resumed_loss.parameters()))
+    resumed = make_offline_trainer(resumed_loss, rb, steps=6, save_file=file, **kwargs)
+    for k, v in resumed_loss.state_dict().items():
+        assert torch.equal(v, saved[k]), k
+    assert resumed.collected_frames == 4
+    resumed.train()
+    assert resumed._optim_count == 6  # only the two remaining updates ran
+
+
+def test_planner_evaluation_hook_logs_scores(maze_buffer):
+    rb, normalizers = maze_buffer
+    loss = _diffusion_loss()
+    env = make_maze2d_env("umaze", max_episode_steps=5, seed=0)
+
+    def make_policy(trainer):
+        return DADPPlanner(
+            trainer.loss_module.diffusion_model,
+            horizon=8,
+            num_candidates=1,
+            replan_every=None,
+            action_mode="follow",
+            observation_normalizer=normalizers["observation"],
+            action_normalizer=normalizers["action"],
+            goal_key="desired_goal",
+        )
+
+    hook = PlannerEvaluationHook(
+        make_policy,
+        env,
+        interval=2,
+        num_episodes=2,
+        max_steps=5,
+        score_name="maze2d-umaze-pointmaze",
+    )
+    trainer = make_offline_trainer(
+        loss,
+        rb,
+        batch_size=4,
+        horizon=8,
+        steps=4,
+        lr=1e-3,
+        normalizers=normalizers,
+        evaluation=hook,
+        progress_bar=False,
+    )
+    trainer.train()
+    env.close()
+    assert [step for step, _ in hook.history] == [2, 4]
+    assert all(s["episodes"] == 2 for _, s in hook.history)
+    with pytest.raises(ValueError, match="interval"):
+        PlannerEvaluationHook(
+            make_policy, env, interval=0, num_episodes=1, max_steps=1, score_name="x"
+        )

@@ -1,0 +1,293 @@
+"""DADP's offline training inside TorchRL's :class:`~torchrl.trainers.Trainer`.
+
+TorchRL 0.15 runs offline phases through its ``Trainer``
+(``torchrl/trainers/algorithms/offline_to_online.py``): the collector slot
+holds an iterable that drives the updates (``OfflinePretrainingCollector``),
+batches come from a replay-buffer hook on ``process_optim_batch``, target
+networks are updated on ``post_steps`` and evaluation runs as a hook. The
+same anatomy here, for any of DADP's losses:
+
+* :class:`OfflineUpdates` -- the collector stand-in: one empty batch per
+  update round, so ``total_frames`` counts rounds and the Trainer's progress
+  bar, logging intervals and checkpoint intervals count updates;
+* :class:`WindowBatchHook` -- ``process_optim_batch``: trajectory windows from
+  an :class:`~torchrl_dadp.data.OfflineReplayBuffer`, normalized;
+* :class:`PlannerEvaluationHook` -- ``post_steps``: every ``interval`` rounds,
+  build a planner from the current weights and evaluate it through TorchRL's
+  ``Evaluator`` (:func:`~torchrl_dadp.envs.evaluate_policy`), logging the
+  normalized score;
+* EMA: TorchRL's own ``TargetNetUpdaterHook(SoftUpdate(loss))``;
+* checkpointing: the Trainer's own ``checkpoint=Checkpoint()`` +
+  ``save_trainer_file`` (atomic, resumed by :func:`make_offline_trainer`).
+
+Examples:
+    >>> import torch
+    >>> from torchrl_dadp.data import load_offline_dataset, LimitsNormalizer
+    >>> from torchrl_dadp.modules import ForwardDynamicsVAE
+    >>> from torchrl_dadp.objectives import DynamicsVAELoss
+    >>> g = torch.Generator().manual_seed(0)
+    >>> obs = torch.randn(200, 4, generator=g)
+    >>> arrays = {"observations": obs.numpy(), "actions": torch.rand(200, 2, generator=g).numpy(),
+    ...           "rewards": torch.zeros(200).numpy(), "terminals": torch.zeros(200).numpy(),
+    ...           "timeouts": (torch.arange(200) % 50 == 49).numpy()}
+    >>> rb = load_offline_dataset(arrays, horizon=4)
+    >>> loss = DynamicsVAELoss(ForwardDynamicsVAE(4, 2, hidden_dim=16, latent_dim=4))
+    >>> trainer = make_offline_trainer(loss, rb, batch_size=8, horizon=4, steps=3, lr=1e-3,
+    ...                                progress_bar=False)
+    >>> trainer.train()
+    >>> trainer._optim_count
+    3
+"""
+
+from __future__ import annotations
+
+import pathlib
+from collections.abc import Callable, Iterator, Mapping
+from typing import Any
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.trainers import Trainer, TrainerHookBase
+
+__all__ = [
+    "OfflineUpdates",
+    "WindowBatchHook",
+    "PlannerEvaluationHook",
+    "make_offline_trainer",
+]
+
+
+class OfflineUpdates:
+    """Collector stand-in for offline training: ``total`` rounds, each an empty batch of one "frame".
+
+    The Trainer's loop is ``for batch in collector: optim_steps(batch)``; the
+    batches carry nothing (the data comes from :class:`WindowBatchHook`), they
+    only pace the loop. The round counter is checkpointed, so a resumed
+    Trainer continues where it stopped.
+    """
+
+    init_random_frames = 0
+
+    def __init__(self, total: int):
+        if total < 0:
+            raise ValueError(f"total must be >= 0, got {total}")
+        self.total = int(total)
+        self.completed = 0
+
+    def __iter__(self) -> Iterator[TensorDictBase]:
+        while self.completed < self.total:
+            self.completed += 1
+            yield TensorDict(batch_size=[1])
+
+    def __len__(self) -> int:
+        return self.total
+
+    def set_seed(self, seed: int, static_seed: bool = False) -> int:
+        torch.manual_seed(seed)
+        return seed
+
+    def update_policy_weights_(self, *args, **kwargs) -> None:
+        """Nothing to synchronize: there is no acting policy during offline training."""
+
+    def shutdown(self) -> None:
+        """Nothing to release."""
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"completed": self.completed, "total": self.total}
+
+    def load_state_dict(self, state_dict: Mapping[str, Any]) -> None:
+        self.completed = int(state_dict["completed"])
+
+
+class WindowBatchHook(TrainerHookBase):
+    """``process_optim_batch``: a batch of normalized trajectory windows.
+
+    Args:
+        replay_buffer: an :class:`~torchrl_dadp.data.OfflineReplayBuffer` built with a
+            ``horizon`` (its sampler returns whole windows).
+        batch_size (int): windows per batch.
+        horizon (int or None): window length (the buffer's sampler must use the same);
+            ``None`` samples ``batch_size`` single transitions (a buffer built without a horizon,
+            e.g. for TorchRL's IQL / CQL / TD3+BC losses).
+        normalizers (dict, optional): ``{"observation": ..., "action": ...}``; observation,
+            next observation and action are normalized with them.
+        device: where the batch goes (defaults to where it is).
+    """
+
+    def __init__(
+        self,
+        replay_buffer,
+        *,
+        batch_size: int,
+        horizon: int | None,
+        normalizers: Mapping[str, Any] | None = None,
+        device: torch.device | str | None = None,
+    ):
+        if batch_size < 1 or (horizon is not None and horizon < 1):
+            raise ValueError(f"batch_size and horizon must be >= 1, got {batch_size}, {horizon}")
+        self.replay_buffer = replay_buffer
+        self.batch_size = batch_size
+        self.horizon = horizon
+        self.normalizers = dict(normalizers or {})
+        self.device = device
+
+    def __call__(self, batch: TensorDictBase | None = None) -> TensorDictBase:
+        if self.horizon is None:
+            sample = self.replay_buffer.sample(self.batch_size)
+        else:
+            sample = self.replay_buffer.sample(self.batch_size * self.horizon)
+            if sample.batch_size != torch.Size([self.batch_size, self.horizon]):
+                sample = sample.reshape(self.batch_size, self.horizon)
+        obs = self.normalizers.get("observation")
+        act = self.normalizers.get("action")
+        if obs is not None:
+            sample["observation"] = obs.normalize(sample["observation"])
+            if ("next", "observation") in sample.keys(True):
+                sample["next", "observation"] = obs.normalize(sample["next", "observation"])
+        if act is not None:
+            sample["action"] = act.normalize(sample["action"])
+        return sample.to(self.device) if self.device is not None else sample
+
+    def state_dict(self) -> dict[str, Any]:
+        return {}
+
+    def load_state_dict(self, state_dict: Mapping[str, Any]) -> None:
+        pass
+
+    def register(self, trainer: Trainer, name: str = "window_batch") -> None:
+        trainer.register_op("process_optim_batch", self)
+        trainer.register_module(name, self)
+
+
+class PlannerEvaluationHook(TrainerHookBase):
+    """``post_steps``: every ``interval`` rounds, evaluate a planner built from the current weights.
+
+    Args:
+        make_policy (callable): ``make_policy(trainer) -> policy`` (e.g. a
+            :class:`~torchrl_dadp.modules.DADPPlanner` around the EMA model).
+        env: the evaluation environment (reused; seeded per evaluation).
+        interval (int): rounds between evaluations.
+        num_episodes, max_steps, score_name, seed: forwarded to
+            :func:`~torchrl_dadp.envs.evaluate_policy`.
+
+    The latest summary is kept in :attr:`history` and logged as
+    ``evaluation/score`` and ``evaluation/return`` at the trainer's round count.
+    """
+
+    def __init__(
+        self,
+        make_policy: Callable[[Trainer], Any],
+        env,
+        *,
+        interval: int,
+        num_episodes: int,
+        max_steps: int,
+        score_name: str,
+        seed: int = 0,
+    ):
+        if interval < 1:
+            raise ValueError(f"interval must be >= 1, got {interval}")
+        self.make_policy = make_policy
+        self.env = env
+        self.interval = interval
+        self.num_episodes = num_episodes
+        self.max_steps = max_steps
+        self.score_name = score_name
+        self.seed = seed
+        self.history: list[tuple[int, dict[str, float]]] = []
+        self._trainer: Trainer | None = None
+
+    def __call__(self) -> None:
+        from torchrl_dadp.envs.evaluation import evaluate_policy
+
+        trainer = self._trainer
+        step = trainer.collected_frames
+        if step % self.interval:
+            return
+        summary, _ = evaluate_policy(
+            self.env,
+            self.make_policy(trainer),
+            num_episodes=self.num_episodes,
+            max_steps=self.max_steps,
+            score_name=self.score_name,
+            seed=self.seed,
+        )
+        self.history.append((step, summary))
+        if trainer.logger is not None:
+            trainer.logger.log_scalar("evaluation/score", summary["score_mean"], step=step)
+            trainer.logger.log_scalar("evaluation/return", summary["return_mean"], step=step)
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"history": [(s, dict(v)) for s, v in self.history]}
+
+    def load_state_dict(self, state_dict: Mapping[str, Any]) -> None:
+        self.history = [(int(s), dict(v)) for s, v in state_dict.get("history", [])]
+
+    def register(self, trainer: Trainer, name: str = "planner_evaluation") -> None:
+        self._trainer = trainer
+        trainer.register_op("post_steps", self)
+        trainer.register_module(name, self)
+
+
+def make_offline_trainer(
+    loss,
+    replay_buffer,
+    *,
+    batch_size: int,
+    horizon: int | None,
+    steps: int,
+    lr: float,
+    normalizers: Mapping[str, Any] | None = None,
+    target_updater=None,
+    logger=None,
+    log_interval: int = 50,
+    save_file: str | pathlib.Path | None = None,
+    save_interval: int = 1000,
+    evaluation: PlannerEvaluationHook | None = None,
+    clip_norm: float | None = None,
+    progress_bar: bool = True,
+) -> Trainer:
+    """A TorchRL ``Trainer`` running ``steps`` Adam updates of ``loss`` on windows of ``replay_buffer``.
+
+    ``target_updater`` (e.g. ``SoftUpdate(loss, eps=0.995)``, the diffusion
+    model's EMA) is stepped after every update. With ``save_file`` the whole
+    trainer state (loss module incl. EMA, optimizer, round counter) is saved
+    every ``save_interval`` updates and at the end, through
+    :class:`torchrl.checkpoint.Checkpoint`; when the file already exists the
+    trainer resumes from it, so ``trainer.train()`` after an interruption runs
+    only the remaining updates. ``clip_norm`` clips the gradient norm.
+    """
+    from torchrl.checkpoint import Checkpoint
+    from torchrl.trainers import TargetNetUpdaterHook
+    from torchrl.trainers.trainers import DefaultOptimizationStepper
+
+    params = [p for p in loss.parameters() if p.requires_grad]
+    optimizer = torch.optim.Adam(params, lr=lr)
+    save_file = None if save_file is None else pathlib.Path(save_file)
+    trainer = Trainer(
+        collector=OfflineUpdates(steps),
+        total_frames=steps,
+        frame_skip=1,
+        optim_steps_per_batch=1,
+        loss_module=loss,
+        optimizer=optimizer,
+        optimization_stepper=DefaultOptimizationStepper(),
+        logger=logger,
+        clip_grad_norm=clip_norm is not None,
+        clip_norm=clip_norm,
+        progress_bar=progress_bar,
+        save_trainer_interval=save_interval,
+        log_interval=log_interval,
+        save_trainer_file=save_file,
+        checkpoint=Checkpoint() if save_file is not None else None,
+    )
+    WindowBatchHook(
+        replay_buffer, batch_size=batch_size, horizon=horizon, normalizers=normalizers
+    ).register(trainer)
+    if target_updater is not None:
+        TargetNetUpdaterHook(target_updater).register(trainer, name="ema")
+    if evaluation is not None:
+        evaluation.register(trainer)
+    if save_file is not None and save_file.exists():
+        trainer.load_from_file(save_file)
+    return trainer
