@@ -1,8 +1,8 @@
 """Planner benchmark: seconds per plan for diffuser, dadp-f and dadp-i, and the alignment overhead.
 
-    python benchmarks/bench_planner.py [--repeats 7] [--threads 2]
+    python benchmarks/bench_planner.py [--repeats 7] [--threads 2] [--env hopper|walker2d|halfcheetah]
 
-Hopper dims (observation 11, action 3, transition 14), horizon H = 32, N = 20 DDPM steps, full-size
+Hopper dims by default (observation 11, action 3, transition 14; ``--env`` for the others), horizon H = 32, N = 20 DDPM steps, full-size
 TemporalUnet (3.96M parameters), ReturnPredictor J and dynamics VAEs (hidden 256, latent 32).
 ``diffuser`` is the paper's "w/o alignment" (λJ guidance on μ, β = 0); ``dadp-f`` / ``dadp-i`` add
 βE^F / βE^I. One plan = one guided reverse chain over a batch of candidates (1 or 64) plus ranking by J.
@@ -31,15 +31,23 @@ from torchrl_dadp.modules import (
 )
 
 VARIANTS = ("diffuser", "dadp-f", "dadp-i")
+DIMS = {"hopper": (11, 3), "walker2d": (17, 6), "halfcheetah": (17, 6)}
+# Paper Table 5 (seconds per plan, RTX 2080 Ti, medium-replay): diffuser, dadp-f, dadp-i
+PAPER_TABLE5 = {
+    "halfcheetah": (1.16, 1.22, 1.22),
+    "hopper": (1.81, 1.92, 1.88),
+    "walker2d": (1.77, 1.80, 1.87),
+}
 
 
-def build(batch: int):
+def build(batch: int, env: str = "hopper"):
     torch.manual_seed(0)
-    layout = TransitionLayout(11, 3)
-    model = TrajectoryDiffusion(TemporalUnet(14), layout, num_steps=20).eval()
-    J = ReturnPredictor(14, 32).eval()
-    fwd = DynamicsEnergy(ForwardDynamicsVAE(11, 3), layout)
-    inv = DynamicsEnergy(InverseDynamicsVAE(11, 3), layout)
+    obs_dim, act_dim = DIMS[env]
+    layout = TransitionLayout(obs_dim, act_dim)
+    model = TrajectoryDiffusion(TemporalUnet(layout.transition_dim), layout, num_steps=20).eval()
+    J = ReturnPredictor(layout.transition_dim, 32).eval()
+    fwd = DynamicsEnergy(ForwardDynamicsVAE(obs_dim, act_dim), layout)
+    inv = DynamicsEnergy(InverseDynamicsVAE(obs_dim, act_dim), layout)
     planners = {}
     for variant in VARIANTS:
         guide, pre = make_guide(
@@ -55,12 +63,14 @@ def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--repeats", type=int, default=7)
     parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--env", choices=sorted(DIMS), default="hopper", help="dimensions of")
+    parser.add_argument("--markdown", default=None, help="also write a Table 5 row file here")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    obs = torch.randn(1, 11)
+    obs = torch.randn(1, DIMS[args.env][0])
     results = {}
     for batch in (1, 64):
-        planners = build(batch)
+        planners = build(batch, args.env)
         times = {v: [] for v in VARIANTS}
         for repeat in range(args.repeats + 1):
             for variant, planner in planners.items():
@@ -76,6 +86,15 @@ def main() -> None:
         for variant in ("dadp-f", "dadp-i"):
             ratio = results[variant, batch] / results["diffuser", batch]
             print(f"ratio {variant}/diffuser batch={batch} {ratio:.3f}")
+    if args.markdown:
+        paper = PAPER_TABLE5[args.env]
+        cells = [f"{results[v, 64]:.3f} (paper {p:.2f})" for v, p in zip(VARIANTS, paper)]
+        ratios = [results[v, 64] / results["diffuser", 64] for v in VARIANTS[1:]]
+        row = (
+            f"| {args.env} | " + " | ".join(cells) + " | " + " / ".join(f"{r:.2f}" for r in ratios)
+        )
+        with open(args.markdown, "a") as f:
+            f.write(row + " |\n")
 
 
 if __name__ == "__main__":

@@ -192,5 +192,91 @@ def test_dadp_presets_override_the_task():
     assert smoke.data.level == "random"
 
 
+@pytest.mark.parametrize("algo", ["iql", "cql", "td3bc", "bc", "mppi"])
+def test_offline_baselines_share_the_dadp_data(tmp_path, algo):
+    cache = tmp_path / "cache"
+    args = [
+        str(ROOT / "examples" / "baselines" / "offline.py"),
+        f"algo={algo}",
+        "threads=1",
+        "data.steps=5000",
+        f"data.cache={cache}",
+        "optim.steps=10",
+        "optim.batch_size=32",
+        "algo.vae_steps=10" if algo == "mppi" else "network.layers=1",
+        "eval.episodes=2",
+        "env.max_episode_steps=10",
+        f"hydra.run.dir={tmp_path / 'run'}",
+    ]
+    out = _run(args, tmp_path)
+    assert f"| {algo} |" in out
+    record = json.loads((tmp_path / "run" / "results.json").read_text())
+    assert record["episodes"] == 2 and record["score_name"] == "maze2d-umaze-pointmaze"
+    # a sparse-reward maze episode of 10 steps from the far arm never reaches the goal: score < 0
+    assert record["score_mean"] < 0
+    # the very file the DADP example generates and reads (same generator, size, seed)
+    assert [p.name for p in cache.iterdir()] == ["maze2d-umaze-5000-seed0.hdf5"]
+
+
+def test_baselines_refuse_multi2d_and_mppi_on_mujoco(tmp_path):
+    from hydra import compose, initialize_config_dir
+
+    sys.path.insert(0, str(ROOT / "examples" / "baselines"))
+    try:
+        import utils as baseline_utils
+    finally:
+        sys.path.pop(0)
+    with initialize_config_dir(str(ROOT / "examples" / "baselines"), version_base="1.3"):
+        cfg = compose("config", overrides=["env.multi_goal=true"])
+        with pytest.raises(ValueError, match="single-task"):
+            baseline_utils.make_replay_buffer(cfg)
+        cfg = compose("config", overrides=["task=hopper-medium", "algo=mppi"])
+        with pytest.raises(ValueError, match="known reward"):
+            baseline_utils.make_mppi(cfg, None, None)
+    sys.modules.pop("utils", None)
+
+
+def test_sota_collect_pools_seeds_beside_the_paper(tmp_path):
+    runs = tmp_path / "runs"
+    for seed, score in ((0, 10.0), (1, 20.0)):
+        folder = runs / "maze2d-umaze" / f"seed{seed}"
+        folder.mkdir(parents=True)
+        variants = {
+            v: {
+                "score_mean": score + k,
+                "score_se": 1.0,
+                "d4rl_score": 2 * score,
+                "seconds_per_step": 0.01,
+            }
+            for k, v in enumerate(("diffuser", "dadp-f", "dadp-i"))
+        }
+        record = {"score_name": "maze2d-umaze-pointmaze", "variants": variants}
+        (folder / "results.json").write_text(json.dumps(record))
+        (folder / "results_k_4.json").write_text(json.dumps(record))
+    (runs / "maze2d-umaze" / "iql").mkdir()
+    (runs / "maze2d-umaze" / "iql" / "results.json").write_text(
+        json.dumps({"score_mean": 3.0, "score_se": 0.5, "d4rl_score": 4.0})
+    )
+    out = tmp_path / "t1.md"
+    _run([str(ROOT / "sota-check" / "collect.py"), "table1", str(runs), str(out)], tmp_path)
+    text = out.read_text()
+    assert "| maze2d-umaze | Diffuser | 15.0 ± 5.0 (2 seeds) | 30.0 ± 10.0 (2 seeds) | 113.9 |" in text
+    assert "| maze2d-umaze | DADP-I | 17.0 ± 5.0 (2 seeds) |" in text
+    assert "| maze2d-umaze | IQL | 3.0 ± 0.5 | 4.0 | 47.4 |" in text
+    assert "maze2d-large" not in text  # no runs, no rows
+    _run(
+        [str(ROOT / "sota-check" / "collect.py"), "table3", str(runs), str(tmp_path / "t3.md")],
+        tmp_path,
+    )
+    assert "| maze2d-umaze | 15.0 ± 5.0 (2 seeds) / 113.9 |" in (tmp_path / "t3.md").read_text()
+    _run(
+        [str(ROOT / "sota-check" / "collect.py"), "sweep", str(runs), str(tmp_path / "f6.md")],
+        tmp_path,
+    )
+    assert (tmp_path / "f6.png").exists() and "| maze2d-umaze | k_4 | dadp-f |" in (
+        tmp_path / "f6.md"
+    ).read_text()
+
+
 if __name__ == "__main__":
     pytest.main([__file__, "--capture", "no", "--exitfirst"] + sys.argv[1:])

@@ -162,6 +162,7 @@ def test_bounds_from_the_env_action_spec():
         ({"replan_every": 20}, "exceeds the plan horizon"),
         ({"num_candidates": 0}, "must be >= 1"),
         ({"action_mode": "teleport"}, "action_mode"),
+        ({"action_mode": "follow", "lookahead": -1.0}, "lookahead"),
         ({"horizon": 7}, "not divisible"),
     ],
 )
@@ -213,3 +214,43 @@ def test_evaluator_scores_and_inconsistency(tmp_path):
     b = plot_inconsistency({"diffuser": err.tolist()}, tmp_path / "eval.png")
     assert a.stat().st_size > 1000 and b.stat().st_size > 1000
     env.close()
+
+
+def test_follow_mode_pd_towards_the_point_ahead_on_the_path():
+    model, _, _ = _parts(4, 2, horizon=8)
+    planner = DADPPlanner(
+        model, horizon=8, action_mode="follow", lookahead=0.25, follow_gains=(10.0, 1.0)
+    )
+    path = torch.zeros(1, 8, 2)
+    path[0, :, 0] = torch.arange(8) * 0.1  # x = 0, 0.1, ..., 0.7 along y = 0
+    planner._progress = torch.zeros(1, dtype=torch.long)
+    obs = torch.tensor([[0.3, 0.0, 0.5, 0.0]])  # at x = 0.3 moving with vx = 0.5
+    # nearest planned point is index 3; the first point >= 0.25 beyond it is x = 0.6 (index 6)
+    action = planner._follow(obs, path)
+    assert torch.allclose(action, torch.tensor([[10.0 * (0.6 - 0.3) - 0.5, 0.0]]), atol=1e-5)
+    assert int(planner._progress) == 3
+    # progress never goes back: pushed back to x = 0, it still heads to a point beyond index 3
+    action = planner._follow(torch.tensor([[0.0, 0.0, 0.0, 0.0]]), path)
+    assert int(planner._progress) == 3
+    assert torch.allclose(action, torch.tensor([[10.0 * 0.4, 0.0]]), atol=1e-5)
+    # at the end of the path: hold its last point
+    action = planner._follow(torch.tensor([[0.7, 0.0, 0.0, 0.0]]), path)
+    assert int(planner._progress) == 7 and torch.allclose(action, torch.zeros(1, 2), atol=1e-5)
+
+
+def test_follow_mode_rollout_on_pointmaze_resets_progress():
+    model, _, _ = _parts(4, 2, horizon=8)
+    env = make_maze2d_env("umaze", max_episode_steps=12, seed=0)
+    planner = DADPPlanner(
+        model,
+        horizon=8,
+        num_candidates=1,
+        replan_every=4,
+        action_mode="follow",
+        goal_key="desired_goal",
+    )
+    rollout = env.rollout(12, policy=planner)
+    env.close()
+    steps = rollout["planner", "step"].squeeze(-1).tolist()
+    assert steps == [0, 1, 2, 3] * 3
+    assert (rollout["action"].abs() <= 1.0).all()

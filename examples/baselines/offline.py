@@ -11,11 +11,12 @@ TorchRL's loss modules, trained in TorchRL's ``Trainer`` through
 :func:`~torchrl_dadp.trainers.make_offline_trainer` (single transitions,
 target networks by ``SoftUpdate``); MPPI is TorchRL's ``MPPIPlanner`` over the
 forward VAE M_f trained here on the same data. Prints one table row and writes
-``results.md`` in the run folder.
+``results.md`` and ``results.json`` in the run folder.
 """
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import hydra
@@ -97,6 +98,8 @@ def main(cfg):
     header = f"| algorithm | score ({task.score_name}) mean ± s.e. | D4RL-constant score | episodes |\n|---|---|---|---|"
     print(header + "\n" + row)
     Path("results.md").write_text(header + "\n" + row + "\n")
+    record = {"algo": cfg.algo.name, "score_name": task.score_name, "d4rl_score": d4rl, **summary}
+    Path("results.json").write_text(json.dumps(record, indent=1) + "\n")
 
 
 if __name__ == "__main__":

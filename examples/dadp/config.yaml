@@ -55,8 +55,8 @@ dynamics:
   latent_dim: 32
   kl_weight: 0.1
   lr: 1.0e-3
-  batch_size: 64
-  steps: 3000
+  batch_size: 64        # transitions (i.i.d.), App. C.3
+  steps: 20_000
 
 guidance:
   alpha: 1.0
@@ -77,6 +77,7 @@ planner:
 eval:
   episodes: 20
   seed: 0
+  tag: ""               # results_<tag>.md/json (sweeps of planner settings in one run folder)
   variants: [diffuser, dadp-f, dadp-i]
 
 optim:

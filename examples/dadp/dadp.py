@@ -1,7 +1,8 @@
 """DADP end to end (paper §3, Algorithm 1): train the parts, then evaluate diffuser, dadp-f and dadp-i.
 
     python examples/dadp/dadp.py                        # task=maze2d-umaze
-    python examples/dadp/dadp.py task=smoke             # seconds, for tests
+    python examples/dadp/dadp.py preset=paper task=maze2d-large   # the paper's settings (GPU)
+    python examples/dadp/dadp.py preset=smoke           # seconds, for tests
 
 Stages, each writing ``checkpoints/<stage>.pt`` in the run folder and skipped
 when that file exists: dataset (generated once into ``data.cache``),
@@ -10,15 +11,22 @@ diffusion (+EMA, :class:`~torchrl_dadp.objectives.DiffusionLoss` and
 inverse VAEs, evaluation. The evaluation runs every variant on the same
 seeded episodes through TorchRL's ``Evaluator`` and prints a table: variant,
 normalized score mean ± s.e. (our env's references), the D4RL-constant score,
-E_eval. It also saves ``results.md`` and Fig. 3-style plots.
+E_eval. It also saves ``results.md``, ``results.json`` (per variant: score,
+s.e., return, D4RL-constant score, E_eval, seconds per env step; the config)
+and Fig. 3-style plots; ``eval.tag=x`` names them ``results_x.*`` (sweeps
+over planner settings reuse the trained stages of one run folder).
 """
 
 from __future__ import annotations
 
+import json
+import time
 from pathlib import Path
 
 import hydra
 import torch
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import OmegaConf
 from torchrl.objectives import SoftUpdate
 
 from torchrl_dadp.checkpoints import (
@@ -86,11 +94,14 @@ def main(cfg):
 
     # ---- dynamics VAEs
     vaes = {}
+    transitions = utils.make_transition_buffer(data)
     for kind in ("forward", "inverse"):
         if not (ckpt / f"{kind}.pt").exists():
             vae = utils.make_vae(cfg, kind, layout)
             loss = DynamicsVAELoss(vae, kl_weight=cfg.dynamics.kl_weight)
-            utils.train_stage(cfg, kind, loss, rb, normalizers, cfg.dynamics)
+            utils.train_stage(
+                cfg, kind, loss, transitions, normalizers, cfg.dynamics, windows=False
+            )
             save_dynamics_checkpoint(ckpt / f"{kind}.pt", vae, normalizers=normalizers)
             utils.finish_stage(kind)
         vaes[kind], _, _ = load_dynamics_checkpoint(ckpt / f"{kind}.pt", kind=kind)
@@ -105,6 +116,7 @@ def main(cfg):
         planner = utils.make_planner(
             cfg, variant, model, normalizers, return_predictor=J, vaes=vaes
         )
+        start = time.perf_counter()
         summary, episodes = evaluate_policy(
             env,
             planner,
@@ -113,6 +125,8 @@ def main(cfg):
             score_name=name,
             seed=cfg.eval.seed,
         )
+        steps = int(episodes["episode_length"].sum()) if "episode_length" in episodes.keys() else 0
+        summary["seconds_per_step"] = (time.perf_counter() - start) / max(steps, 1)
         env.set_seed(cfg.eval.seed)
         rollout = env.rollout(max_steps, policy=planner)
         series[variant] = plan_inconsistency(rollout, layout).tolist()
@@ -120,8 +134,9 @@ def main(cfg):
             plot_maze_plans(
                 rollout, MAZES[cfg.env.name], layout, f"plans_{variant}.png", title=variant
             )
-        d4rl_score = normalized_score(d4rl_name, summary["return_mean"])
-        rows.append((variant, summary, d4rl_score, sum(series[variant])))
+        summary["d4rl_score"] = normalized_score(d4rl_name, summary["return_mean"])
+        summary["e_eval"] = float(sum(series[variant]))
+        rows.append((variant, summary))
         if logger is not None:
             logger.log_scalar(f"{variant}/score", summary["score_mean"], step=0)
             logger.log_scalar(f"{variant}/e_eval", sum(series[variant]), step=0)
@@ -131,13 +146,23 @@ def main(cfg):
         f"| variant | score ({name}) mean ± s.e. | D4RL-constant score | E_eval (one episode) | episodes |",
         "|---|---|---|---|---|",
     ]
-    for variant, s, d4rl, e_eval in rows:
+    for variant, s in rows:
         lines.append(
-            f"| {variant} | {s['score_mean']:.1f} ± {s['score_se']:.1f} | {d4rl:.1f} | {e_eval:.2f} | {s['episodes']} |"
+            f"| {variant} | {s['score_mean']:.1f} ± {s['score_se']:.1f} | {s['d4rl_score']:.1f} "
+            f"| {s['e_eval']:.2f} | {s['episodes']} |"
         )
     table = "\n".join(lines)
     print(table)
-    Path("results.md").write_text(table + "\n")
+    suffix = f"_{cfg.eval.tag}" if cfg.eval.tag else ""
+    Path(f"results{suffix}.md").write_text(table + "\n")
+    record = {
+        "task": HydraConfig.get().runtime.choices.task,
+        "preset": HydraConfig.get().runtime.choices.preset,
+        "score_name": name,
+        "variants": dict(rows),
+        "config": OmegaConf.to_container(cfg, resolve=True),
+    }
+    Path(f"results{suffix}.json").write_text(json.dumps(record, indent=1) + "\n")
 
 
 if __name__ == "__main__":

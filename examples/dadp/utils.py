@@ -6,6 +6,7 @@ import shutil
 from pathlib import Path
 
 from hydra.utils import get_original_cwd
+from torchrl.data import RandomSampler, TensorDictReplayBuffer, TensorStorage
 from torchrl.record.loggers import get_logger
 
 from torchrl_dadp.data import (
@@ -133,15 +134,21 @@ def make_logger(cfg, stage: str):
     )
 
 
-def train_stage(cfg, stage: str, loss, rb, normalizers, section, *, ema=None):
+def make_transition_buffer(data):
+    """Single transitions of the loaded dataset (no copy), sampled i.i.d. (the dynamics VAEs)."""
+    return TensorDictReplayBuffer(storage=TensorStorage(data), sampler=RandomSampler())
+
+
+def train_stage(cfg, stage: str, loss, rb, normalizers, section, *, ema=None, windows=True):
     """Train ``loss`` in a TorchRL Trainer; its state is saved every ``checkpoint_interval``
     updates under ``checkpoints/<stage>_trainer`` and resumed from there after an interruption.
-    ``section`` is the stage's config (``batch_size``, ``steps``, ``lr``)."""
+    ``section`` is the stage's config (``batch_size``, ``steps``, ``lr``); ``batch_size`` counts
+    windows of ``data.horizon`` steps, or transitions with ``windows=False``."""
     trainer = make_offline_trainer(
         loss,
         rb,
         batch_size=section.batch_size,
-        horizon=cfg.data.horizon,
+        horizon=cfg.data.horizon if windows else None,
         steps=section.steps,
         lr=section.lr,
         normalizers=normalizers,

@@ -4,6 +4,6 @@
 data: {steps: 200_000}
 diffusion: {steps: 3000}
 return_model: {steps: 2000}
-dynamics: {steps: 2000}
+dynamics: {steps: 20_000}
 planner: {num_candidates: 4, replan_every: 8}
 eval: {episodes: 10}

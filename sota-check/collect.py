@@ -1,0 +1,266 @@
+"""Collect sota-check runs into markdown tables beside the paper's numbers.
+
+    python sota-check/collect.py table1 RUNS_DIR OUT.md      # Maze2D / Multi2D (Table 1 + Fig. 4)
+    python sota-check/collect.py table2 RUNS_DIR OUT.md      # MuJoCo (Table 2)
+    python sota-check/collect.py table3 RUNS_DIR OUT.md      # ablation (Table 3)
+    python sota-check/collect.py sweep RUNS_DIR OUT.md       # Fig. 5 / Fig. 6 (tagged results, + PNG)
+
+RUNS_DIR holds ``<task>/seed<k>/results*.json`` written by ``examples/dadp/dadp.py`` and
+``<task>/<algo>/results.json`` written by ``examples/baselines/offline.py``. Seeds are pooled:
+the table reports the mean over seeds of each seed's mean score, ± the standard error over
+seeds (over episodes when there is one seed). Missing runs are shown as "—".
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import sys
+from pathlib import Path
+
+# Paper Table 1 (normalized scores; D4RL constants on D4RL's Maze2D).
+PAPER_T1 = {
+    "maze2d-umaze": {
+        "BCQ": 12.8,
+        "CQL": 5.7,
+        "IQL": 47.4,
+        "Diffuser": 113.9,
+        "DADP-F": 130.2,
+        "DADP-I": 131.5,
+    },
+    "maze2d-medium": {
+        "BCQ": 8.3,
+        "CQL": 5.0,
+        "IQL": 34.9,
+        "Diffuser": 121.5,
+        "DADP-F": 135.4,
+        "DADP-I": 136.8,
+    },
+    "maze2d-large": {
+        "BCQ": 6.2,
+        "CQL": 12.5,
+        "IQL": 58.6,
+        "Diffuser": 123.0,
+        "DADP-F": 147.7,
+        "DADP-I": 144.2,
+    },
+    "multi2d-umaze": {"IQL": 24.8, "Diffuser": 128.9, "DADP-F": 136.8, "DADP-I": 137.0},
+    "multi2d-medium": {"IQL": 12.1, "Diffuser": 127.2, "DADP-F": 139.7, "DADP-I": 142.1},
+    "multi2d-large": {"IQL": 13.9, "Diffuser": 132.1, "DADP-F": 156.1, "DADP-I": 158.7},
+}
+# Paper Table 2 / Table 3 (D4RL-normalized; Diffuser = DADP w/o alignment in Table 3).
+PAPER_T2 = {
+    "halfcheetah-medium-expert": {
+        "CQL": 91.6,
+        "IQL": 86.7,
+        "Diffuser": 88.9,
+        "DADP-F": 89.6,
+        "DADP-I": 92.3,
+    },
+    "hopper-medium-expert": {
+        "CQL": 105.4,
+        "IQL": 91.5,
+        "Diffuser": 103.3,
+        "DADP-F": 104.4,
+        "DADP-I": 108.1,
+    },
+    "walker2d-medium-expert": {
+        "CQL": 108.8,
+        "IQL": 109.6,
+        "Diffuser": 106.9,
+        "DADP-F": 107.6,
+        "DADP-I": 108.0,
+    },
+    "halfcheetah-medium": {
+        "CQL": 44.0,
+        "IQL": 47.4,
+        "Diffuser": 42.8,
+        "DADP-F": 44.9,
+        "DADP-I": 43.9,
+    },
+    "hopper-medium": {"CQL": 58.5, "IQL": 66.3, "Diffuser": 74.3, "DADP-F": 77.3, "DADP-I": 96.2},
+    "walker2d-medium": {"CQL": 72.5, "IQL": 78.3, "Diffuser": 79.6, "DADP-F": 81.8, "DADP-I": 80.5},
+    "halfcheetah-medium-replay": {
+        "CQL": 45.5,
+        "IQL": 44.2,
+        "Diffuser": 37.7,
+        "DADP-F": 38.7,
+        "DADP-I": 38.8,
+    },
+    "hopper-medium-replay": {
+        "CQL": 95.0,
+        "IQL": 94.7,
+        "Diffuser": 93.6,
+        "DADP-F": 95.2,
+        "DADP-I": 95.6,
+    },
+    "walker2d-medium-replay": {
+        "CQL": 77.2,
+        "IQL": 73.9,
+        "Diffuser": 70.6,
+        "DADP-F": 77.9,
+        "DADP-I": 71.9,
+    },
+}
+VARIANTS = {"diffuser": "Diffuser", "dadp-f": "DADP-F", "dadp-i": "DADP-I"}
+BASELINES = {"iql": "IQL", "cql": "CQL", "td3bc": "TD3+BC", "bc": "BC", "mppi": "MPPI"}
+
+
+def _load(path: Path) -> dict:
+    return json.loads(path.read_text())
+
+
+def _pool(means: list[float], ses: list[float]) -> str:
+    if not means:
+        return "—"
+    m = sum(means) / len(means)
+    if len(means) > 1:
+        var = sum((x - m) ** 2 for x in means) / (len(means) - 1)
+        se = math.sqrt(var / len(means))
+    else:
+        se = ses[0]
+    if math.isnan(se):
+        return f"{m:.1f}"
+    return f"{m:.1f} ± {se:.1f}" + (f" ({len(means)} seeds)" if len(means) > 1 else "")
+
+
+def dadp_scores(runs: Path, task: str, tag: str = "", key: str = "score_mean") -> dict[str, str]:
+    """``{variant label: "mean ± s.e."}`` pooled over ``<task>/seed*/results[_tag].json``."""
+    name = f"results_{tag}.json" if tag else "results.json"
+    files = sorted((runs / task).glob(f"seed*/{name}"))
+    out = {}
+    for variant, label in VARIANTS.items():
+        means, ses = [], []
+        for f in files:
+            v = _load(f)["variants"].get(variant)
+            if v is not None:
+                means.append(v[key])
+                ses.append(v["score_se"] if key == "score_mean" else float("nan"))
+        out[label] = _pool(means, ses)
+    return out
+
+
+def baseline_scores(runs: Path, task: str, key: str = "score_mean") -> dict[str, str]:
+    out = {}
+    for algo, label in BASELINES.items():
+        f = runs / task / algo / "results.json"
+        if f.exists():
+            r = _load(f)
+            out[label] = _pool([r[key]], [r["score_se"] if key == "score_mean" else float("nan")])
+    return out
+
+
+def _score_name(runs: Path, task: str) -> str:
+    for f in sorted((runs / task).glob("seed*/results.json")):
+        return _load(f)["score_name"]
+    return "?"
+
+
+def table1(runs: Path) -> str:
+    lines = [
+        "Ours: our PointMaze reference scores (random 0, expert controller 100). Paper: D4RL Maze2D.",
+        "",
+        "| task | method | ours | ours, D4RL constants | paper |",
+        "|---|---|---|---|---|",
+    ]
+    for task, paper in PAPER_T1.items():
+        if not (runs / task).is_dir():
+            continue
+        ours = {**baseline_scores(runs, task), **dadp_scores(runs, task)}
+        d4rl = {
+            **baseline_scores(runs, task, "d4rl_score"),
+            **dadp_scores(runs, task, key="d4rl_score"),
+        }
+        for label in dict.fromkeys([*paper, *ours]):
+            lines.append(
+                f"| {task} | {label} | {ours.get(label, '—')} | {d4rl.get(label, '—')} | "
+                f"{paper.get(label, '—')} |"
+            )
+    return "\n".join(lines)
+
+
+def table2(runs: Path) -> str:
+    lines = ["| task | method | ours (D4RL-normalized) | paper |", "|---|---|---|---|"]
+    for task, paper in PAPER_T2.items():
+        if not (runs / task).is_dir():
+            continue
+        ours = {**baseline_scores(runs, task), **dadp_scores(runs, task)}
+        for label in dict.fromkeys([*paper, *ours]):
+            lines.append(f"| {task} | {label} | {ours.get(label, '—')} | {paper.get(label, '—')} |")
+    return "\n".join(lines)
+
+
+def table3(runs: Path) -> str:
+    lines = [
+        "| task | DADP w/o alignment (ours / paper) | DADP-F (ours / paper) | DADP-I (ours / paper) |",
+        "|---|---|---|---|",
+    ]
+    tasks = {**PAPER_T1, **PAPER_T2}
+    for task, paper in tasks.items():
+        ours = dadp_scores(runs, task)
+        if all(v == "—" for v in ours.values()):
+            continue
+        cells = [f"{ours[label]} / {paper.get(label, '—')}" for label in VARIANTS.values()]
+        lines.append(f"| {task} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def sweep(runs: Path, out_png: Path) -> str:
+    """Every tagged result (``results_<param>_<value>.json``) of every task: Fig. 5 (λ, β), Fig. 6 (k)."""
+    lines = ["| task | tag | variant | score | seconds per env step |", "|---|---|---|---|---|"]
+    points = {}
+    for f in sorted(runs.glob("*/seed*/results_*.json")):
+        task, tag = f.parts[-3], f.stem[len("results_") :]
+        for variant, v in _load(f)["variants"].items():
+            lines.append(
+                f"| {task} | {tag} | {variant} | {v['score_mean']:.1f} ± {v['score_se']:.1f} | "
+                f"{v['seconds_per_step']:.4f} |"
+            )
+            points.setdefault((task, tag.rsplit("_", 1)[0]), []).append(
+                (tag, v["score_mean"], v["seconds_per_step"])
+            )
+    if points:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        fig, axes = plt.subplots(1, len(points), figsize=(4 * len(points), 3), squeeze=False)
+        for ax, ((task, param), pts) in zip(axes[0], sorted(points.items())):
+            pts.sort(key=lambda p: float(p[0].rsplit("_", 1)[-1]))
+            xs = [float(p[0].rsplit("_", 1)[-1]) for p in pts]
+            ax.plot(xs, [p[1] for p in pts], "o-")
+            ax.set_xscale("log" if min(xs) > 0 else "linear")
+            ax.set_xlabel(param)
+            ax.set_ylabel("normalized score")
+            ax.set_title(task)
+        fig.tight_layout()
+        tmp = out_png.with_suffix(".tmp.png")
+        fig.savefig(tmp, dpi=100)
+        os.replace(tmp, out_png)
+    return "\n".join(lines)
+
+
+def main(argv: list[str]) -> int:
+    if len(argv) != 3 or argv[0] not in ("table1", "table2", "table3", "sweep"):
+        print(__doc__, file=sys.stderr)
+        return 2
+    kind, runs, out = argv[0], Path(argv[1]), Path(argv[2])
+    if not runs.is_dir():
+        print(f"error: runs folder {runs} does not exist", file=sys.stderr)
+        return 2
+    if kind == "sweep":
+        text = sweep(runs, out.with_suffix(".png"))
+    else:
+        text = {"table1": table1, "table2": table2, "table3": table3}[kind](runs)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_suffix(".tmp")
+    tmp.write_text(text + "\n")
+    os.replace(tmp, out)
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
