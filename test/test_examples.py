@@ -260,7 +260,9 @@ def test_sota_collect_pools_seeds_beside_the_paper(tmp_path):
     out = tmp_path / "t1.md"
     _run([str(ROOT / "sota-check" / "collect.py"), "table1", str(runs), str(out)], tmp_path)
     text = out.read_text()
-    assert "| maze2d-umaze | Diffuser | 15.0 ± 5.0 (2 seeds) | 30.0 ± 10.0 (2 seeds) | 113.9 |" in text
+    assert (
+        "| maze2d-umaze | Diffuser | 15.0 ± 5.0 (2 seeds) | 30.0 ± 10.0 (2 seeds) | 113.9 |" in text
+    )
     assert "| maze2d-umaze | DADP-I | 17.0 ± 5.0 (2 seeds) |" in text
     assert "| maze2d-umaze | IQL | 3.0 ± 0.5 | 4.0 | 47.4 |" in text
     assert "maze2d-large" not in text  # no runs, no rows
@@ -276,6 +278,67 @@ def test_sota_collect_pools_seeds_beside_the_paper(tmp_path):
     assert (tmp_path / "f6.png").exists() and "| maze2d-umaze | k_4 | dadp-f |" in (
         tmp_path / "f6.md"
     ).read_text()
+
+
+def test_dadp_resumes_after_sigkill_with_identical_results(tmp_path):
+    """SIGKILL mid-stage, same command again: resumes from the trainer checkpoint and ends with the
+    checkpoints and evaluation returns of an uninterrupted run (same seed: deterministic on CPU)."""
+    import signal
+    import time
+
+    import torch
+
+    def args(run):
+        return [
+            str(ROOT / "examples" / "dadp" / "dadp.py"),
+            "preset=smoke",
+            "threads=1",
+            "diffusion.steps=600",
+            "checkpoint_interval=50",
+            f"data.cache={tmp_path / 'cache'}",
+            f"hydra.run.dir={run}",
+        ]
+
+    _run(args(tmp_path / "straight"), tmp_path)
+    killed = tmp_path / "killed"
+    env = {**os.environ, "MPLBACKEND": "Agg", "OMP_NUM_THREADS": "1"}
+    proc = subprocess.Popen(
+        [sys.executable, *args(killed)],
+        cwd=tmp_path,
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    state = killed / "checkpoints" / "diffusion_trainer"
+    deadline = time.time() + 120
+    while not state.exists() and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.05)
+    time.sleep(0.3)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert state.exists(), "no trainer checkpoint appeared before the kill"
+    assert not (killed / "checkpoints" / "diffusion.pt").exists(), "killed too late"
+    _run(args(killed), tmp_path)
+
+    def tensors(tree, prefix=""):
+        if isinstance(tree, torch.Tensor):
+            yield prefix, tree
+        elif isinstance(tree, dict):
+            for k, v in tree.items():
+                yield from tensors(v, f"{prefix}/{k}")
+
+    for name in ("diffusion.pt", "forward.pt", "inverse.pt"):
+        a = dict(tensors(torch.load(tmp_path / "straight" / "checkpoints" / name)))
+        b = dict(tensors(torch.load(killed / "checkpoints" / name)))
+        assert a.keys() == b.keys() and any("ema" in k for k in a) == (name == "diffusion.pt")
+        for k, v in a.items():
+            assert torch.equal(v, b[k]), (name, k)
+    assert not state.exists()  # the finished stage drops its trainer state
+    straight = json.loads((tmp_path / "straight" / "results.json").read_text())["variants"]
+    resumed = json.loads((killed / "results.json").read_text())["variants"]
+    assert {v: s["return_mean"] for v, s in straight.items()} == {
+        v: s["return_mean"] for v, s in resumed.items()
+    }
 
 
 if __name__ == "__main__":

@@ -254,3 +254,47 @@ def test_follow_mode_rollout_on_pointmaze_resets_progress():
     steps = rollout["planner", "step"].squeeze(-1).tolist()
     assert steps == [0, 1, 2, 3] * 3
     assert (rollout["action"].abs() <= 1.0).all()
+
+
+def test_warm_start_replans_from_the_shifted_previous_plan():
+    model, _, _ = _parts(4, 2, horizon=8, num_steps=8)
+    calls = []
+    inner = model.sample
+
+    def spy(**kwargs):
+        calls.append((kwargs.get("init"), kwargs.get("start_step")))
+        return inner(**kwargs)
+
+    model.sample = spy
+    planner = DADPPlanner(model, horizon=8, num_candidates=2, replan_every=3, warm_start=2)
+    td = TensorDict(
+        {"observation": torch.zeros(1, 4), "is_init": torch.ones(1, 1, dtype=torch.bool)}, [1]
+    )
+    planner(td)
+    first = planner._normalized.clone()
+    td["is_init"] = torch.zeros(1, 1, dtype=torch.bool)
+    for _ in range(3):
+        planner(td)
+    assert [c[1] for c in calls] == [None, 2]  # episode start from noise, replanning warm
+    init = calls[1][0]
+    assert init.shape == (2, 8, 6)  # one copy per candidate
+    # shifted by the 3 executed steps, the last state held
+    assert torch.equal(init[0, :5], first[0, 3:]) and torch.equal(
+        init[0, 5:], first[0, 7:].expand(3, 6)
+    )
+    # warm starting runs warm_start + 1 denoiser calls instead of N
+    count = {"n": 0}
+    denoiser = model.denoiser.forward
+
+    def counting(*args, **kwargs):
+        count["n"] += 1
+        return denoiser(*args, **kwargs)
+
+    model.denoiser.forward = counting
+    model.sample = inner
+    inner(horizon=8, observation=torch.zeros(1, 4), init=first, start_step=2)
+    assert count["n"] == 3
+    with pytest.raises(ValueError, match="warm_start must be a diffusion step"):
+        DADPPlanner(model, horizon=8, warm_start=8)
+    with pytest.raises(ValueError, match="init has shape"):
+        inner(horizon=8, observation=torch.zeros(1, 4), init=first[:, :4], start_step=2)

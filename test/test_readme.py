@@ -29,3 +29,17 @@ def test_ci_runs_the_readme_test_command():
         ["bash", str(ROOT / ".ci" / "run"), "--print"], capture_output=True, text=True, check=True
     )
     assert out.stdout.strip() == _quickstart_commands()[1]
+
+
+def test_readme_trainer_composition_runs(tmp_path, monkeypatch):
+    """The README's "Composing with TorchRL's Trainer" block runs as written."""
+    text = (ROOT / "README.md").read_text()
+    section = text.split("## Composing with TorchRL's `Trainer`", 1)[1].split("\n## ", 1)[0]
+    code = re.search(r"```python\n(.*?)```", section, re.S).group(1)
+    monkeypatch.chdir(tmp_path)
+    namespace: dict = {}
+    exec(compile(code, "README.md", "exec"), namespace)
+    step, summary = namespace["evaluation"].history[-1]
+    assert step == 200 and summary["episodes"] == 2
+    assert namespace["trainer"]._optim_count == 200
+    assert list((tmp_path / "logs" / "dadp" / "scalars").glob("loss_diffusion*"))

@@ -188,3 +188,41 @@ def test_planner_evaluation_hook_logs_scores(maze_buffer):
         PlannerEvaluationHook(
             make_policy, env, interval=0, num_episodes=1, max_steps=1, score_name="x"
         )
+
+
+def _train_diffusion(rb, normalizers, steps, save_file=None):
+    torch.manual_seed(0)
+    loss = _diffusion_loss()
+    ema = SoftUpdate(loss, eps=0.9)
+    trainer = make_offline_trainer(
+        loss,
+        rb,
+        batch_size=4,
+        horizon=8,
+        steps=steps,
+        lr=1e-2,
+        normalizers=normalizers,
+        target_updater=ema,
+        save_file=save_file,
+        save_interval=100,
+        progress_bar=False,
+    )
+    trainer.train()
+    return loss
+
+
+def test_resumed_training_equals_uninterrupted_training(maze_buffer, tmp_path):
+    """Weights, Adam moments, EMA, round counter and RNG state all come back: bitwise equal."""
+    rb, normalizers = maze_buffer
+    straight = _train_diffusion(rb, normalizers, 6)
+    again = _train_diffusion(rb, normalizers, 6)
+    for k, v in straight.state_dict().items():  # determinism: same seed, same weights
+        assert torch.equal(v, again.state_dict()[k]), k
+    file = tmp_path / "trainer"
+    _train_diffusion(rb, normalizers, 4, save_file=file)  # "killed" after 4 rounds
+    torch.manual_seed(123)  # the new process's RNG is elsewhere
+    (tmp_path / ".trainer.stage-deadbeef").mkdir()  # a save killed half-way
+    resumed = _train_diffusion(rb, normalizers, 6, save_file=file)
+    assert not list(tmp_path.glob(".trainer.stage-*"))
+    for k, v in straight.state_dict().items():
+        assert torch.equal(v, resumed.state_dict()[k]), k

@@ -42,6 +42,7 @@ Examples:
 from __future__ import annotations
 
 import pathlib
+import shutil
 from collections.abc import Callable, Iterator, Mapping
 from typing import Any
 
@@ -50,6 +51,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.trainers import Trainer, TrainerHookBase
 
 __all__ = [
+    "RNGState",
     "OfflineUpdates",
     "WindowBatchHook",
     "PlannerEvaluationHook",
@@ -97,6 +99,48 @@ class OfflineUpdates:
 
     def load_state_dict(self, state_dict: Mapping[str, Any]) -> None:
         self.completed = int(state_dict["completed"])
+
+
+class RNGState(TrainerHookBase):
+    """Checkpoints the global RNG states (torch CPU, CUDA when present, NumPy, Python).
+
+    Registered as a trainer module, it makes a resumed run draw the same
+    batches and noise as an uninterrupted one: with the optimizer, the EMA and
+    the round counter restored too, the final weights are bitwise equal on CPU.
+    """
+
+    def state_dict(self) -> dict[str, Any]:
+        import random
+
+        import numpy as np
+
+        state = {
+            "torch": torch.get_rng_state(),
+            "numpy": torch.as_tensor(np.random.get_state()[1].astype("int64")),
+            "numpy_pos": int(np.random.get_state()[2]),
+            "python": repr(random.getstate()),
+        }
+        if torch.cuda.is_available():
+            state["cuda"] = torch.stack(torch.cuda.get_rng_state_all())
+        return state
+
+    def load_state_dict(self, state_dict: Mapping[str, Any]) -> None:
+        import ast
+        import random
+
+        import numpy as np
+
+        torch.set_rng_state(torch.as_tensor(state_dict["torch"], dtype=torch.uint8))
+        keys = np.asarray(state_dict["numpy"], dtype=np.int64).astype(np.uint32)
+        np.random.set_state(("MT19937", keys, int(state_dict["numpy_pos"]), 0, 0.0))
+        random.setstate(ast.literal_eval(state_dict["python"]))
+        if "cuda" in state_dict and torch.cuda.is_available():
+            torch.cuda.set_rng_state_all(
+                list(torch.as_tensor(state_dict["cuda"], dtype=torch.uint8))
+            )
+
+    def register(self, trainer: Trainer, name: str = "rng") -> None:
+        trainer.register_module(name, self)
 
 
 class WindowBatchHook(TrainerHookBase):
@@ -253,9 +297,12 @@ def make_offline_trainer(
     model's EMA) is stepped after every update. With ``save_file`` the whole
     trainer state (loss module incl. EMA, optimizer, round counter) is saved
     every ``save_interval`` updates and at the end, through
-    :class:`torchrl.checkpoint.Checkpoint`; when the file already exists the
-    trainer resumes from it, so ``trainer.train()`` after an interruption runs
-    only the remaining updates. ``clip_norm`` clips the gradient norm.
+    :class:`torchrl.checkpoint.Checkpoint` (staged, then published atomically),
+    together with the RNG states (:class:`RNGState`); when the file already
+    exists the trainer resumes from it, so ``trainer.train()`` after an
+    interruption (even SIGKILL) runs only the remaining updates and ends with
+    the weights an uninterrupted run would have. ``clip_norm`` clips the
+    gradient norm.
     """
     from torchrl.checkpoint import Checkpoint
     from torchrl.trainers import TargetNetUpdaterHook
@@ -288,6 +335,12 @@ def make_offline_trainer(
         TargetNetUpdaterHook(target_updater).register(trainer, name="ema")
     if evaluation is not None:
         evaluation.register(trainer)
-    if save_file is not None and save_file.exists():
-        trainer.load_from_file(save_file)
+    if save_file is not None:
+        RNGState().register(trainer)
+        # a save killed mid-way leaves only its staging folder (the checkpoint itself is
+        # published atomically): drop those, then resume from the last complete checkpoint
+        for stale in save_file.parent.glob(f".{save_file.name}.stage-*"):
+            shutil.rmtree(stale, ignore_errors=True)
+        if save_file.exists():
+            trainer.load_from_file(save_file)
     return trainer

@@ -17,6 +17,7 @@ forward VAE M_f trained here on the same data. Prints one table row and writes
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 
 import hydra
@@ -24,13 +25,22 @@ import torch
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.record.loggers import get_logger
 
-from torchrl_dadp.data import normalized_score
+from torchrl_dadp.data import DatasetError, normalized_score
 from torchrl_dadp.envs import evaluate_policy
 from torchrl_dadp.trainers import make_offline_trainer
 
 
 @hydra.main(config_path="", config_name="config", version_base="1.3")
 def main(cfg):
+    """Bad input ends the run with one line naming it and exit status 2."""
+    try:
+        run(cfg)
+    except (DatasetError, ValueError, FileNotFoundError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        sys.exit(2)
+
+
+def run(cfg):
     import utils
 
     torch.set_num_threads(cfg.threads)

@@ -20,6 +20,7 @@ over planner settings reuse the trained stages of one run folder).
 from __future__ import annotations
 
 import json
+import sys
 import time
 from pathlib import Path
 
@@ -30,6 +31,7 @@ from omegaconf import OmegaConf
 from torchrl.objectives import SoftUpdate
 
 from torchrl_dadp.checkpoints import (
+    CheckpointError,
     load_diffusion_checkpoint,
     load_dynamics_checkpoint,
     load_return_checkpoint,
@@ -37,7 +39,7 @@ from torchrl_dadp.checkpoints import (
     save_dynamics_checkpoint,
     save_return_checkpoint,
 )
-from torchrl_dadp.data import normalized_score
+from torchrl_dadp.data import DatasetError, normalized_score
 from torchrl_dadp.envs import (
     MAZES,
     evaluate_policy,
@@ -50,8 +52,19 @@ from torchrl_dadp.objectives import DiffusionLoss, DynamicsVAELoss, ReturnLoss
 
 @hydra.main(config_path="", config_name="config", version_base="1.3")
 def main(cfg):
+    """Bad input (a missing dataset, a checkpoint of another env, a bad setting) ends the run with
+    one line naming it and exit status 2; anything else is a bug and keeps its traceback."""
+    try:
+        run(cfg)
+    except (DatasetError, CheckpointError, ValueError, FileNotFoundError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        sys.exit(2)
+
+
+def run(cfg):
     import utils
 
+    utils.check_config(cfg)
     torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.seed)
     ckpt = Path("checkpoints")
@@ -136,10 +149,12 @@ def main(cfg):
             )
         summary["d4rl_score"] = normalized_score(d4rl_name, summary["return_mean"])
         summary["e_eval"] = float(sum(series[variant]))
+        summary["fallbacks"] = planner.fallbacks  # non-finite actions replaced by zeros
         rows.append((variant, summary))
         if logger is not None:
             logger.log_scalar(f"{variant}/score", summary["score_mean"], step=0)
             logger.log_scalar(f"{variant}/e_eval", sum(series[variant]), step=0)
+            logger.log_scalar(f"{variant}/fallbacks", planner.fallbacks, step=0)
     env.close()
     plot_inconsistency(series, "e_eval.png")
     lines = [

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import math
 import shutil
 from pathlib import Path
 
 from hydra.utils import get_original_cwd
+from omegaconf import OmegaConf
 from torchrl.data import RandomSampler, TensorDictReplayBuffer, TensorStorage
 from torchrl.record.loggers import get_logger
 
@@ -17,6 +19,7 @@ from torchrl_dadp.data import (
 from torchrl_dadp.data.generate import cached_dataset
 from torchrl_dadp.envs import MAZES, EvalTask
 from torchrl_dadp.modules import (
+    VARIANTS,
     DADPPlanner,
     DynamicsEnergy,
     ForwardDynamicsVAE,
@@ -32,6 +35,41 @@ from torchrl_dadp.trainers import make_offline_trainer
 # ====================================================================
 # Data
 # ----------------------------------------------------------------------
+
+
+CHOICES = {
+    "env.kind": ("maze2d", "locomotion"),
+    "data.normalizer": ("limits", "gaussian"),
+    "diffusion.prediction_type": ("epsilon", "sample"),
+    "planner.action_mode": ("plan", "track", "follow"),
+    "planner.sampler": ("ddpm", "ddim"),
+}
+
+
+def check_config(cfg) -> None:
+    """Fail before any training on settings that would only fail at evaluation."""
+    for key, allowed in CHOICES.items():
+        value = OmegaConf.select(cfg, key)
+        if value not in allowed:
+            raise ValueError(f"{key}={value!r}: expected one of {list(allowed)}")
+    unknown = [v for v in cfg.eval.variants if v not in VARIANTS]
+    if unknown:
+        raise ValueError(f"eval.variants: unknown {unknown}; expected names from {list(VARIANTS)}")
+    for key in ("guidance.alpha", "guidance.lam", "guidance.beta"):
+        value = OmegaConf.select(cfg, key)
+        if not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+            raise ValueError(f"{key}={value!r}: expected a finite non-negative number")
+    for section in ("diffusion", "return_model", "dynamics"):
+        for key in ("steps", "batch_size"):
+            value = cfg[section][key]
+            if not isinstance(value, int) or value < (0 if key == "steps" else 1):
+                raise ValueError(f"{section}.{key}={value!r}: expected a positive integer")
+    if cfg.data.horizon < 1 or cfg.data.horizon % 2 ** (len(cfg.diffusion.dim_mults) - 1):
+        raise ValueError(
+            f"data.horizon={cfg.data.horizon}: expected a positive multiple of "
+            f"{2 ** (len(cfg.diffusion.dim_mults) - 1)} (the U-Net halves it "
+            f"{len(cfg.diffusion.dim_mults) - 1} times for dim_mults={list(cfg.diffusion.dim_mults)})"
+        )
 
 
 def make_dataset_path(cfg) -> Path:

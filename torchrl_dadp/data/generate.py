@@ -278,11 +278,11 @@ def cached_dataset(
         raise ValueError(f"kind must be 'maze2d' or 'locomotion', got {kind!r}")
     if path.exists():
         return path
-    cache.mkdir(parents=True, exist_ok=True)
     args = _parser().parse_args(
         argv + ["--steps", str(steps), "--seed", str(seed), "--out", str(path)]
     )
     try:
+        cache.mkdir(parents=True, exist_ok=True)
         (_maze2d if kind == "maze2d" else _locomotion)(args)
     except (ValueError, OSError) as err:
         raise DatasetError(f"generating {path}: {err}") from err

@@ -61,6 +61,10 @@ class DADPPlanner(TensorDictModuleBase):
         follow_gains (tuple): ``(k_p, k_d)`` of ``"follow"``. Defaults to ``(10.0, 1.0)``
             (D4RL's Maze2D waypoint controller).
         lookahead (float): distance to the followed point, in position units. Defaults to ``0.25``.
+        warm_start (int, optional): replanning warm start: the previous plan, shifted by the
+            steps executed since, is noised to this diffusion step and denoised from there
+            (``warm_start + 1`` of the N steps instead of N). ``None`` (default): every plan
+            starts from noise. Episode starts always plan from noise.
         observation_normalizer, action_normalizer: the normalizers the model was trained with.
         goal_key (NestedKey, optional): goal entry (e.g. ``"desired_goal"``); inpainted as the last
             state, padded with zeros to ``observation_dim`` (Diffuser's ``(x, y, 0, 0)``).
@@ -92,6 +96,7 @@ class DADPPlanner(TensorDictModuleBase):
         action_mode: Literal["plan", "track", "follow"] = "plan",
         follow_gains: tuple[float, float] = (10.0, 1.0),
         lookahead: float = 0.25,
+        warm_start: int | None = None,
         observation_normalizer=None,
         action_normalizer=None,
         goal_key: NestedKey | None = None,
@@ -116,6 +121,11 @@ class DADPPlanner(TensorDictModuleBase):
             )
         if lookahead < 0:
             raise ValueError(f"lookahead must be >= 0, got {lookahead}")
+        n_train = diffusion_model.process.num_steps
+        if warm_start is not None and not 0 <= warm_start < n_train:
+            raise ValueError(
+                f"warm_start must be a diffusion step in [0, {n_train}), got {warm_start}"
+            )
         if replan_every is not None and replan_every > horizon:
             raise ValueError(f"replan_every={replan_every} exceeds the plan horizon {horizon}")
         denoiser_check = getattr(diffusion_model.denoiser, "check_horizon", None)
@@ -137,6 +147,7 @@ class DADPPlanner(TensorDictModuleBase):
         self.action_mode = action_mode
         self.follow_gains = tuple(float(g) for g in follow_gains)
         self.lookahead = float(lookahead)
+        self.warm_start = warm_start
         self.observation_normalizer = observation_normalizer
         self.action_normalizer = action_normalizer
         self.goal_key = goal_key
@@ -162,6 +173,7 @@ class DADPPlanner(TensorDictModuleBase):
         self._plans: torch.Tensor | None = None  # raw units [N, H, D]
         self._steps: torch.Tensor | None = None  # steps executed from each plan [N]
         self._progress: torch.Tensor | None = None  # "follow": plan index reached [N]
+        self._normalized: torch.Tensor | None = None  # the plans as sampled [N, H, D]
 
     # ------------------------------------------------------------------
 
@@ -170,8 +182,12 @@ class DADPPlanner(TensorDictModuleBase):
             x if self.observation_normalizer is None else self.observation_normalizer.normalize(x)
         )
 
-    def _plan(self, obs: torch.Tensor, goal: torch.Tensor | None) -> torch.Tensor:
-        """Best-of-K plans for ``obs [n, obs_dim]``, un-normalized, ``[n, H, D]``."""
+    def _plan(
+        self, obs: torch.Tensor, goal: torch.Tensor | None, init: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Best-of-K plans for ``obs [n, obs_dim]``: ``(raw, normalized)``, each ``[n, H, D]``.
+
+        ``init`` (normalized ``[n, H, D]``) warm-starts the sampler at ``warm_start``."""
         n, k = obs.shape[0], self.num_candidates
         obs_n = self._normalize_obs(obs).repeat_interleave(k, 0)
         goal_n = None
@@ -185,6 +201,8 @@ class DADPPlanner(TensorDictModuleBase):
             goal=goal_n,
             guide=self.guide,
             pre_guide=self.pre_guide,
+            init=None if init is None else init.repeat_interleave(k, 0),
+            start_step=None if init is None else self.warm_start,
             **self.sample_kwargs,
         )
         plans = out.trajectory.reshape(n, k, self.horizon, -1)
@@ -202,7 +220,15 @@ class DADPPlanner(TensorDictModuleBase):
             plan_obs = self.observation_normalizer.denormalize(plan_obs)
         if self.action_normalizer is not None:
             plan_act = self.action_normalizer.denormalize(plan_act)
-        return self.layout.pack(plan_obs, plan_act)
+        return self.layout.pack(plan_obs, plan_act), chosen
+
+    def _shifted(self, rows: torch.Tensor) -> torch.Tensor:
+        """The stored normalized plans of ``rows``, advanced by their executed steps (last state held)."""
+        plans, steps = self._normalized[rows], self._steps[rows].clamp_max(self.horizon - 1)
+        index = (torch.arange(self.horizon, device=plans.device)[None] + steps[:, None]).clamp_max(
+            self.horizon - 1
+        )
+        return plans.gather(1, index[..., None].expand(-1, -1, plans.shape[-1]))
 
     def _action(self, obs: torch.Tensor, plans: torch.Tensor, steps: torch.Tensor) -> torch.Tensor:
         n = obs.shape[0]
@@ -251,17 +277,29 @@ class DADPPlanner(TensorDictModuleBase):
             )
             self._steps = torch.full((n,), self.horizon, dtype=torch.long, device=obs.device)
             self._progress = torch.zeros(n, dtype=torch.long, device=obs.device)
+            self._normalized = torch.zeros_like(self._plans)
             need = torch.ones(n, dtype=torch.bool, device=obs.device)
+            cold = need.clone()
+            cold = need.clone()
         elif self.replan_every is None:
             need = torch.zeros(n, dtype=torch.bool, device=obs.device)
+            cold = need.clone()
         else:
             need = self._steps >= self.replan_every
+            cold = torch.zeros(n, dtype=torch.bool, device=obs.device)
         is_init = tensordict.get("is_init", None)
         if is_init is not None:
-            need = need | is_init.reshape(n).to(torch.bool)
-        if bool(need.any()):
-            rows = need.nonzero().squeeze(-1)
-            self._plans[rows] = self._plan(obs[rows], None if goal is None else goal[rows])
+            is_init = is_init.reshape(n).to(torch.bool)
+            need, cold = need | is_init, cold | is_init
+        if self.warm_start is None:
+            cold = need
+        for group in (need & cold, need & ~cold):
+            if not bool(group.any()):
+                continue
+            rows = group.nonzero().squeeze(-1)
+            init = None if bool(cold[rows].all()) else self._shifted(rows)
+            raw, normalized = self._plan(obs[rows], None if goal is None else goal[rows], init)
+            self._plans[rows], self._normalized[rows] = raw, normalized
             self._steps[rows] = 0
             self._progress[rows] = 0
         action = self._action(obs, self._plans, self._steps)

@@ -116,12 +116,15 @@ class TrajectoryDiffusion(nn.Module):
         pre_guide=None,
         generator: torch.Generator | None = None,
         return_chain: bool = False,
+        init: torch.Tensor | None = None,
+        start_step: int | None = None,
     ) -> SampleOutput:
         """Sample normalized trajectories ``[*batch, horizon, transition_dim]``.
 
         ``observation`` (``[*batch, obs_dim]``) fixes s_0 and ``goal`` the last
         state (Eq. 20); without either, ``batch_shape`` gives the batch.
-        Guides run with gradients enabled locally.
+        Guides run with gradients enabled locally. ``init`` / ``start_step``: warm
+        start from a given trajectory (see :func:`sample_loop`).
         """
         conditioning: Inpainting | None = None
         if observation is not None or goal is not None:
@@ -140,4 +143,6 @@ class TrajectoryDiffusion(nn.Module):
             generator=generator,
             device=self.process.betas.device,
             return_chain=return_chain,
+            init=init,
+            start_step=start_step,
         )

@@ -286,6 +286,8 @@ def sample_loop(
     generator: torch.Generator | None = None,
     device: torch.device | str | None = None,
     return_chain: bool = False,
+    init: torch.Tensor | None = None,
+    start_step: int | None = None,
 ) -> SampleOutput:
     """Reverse diffusion from ``N(0, I)`` (Algorithm 1, lines 2–11).
 
@@ -296,6 +298,11 @@ def sample_loop(
     the denoiser (Diffuser's gradient steps on the noisy sample; ``project``
     re-imposes the constraints between its inner steps).
 
+    Warm start (``init`` and ``start_step``): instead of pure noise, start from
+    ``init`` noised to step ``start_step`` by ``q_sample`` and run only the
+    sampler's steps at or below it (SDEdit-style partial re-noising; a
+    replanning planner passes its previous plan shifted by the executed steps).
+
     Args:
         denoiser: ``(x, t) -> model output``.
         sampler: a :class:`DDPMSampler` or :class:`DDIMSampler`.
@@ -303,7 +310,21 @@ def sample_loop(
     """
     process = sampler.process
     device = device if device is not None else process.betas.device
-    x = torch.randn(shape, generator=generator, device=device, dtype=process.betas.dtype)
+    steps = sampler.steps()
+    if init is not None:
+        if start_step is None or not 0 <= start_step < process.num_steps:
+            raise ValueError(
+                f"a warm start needs 0 <= start_step < {process.num_steps}, got {start_step}"
+            )
+        if tuple(init.shape) != tuple(shape):
+            raise ValueError(f"init has shape {tuple(init.shape)}, expected {tuple(shape)}")
+        steps = [(i, i_prev) for i, i_prev in steps if i <= start_step]
+        start = steps[0][0]
+        noise = torch.randn(shape, generator=generator, device=device, dtype=process.betas.dtype)
+        t0 = torch.full(tuple(shape[:-2]), start, device=device, dtype=torch.long)
+        x = process.q_sample(init.to(device, process.betas.dtype), t0, noise)
+    else:
+        x = torch.randn(shape, generator=generator, device=device, dtype=process.betas.dtype)
     if conditioning is not None:
         x = conditioning.apply(x)
 
@@ -312,7 +333,7 @@ def sample_loop(
 
     chain = [x] if return_chain else None
     batch = tuple(shape[:-2])
-    for i, i_prev in sampler.steps():
+    for i, i_prev in steps:
         t = torch.full(batch, i, device=device, dtype=torch.long)
         if pre_guide is not None:
             x = project(pre_guide(x, t, project))

@@ -1,0 +1,120 @@
+"""Where the time of one DADP plan goes, and how fast the U-Net runs against this machine's matmul.
+
+    python benchmarks/profile_planner.py [--batch 64] [--threads 2] [--repeats 5]
+
+Hopper dims (observation 11, action 3), H = 32, N = 20 DDPM steps, full-size TemporalUnet
+(3.96M parameters), J and both VAEs at the paper's sizes. One plan = N denoiser calls + N guide
+gradients (J and/or E) + the sampler's arithmetic. Each part is timed alone on the same inputs
+(medians of ``--repeats``), the remainder of a whole DADP-F plan is "sampler + Python".
+FLOPs of one U-Net forward are counted with ``torch.utils.flop_counter`` and divided by its
+time; the reference is a 1024^3 float32 matmul on the same threads.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import torch
+from torch.utils.flop_counter import FlopCounterMode
+
+from torchrl_dadp.modules import (
+    DADPPlanner,
+    DynamicsEnergy,
+    ForwardDynamicsVAE,
+    InverseDynamicsVAE,
+    ReturnPredictor,
+    TemporalUnet,
+    TrajectoryDiffusion,
+    TransitionLayout,
+    make_guide,
+)
+
+
+def median_time(fn, repeats: int) -> float:
+    fn()  # warm-up
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--batch", type=int, default=64)
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--repeats", type=int, default=5)
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(0)
+    n_steps, horizon, b = 20, 32, args.batch
+    layout = TransitionLayout(11, 3)
+    net = TemporalUnet(14).eval()
+    model = TrajectoryDiffusion(net, layout, num_steps=n_steps).eval()
+    J = ReturnPredictor(14, horizon).eval()
+    fwd = DynamicsEnergy(ForwardDynamicsVAE(11, 3), layout)
+    inv = DynamicsEnergy(InverseDynamicsVAE(11, 3), layout)
+    x = torch.randn(b, horizon, 14)
+    t = torch.full((b,), 10, dtype=torch.long)
+
+    def unet():
+        with torch.no_grad():
+            net(x, t)
+
+    def grad_of(f):
+        def run():
+            mu = x.detach().requires_grad_(True)
+            (g,) = torch.autograd.grad(f(mu).sum(), mu)
+            return g
+
+        return run
+
+    parts = {
+        "U-Net forward (x N)": median_time(unet, args.repeats) * n_steps,
+        "J gradient (x N)": median_time(grad_of(lambda m: J(m, t)), args.repeats) * n_steps,
+        "E_F gradient (x N)": median_time(grad_of(fwd), args.repeats) * n_steps,
+        "E_I gradient (x N)": median_time(grad_of(inv), args.repeats) * n_steps,
+    }
+    plans = {}
+    for variant in ("diffuser", "dadp-f", "dadp-i"):
+        guide, pre = make_guide(
+            variant, return_predictor=J, forward_energy=fwd, inverse_energy=inv, lam=0.9, beta=0.1
+        )
+        planner = DADPPlanner(
+            model, horizon=horizon, guide=guide, pre_guide=pre, return_predictor=J, num_candidates=b
+        )
+        obs = torch.randn(1, 11)
+        plans[variant] = median_time(lambda p=planner: p._plan(obs, None), args.repeats)
+
+    with FlopCounterMode(display=False) as counter:
+        unet()
+    unet_flops = counter.get_total_flops()
+    unet_time = parts["U-Net forward (x N)"] / n_steps
+    a, c = torch.randn(1024, 1024), torch.randn(1024, 1024)
+    mm_time = median_time(lambda: a @ c, args.repeats + 5)
+    mm_gflops = 2 * 1024**3 / mm_time / 1e9
+
+    total = plans["dadp-f"]
+    print(f"one DADP-F plan, batch {b}, {args.threads} threads: {total:.3f} s")
+    print("| part | seconds per plan | share of a DADP-F plan |")
+    print("|---|---|---|")
+    accounted = parts["U-Net forward (x N)"] + parts["J gradient (x N)"] + parts["E_F gradient (x N)"]
+    for name, seconds in parts.items():
+        share = "" if name == "E_I gradient (x N)" else f"{100 * seconds / total:.0f} %"
+        print(f"| {name} | {seconds:.3f} | {share} |")
+    print(f"| sampler + Python (remainder) | {total - accounted:.3f} | {100 * (total - accounted) / total:.0f} % |")
+    print()
+    for variant, seconds in plans.items():
+        print(f"plan {variant}: {seconds:.3f} s ({seconds / plans['diffuser']:.3f} x diffuser)")
+    print(
+        f"U-Net forward: {unet_flops / 1e9:.2f} GFLOP in {1e3 * unet_time:.1f} ms = "
+        f"{unet_flops / unet_time / 1e9:.1f} GFLOP/s; 1024^3 matmul: {mm_gflops:.1f} GFLOP/s "
+        f"({100 * unet_flops / unet_time / 1e9 / mm_gflops:.0f} % of it)"
+    )
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,110 @@
+"""Bad input at the surfaces users touch first: the example apps, tasks, cached datasets.
+
+(The data layer's, checkpoints', models' and planner's own bad-input classes are tested beside
+them: test_bad_input, test_models, test_guidance, test_planner.)
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from torchrl_dadp.data import DatasetError
+from torchrl_dadp.data.generate import cached_dataset
+from torchrl_dadp.envs import EvalTask
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _fails(args, cwd):
+    env = {**os.environ, "MPLBACKEND": "Agg", "OMP_NUM_THREADS": "1"}
+    out = subprocess.run(
+        [sys.executable, *args], cwd=cwd, env=env, capture_output=True, text=True, timeout=300
+    )
+    assert out.returncode == 2, out.stdout[-2000:] + out.stderr[-2000:]
+    errors = [line for line in out.stderr.splitlines() if line.startswith("error: ")]
+    assert len(errors) == 1 and "Traceback" not in out.stderr, out.stderr[-2000:]
+    return errors[0]
+
+
+@pytest.mark.parametrize(
+    "override,expected",
+    [
+        ("planner.action_mode=teleport", "planner.action_mode='teleport': expected one of"),
+        ("eval.variants=[diffuser,dadp-x]", "eval.variants: unknown ['dadp-x']"),
+        ("guidance.beta=-0.5", "guidance.beta=-0.5: expected a finite non-negative number"),
+        ("data.horizon=12", "data.horizon=12: expected a positive multiple of 8"),
+        ("diffusion.batch_size=0", "diffusion.batch_size=0: expected a positive integer"),
+        ("data.source=/nonexistent/hopper.hdf5", "/nonexistent/hopper.hdf5"),
+    ],
+)
+def test_dadp_app_bad_settings_fail_in_one_line_before_training(tmp_path, override, expected):
+    run = tmp_path / "run"
+    message = _fails(
+        [
+            str(ROOT / "examples" / "dadp" / "dadp.py"),
+            "preset=smoke",
+            "data.horizon=16",
+            "diffusion.dim_mults=[1,2,4,8]",
+            override,
+            f"data.cache={tmp_path / 'cache'}",
+            f"hydra.run.dir={run}",
+        ],
+        tmp_path,
+    )
+    assert expected in message
+    assert not (run / "checkpoints" / "diffusion.pt").exists()  # nothing trained, nothing written
+    assert not (tmp_path / "cache").exists()
+
+
+def test_dadp_app_walker_without_sac_actors(tmp_path):
+    message = _fails(
+        [
+            str(ROOT / "examples" / "dadp" / "dadp.py"),
+            "task=walker2d-medium",
+            "preset=smoke",
+            "data.level=medium",
+            f"data.cache={tmp_path / 'cache'}",
+            f"hydra.run.dir={tmp_path / 'run'}",
+        ],
+        tmp_path,
+    )
+    assert "no SAC actors shipped for 'Walker2d-v5'" in message
+    assert not list(tmp_path.rglob("*.hdf5"))  # nothing half-written
+
+
+def test_baselines_app_multi2d_fails_in_one_line(tmp_path):
+    message = _fails(
+        [
+            str(ROOT / "examples" / "baselines" / "offline.py"),
+            "env.multi_goal=true",
+            f"hydra.run.dir={tmp_path / 'run'}",
+        ],
+        tmp_path,
+    )
+    assert "single-task" in message
+
+
+def test_eval_task_rejects_unknown_kind_maze_and_env():
+    with pytest.raises(ValueError, match="task kind must be 'maze2d' or 'locomotion', got 'atari'"):
+        EvalTask("atari", "pong")
+    with pytest.raises(ValueError, match="unknown maze 'tiny'"):
+        EvalTask("maze2d", "tiny")
+    with pytest.raises(ValueError, match="unknown locomotion env 'Hoppr-v5'"):
+        EvalTask("locomotion", "Hoppr-v5").make_env()
+
+
+def test_cached_dataset_errors_name_the_path(tmp_path):
+    blocker = tmp_path / "not_a_folder"
+    blocker.write_text("")
+    with pytest.raises(DatasetError, match="not_a_folder"):
+        cached_dataset("maze2d", "umaze", cache=blocker / "datasets", steps=100)
+    with pytest.raises(ValueError, match="kind must be 'maze2d' or 'locomotion'"):
+        cached_dataset("atari", "pong", cache=tmp_path, steps=100)
+    with pytest.raises(DatasetError, match="no SAC actors shipped for 'Walker2d-v5'"):
+        cached_dataset("locomotion", "Walker2d-v5", cache=tmp_path / "c", steps=100)
+    assert not list(tmp_path.rglob("*.hdf5"))
