@@ -79,6 +79,7 @@ def main() -> None:
         "E_I gradient (x N)": median_time(grad_of(inv), args.repeats) * n_steps,
     }
     plans = {}
+    obs = torch.randn(1, 11)
     for variant in ("diffuser", "dadp-f", "dadp-i"):
         guide, pre = make_guide(
             variant, return_predictor=J, forward_energy=fwd, inverse_energy=inv, lam=0.9, beta=0.1
@@ -86,7 +87,6 @@ def main() -> None:
         planner = DADPPlanner(
             model, horizon=horizon, guide=guide, pre_guide=pre, return_predictor=J, num_candidates=b
         )
-        obs = torch.randn(1, 11)
         plans[variant] = median_time(lambda p=planner: p._plan(obs, None), args.repeats)
 
     with FlopCounterMode(display=False) as counter:
@@ -101,11 +101,15 @@ def main() -> None:
     print(f"one DADP-F plan, batch {b}, {args.threads} threads: {total:.3f} s")
     print("| part | seconds per plan | share of a DADP-F plan |")
     print("|---|---|---|")
-    accounted = parts["U-Net forward (x N)"] + parts["J gradient (x N)"] + parts["E_F gradient (x N)"]
+    accounted = (
+        parts["U-Net forward (x N)"] + parts["J gradient (x N)"] + parts["E_F gradient (x N)"]
+    )
     for name, seconds in parts.items():
         share = "" if name == "E_I gradient (x N)" else f"{100 * seconds / total:.0f} %"
         print(f"| {name} | {seconds:.3f} | {share} |")
-    print(f"| sampler + Python (remainder) | {total - accounted:.3f} | {100 * (total - accounted) / total:.0f} % |")
+    print(
+        f"| sampler + Python (remainder) | {total - accounted:.3f} | {100 * (total - accounted) / total:.0f} % |"
+    )
     print()
     for variant, seconds in plans.items():
         print(f"plan {variant}: {seconds:.3f} s ({seconds / plans['diffuser']:.3f} x diffuser)")

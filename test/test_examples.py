@@ -341,5 +341,57 @@ def test_dadp_resumes_after_sigkill_with_identical_results(tmp_path):
     }
 
 
+def test_ddp_training_with_gloo_keeps_ranks_in_sync(tmp_path):
+    """torchrun, 2 CPU processes (gloo): different windows per rank, averaged gradients, equal weights."""
+    import torch
+
+    out = tmp_path / "diffusion.pt"
+    _run(
+        [
+            "-m",
+            "torch.distributed.run",
+            "--nproc_per_node",
+            "2",
+            "--master_port",
+            "29533",
+            str(ROOT / "examples" / "ddp" / "train_diffusion_ddp.py"),
+            "--data-steps",
+            "3000",
+            "--cache",
+            str(tmp_path / "cache"),
+            "--horizon",
+            "16",
+            "--dim",
+            "8",
+            "--dim-mults",
+            "1",
+            "2",
+            "--num-steps",
+            "4",
+            "--steps",
+            "5",
+            "--batch-size",
+            "4",
+            "--out",
+            str(out),
+            "--save-every-rank",
+        ],
+        tmp_path,
+    )
+    from torchrl_dadp.checkpoints import load_diffusion_checkpoint
+
+    load_diffusion_checkpoint(out)  # rank 0's checkpoint is a normal diffusion checkpoint
+    ranks = [torch.load(f"{out}.rank{r}") for r in (0, 1)]
+    for part in ("model", "ema"):
+        for k, v in ranks[0][part].items():
+            assert torch.equal(v, ranks[1][part][k]), (part, k)
+    torch.manual_seed(0)
+    from torchrl_dadp.modules import TemporalUnet
+
+    init = TemporalUnet(6, dim=8, dim_mults=(1, 2)).state_dict()
+    trained = {k.removeprefix("denoiser."): v for k, v in ranks[0]["model"].items()}
+    assert any(not torch.equal(v, trained[k]) for k, v in init.items() if k in trained)
+
+
 if __name__ == "__main__":
     pytest.main([__file__, "--capture", "no", "--exitfirst"] + sys.argv[1:])

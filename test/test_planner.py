@@ -298,3 +298,38 @@ def test_warm_start_replans_from_the_shifted_previous_plan():
         DADPPlanner(model, horizon=8, warm_start=8)
     with pytest.raises(ValueError, match="init has shape"):
         inner(horizon=8, observation=torch.zeros(1, 4), init=first[:, :4], start_step=2)
+
+
+def test_evaluation_sharded_over_processes():
+    import functools
+
+    from torchrl_dadp.envs import evaluate_policy
+
+    model, _, _ = _parts(4, 2, horizon=8)
+    planner = DADPPlanner(
+        model,
+        horizon=8,
+        num_candidates=1,
+        replan_every=4,
+        action_mode="follow",
+        goal_key="desired_goal",
+    )
+    make_env = functools.partial(make_maze2d_env, "umaze", max_episode_steps=20)
+    summary, episodes = evaluate_policy(
+        make_env,
+        planner,
+        num_episodes=4,
+        max_steps=20,
+        score_name="maze2d-umaze-pointmaze",
+        num_workers=2,
+    )
+    assert summary["episodes"] == 4 and episodes["episode_length"].reshape(-1).tolist() == [20] * 4
+    assert planner._plans.shape[0] == 2  # one batched plan call for both workers
+    with pytest.raises(ValueError, match="callable that builds one env"):
+        evaluate_policy(
+            make_env(), planner, num_episodes=1, max_steps=5, score_name="x", num_workers=2
+        )
+    with pytest.raises(ValueError, match="num_workers must be >= 1"):
+        evaluate_policy(
+            make_env, planner, num_episodes=1, max_steps=5, score_name="x", num_workers=0
+        )

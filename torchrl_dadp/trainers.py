@@ -290,6 +290,8 @@ def make_offline_trainer(
     evaluation: PlannerEvaluationHook | None = None,
     clip_norm: float | None = None,
     progress_bar: bool = True,
+    ddp: bool = False,
+    device: torch.device | str | None = None,
 ) -> Trainer:
     """A TorchRL ``Trainer`` running ``steps`` Adam updates of ``loss`` on windows of ``replay_buffer``.
 
@@ -303,6 +305,13 @@ def make_offline_trainer(
     interruption (even SIGKILL) runs only the remaining updates and ends with
     the weights an uninterrupted run would have. ``clip_norm`` clips the
     gradient norm.
+
+    ``ddp=True`` (inside ``torchrun``, after ``torch.distributed.init_process_group``)
+    wraps the loss in PyTorch's ``DistributedDataParallel``: every process samples
+    its own windows (seed each rank differently), gradients are averaged across
+    processes, so the weights stay identical and the effective batch is
+    ``world_size * batch_size``; only rank 0 logs. (No ``save_file`` with DDP yet.)
+    ``device``: where the batches go (the loss's device; the buffer stays where it is).
     """
     from torchrl.checkpoint import Checkpoint
     from torchrl.trainers import TargetNetUpdaterHook
@@ -311,12 +320,26 @@ def make_offline_trainer(
     params = [p for p in loss.parameters() if p.requires_grad]
     optimizer = torch.optim.Adam(params, lr=lr)
     save_file = None if save_file is None else pathlib.Path(save_file)
+    module = loss
+    if ddp:
+        import torch.distributed as dist
+        from torch.nn.parallel import DistributedDataParallel
+
+        if not dist.is_initialized():
+            raise RuntimeError(
+                "ddp=True needs torch.distributed.init_process_group() first (run under torchrun)"
+            )
+        if save_file is not None:
+            raise ValueError("save_file (resumable checkpoints) is not supported with ddp=True yet")
+        module = DistributedDataParallel(loss)
+        if dist.get_rank() != 0:
+            logger, progress_bar = None, False
     trainer = Trainer(
         collector=OfflineUpdates(steps),
         total_frames=steps,
         frame_skip=1,
         optim_steps_per_batch=1,
-        loss_module=loss,
+        loss_module=module,
         optimizer=optimizer,
         optimization_stepper=DefaultOptimizationStepper(),
         logger=logger,
@@ -329,7 +352,11 @@ def make_offline_trainer(
         checkpoint=Checkpoint() if save_file is not None else None,
     )
     WindowBatchHook(
-        replay_buffer, batch_size=batch_size, horizon=horizon, normalizers=normalizers
+        replay_buffer,
+        batch_size=batch_size,
+        horizon=horizon,
+        normalizers=normalizers,
+        device=device,
     ).register(trainer)
     if target_updater is not None:
         TargetNetUpdaterHook(target_updater).register(trainer, name="ema")

@@ -66,15 +66,34 @@ def evaluate_policy(
     score_name: str,
     seed: int | None = 0,
     backend: str = "thread",
+    num_workers: int = 1,
 ) -> tuple[dict[str, float], TensorDictBase]:
     """Run ``num_episodes`` episodes through :class:`torchrl.collectors.Evaluator` and summarize the scores.
 
     Returns ``(summary, episodes)``: :func:`score_summary` of the episode
     returns and the Evaluator's per-episode TensorDict. With a ``seed``, two
     policies evaluated alike start each episode from the same state.
+
+    ``num_workers > 1`` shards the episodes over processes with TorchRL's own
+    machinery: ``env`` must then be a callable building one env, the Evaluator
+    steps a ``ParallelEnv(num_workers, env)`` and the policy acts on the batch
+    of workers (a :class:`~torchrl_dadp.modules.DADPPlanner` plans for all of
+    them in one batched diffusion call, replanning per worker at its own episode
+    starts). Episodes then start from the workers' seeds (``seed + k``), not
+    from the single-process sequence.
     """
     from torchrl.collectors import Evaluator
 
+    if num_workers < 1:
+        raise ValueError(f"num_workers must be >= 1, got {num_workers}")
+    close = False
+    if num_workers > 1:
+        from torchrl.envs import ParallelEnv
+
+        if not callable(env) or hasattr(env, "rollout"):
+            raise ValueError("num_workers > 1 needs env to be a callable that builds one env")
+        env = ParallelEnv(num_workers, env)
+        close = True
     evaluator = Evaluator(
         env,
         policy,
@@ -87,6 +106,8 @@ def evaluate_policy(
         episodes = evaluator.evaluate_episodes(seed=seed)
     finally:
         evaluator.shutdown()
+        if close and not env.is_closed:
+            env.close()
     return score_summary(episodes["episode_reward"].reshape(-1).tolist(), score_name), episodes
 
 

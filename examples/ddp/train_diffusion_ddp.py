@@ -1,0 +1,102 @@
+"""Train the DADP diffusion model with PyTorch DDP (one process per GPU, or CPU processes with gloo).
+
+    torchrun --nproc_per_node 2 examples/ddp/train_diffusion_ddp.py --steps 2000 --out diffusion.pt
+    torchrun --nproc_per_node 4 examples/ddp/train_diffusion_ddp.py --source d4rl:maze2d-large-v1 ...
+
+Every process loads the dataset, builds the same model (DDP broadcasts rank 0's weights), samples
+its own windows (seed + rank) and averages gradients with the others through
+``make_offline_trainer(..., ddp=True)``: the effective batch is ``world_size * --batch-size``.
+Rank 0 writes the diffusion checkpoint (EMA weights, normalizers) that ``examples/dadp/dadp.py``
+uses as its ``checkpoints/diffusion.pt``. Backend: NCCL on CUDA, gloo on CPU.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+
+import torch
+import torch.distributed as dist
+from torchrl.objectives import SoftUpdate
+
+from torchrl_dadp.checkpoints import save_diffusion_checkpoint
+from torchrl_dadp.data import LimitsNormalizer, load_offline_dataset
+from torchrl_dadp.data.generate import cached_dataset
+from torchrl_dadp.envs import MAZES
+from torchrl_dadp.modules import TemporalUnet, TrajectoryDiffusion, TransitionLayout
+from torchrl_dadp.objectives import DiffusionLoss
+from torchrl_dadp.trainers import make_offline_trainer
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--maze", default="umaze", help="generated Maze2D data when no --source")
+    parser.add_argument("--source", default=None, help="any load_offline_dataset source")
+    parser.add_argument("--data-steps", type=int, default=200_000)
+    parser.add_argument("--cache", default="datasets")
+    parser.add_argument("--horizon", type=int, default=128)
+    parser.add_argument("--dim", type=int, default=32)
+    parser.add_argument("--dim-mults", type=int, nargs="+", default=[1, 4, 8])
+    parser.add_argument("--num-steps", type=int, default=32, help="diffusion steps N")
+    parser.add_argument("--steps", type=int, default=2000, help="updates")
+    parser.add_argument("--batch-size", type=int, default=32, help="windows per process")
+    parser.add_argument("--lr", type=float, default=2e-4)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--out", default="diffusion.pt")
+    parser.add_argument(
+        "--save-every-rank", action="store_true", help="also write <out>.rank<k> (sync checks)"
+    )
+    args = parser.parse_args()
+
+    cuda = torch.cuda.is_available()
+    dist.init_process_group("nccl" if cuda else "gloo")
+    rank = dist.get_rank()
+    if cuda:
+        torch.cuda.set_device(int(os.environ.get("LOCAL_RANK", 0)))
+    torch.set_num_threads(args.threads)
+    if rank == 0 and args.source is None:  # generate once, the others wait
+        cached_dataset("maze2d", args.maze, cache=args.cache, steps=args.data_steps, seed=args.seed)
+    dist.barrier()
+    source = args.source or cached_dataset(
+        "maze2d", args.maze, cache=args.cache, steps=args.data_steps, seed=args.seed
+    )
+    rb = load_offline_dataset(source, horizon=args.horizon, maze2d_goal=MAZES[args.maze].eval_goal)
+    data = rb.transitions
+    norms = {k: LimitsNormalizer.fit(data[k]) for k in ("observation", "action")}
+    layout = TransitionLayout(data["observation"].shape[-1], data["action"].shape[-1])
+    torch.manual_seed(args.seed)  # same initial weights everywhere
+    device = torch.device("cuda") if cuda else torch.device("cpu")
+    model = TrajectoryDiffusion(
+        TemporalUnet(layout.transition_dim, dim=args.dim, dim_mults=tuple(args.dim_mults)),
+        layout,
+        num_steps=args.num_steps,
+        prediction_type="sample",
+        clip_denoised=True,
+    ).to(device)
+    loss = DiffusionLoss(model)
+    ema = SoftUpdate(loss, eps=0.995)
+    torch.manual_seed(args.seed + 1000 * (rank + 1))  # each rank its own windows
+    trainer = make_offline_trainer(
+        loss,
+        rb,
+        batch_size=args.batch_size,
+        horizon=args.horizon,
+        steps=args.steps,
+        lr=args.lr,
+        normalizers=norms,
+        target_updater=ema,
+        ddp=True,
+    )
+    trainer.train()
+    ema_state = loss.ema_state_dict()
+    if rank == 0:
+        save_diffusion_checkpoint(args.out, model.cpu(), ema_state=ema_state, normalizers=norms)
+    if args.save_every_rank:
+        torch.save({"model": model.cpu().state_dict(), "ema": ema_state}, f"{args.out}.rank{rank}")
+    dist.barrier()
+    dist.destroy_process_group()
+
+
+if __name__ == "__main__":
+    main()
