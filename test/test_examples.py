@@ -121,6 +121,8 @@ def test_dadp_pipeline_stages_and_skip(tmp_path, task):
         str(ROOT / "examples" / "dadp" / "dadp.py"),
         f"task={task}",
         "preset=smoke",
+        "eval.every=3",
+        "eval.every_episodes=1",
         "threads=1",
         f"data.cache={tmp_path / 'cache'}",
         f"hydra.run.dir={run}",
@@ -138,7 +140,12 @@ def test_dadp_pipeline_stages_and_skip(tmp_path, task):
     mtimes = {p.name: p.stat().st_mtime_ns for p in (run / "checkpoints").iterdir()}
     _run(args, tmp_path)  # every stage's checkpoint exists: nothing is retrained
     assert {p.name: p.stat().st_mtime_ns for p in (run / "checkpoints").iterdir()} == mtimes
-    assert (run / "logs" / "dadp_umaze_diffusion" / "scalars").exists() or task != "maze2d-umaze"
+    exp = "dadp_umaze" if task == "maze2d-umaze" else "dadp_Hopper-v5"
+    scalars = run / "logs" / f"{exp}_diffusion" / "scalars"
+    # the diffusion Trainer logged its loss and the periodic EMA-planner evaluation (at update 3)
+    assert list(scalars.glob("loss_diffusion*"))
+    score = list(scalars.rglob("*score*"))
+    assert score and score[0].read_text().strip().split(",")[0] == "3"
 
 
 DADP_TASKS = sorted(p.stem for p in (ROOT / "examples" / "dadp" / "task").glob("*.yaml"))

@@ -41,6 +41,7 @@ Examples:
 
 from __future__ import annotations
 
+import json
 import pathlib
 import shutil
 from collections.abc import Callable, Iterator, Mapping
@@ -262,10 +263,10 @@ class PlannerEvaluationHook(TrainerHookBase):
             trainer.logger.log_scalar("evaluation/return", summary["return_mean"], step=step)
 
     def state_dict(self) -> dict[str, Any]:
-        return {"history": [(s, dict(v)) for s, v in self.history]}
+        return {"history": json.dumps(self.history)}  # a string: any checkpoint format keeps it
 
     def load_state_dict(self, state_dict: Mapping[str, Any]) -> None:
-        self.history = [(int(s), dict(v)) for s, v in state_dict.get("history", [])]
+        self.history = [(int(s), dict(v)) for s, v in json.loads(state_dict.get("history", "[]"))]
 
     def register(self, trainer: Trainer, name: str = "planner_evaluation") -> None:
         self._trainer = trainer

@@ -78,6 +78,8 @@ eval:
   episodes: 20
   seed: 0
   tag: ""               # results_<tag>.md/json (sweeps of planner settings in one run folder)
+  every: 0              # >0: evaluate the EMA diffusion model (diffuser) every this many updates
+  every_episodes: 5     #     on this many episodes (logged as evaluation/score)
   variants: [diffuser, dadp-f, dadp-i]
 
 optim:

@@ -86,7 +86,10 @@ def run(cfg):
             condition_on_goal=cfg.diffusion.condition_on_goal,
         )
         ema = SoftUpdate(loss, eps=cfg.diffusion.ema_decay)
-        utils.train_stage(cfg, "diffusion", loss, rb, normalizers, cfg.diffusion, ema=ema)
+        evaluation = utils.make_training_evaluation(cfg, loss, normalizers)
+        utils.train_stage(
+            cfg, "diffusion", loss, rb, normalizers, cfg.diffusion, ema=ema, evaluation=evaluation
+        )
         save_diffusion_checkpoint(
             ckpt / "diffusion.pt", model, ema_state=loss.ema_state_dict(), normalizers=normalizers
         )

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import math
 import shutil
 from pathlib import Path
@@ -30,7 +31,7 @@ from torchrl_dadp.modules import (
     TransitionLayout,
     make_guide,
 )
-from torchrl_dadp.trainers import make_offline_trainer
+from torchrl_dadp.trainers import PlannerEvaluationHook, make_offline_trainer
 
 # ====================================================================
 # Data
@@ -177,7 +178,32 @@ def make_transition_buffer(data):
     return TensorDictReplayBuffer(storage=TensorStorage(data), sampler=RandomSampler())
 
 
-def train_stage(cfg, stage: str, loss, rb, normalizers, section, *, ema=None, windows=True):
+def make_training_evaluation(cfg, loss, normalizers):
+    """Every ``eval.every`` diffusion updates: the EMA model as a ``diffuser`` planner, evaluated
+    on ``eval.every_episodes`` episodes through TorchRL's Evaluator (``None`` when ``eval.every`` is 0)."""
+    if not cfg.eval.every:
+        return None
+    task = make_task(cfg)
+
+    def policy(trainer):
+        model = copy.deepcopy(loss.diffusion_model)
+        model.load_state_dict(loss.ema_state_dict())
+        return make_planner(cfg, "diffuser", model.eval(), normalizers)
+
+    return PlannerEvaluationHook(
+        policy,
+        task.make_env(cfg.eval.seed),
+        interval=cfg.eval.every,
+        num_episodes=cfg.eval.every_episodes,
+        max_steps=task.max_steps,
+        score_name=task.score_name,
+        seed=cfg.eval.seed,
+    )
+
+
+def train_stage(
+    cfg, stage: str, loss, rb, normalizers, section, *, ema=None, windows=True, evaluation=None
+):
     """Train ``loss`` in a TorchRL Trainer; its state is saved every ``checkpoint_interval``
     updates under ``checkpoints/<stage>_trainer`` and resumed from there after an interruption.
     ``section`` is the stage's config (``batch_size``, ``steps``, ``lr``); ``batch_size`` counts
@@ -196,6 +222,7 @@ def train_stage(cfg, stage: str, loss, rb, normalizers, section, *, ema=None, wi
         save_file=Path("checkpoints") / f"{stage}_trainer",
         save_interval=cfg.checkpoint_interval,
         clip_norm=cfg.optim.clip_norm,
+        evaluation=evaluation,
     )
     trainer.train()
     return trainer

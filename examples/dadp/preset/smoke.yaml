@@ -8,3 +8,4 @@ return_model: {steps: 5, batch_size: 8, dim: 8, dim_mults: [1, 4]}
 dynamics: {hidden_dim: 32, latent_dim: 8, steps: 5, batch_size: 16}
 planner: {num_candidates: 2, replan_every: 8}
 eval: {episodes: 2}
+logger: {log_interval: 1}
