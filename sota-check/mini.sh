@@ -8,6 +8,11 @@ SEEDS=${SEEDS:-0}
 RUNS=${RUNS:-sota-check/runs/mini}
 source "$(dirname "$0")/common.sh"
 for seed in $SEEDS; do dadp maze2d-umaze "$seed"; done
-for algo in ${ALGOS:-iql cql td3bc bc mppi}; do baseline maze2d-umaze "$algo"; done
+for algo in ${ALGOS:-iql cql td3bc bc mppi}; do
+  case "$algo" in
+    cql) baseline maze2d-umaze cql optim.steps=10000 ;;  # CQL's sampled actions make a step ~4x an IQL step
+    *) baseline maze2d-umaze "$algo" ;;
+  esac
+done
 python sota-check/collect.py table1 "$RUNS" "$RESULTS/mini_table1.md"
 python sota-check/collect.py table3 "$RUNS" "$RESULTS/mini_table3.md"

@@ -1,0 +1,119 @@
+"""Eager vs compiled (vs CUDA-graphed on a GPU): plan latency at batch 1 and 64, and the training step.
+
+    python benchmarks/bench_compile.py                       # CPU: eager vs torch.compile
+    python benchmarks/bench_compile.py --device cuda         # GPU: eager, compile, compile + CUDA graphs
+
+Hopper dims, H = 32, N = 20, full-size TemporalUnet, J, both VAEs (as bench_planner.py). "compile"
+wraps the denoiser in ``torch.compile`` (``mode="reduce-overhead"`` adds CUDA graphs on a GPU);
+the guidance step stays eager (its autograd.grad is not graph-captured). Compilation time is
+printed separately (on CPU it is minutes, which is why compiling is opt-in there). The training
+step is DiffusionLoss forward + backward + Adam at batch 32. Medians of ``--repeats``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import torch
+from tensordict import TensorDict
+
+from torchrl_dadp.modules import (
+    DADPPlanner,
+    DynamicsEnergy,
+    ForwardDynamicsVAE,
+    InverseDynamicsVAE,
+    ReturnPredictor,
+    TemporalUnet,
+    TrajectoryDiffusion,
+    TransitionLayout,
+    make_guide,
+)
+from torchrl_dadp.objectives import DiffusionLoss
+
+
+def sync(device):
+    if device.type == "cuda":
+        torch.cuda.synchronize()
+
+
+def timed(fn, device, repeats):
+    t0 = time.perf_counter()
+    fn()
+    sync(device)
+    first = time.perf_counter() - t0
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        sync(device)
+        times.append(time.perf_counter() - t0)
+    return first, statistics.median(times)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--modes", nargs="+", default=None, help="eager compile graphs")
+    args = parser.parse_args()
+    device = torch.device(args.device)
+    torch.set_num_threads(args.threads)
+    modes = args.modes or (
+        ["eager", "compile", "graphs"] if device.type == "cuda" else ["eager", "compile"]
+    )
+    name = (
+        torch.cuda.get_device_name(device)
+        if device.type == "cuda"
+        else f"CPU, {args.threads} threads"
+    )
+    print(f"device: {name}")
+    print(
+        "| mode | plan batch 1 (s) | plan batch 64 (s) | train step batch 32 (ms) | first call (s) |"
+    )
+    print("|---|---|---|---|---|")
+    for mode in modes:
+        torch.manual_seed(0)
+        layout = TransitionLayout(11, 3)
+        net = TemporalUnet(14).to(device)
+        model = TrajectoryDiffusion(net, layout, num_steps=20).to(device)
+        J = ReturnPredictor(14, 32).to(device).eval()
+        fwd = DynamicsEnergy(ForwardDynamicsVAE(11, 3).to(device), layout)
+        inv = DynamicsEnergy(InverseDynamicsVAE(11, 3).to(device), layout)
+        if mode != "eager":
+            model.denoiser = torch.compile(
+                net, mode="reduce-overhead" if mode == "graphs" else "default", dynamic=False
+            )
+        guide, _ = make_guide(
+            "dadp-i", return_predictor=J, forward_energy=fwd, inverse_energy=inv, lam=0.9, beta=0.1
+        )
+        row, first_total = [], 0.0
+        for batch in (1, 64):
+            planner = DADPPlanner(
+                model.eval(), horizon=32, guide=guide, return_predictor=J, num_candidates=batch
+            ).to(device)
+            obs = torch.randn(1, 11, device=device)
+            first, median = timed(lambda p=planner, o=obs: p._plan(o, None), device, args.repeats)
+            row.append(median)
+            first_total += first
+        loss = DiffusionLoss(model.train())
+        opt = torch.optim.Adam([p for p in loss.parameters() if p.requires_grad], lr=2e-4)
+        batch = TensorDict(
+            {"observation": torch.randn(32, 32, 11), "action": torch.randn(32, 32, 3)}, [32, 32]
+        ).to(device)
+
+        def step(loss=loss, opt=opt, batch=batch):
+            out = loss(batch)["loss_diffusion"]
+            opt.zero_grad()
+            out.backward()
+            opt.step()
+
+        first, median = timed(step, device, args.repeats)
+        first_total += first
+        print(f"| {mode} | {row[0]:.3f} | {row[1]:.3f} | {1e3 * median:.1f} | {first_total:.1f} |")
+
+
+if __name__ == "__main__":
+    main()
