@@ -4,6 +4,8 @@ forward VAE -- on the DADP example's dataset, evaluated on the same episodes."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import torch
 from hydra.utils import get_original_cwd
 from tensordict.nn import (
@@ -55,7 +57,7 @@ def make_replay_buffer(cfg):
     source = cfg.data.source or cached_dataset(
         cfg.env.kind,
         cfg.env.name,
-        cache=f"{get_original_cwd()}/{cfg.data.cache}",
+        cache=Path(get_original_cwd()) / cfg.data.cache,
         steps=cfg.data.steps,
         seed=cfg.data.seed,
         level=cfg.data.level,
