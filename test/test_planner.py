@@ -333,3 +333,53 @@ def test_evaluation_sharded_over_processes():
         evaluate_policy(
             make_env, planner, num_episodes=1, max_steps=5, score_name="x", num_workers=0
         )
+
+
+def _tiny_planner(env=None):
+    torch.manual_seed(0)
+    model = TrajectoryDiffusion(
+        TemporalUnet(6, dim=8, dim_mults=(1, 2)), TransitionLayout(4, 2), num_steps=4
+    )
+    return DADPPlanner(
+        model,
+        horizon=8,
+        num_candidates=1,
+        replan_every=4,
+        action_mode="follow",
+        goal_key="desired_goal",
+    )
+
+
+def test_pool_moments_matches_the_concatenated_sample():
+    import numpy as np
+
+    from torchrl_dadp.envs.evaluation import pool_moments
+
+    rng = np.random.default_rng(0)
+    groups = [rng.normal(size=n) for n in (3, 5, 4)]
+    mean, se = pool_moments(
+        [g.mean() for g in groups], [g.std(ddof=1) for g in groups], [len(g) for g in groups]
+    )
+    allv = np.concatenate(groups)
+    assert mean == pytest.approx(allv.mean()) and se == pytest.approx(
+        allv.std(ddof=1) / np.sqrt(12)
+    )
+
+
+def test_evaluation_sharded_over_evaluator_processes():
+    import functools
+
+    from torchrl_dadp.envs import evaluate_policy_sharded
+
+    make_env = functools.partial(
+        make_maze2d_env, "umaze", max_episode_steps=20, reward_type="dense"
+    )
+    out = evaluate_policy_sharded(
+        make_env, _tiny_planner, num_workers=2, num_episodes=3, score_name="maze2d-umaze-pointmaze"
+    )
+    assert out["episodes"] == 3 and out["workers"] == 2
+    assert out["return_mean"] > 0 and out["score_se"] > 0  # dense exp(-d): differs per start
+    with pytest.raises(ValueError, match="num_workers <= num_episodes"):
+        evaluate_policy_sharded(
+            make_env, _tiny_planner, num_workers=3, num_episodes=2, score_name="x"
+        )

@@ -71,6 +71,7 @@ planner:
   action_mode: track    # plan | track | follow
   follow_gains: [10.0, 1.0]   # follow: PD gains (the Maze2D data controller's)
   lookahead: 0.25       # follow: distance to the followed plan point
+  warm_start: null      # replanning from the previous plan re-noised to this step (null: from noise)
   sampler: ddpm
   num_sample_steps: null
 

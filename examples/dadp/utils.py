@@ -275,6 +275,7 @@ def make_planner(cfg, variant, model, normalizers, *, return_predictor=None, vae
         action_mode=cfg.planner.action_mode,
         follow_gains=tuple(cfg.planner.follow_gains),
         lookahead=cfg.planner.lookahead,
+        warm_start=cfg.planner.warm_start,
         observation_normalizer=normalizers["observation"],
         action_normalizer=normalizers["action"],
         goal_key="desired_goal" if cfg.env.kind == "maze2d" else None,

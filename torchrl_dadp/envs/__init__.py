@@ -3,6 +3,7 @@
 from torchrl_dadp.envs.evaluation import (
     bootstrap_interval,
     evaluate_policy,
+    evaluate_policy_sharded,
     plan_inconsistency,
     plot_inconsistency,
     plot_maze_plans,
@@ -24,6 +25,7 @@ __all__ = [
     "EvalTask",
     "bootstrap_interval",
     "evaluate_policy",
+    "evaluate_policy_sharded",
     "plan_inconsistency",
     "plot_inconsistency",
     "plot_maze_plans",

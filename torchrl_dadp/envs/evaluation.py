@@ -15,6 +15,8 @@ from torchrl_dadp.data.scores import normalized_score
 
 __all__ = [
     "evaluate_policy",
+    "evaluate_policy_sharded",
+    "pool_moments",
     "score_summary",
     "bootstrap_interval",
     "plan_inconsistency",
@@ -109,6 +111,92 @@ def evaluate_policy(
         if close and not env.is_closed:
             env.close()
     return score_summary(episodes["episode_reward"].reshape(-1).tolist(), score_name), episodes
+
+
+def pool_moments(means, stds, counts) -> tuple[float, float]:
+    """Mean and standard error of the union of groups given their means, sample stds (ddof 1), sizes.
+
+    Examples:
+        >>> m, se = pool_moments([1.0, 3.0], [0.0, 0.0], [2, 2])  # samples 1, 1, 3, 3
+        >>> m, round(se, 6)
+        (2.0, 0.57735)
+    """
+    n = sum(counts)
+    mean = sum(c * m for c, m in zip(counts, means)) / n
+    ss = sum((c - 1) * s**2 + c * (m - mean) ** 2 for c, m, s in zip(counts, means, stds) if c)
+    return mean, (math.sqrt(ss / (n - 1) / n) if n > 1 else float("nan"))
+
+
+def _seeded_env(make_env, seed: int):
+    env = make_env()
+    env.set_seed(seed)
+    return env
+
+
+def evaluate_policy_sharded(
+    make_env,
+    make_policy,
+    *,
+    num_workers: int,
+    num_episodes: int,
+    score_name: str,
+    seed: int = 0,
+) -> dict[str, float]:
+    """Shard ``num_episodes`` over ``num_workers`` processes, each a TorchRL ``Evaluator(backend="process")``.
+
+    Every worker builds its own env (``make_env()``, seeded ``seed + 1000 k``) and
+    policy (``make_policy()``; TorchRL may pass the env) in a spawned child process, so planners run in
+    parallel, not batched in one process. ``make_env`` and ``make_policy`` must be
+    picklable (module-level functions or ``functools.partial`` of them). The
+    workers' means and standard deviations are pooled into mean ± s.e. of the
+    normalized score (``score_ci_*`` are not available from pooled moments).
+    Episodes end at the env's own time limit (the env factories set D4RL's).
+    """
+    import functools
+
+    from torchrl.collectors import Evaluator
+
+    if num_workers < 1 or num_episodes < num_workers:
+        raise ValueError(
+            f"need 1 <= num_workers <= num_episodes, got {num_workers} workers for {num_episodes} episodes"
+        )
+    shares = [
+        num_episodes // num_workers + (k < num_episodes % num_workers) for k in range(num_workers)
+    ]
+    evaluators = [
+        Evaluator(
+            functools.partial(_seeded_env, make_env, seed + 1000 * k),
+            policy_factory=make_policy,
+            num_trajectories=n,
+            max_steps=None,  # the env's own time limit ends episodes (a StepCounter is present)
+            backend="process",
+            dump_video=False,
+        )
+        for k, n in enumerate(shares)
+    ]
+    try:
+        for evaluator in evaluators:
+            evaluator.trigger_eval()
+        results = [evaluator.wait() for evaluator in evaluators]
+    finally:
+        for evaluator in evaluators:
+            evaluator.shutdown()
+    means, stds, counts = [], [], []
+    for r in results:
+        key = next(k for k in r if k.endswith("reward") and not k.endswith("std"))
+        means.append(float(r[key]))
+        stds.append(float(r[key + "_std"]))
+        counts.append(int(r[key.replace("reward", "num_episodes")]))
+    n = sum(counts)
+    mean, se = pool_moments(means, stds, counts)
+    score = float(normalized_score(score_name, mean))
+    return {
+        "episodes": n,
+        "return_mean": mean,
+        "score_mean": score,
+        "score_se": float(normalized_score(score_name, mean + se)) - score,
+        "workers": num_workers,
+    }
 
 
 def plan_inconsistency(
