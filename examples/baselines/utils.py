@@ -38,13 +38,8 @@ ALGOS = ("iql", "cql", "td3bc", "bc", "mppi")
 
 
 def make_task(cfg) -> EvalTask:
-    return EvalTask(
-        cfg.env.kind,
-        cfg.env.name,
-        multi_goal=cfg.env.multi_goal,
-        level=cfg.data.level,
-        max_episode_steps=cfg.env.max_episode_steps,
-    )
+    """The evaluation task (env, episode length, score names), shared by the examples."""
+    return EvalTask.from_config(cfg)
 
 
 def make_replay_buffer(cfg):

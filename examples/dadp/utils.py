@@ -239,14 +239,8 @@ def finish_stage(stage: str) -> None:
 
 
 def make_task(cfg) -> EvalTask:
-    """The evaluation task (env, episode length, score names), shared with the baselines."""
-    return EvalTask(
-        cfg.env.kind,
-        cfg.env.name,
-        multi_goal=cfg.env.multi_goal,
-        level=cfg.data.level,
-        max_episode_steps=cfg.env.max_episode_steps,
-    )
+    """The evaluation task (env, episode length, score names), shared by the examples."""
+    return EvalTask.from_config(cfg)
 
 
 def make_planner(cfg, variant, model, normalizers, *, return_predictor=None, vaes=None):

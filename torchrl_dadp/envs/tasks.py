@@ -34,6 +34,17 @@ class EvalTask:
     level: str = "medium"
     max_episode_steps: int | None = None
 
+    @classmethod
+    def from_config(cls, cfg) -> EvalTask:
+        """From an app config with ``env.{kind, name, multi_goal, max_episode_steps}`` and ``data.level``."""
+        return cls(
+            cfg.env.kind,
+            cfg.env.name,
+            multi_goal=cfg.env.multi_goal,
+            level=cfg.data.level,
+            max_episode_steps=cfg.env.max_episode_steps,
+        )
+
     def __post_init__(self):
         if self.kind not in ("maze2d", "locomotion"):
             raise ValueError(f"task kind must be 'maze2d' or 'locomotion', got {self.kind!r}")
