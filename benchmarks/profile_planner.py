@@ -13,10 +13,9 @@ time; the reference is a 1024^3 float32 matmul on the same threads.
 from __future__ import annotations
 
 import argparse
-import statistics
-import time
 
 import torch
+from bench_models import timed  # same folder: python benchmarks/profile_planner.py
 from torch.utils.flop_counter import FlopCounterMode
 
 from torchrl_dadp.modules import (
@@ -30,16 +29,6 @@ from torchrl_dadp.modules import (
     TransitionLayout,
     make_guide,
 )
-
-
-def median_time(fn, repeats: int) -> float:
-    fn()  # warm-up
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
 
 
 def main() -> None:
@@ -73,10 +62,10 @@ def main() -> None:
         return run
 
     parts = {
-        "U-Net forward (x N)": median_time(unet, args.repeats) * n_steps,
-        "J gradient (x N)": median_time(grad_of(lambda m: J(m, t)), args.repeats) * n_steps,
-        "E_F gradient (x N)": median_time(grad_of(fwd), args.repeats) * n_steps,
-        "E_I gradient (x N)": median_time(grad_of(inv), args.repeats) * n_steps,
+        "U-Net forward (x N)": timed(unet, args.repeats) * n_steps,
+        "J gradient (x N)": timed(grad_of(lambda m: J(m, t)), args.repeats) * n_steps,
+        "E_F gradient (x N)": timed(grad_of(fwd), args.repeats) * n_steps,
+        "E_I gradient (x N)": timed(grad_of(inv), args.repeats) * n_steps,
     }
     plans = {}
     obs = torch.randn(1, 11)
@@ -87,14 +76,14 @@ def main() -> None:
         planner = DADPPlanner(
             model, horizon=horizon, guide=guide, pre_guide=pre, return_predictor=J, num_candidates=b
         )
-        plans[variant] = median_time(lambda p=planner: p._plan(obs, None), args.repeats)
+        plans[variant] = timed(lambda p=planner: p._plan(obs, None), args.repeats)
 
     with FlopCounterMode(display=False) as counter:
         unet()
     unet_flops = counter.get_total_flops()
     unet_time = parts["U-Net forward (x N)"] / n_steps
     a, c = torch.randn(1024, 1024), torch.randn(1024, 1024)
-    mm_time = median_time(lambda: a @ c, args.repeats + 5)
+    mm_time = timed(lambda: a @ c, args.repeats + 5)
     mm_gflops = 2 * 1024**3 / mm_time / 1e9
 
     total = plans["dadp-f"]
