@@ -1,14 +1,17 @@
 """DADP end to end (paper §3, Algorithm 1): train the parts, then evaluate diffuser, dadp-f and dadp-i.
 
-    python examples/dadp/dadp.py                        # task=maze2d-umaze
-    python examples/dadp/dadp.py preset=paper task=maze2d-large   # the paper's settings (GPU)
-    python examples/dadp/dadp.py preset=smoke           # seconds, for tests
+    python examples/dadp/dadp.py                                 # task=maze2d-umaze, preset=cpu
+    python examples/dadp/dadp.py preset=paper task=maze2d-large  # the paper's settings (GPU)
+    python examples/dadp/dadp.py preset=smoke                    # seconds, for tests
 
 Stages, each writing ``checkpoints/<stage>.pt`` in the run folder and skipped
 when that file exists: dataset (generated once into ``data.cache``),
 diffusion (+EMA, :class:`~torchrl_dadp.objectives.DiffusionLoss` and
 ``SoftUpdate``), return predictor (when ``return_model.enabled``), forward and
-inverse VAEs, evaluation. The evaluation runs every variant on the same
+inverse VAEs, evaluation. Each training stage runs in TorchRL's ``Trainer``
+(:func:`~torchrl_dadp.trainers.make_offline_trainer`) and checkpoints its
+state every ``checkpoint_interval`` updates, so an interrupted stage resumes
+where it stopped. The evaluation runs every variant on the same
 seeded episodes through TorchRL's ``Evaluator`` and prints a table: variant,
 normalized score mean ± s.e. (our env's references), the D4RL-constant score,
 E_eval. It also saves ``results.md``, ``results.json`` (per variant: score,
