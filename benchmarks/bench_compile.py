@@ -17,17 +17,11 @@ import statistics
 import time
 
 import torch
+from bench_planner import parts  # same folder: python benchmarks/bench_compile.py
 from tensordict import TensorDict
 
 from torchrl_dadp.modules import (
     DADPPlanner,
-    DynamicsEnergy,
-    ForwardDynamicsVAE,
-    InverseDynamicsVAE,
-    ReturnPredictor,
-    TemporalUnet,
-    TrajectoryDiffusion,
-    TransitionLayout,
     make_guide,
 )
 from torchrl_dadp.objectives import DiffusionLoss
@@ -75,13 +69,8 @@ def main() -> None:
     )
     print("|---|---|---|---|---|")
     for mode in modes:
-        torch.manual_seed(0)
-        layout = TransitionLayout(11, 3)
-        net = TemporalUnet(14).to(device)
-        model = TrajectoryDiffusion(net, layout, num_steps=20).to(device)
-        J = ReturnPredictor(14, 32).to(device).eval()
-        fwd = DynamicsEnergy(ForwardDynamicsVAE(11, 3).to(device), layout)
-        inv = DynamicsEnergy(InverseDynamicsVAE(11, 3).to(device), layout)
+        model, J, fwd, inv = parts("hopper", device)
+        net = model.denoiser
         if mode != "eager":
             model.denoiser = torch.compile(
                 net, mode="reduce-overhead" if mode == "graphs" else "default", dynamic=False

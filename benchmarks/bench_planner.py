@@ -40,14 +40,21 @@ PAPER_TABLE5 = {
 }
 
 
-def build(batch: int, env: str = "hopper"):
+def parts(env: str = "hopper", device="cpu"):
+    """``(model, J, forward energy, inverse energy)`` at the paper's sizes, seeded (H = 32, N = 20)."""
     torch.manual_seed(0)
     obs_dim, act_dim = DIMS[env]
     layout = TransitionLayout(obs_dim, act_dim)
-    model = TrajectoryDiffusion(TemporalUnet(layout.transition_dim), layout, num_steps=20).eval()
-    J = ReturnPredictor(layout.transition_dim, 32).eval()
-    fwd = DynamicsEnergy(ForwardDynamicsVAE(obs_dim, act_dim), layout)
-    inv = DynamicsEnergy(InverseDynamicsVAE(obs_dim, act_dim), layout)
+    net = TemporalUnet(layout.transition_dim)
+    model = TrajectoryDiffusion(net, layout, num_steps=20).to(device).eval()
+    J = ReturnPredictor(layout.transition_dim, 32).to(device).eval()
+    fwd = DynamicsEnergy(ForwardDynamicsVAE(obs_dim, act_dim).to(device), layout)
+    inv = DynamicsEnergy(InverseDynamicsVAE(obs_dim, act_dim).to(device), layout)
+    return model, J, fwd, inv
+
+
+def build(batch: int, env: str = "hopper"):
+    model, J, fwd, inv = parts(env)
     planners = {}
     for variant in VARIANTS:
         guide, pre = make_guide(

@@ -16,17 +16,11 @@ import argparse
 
 import torch
 from bench_models import timed  # same folder: python benchmarks/profile_planner.py
+from bench_planner import parts as paper_parts
 from torch.utils.flop_counter import FlopCounterMode
 
 from torchrl_dadp.modules import (
     DADPPlanner,
-    DynamicsEnergy,
-    ForwardDynamicsVAE,
-    InverseDynamicsVAE,
-    ReturnPredictor,
-    TemporalUnet,
-    TrajectoryDiffusion,
-    TransitionLayout,
     make_guide,
 )
 
@@ -40,12 +34,8 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     n_steps, horizon, b = 20, 32, args.batch
-    layout = TransitionLayout(11, 3)
-    net = TemporalUnet(14).eval()
-    model = TrajectoryDiffusion(net, layout, num_steps=n_steps).eval()
-    J = ReturnPredictor(14, horizon).eval()
-    fwd = DynamicsEnergy(ForwardDynamicsVAE(11, 3), layout)
-    inv = DynamicsEnergy(InverseDynamicsVAE(11, 3), layout)
+    model, J, fwd, inv = paper_parts("hopper")
+    net = model.denoiser
     x = torch.randn(b, horizon, 14)
     t = torch.full((b,), 10, dtype=torch.long)
 
