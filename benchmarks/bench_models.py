@@ -22,6 +22,7 @@ from torchrl.objectives import SoftUpdate
 
 from torchrl_dadp.modules import TemporalUnet, TrajectoryDiffusion, TransitionLayout
 from torchrl_dadp.objectives import DiffusionLoss
+from torchrl_dadp.trainers import make_adam
 
 
 def timed(fn, repeats: int, warmup: int = 3) -> float:
@@ -47,7 +48,7 @@ def main() -> None:
     model = TrajectoryDiffusion(TemporalUnet(14), layout, num_steps=20)
     loss = DiffusionLoss(model, action_weight=10.0)
     ema = SoftUpdate(loss, eps=0.995)
-    opt = torch.optim.Adam(loss.parameters(), lr=2e-4)
+    opt = make_adam(loss.parameters(), lr=2e-4)
     batch = TensorDict(
         {"observation": torch.randn(32, 32, 11), "action": torch.randn(32, 32, 3)}, [32, 32]
     )

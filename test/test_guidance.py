@@ -232,3 +232,31 @@ def test_diffuser_value_guide_step():
     (grad,) = torch.autograd.grad(J(xg, t).sum(), xg)
     torch.testing.assert_close(out[0], x[0] + 0.5 * process.posterior_variance[5] * grad[0])
     assert torch.equal(out[1], x[1])  # t < t_stopgrad: no guidance
+
+
+def test_sampling_reports_non_finite_guidance_once_per_chain():
+    """Inside sample_loop the guide counts skipped rows on the device and warns once, at the end."""
+    import warnings
+
+    from torchrl_dadp.modules import sample_loop
+
+    class NaNAtRow0(torch.nn.Module):
+        kind = "forward"
+
+        def forward(self, x):
+            scale = torch.ones(x.shape[0])
+            scale[0] = float("nan")  # only row 0's gradient is NaN
+            return x.square().sum((-1, -2)) * scale
+
+    model = _model(num_steps=6)
+    guide = DADPGuide(forward_energy=NaNAtRow0(), beta_f=0.5)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        with torch.no_grad():
+            out = sample_loop(model, model.sampler(), (3, 8, 6), guide=guide)
+    messages = [str(w.message) for w in caught if issubclass(w.category, RuntimeWarning)]
+    assert messages == [
+        "DADP guidance: non-finite gradient for 6 trajectories; their guidance is skipped"
+    ]
+    assert guide.skipped == 6 and torch.isfinite(out.trajectory).all()
+    assert not guide._deferred and guide._pending is None

@@ -525,3 +525,72 @@ class TestTrainedDynamics:
         with torch.no_grad():
             td = cem(TensorDict({"observation": torch.cat([start, torch.zeros(2)])}, []))
         assert td["action"][0] < 0
+
+
+# --- fast paths: Mish, cached step projections -------------------------------------------------
+
+
+@pytest.mark.parametrize("numel", [100, 5000, 70_000])
+def test_mish_matches_aten_values_and_gradients(numel):
+    from torchrl_dadp.modules.models.temporal_unet import mish
+
+    x = torch.linspace(-40.0, 40.0, numel, dtype=torch.float64)
+    x = torch.cat([x, torch.tensor([0.0, -1e-8, 1e-8, 14.9, 15.1, -88.0, 88.0], dtype=x.dtype)])
+    for dtype in (torch.float64, torch.float32):
+        xd = x.to(dtype)
+        want = torch.nn.functional.mish(x).to(dtype)
+        with torch.no_grad():
+            assert torch.allclose(mish(xd.clone()), want, atol=2e-6, rtol=1e-6)
+        xg = xd.clone().requires_grad_(True)
+        xr = x.clone().requires_grad_(True)
+        (got,) = torch.autograd.grad(mish(xg).sum(), xg)
+        (ref,) = torch.autograd.grad(torch.nn.functional.mish(xr).sum(), xr)
+        assert torch.allclose(got, ref.to(dtype), atol=2e-6, rtol=1e-5)
+        assert torch.equal(xg.detach(), xd)  # the input is never written in place
+
+
+def test_mish_gradcheck_on_the_fast_path():
+    from torchrl_dadp.modules.models.temporal_unet import _MishFunction
+
+    x = (torch.randn(4100, dtype=torch.float64) * 6).requires_grad_(True)
+    assert torch.autograd.gradcheck(_MishFunction.apply, (x[:64],), fast_mode=True)
+    # the dispatcher in `mish` reaches _MishFunction above the size threshold
+    from torchrl_dadp.modules.models.temporal_unet import mish
+
+    assert mish(x).grad_fn.name().startswith("_MishFunction")
+
+
+def test_step_projection_cache_is_exact_and_follows_weight_updates():
+    import copy
+
+    torch.manual_seed(0)
+    # float64: the cached projections are computed at batch 1, the others at batch 5
+    net = TemporalUnet(6, dim=8, dim_mults=(1, 2)).double().eval()
+    x, t = torch.randn(5, 8, 6, dtype=torch.float64), torch.full((5,), 3)
+    uncached = net(x, t).detach()  # gradient mode: no cache
+    with torch.no_grad():
+        assert torch.allclose(net(x, t), uncached, atol=1e-12)
+        assert list(net._projections._cache) == [3]
+        mixed = torch.tensor([0, 1, 2, 3, 4])
+        assert torch.allclose(net(x, mixed), net(x, mixed).clone(), atol=0)
+        assert list(net._projections._cache) == [3]  # non-uniform steps are not cached
+        clone = copy.deepcopy(net)
+        assert torch.equal(clone(x, t), net(x, t))
+    opt = torch.optim.SGD(net.parameters(), lr=0.1)
+    net.train()
+    loss = net(x, t).square().mean()
+    loss.backward()
+    opt.step()
+    net.eval()
+    with torch.no_grad():
+        after = net(x, t)
+    assert not torch.allclose(after, uncached, atol=1e-4)
+    assert torch.allclose(after, _no_cache(net, x, t), atol=1e-12)
+    net.load_state_dict(clone.state_dict())
+    with torch.no_grad():
+        assert torch.allclose(net(x, t), uncached, atol=1e-12)
+
+
+def _no_cache(net, x, t):
+    with torch.enable_grad():
+        return net(x, t).detach()

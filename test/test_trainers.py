@@ -22,6 +22,7 @@ from torchrl_dadp.trainers import (
     OfflineUpdates,
     PlannerEvaluationHook,
     WindowBatchHook,
+    make_adam,
     make_offline_trainer,
 )
 
@@ -226,3 +227,23 @@ def test_resumed_training_equals_uninterrupted_training(maze_buffer, tmp_path):
     assert not list(tmp_path.glob(".trainer.stage-*"))
     for k, v in straight.state_dict().items():
         assert torch.equal(v, resumed.state_dict()[k]), k
+
+
+def test_make_adam_is_fused_and_follows_the_adam_rule():
+    torch.manual_seed(0)
+    a, b = torch.nn.Linear(6, 4), torch.nn.Linear(6, 4)
+    b.load_state_dict(a.state_dict())
+    fused, plain = make_adam(a.parameters(), lr=1e-2), torch.optim.Adam(b.parameters(), lr=1e-2)
+    assert fused.defaults["fused"] is True and not plain.defaults["fused"]
+    x = torch.randn(16, 6)
+    for _ in range(5):
+        for net, opt in ((a, fused), (b, plain)):
+            opt.zero_grad()
+            net(x).square().sum().backward()
+            opt.step()
+    for p, q in zip(a.parameters(), b.parameters()):
+        assert torch.allclose(p, q, atol=1e-6)
+    assert not torch.allclose(a.weight, torch.nn.Linear(6, 4).weight)
+    # parameters the fused kernel cannot take fall back to the default implementation
+    meta = torch.nn.Parameter(torch.zeros(3, device="meta"))
+    assert make_adam([meta], lr=1e-3).defaults["fused"] is None

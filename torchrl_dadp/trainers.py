@@ -57,7 +57,27 @@ __all__ = [
     "WindowBatchHook",
     "PlannerEvaluationHook",
     "make_offline_trainer",
+    "make_adam",
 ]
+
+
+def make_adam(params, lr: float) -> torch.optim.Adam:
+    """Adam with PyTorch's fused kernel wherever it runs (every parameter a float tensor on CPU or CUDA).
+
+    The fused CPU kernel updates the 3.96M parameters of the paper's U-Net in
+    about a quarter of the time of the default ``foreach`` implementation
+    (``python benchmarks/bench_models.py`` prints both); the update rule is the same.
+
+    Examples:
+        >>> opt = make_adam(torch.nn.Linear(3, 2).parameters(), lr=1e-3)
+        >>> opt.defaults["fused"]
+        True
+    """
+    params = list(params)
+    fused = bool(params) and all(
+        p.is_floating_point() and p.device.type in ("cpu", "cuda") for p in params
+    )
+    return torch.optim.Adam(params, lr=lr, fused=fused or None)
 
 
 class OfflineUpdates:
@@ -319,7 +339,7 @@ def make_offline_trainer(
     from torchrl.trainers.trainers import DefaultOptimizationStepper
 
     params = [p for p in loss.parameters() if p.requires_grad]
-    optimizer = torch.optim.Adam(params, lr=lr)
+    optimizer = make_adam(params, lr=lr)
     save_file = None if save_file is None else pathlib.Path(save_file)
     module = loss
     if ddp:

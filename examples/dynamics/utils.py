@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import torch
 from hydra.utils import get_original_cwd
 from tensordict import TensorDict
 
@@ -12,6 +11,7 @@ from torchrl_dadp.data import GaussianNormalizer, load_offline_dataset, write_d4
 from torchrl_dadp.data.generation.maze2d import generate_maze2d
 from torchrl_dadp.modules import ForwardDynamicsVAE, InverseDynamicsVAE
 from torchrl_dadp.objectives import DynamicsVAELoss
+from torchrl_dadp.trainers import make_adam
 
 # ====================================================================
 # Data
@@ -72,4 +72,4 @@ def make_loss(cfg, vae):
 
 
 def make_optimizer(cfg, loss):
-    return torch.optim.Adam(loss.parameters(), lr=cfg.optim.lr)
+    return make_adam(loss.parameters(), lr=cfg.optim.lr)

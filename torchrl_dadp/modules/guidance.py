@@ -167,6 +167,30 @@ class DADPGuide(nn.Module):
             float(beta_i),
         )
         self.skipped = 0
+        self._pending: torch.Tensor | None = None  # non-finite rows not yet reported (no host sync)
+        self._deferred = False
+
+    def deferred(self) -> _DeferredChecks:
+        """Context in which non-finite gradients are counted on the device and reported once, at exit.
+
+        :func:`~torchrl_dadp.modules.sample_loop` enters it for a whole reverse
+        chain, so guidance costs one host synchronization per plan instead of one
+        per denoising step (on a GPU every ``bool(tensor)`` waits for the queue)."""
+        return _DeferredChecks(self)
+
+    def report(self) -> None:
+        """Warn about (and count in ``skipped``) the trajectories whose guidance was skipped so far."""
+        pending, self._pending = self._pending, None
+        if pending is None:
+            return
+        count = int(pending)
+        if count:
+            self.skipped += count
+            warnings.warn(
+                f"DADP guidance: non-finite gradient for {count} trajectories; their guidance is skipped",
+                RuntimeWarning,
+                stacklevel=3,
+            )
 
     @property
     def active(self) -> bool:
@@ -196,15 +220,11 @@ class DADPGuide(nn.Module):
             total, _ = self.objective(mu, t)
             (grad,) = torch.autograd.grad(total.sum(), mu)
         finite = torch.isfinite(grad).flatten(-2).all(-1)
-        if not bool(finite.all()):
-            self.skipped += int((~finite).sum())
-            warnings.warn(
-                f"DADP guidance: non-finite gradient for {int((~finite).sum())} trajectories at step "
-                f"{int(t.reshape(-1)[0])}; their guidance is skipped",
-                RuntimeWarning,
-                stacklevel=2,
-            )
-            grad = torch.where(finite[..., None, None], grad, torch.zeros_like(grad))
+        grad = torch.where(finite[..., None, None], grad, torch.zeros_like(grad))
+        bad = (~finite).sum()
+        self._pending = bad if self._pending is None else self._pending + bad
+        if not self._deferred:
+            self.report()
         return grad
 
     def forward(self, mean: torch.Tensor, variance: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
@@ -212,6 +232,20 @@ class DADPGuide(nn.Module):
         if not self.active:
             return mean
         return mean + self.alpha * variance * self.gradient(mean, t)
+
+
+class _DeferredChecks:
+    def __init__(self, guide: DADPGuide):
+        self.guide = guide
+
+    def __enter__(self) -> DADPGuide:
+        self.previous, self.guide._deferred = self.guide._deferred, True
+        return self.guide
+
+    def __exit__(self, *exc) -> None:
+        self.guide._deferred = self.previous
+        if not self.previous:
+            self.guide.report()
 
 
 class DiffuserValueGuide(nn.Module):

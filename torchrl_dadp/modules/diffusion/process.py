@@ -19,6 +19,7 @@ Three pieces, each usable alone:
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal
@@ -333,6 +334,40 @@ def sample_loop(
 
     chain = [x] if return_chain else None
     batch = tuple(shape[:-2])
+    # a guide that can defer its finite-gradient checks reports once per chain (one host sync)
+    checks = guide.deferred() if hasattr(guide, "deferred") else contextlib.nullcontext()
+    with checks:
+        x = _reverse_chain(
+            denoiser,
+            sampler,
+            steps,
+            x,
+            batch,
+            device,
+            guide,
+            pre_guide,
+            project,
+            conditioning,
+            generator,
+            chain,
+        )
+    return SampleOutput(x, chain)
+
+
+def _reverse_chain(
+    denoiser,
+    sampler,
+    steps,
+    x,
+    batch,
+    device,
+    guide,
+    pre_guide,
+    project,
+    conditioning,
+    generator,
+    chain,
+):
     for i, i_prev in steps:
         t = torch.full(batch, i, device=device, dtype=torch.long)
         if pre_guide is not None:
@@ -348,6 +383,6 @@ def sample_loop(
             x = mean
         if conditioning is not None:
             x = conditioning.apply(x)
-        if return_chain:
+        if chain is not None:
             chain.append(x)
-    return SampleOutput(x, chain)
+    return x

@@ -16,12 +16,64 @@ import torch
 from torch import nn
 
 __all__ = [
+    "Mish",
     "SinusoidalPosEmb",
     "Conv1dBlock",
     "ResidualTemporalBlock",
     "TemporalUnet",
     "ReturnPredictor",
 ]
+
+
+# below this many elements ATen's mish kernel is faster than the one-exp form (measured on 2 CPU threads)
+_MISH_FAST_NUMEL = 4096
+_MISH_CLAMP = 15.0  # tanh(softplus(x)) == 1 in float32 well below this
+
+
+class _MishFunction(torch.autograd.Function):
+    """``x · tanh(softplus(x))`` with one exp: with ``e = eˣ`` and ``d = e² + 2e + 2``,
+    ``tanh(softplus(x)) = 1 − 2/d`` and ``mish'(x) = 1 − 2/d + 4x·e(e + 1)/d²``."""
+
+    @staticmethod
+    def forward(ctx, x):
+        e = x.clamp(max=_MISH_CLAMP).exp_()
+        r = e.add(2).mul_(e).add_(2).reciprocal_()  # 1 / d
+        ctx.save_for_backward(x, e, r)
+        return r.mul(-2).add_(1).mul_(x)
+
+    @staticmethod
+    def backward(ctx, grad):
+        x, e, r = ctx.saved_tensors
+        slope = e.add(1).mul_(e).mul_(r).mul_(r).mul_(x).mul_(4)
+        return slope.add_(1).sub_(r, alpha=2).mul_(grad)
+
+
+def mish(x: torch.Tensor) -> torch.Tensor:
+    """Mish, ``x · tanh(softplus(x))`` (Misra 2019), equal to :func:`torch.nn.functional.mish` to float32 rounding.
+
+    ATen's CPU kernel costs about 4 ns per element on this project's machines;
+    the one-exp form above is 2–3× faster forward and backward on the U-Net's
+    activations (``benchmarks/bench_models.py``), so it is used from
+    ``_MISH_FAST_NUMEL`` elements up. First derivatives only (no double backward).
+
+    Examples:
+        >>> x = torch.linspace(-30, 30, 10001)
+        >>> bool(torch.allclose(mish(x), torch.nn.functional.mish(x), atol=2e-6))
+        True
+    """
+    if x.numel() < _MISH_FAST_NUMEL or not x.dtype.is_floating_point:
+        return nn.functional.mish(x)
+    if torch.is_grad_enabled() and x.requires_grad:
+        return _MishFunction.apply(x)
+    e = x.clamp(max=_MISH_CLAMP).exp_()
+    return e.add(2).mul_(e).add_(2).reciprocal_().mul_(-2).add_(1).mul_(x)
+
+
+class Mish(nn.Module):
+    """:func:`mish` as a module (a drop-in for ``nn.Mish``; no parameters, so checkpoints are unchanged)."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return mish(x)
 
 
 class SinusoidalPosEmb(nn.Module):
@@ -47,7 +99,7 @@ class Conv1dBlock(nn.Sequential):
         super().__init__(
             nn.Conv1d(in_channels, out_channels, kernel_size, padding=kernel_size // 2),
             nn.GroupNorm(n_groups, out_channels),
-            nn.Mish(),
+            Mish(),
         )
 
 
@@ -62,15 +114,21 @@ class ResidualTemporalBlock(nn.Module):
                 Conv1dBlock(out_channels, out_channels, kernel_size),
             ]
         )
-        self.time_mlp = nn.Sequential(nn.Mish(), nn.Linear(embed_dim, out_channels))
+        self.time_mlp = nn.Sequential(Mish(), nn.Linear(embed_dim, out_channels))
         self.residual_conv = (
             nn.Conv1d(in_channels, out_channels, 1)
             if in_channels != out_channels
             else nn.Identity()
         )
 
-    def forward(self, x: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
-        out = self.blocks[0](x) + self.time_mlp(t).unsqueeze(-1)
+    def forward(
+        self, x: torch.Tensor, t: torch.Tensor, projection: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        """``x`` ``[B, C_in, H]``, ``t`` the step embedding ``[B, E]``; ``projection``
+        (``[B or 1, C_out, 1]``), when given, replaces ``time_mlp(t)`` (a cached value of it)."""
+        if projection is None:
+            projection = self.time_mlp(t).unsqueeze(-1)
+        out = self.blocks[0](x) + projection
         out = self.blocks[1](out)
         return out + self.residual_conv(x)
 
@@ -113,9 +171,44 @@ class _LinearAttention(nn.Module):
         return x + self.to_out(out)
 
 
+class _StepProjections:
+    """Cache of every residual block's ``time_mlp(emb(i))`` per diffusion step ``i``, for sampling.
+
+    A reverse chain calls the network N times with one step for the whole batch;
+    the step embedding and the ~20 block projections (two dozen small ops, a
+    tenth of a batch-1 forward) depend only on ``i`` and the weights. They are
+    cached for CPU inputs with a uniform step when no gradient is recorded
+    (``torch.no_grad`` / ``inference_mode``), and dropped whenever a parameter
+    of the time path changes (tensor versions: optimizer steps, ``load_state_dict``).
+    """
+
+    def __init__(self, owner: nn.Module):
+        self._blocks = [m for m in owner.modules() if isinstance(m, ResidualTemporalBlock)]
+        self._params = list(owner.time_mlp.parameters()) + [
+            p for b in self._blocks for p in b.time_mlp.parameters()
+        ]
+        self._key = None
+        self._cache: dict[int, dict[nn.Module, torch.Tensor]] = {}
+
+    def get(self, owner: nn.Module, t: torch.Tensor) -> dict[nn.Module, torch.Tensor]:
+        """The cached projections of step ``t`` (flat int tensor), or ``{}`` when not cacheable."""
+        if torch.is_grad_enabled() or t.device.type != "cpu" or t.numel() == 0:
+            return {}
+        step = int(t[0])
+        if t.numel() > 1 and not bool((t == step).all()):
+            return {}
+        key = tuple((p.dtype, p.data_ptr(), p._version) for p in self._params)
+        if key != self._key:
+            self._key, self._cache = key, {}
+        if step not in self._cache:
+            emb = owner.time_mlp(t[:1])
+            self._cache[step] = {b: b.time_mlp(emb).unsqueeze(-1) for b in self._blocks}
+        return self._cache[step]
+
+
 def _time_mlp(dim: int) -> nn.Sequential:
     return nn.Sequential(
-        SinusoidalPosEmb(dim), nn.Linear(dim, dim * 4), nn.Mish(), nn.Linear(dim * 4, dim)
+        SinusoidalPosEmb(dim), nn.Linear(dim, dim * 4), Mish(), nn.Linear(dim * 4, dim)
     )
 
 
@@ -224,6 +317,7 @@ class TemporalUnet(nn.Module):
         self.final_conv = nn.Sequential(
             Conv1dBlock(dim, dim, kernel_size), nn.Conv1d(dim, transition_dim, 1)
         )
+        self._projections = _StepProjections(self)
 
     def check_horizon(self, horizon: int) -> None:
         """Raise a ``ValueError`` unless the U-Net can halve ``horizon`` at every level."""
@@ -236,16 +330,21 @@ class TemporalUnet(nn.Module):
     def forward(self, x: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
         self.check_horizon(x.shape[-2])
         h, t, batch = _flatten_batch(x, t, "TemporalUnet", self.transition_dim)
-        emb = self.time_mlp(t)
+        proj = self._projections.get(self, t)
+        emb = None if proj else self.time_mlp(t)
+
+        def res(block, h):
+            return block(h, emb, proj.get(block))
+
         skips = []
         for block1, block2, attn, down in self.downs:
-            h = attn(block2(block1(h, emb), emb))
+            h = attn(res(block2, res(block1, h)))
             skips.append(h)
             h = down(h)
-        h = self.mid_block2(self.mid_attn(self.mid_block1(h, emb)), emb)
+        h = res(self.mid_block2, self.mid_attn(res(self.mid_block1, h)))
         for block1, block2, attn, up in self.ups:
             h = torch.cat([h, skips.pop()], dim=1)
-            h = up(attn(block2(block1(h, emb), emb)))
+            h = up(attn(res(block2, res(block1, h))))
         out = self.final_conv(h).transpose(1, 2)
         return out.reshape(*batch, *out.shape[-2:])
 
@@ -322,7 +421,7 @@ class ReturnPredictor(nn.Module):
         length = (((length + 1) // 2) + 1) // 2
         fc_dim = mid // 4 * length
         self.final_block = nn.Sequential(
-            nn.Linear(fc_dim + dim, fc_dim // 2), nn.Mish(), nn.Linear(fc_dim // 2, 1)
+            nn.Linear(fc_dim + dim, fc_dim // 2), Mish(), nn.Linear(fc_dim // 2, 1)
         )
 
     def forward(self, x: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
