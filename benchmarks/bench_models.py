@@ -7,7 +7,10 @@ dim_mults=(1, 2, 4, 8)) = 3,956,302 parameters, 20 diffusion steps. Prints media
 ``--repeats`` timed calls after 3 warm-ups:
 
 * train step: DiffusionLoss forward + backward + Adam step + EMA SoftUpdate, batch 32;
-* one denoising forward (no grad) at batch 1 and 64.
+* one denoising forward (no grad) at batch 1 and 64;
+
+each with this project's fast paths (fast Mish, cached step projections, fused Adam via
+``make_adam``) and without them ("before": ATen's Mish, PyTorch's default Adam), with the ratio.
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ import statistics
 import time
 
 import torch
+from bench_planner import reference  # same folder: python benchmarks/bench_models.py
 from tensordict import TensorDict
 from torchrl.objectives import SoftUpdate
 
@@ -45,30 +49,46 @@ def main() -> None:
     torch.manual_seed(0)
 
     layout = TransitionLayout(11, 3)
-    model = TrajectoryDiffusion(TemporalUnet(14), layout, num_steps=20)
-    loss = DiffusionLoss(model, action_weight=10.0)
-    ema = SoftUpdate(loss, eps=0.995)
-    opt = make_adam(loss.parameters(), lr=2e-4)
     batch = TensorDict(
         {"observation": torch.randn(32, 32, 11), "action": torch.randn(32, 32, 3)}, [32, 32]
     )
+    net = TemporalUnet(14)
+    print(f"params {sum(p.numel() for p in net.parameters()):,}")
+    results = {}
+    for kind in ("before", "fast"):
+        torch.manual_seed(0)
+        denoiser = net if kind == "fast" else reference(net)
+        model = TrajectoryDiffusion(denoiser, layout, num_steps=20)
+        loss = DiffusionLoss(model, action_weight=10.0)
+        ema = SoftUpdate(loss, eps=0.995)
+        if kind == "fast":
+            opt = make_adam(loss.parameters(), lr=2e-4)
+        else:
+            opt = torch.optim.Adam(loss.parameters(), lr=2e-4)
 
-    def train_step():
-        out = loss(batch)
-        opt.zero_grad()
-        out["loss_diffusion"].backward()
-        opt.step()
-        ema.step()
+        def train_step(loss=loss, opt=opt, ema=ema):
+            out = loss(batch)
+            opt.zero_grad()
+            out["loss_diffusion"].backward()
+            opt.step()
+            ema.step()
 
-    train = timed(train_step, args.repeats)
-    print(f"params {sum(p.numel() for p in model.parameters()):,}")
-    print(f"train step batch=32 H=32      {train * 1e3:7.1f} ms")
-    for b in (1, 64):
-        x = torch.randn(b, 32, 14)
-        t = torch.full((b,), 10)
-        with torch.no_grad():
-            fwd = timed(lambda x=x, t=t: model(x, t), args.repeats)
-        print(f"denoise forward batch={b:<3d}     {fwd * 1e3:7.1f} ms")
+        results["train", kind] = timed(train_step, args.repeats)
+        model.eval()
+        for b in (1, 64):
+            x = torch.randn(b, 32, 14)
+            t = torch.full((b,), 10)
+            with torch.no_grad():
+                results[b, kind] = timed(lambda x=x, t=t, m=model: m(x, t), args.repeats)
+    rows = [("train step batch=32 H=32", "train"), ("denoise forward batch=1", 1)]
+    rows.append(("denoise forward batch=64", 64))
+    for label, key in rows:
+        before, fast = results[key, "before"], results[key, "fast"]
+        print(
+            f"{label:<26} {fast * 1e3:7.1f} ms  (before {before * 1e3:6.1f} ms: x{before / fast:.2f})"
+        )
+    train = results["train", "fast"] * 1e3
+    print(f"target train step <= 85 ms: {train:.1f} ms ({'met' if train <= 85 else 'missed'})")
 
 
 if __name__ == "__main__":

@@ -6,13 +6,17 @@ Hopper dims by default (observation 11, action 3, transition 14; ``--env`` for t
 TemporalUnet (3.96M parameters), ReturnPredictor J and dynamics VAEs (hidden 256, latent 32).
 ``diffuser`` is the paper's "w/o alignment" (λJ guidance on μ, β = 0); ``dadp-f`` / ``dadp-i`` add
 βE^F / βE^I. One plan = one guided reverse chain over a batch of candidates (1 or 64) plus ranking by J.
-Variants are interleaved within each repeat so machine noise hits them alike; medians are printed,
-then the ratios dadp / diffuser (paper Table 5: 1.04-1.05x).
+Each variant runs twice, with this project's fast paths (fast Mish, cached step projections)
+and without them (``reference``: ATen's Mish, every projection recomputed), interleaved within
+each repeat so machine noise hits them alike; medians are printed with the before/after ratio,
+the targets (batch 1 <= 0.1 s, batch 64 <= 0.75 s) and the ratios dadp / diffuser (paper
+Table 5: 1.04-1.05x; target <= 1.03).
 """
 
 from __future__ import annotations
 
 import argparse
+import copy
 import statistics
 import time
 
@@ -53,8 +57,27 @@ def parts(env: str = "hopper", device="cpu"):
     return model, J, fwd, inv
 
 
-def build(batch: int, env: str = "hopper"):
+def reference(module: torch.nn.Module) -> torch.nn.Module:
+    """A copy of ``module`` without this project's fast paths: ATen's Mish, no cached step projections.
+
+    The "before" of every before/after ratio the benchmarks print (same weights, same math)."""
+    from torchrl_dadp.modules.models.temporal_unet import Mish
+
+    module = copy.deepcopy(module)
+    for parent in list(module.modules()):
+        for name, child in list(parent.named_children()):
+            if isinstance(child, Mish):
+                setattr(parent, name, torch.nn.Mish())
+        projections = getattr(parent, "_projections", None)
+        if projections is not None:
+            projections.get = lambda owner, t: {}
+    return module
+
+
+def build(batch: int, env: str = "hopper", fast: bool = True):
     model, J, fwd, inv = parts(env)
+    if not fast:
+        model.denoiser, J = reference(model.denoiser), reference(J)
     planners = {}
     for variant in VARIANTS:
         guide, pre = make_guide(
@@ -77,22 +100,36 @@ def main() -> None:
     obs = torch.randn(1, DIMS[args.env][0])
     results = {}
     for batch in (1, 64):
-        planners = build(batch, args.env)
-        times = {v: [] for v in VARIANTS}
+        planners = {
+            (variant, kind): planner
+            for kind in ("before", "fast")
+            for variant, planner in build(batch, args.env, fast=kind == "fast").items()
+        }
+        times = {key: [] for key in planners}
         for repeat in range(args.repeats + 1):
-            for variant, planner in planners.items():
+            for key, planner in planners.items():
                 planner.reset()
                 t0 = time.perf_counter()
                 planner._plan(obs, None)
                 if repeat:  # the first round warms up
-                    times[variant].append(time.perf_counter() - t0)
+                    times[key].append(time.perf_counter() - t0)
         for variant in VARIANTS:
-            results[variant, batch] = statistics.median(times[variant])
-            print(f"{variant} batch={batch} {results[variant, batch]:.3f} s")
+            before = statistics.median(times[variant, "before"])
+            results[variant, batch] = statistics.median(times[variant, "fast"])
+            print(
+                f"{variant} batch={batch} {results[variant, batch]:.3f} s "
+                f"(before the fast paths {before:.3f} s: x{before / results[variant, batch]:.2f})"
+            )
+    targets = {1: 0.1, 64: 0.75}
     for batch in (1, 64):
+        worst = max(results[v, batch] for v in ("dadp-f", "dadp-i"))
+        print(
+            f"target batch={batch}: dadp <= {targets[batch]} s: {worst:.3f} s "
+            f"({'met' if worst <= targets[batch] else f'missed by x{worst / targets[batch]:.2f}'})"
+        )
         for variant in ("dadp-f", "dadp-i"):
             ratio = results[variant, batch] / results["diffuser", batch]
-            print(f"ratio {variant}/diffuser batch={batch} {ratio:.3f}")
+            print(f"ratio {variant}/diffuser batch={batch} {ratio:.3f} (target <= 1.03)")
     if args.markdown:
         paper = PAPER_TABLE5[args.env]
         cells = [f"{results[v, 64]:.3f} (paper {p:.2f})" for v, p in zip(VARIANTS, paper)]
