@@ -1,13 +1,16 @@
 """Eager vs compiled (vs CUDA-graphed on a GPU): plan latency at batch 1 and 64, and the training step.
 
-    python benchmarks/bench_compile.py                       # CPU: eager vs torch.compile
+    python benchmarks/bench_compile.py                       # CPU: eager, compile, frozen
     python benchmarks/bench_compile.py --device cuda         # GPU: eager, compile, compile + CUDA graphs
 
-Hopper dims, H = 32, N = 20, full-size TemporalUnet, J, both VAEs (as bench_planner.py). "compile"
-wraps the denoiser in ``torch.compile`` (``mode="reduce-overhead"`` adds CUDA graphs on a GPU);
-the guidance step stays eager (its autograd.grad is not graph-captured). Compilation time is
-printed separately (on CPU it is minutes, which is why compiling is opt-in there). The training
-step is DiffusionLoss forward + backward + Adam at batch 32. Medians of ``--repeats``.
+Hopper dims, H = 32, N = 20, full-size TemporalUnet, J, both VAEs (as bench_planner.py), DADP-I
+planner. "compile" wraps the denoiser in ``torch.compile`` and builds the guide with
+``compile=True`` (``torch.compile(torch.func.grad(objective))``: J's and the VAE's forward and
+backward in one compiled graph); "frozen" also sets inductor's ``freezing`` (weights folded into
+the denoiser's graph as constants: for planning with fixed weights only); "graphs" is
+``mode="reduce-overhead"`` (CUDA graphs) on a GPU. Compilation time is printed separately (on CPU it
+is minutes, which is why compiling is opt-in there). The training step is DiffusionLoss forward +
+backward + Adam at batch 32 (compiled denoiser, not frozen). Medians of ``--repeats``.
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ import statistics
 import time
 
 import torch
+import torch._inductor.config as inductor_config
 from bench_planner import parts  # same folder: python benchmarks/bench_compile.py
 from tensordict import TensorDict
 
@@ -51,12 +55,12 @@ def main() -> None:
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--modes", nargs="+", default=None, help="eager compile graphs")
+    parser.add_argument("--modes", nargs="+", default=None, help="eager compile frozen graphs")
     args = parser.parse_args()
     device = torch.device(args.device)
     torch.set_num_threads(args.threads)
     modes = args.modes or (
-        ["eager", "compile", "graphs"] if device.type == "cuda" else ["eager", "compile"]
+        ["eager", "compile", "graphs"] if device.type == "cuda" else ["eager", "compile", "frozen"]
     )
     name = (
         torch.cuda.get_device_name(device)
@@ -71,12 +75,21 @@ def main() -> None:
     for mode in modes:
         model, J, fwd, inv = parts("hopper", device)
         net = model.denoiser
+        inductor_config.freezing = mode == "frozen"
+        compile_mode = "reduce-overhead" if mode == "graphs" else "default"
         if mode != "eager":
-            model.denoiser = torch.compile(
-                net, mode="reduce-overhead" if mode == "graphs" else "default", dynamic=False
-            )
+            if mode == "frozen":
+                for p in net.parameters():
+                    p.requires_grad_(False)
+            model.denoiser = torch.compile(net, mode=compile_mode, dynamic=False)
         guide, _ = make_guide(
-            "dadp-i", return_predictor=J, forward_energy=fwd, inverse_energy=inv, lam=0.9, beta=0.1
+            "dadp-i",
+            return_predictor=J,
+            forward_energy=fwd,
+            inverse_energy=inv,
+            lam=0.9,
+            beta=0.1,
+            compile={"mode": compile_mode} if mode != "eager" else False,
         )
         row, first_total = [], 0.0
         for batch in (1, 64):
@@ -87,6 +100,9 @@ def main() -> None:
             first, median = timed(lambda p=planner, o=obs: p._plan(o, None), device, args.repeats)
             row.append(median)
             first_total += first
+        if mode == "frozen":  # frozen weights cannot be trained: time the step with a fresh model
+            model, *_ = parts("hopper", device)
+            model.denoiser = torch.compile(model.denoiser, dynamic=False)
         loss = DiffusionLoss(model.train())
         opt = torch.optim.Adam([p for p in loss.parameters() if p.requires_grad], lr=2e-4)
         batch = TensorDict(

@@ -7,7 +7,9 @@ Hopper dims (observation 11, action 3), H = 32, N = 20 DDPM steps, full-size Tem
 gradients (J and/or E) + the sampler's arithmetic. Each part is timed alone on the same inputs
 (medians of ``--repeats``), the remainder of a whole DADP-F plan is "sampler + Python".
 FLOPs of one U-Net forward are counted with ``torch.utils.flop_counter`` and divided by its
-time; the reference is a 1024^3 float32 matmul on the same threads.
+time; the reference is a 1024^3 float32 matmul on the same threads. The FLOPs of a whole DADP-F
+plan (N U-Net forwards, N forward + input-gradient passes through J and E_F) divided by that
+matmul rate give the plan's float32 floor on this machine.
 """
 
 from __future__ import annotations
@@ -68,9 +70,15 @@ def main() -> None:
         )
         plans[variant] = timed(lambda p=planner: p._plan(obs, None), args.repeats)
 
-    with FlopCounterMode(display=False) as counter:
-        unet()
-    unet_flops = counter.get_total_flops()
+    def flops(fn) -> int:
+        with FlopCounterMode(display=False) as counter:
+            fn()
+        return counter.get_total_flops()
+
+    unet_flops = flops(unet)
+    # FLOPs of one DADP-F plan: N x (U-Net forward + J and E_F forward and input-gradient backward)
+    guide_flops = flops(grad_of(lambda m: J(m, t) - fwd(m)))
+    plan_flops = n_steps * (unet_flops + guide_flops)
     unet_time = parts["U-Net forward (x N)"] / n_steps
     a, c = torch.randn(1024, 1024), torch.randn(1024, 1024)
     mm_time = timed(lambda: a @ c, args.repeats + 5)
@@ -96,6 +104,11 @@ def main() -> None:
         f"U-Net forward: {unet_flops / 1e9:.2f} GFLOP in {1e3 * unet_time:.1f} ms = "
         f"{unet_flops / unet_time / 1e9:.1f} GFLOP/s; 1024^3 matmul: {mm_gflops:.1f} GFLOP/s "
         f"({100 * unet_flops / unet_time / 1e9 / mm_gflops:.0f} % of it)"
+    )
+    floor = plan_flops / (mm_gflops * 1e9)
+    print(
+        f"one DADP-F plan: {plan_flops / 1e9:.1f} GFLOP = {floor:.3f} s at the matmul's rate "
+        f"(the float32 floor on this machine); measured {total:.3f} s = {100 * floor / total:.0f} % of that rate"
     )
 
 

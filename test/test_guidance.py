@@ -260,3 +260,20 @@ def test_sampling_reports_non_finite_guidance_once_per_chain():
     ]
     assert guide.skipped == 6 and torch.isfinite(out.trajectory).all()
     assert not guide._deferred and guide._pending is None
+
+
+def test_compiled_guide_gradient_equals_eager():
+    """compile=True: g from torch.compile(torch.func.grad(objective)) equals autograd's."""
+    fwd, inv = _energies()
+    torch.manual_seed(2)
+    J = ReturnPredictor(6, 8, dim=8, dim_mults=(1, 4))
+    kwargs = dict(
+        return_predictor=J, forward_energy=fwd, inverse_energy=inv, lam=0.7, beta_f=0.3, beta_i=0.2
+    )
+    eager, compiled = DADPGuide(**kwargs), DADPGuide(**kwargs, compile=True)
+    mu, t = torch.randn(3, 8, 6), torch.tensor([4, 4, 4])
+    want = eager.gradient(mu, t)
+    got = compiled.gradient(mu, t)
+    assert torch.allclose(got, want, atol=1e-5, rtol=1e-4) and want.abs().max() > 1e-3
+    with pytest.raises(ValueError, match="compile must be"):
+        DADPGuide(**kwargs, compile="yes")

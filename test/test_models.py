@@ -553,11 +553,16 @@ def test_mish_gradcheck_on_the_fast_path():
     from torchrl_dadp.modules.models.temporal_unet import _MishFunction
 
     x = (torch.randn(4100, dtype=torch.float64) * 6).requires_grad_(True)
-    assert torch.autograd.gradcheck(_MishFunction.apply, (x[:64],), fast_mode=True)
+    assert torch.autograd.gradcheck(lambda v: _MishFunction.apply(v)[0], (x[:64],), fast_mode=True)
     # the dispatcher in `mish` reaches _MishFunction above the size threshold
     from torchrl_dadp.modules.models.temporal_unet import mish
 
     assert mish(x).grad_fn.name().startswith("_MishFunction")
+    # torch.func transforms accept it (setup_context is separate)
+    (g,) = (torch.func.grad(lambda v: mish(v).sum())(x.detach()),)
+    assert torch.allclose(
+        g, torch.autograd.grad(torch.nn.functional.mish(x).sum(), x)[0], atol=1e-12
+    )
 
 
 def test_step_projection_cache_is_exact_and_follows_weight_updates():

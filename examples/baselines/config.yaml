@@ -41,6 +41,7 @@ logger:
 checkpoint_interval: 5000
 seed: 0
 threads: 2
+keep_freed_memory: true   # keep freed memory in the process (glibc): faster planning on CPU
 
 hydra:
   run:

@@ -27,6 +27,7 @@ from torchrl.record.loggers import get_logger
 
 from torchrl_dadp.data import DatasetError, normalized_score
 from torchrl_dadp.envs import evaluate_policy
+from torchrl_dadp.runtime import keep_freed_memory
 from torchrl_dadp.trainers import make_offline_trainer
 
 
@@ -44,6 +45,8 @@ def run(cfg):
     import utils
 
     torch.set_num_threads(cfg.threads)
+    if cfg.get("keep_freed_memory", True):
+        keep_freed_memory()  # faster planning on CPU: benchmarks/bench_allocator.py
     torch.manual_seed(cfg.seed)
     logger = None
     if cfg.logger.backend not in (None, "", "none"):

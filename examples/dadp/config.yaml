@@ -64,6 +64,7 @@ guidance:
   beta: 0.1
   beta_forward: null    # per-variant β (null: beta)
   beta_inverse: null
+  compile: false        # torch.compile the guidance gradient (pays off at batch 1 on CPU; compiling takes minutes)
 
 planner:
   num_candidates: 1     # ranked by J: tasks without a return model plan one
@@ -95,6 +96,7 @@ checkpoint_interval: 500   # updates between trainer checkpoints (resume after a
 
 seed: 0
 threads: 2
+keep_freed_memory: true   # keep freed memory in the process (glibc): faster planning on CPU
 
 hydra:
   run:

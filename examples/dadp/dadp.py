@@ -51,6 +51,7 @@ from torchrl_dadp.envs import (
     plot_maze_plans,
 )
 from torchrl_dadp.objectives import DiffusionLoss, DynamicsVAELoss, ReturnLoss
+from torchrl_dadp.runtime import keep_freed_memory
 
 
 @hydra.main(config_path="", config_name="config", version_base="1.3")
@@ -69,6 +70,8 @@ def run(cfg):
 
     utils.check_config(cfg)
     torch.set_num_threads(cfg.threads)
+    if cfg.get("keep_freed_memory", True):
+        keep_freed_memory()  # faster planning on CPU: benchmarks/bench_allocator.py
     torch.manual_seed(cfg.seed)
     ckpt = Path("checkpoints")
     ckpt.mkdir(exist_ok=True)

@@ -257,6 +257,7 @@ def make_planner(cfg, variant, model, normalizers, *, return_predictor=None, vae
         beta=cfg.guidance.beta,
         beta_f=cfg.guidance.beta_forward,
         beta_i=cfg.guidance.beta_inverse,
+        compile=bool(cfg.guidance.get("compile", False)),
     )
     return DADPPlanner(
         model,

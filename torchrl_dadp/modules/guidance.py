@@ -113,6 +113,10 @@ class DADPGuide(nn.Module):
         alpha (float): step size α. Defaults to ``1.0`` (the paper's).
         lam (float): return weight λ. Defaults to ``0.0``.
         beta_f, beta_i (float): alignment weights. Default to ``0.0``.
+        compile (bool or dict): compute g with ``torch.compile(torch.func.grad(objective))``
+            (a dict is passed to ``torch.compile`` as keyword arguments). Compiling costs seconds
+            to minutes at the first call of each batch shape; on a 2-core CPU it pays off at batch 1
+            only (``python benchmarks/bench_compile.py``). Defaults to ``False`` (eager autograd).
 
     Examples:
         >>> from torchrl_dadp.modules import ForwardDynamicsVAE, TransitionLayout
@@ -134,8 +138,15 @@ class DADPGuide(nn.Module):
         lam: float = 0.0,
         beta_f: float = 0.0,
         beta_i: float = 0.0,
+        compile: bool | dict = False,
     ):
         super().__init__()
+        if not isinstance(compile, (bool, dict)):
+            raise ValueError(
+                f"compile must be a bool or a dict of torch.compile options, got {compile!r}"
+            )
+        self.compile_options = ({} if compile is True else compile) if compile else None
+        self._compiled_grad = None
         for name, value in (("alpha", alpha), ("lam", lam), ("beta_f", beta_f), ("beta_i", beta_i)):
             if not (
                 isinstance(value, (int, float))
@@ -213,12 +224,22 @@ class DADPGuide(nn.Module):
             total = total - self.beta_i * parts["energy_inverse"]
         return total, parts
 
+    def _total(self, mu: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+        return self.objective(mu, t)[0].sum()
+
     def gradient(self, mu: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
         """``g = ∇_μ(λJ − βE)`` (Eq. 18); μ is detached, so nothing flows into the denoiser."""
-        with torch.enable_grad():
-            mu = mu.detach().requires_grad_(True)
-            total, _ = self.objective(mu, t)
-            (grad,) = torch.autograd.grad(total.sum(), mu)
+        if self.compile_options is not None:
+            if self._compiled_grad is None:
+                self._compiled_grad = torch.compile(
+                    torch.func.grad(self._total), **{"dynamic": False, **self.compile_options}
+                )
+            with torch.enable_grad():
+                grad = self._compiled_grad(mu.detach(), t)
+        else:
+            with torch.enable_grad():
+                mu = mu.detach().requires_grad_(True)
+                (grad,) = torch.autograd.grad(self._total(mu, t), mu)
         finite = torch.isfinite(grad).flatten(-2).all(-1)
         grad = torch.where(finite[..., None, None], grad, torch.zeros_like(grad))
         bad = (~finite).sum()
@@ -316,6 +337,7 @@ def make_guide(
     beta: float = 0.1,
     beta_f: float | None = None,
     beta_i: float | None = None,
+    compile: bool | dict = False,
     **diffuser_kwargs,
 ) -> tuple[DADPGuide | None, DiffuserValueGuide | None]:
     """``(guide, pre_guide)`` for :func:`~torchrl_dadp.modules.sample_loop`, by variant name.
@@ -326,6 +348,7 @@ def make_guide(
     * ``"diffuser-value"``: Diffuser's original rule (:class:`DiffuserValueGuide`); needs ``process``.
 
     J is optional for the DADP variants (λ is then 0, e.g. Maze2D with goal inpainting only).
+    ``compile`` is :class:`DADPGuide`'s (the DADP variants).
     """
     if variant not in VARIANTS:
         raise ValueError(f"unknown variant {variant!r}; expected one of {list(VARIANTS)}")
@@ -346,5 +369,6 @@ def make_guide(
         lam=lam,
         beta_f=b_f,
         beta_i=b_i,
+        compile=compile,
     )
     return guide, None

@@ -35,14 +35,19 @@ class _MishFunction(torch.autograd.Function):
     ``tanh(softplus(x)) = 1 − 2/d`` and ``mish'(x) = 1 − 2/d + 4x·e(e + 1)/d²``."""
 
     @staticmethod
-    def forward(ctx, x):
+    def forward(x):
         e = x.clamp(max=_MISH_CLAMP).exp_()
         r = e.add(2).mul_(e).add_(2).reciprocal_()  # 1 / d
-        ctx.save_for_backward(x, e, r)
-        return r.mul(-2).add_(1).mul_(x)
+        return r.mul(-2).add_(1).mul_(x), e, r
 
     @staticmethod
-    def backward(ctx, grad):
+    def setup_context(ctx, inputs, output):  # separate, so torch.func transforms accept it
+        _, e, r = output
+        ctx.mark_non_differentiable(e, r)
+        ctx.save_for_backward(inputs[0], e, r)
+
+    @staticmethod
+    def backward(ctx, grad, _grad_e, _grad_r):
         x, e, r = ctx.saved_tensors
         slope = e.add(1).mul_(e).mul_(r).mul_(r).mul_(x).mul_(4)
         return slope.add_(1).sub_(r, alpha=2).mul_(grad)
@@ -63,8 +68,8 @@ def mish(x: torch.Tensor) -> torch.Tensor:
     """
     if x.numel() < _MISH_FAST_NUMEL or not x.dtype.is_floating_point:
         return nn.functional.mish(x)
-    if torch.is_grad_enabled() and x.requires_grad:
-        return _MishFunction.apply(x)
+    if torch.is_grad_enabled():  # (x.requires_grad is not reliable under torch.func transforms)
+        return _MishFunction.apply(x)[0]
     e = x.clamp(max=_MISH_CLAMP).exp_()
     return e.add(2).mul_(e).add_(2).reciprocal_().mul_(-2).add_(1).mul_(x)
 
@@ -192,7 +197,12 @@ class _StepProjections:
 
     def get(self, owner: nn.Module, t: torch.Tensor) -> dict[nn.Module, torch.Tensor]:
         """The cached projections of step ``t`` (flat int tensor), or ``{}`` when not cacheable."""
-        if torch.is_grad_enabled() or t.device.type != "cpu" or t.numel() == 0:
+        if (
+            torch.is_grad_enabled()
+            or t.device.type != "cpu"
+            or t.numel() == 0
+            or torch.compiler.is_compiling()  # a compiled graph has its own constant folding
+        ):
             return {}
         step = int(t[0])
         if t.numel() > 1 and not bool((t == step).all()):

@@ -1,0 +1,53 @@
+"""Process-level settings that make planning on a CPU faster.
+
+A reverse chain allocates and frees a few hundred activations of a few hundred KB per denoising
+step (the U-Net's forward, J's forward and backward). glibc gives freed memory at the top of the
+heap back to the kernel once more than ``M_TRIM_THRESHOLD`` is free, so the next step's
+allocations fault their pages in again. :func:`keep_freed_memory` raises that threshold (and
+fixes the mmap threshold at glibc's maximum), so the process keeps its working set;
+``python benchmarks/bench_allocator.py`` measures a plan both ways in one run. Like
+``LD_PRELOAD``-ing jemalloc or tcmalloc (the usual advice for PyTorch on CPU), this changes the
+whole process, so the library never calls it on import: the example apps call it at start-up
+(config key ``keep_freed_memory``).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+
+__all__ = ["keep_freed_memory"]
+
+_M_TRIM_THRESHOLD = -1  # <malloc.h>
+_M_MMAP_THRESHOLD = -3
+_MMAP_THRESHOLD_MAX = 32 * 1024 * 1024  # glibc refuses larger values on 64-bit systems
+
+
+def keep_freed_memory(
+    trim_threshold: int = 1 << 30, mmap_threshold: int = _MMAP_THRESHOLD_MAX
+) -> bool:
+    """Tell glibc's malloc to keep up to ``trim_threshold`` bytes of freed memory in the process.
+
+    Allocations below ``mmap_threshold`` bytes come from the heap (which is kept) instead of
+    their own ``mmap`` (which is unmapped on free). Returns ``True`` when both settings were
+    accepted, ``False`` where the C library is not glibc (macOS, musl, Windows): nothing changes there.
+
+    Examples:
+        >>> keep_freed_memory() in (True, False)
+        True
+    """
+    if trim_threshold < 0 or not 0 <= mmap_threshold <= _MMAP_THRESHOLD_MAX:
+        raise ValueError(
+            f"expected trim_threshold >= 0 and 0 <= mmap_threshold <= {_MMAP_THRESHOLD_MAX}, "
+            f"got {trim_threshold} and {mmap_threshold}"
+        )
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+        mallopt = libc.mallopt
+    except (OSError, AttributeError):
+        return False
+    mallopt.argtypes, mallopt.restype = [ctypes.c_int, ctypes.c_int], ctypes.c_int
+    trim = min(trim_threshold, 2**31 - 1)
+    return bool(mallopt(_M_TRIM_THRESHOLD, trim)) and bool(
+        mallopt(_M_MMAP_THRESHOLD, mmap_threshold)
+    )
