@@ -77,7 +77,14 @@ def main() -> None:
 
     unet_flops = flops(unet)
     # FLOPs of one DADP-F plan: N x (U-Net forward + J and E_F forward and input-gradient backward)
-    guide_flops = flops(grad_of(lambda m: J(m, t) - fwd(m)))
+    # (FlopCounterMode cannot watch autograd.grad: count a .backward() with the weights frozen)
+    weights = [p for p in (*J.parameters(), *fwd.parameters()) if p.requires_grad]
+    for p in weights:
+        p.requires_grad_(False)
+    leaf = x.detach().requires_grad_(True)
+    guide_flops = flops(lambda: (J(leaf, t) - fwd(leaf)).sum().backward())
+    for p in weights:
+        p.requires_grad_(True)
     plan_flops = n_steps * (unet_flops + guide_flops)
     unet_time = parts["U-Net forward (x N)"] / n_steps
     a, c = torch.randn(1024, 1024), torch.randn(1024, 1024)

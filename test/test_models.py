@@ -531,7 +531,7 @@ class TestTrainedDynamics:
 
 
 @pytest.mark.parametrize("numel", [100, 5000, 70_000])
-def test_mish_matches_aten_values_and_gradients(numel):
+def test_mish_matches_aten(numel):
     from torchrl_dadp.modules.models.temporal_unet import mish
 
     x = torch.linspace(-40.0, 40.0, numel, dtype=torch.float64)
@@ -540,29 +540,13 @@ def test_mish_matches_aten_values_and_gradients(numel):
         xd = x.to(dtype)
         want = torch.nn.functional.mish(x).to(dtype)
         with torch.no_grad():
-            assert torch.allclose(mish(xd.clone()), want, atol=2e-6, rtol=1e-6)
+            assert torch.allclose(mish(xd), want, atol=2e-6, rtol=1e-6)
+        assert torch.equal(xd, x.to(dtype))  # the input is never written in place
+        # with autograd: ATen's kernel, so gradients are ATen's
         xg = xd.clone().requires_grad_(True)
-        xr = x.clone().requires_grad_(True)
         (got,) = torch.autograd.grad(mish(xg).sum(), xg)
-        (ref,) = torch.autograd.grad(torch.nn.functional.mish(xr).sum(), xr)
-        assert torch.allclose(got, ref.to(dtype), atol=2e-6, rtol=1e-5)
-        assert torch.equal(xg.detach(), xd)  # the input is never written in place
-
-
-def test_mish_gradcheck_on_the_fast_path():
-    from torchrl_dadp.modules.models.temporal_unet import _MishFunction
-
-    x = (torch.randn(4100, dtype=torch.float64) * 6).requires_grad_(True)
-    assert torch.autograd.gradcheck(lambda v: _MishFunction.apply(v)[0], (x[:64],), fast_mode=True)
-    # the dispatcher in `mish` reaches _MishFunction above the size threshold
-    from torchrl_dadp.modules.models.temporal_unet import mish
-
-    assert mish(x).grad_fn.name().startswith("_MishFunction")
-    # torch.func transforms accept it (setup_context is separate)
-    (g,) = (torch.func.grad(lambda v: mish(v).sum())(x.detach()),)
-    assert torch.allclose(
-        g, torch.autograd.grad(torch.nn.functional.mish(x).sum(), x)[0], atol=1e-12
-    )
+        (ref,) = torch.autograd.grad(torch.nn.functional.mish(xg).sum(), xg)
+        assert torch.equal(got, ref)
 
 
 def test_step_projection_cache_is_exact_and_follows_weight_updates():

@@ -30,46 +30,23 @@ _MISH_FAST_NUMEL = 4096
 _MISH_CLAMP = 15.0  # tanh(softplus(x)) == 1 in float32 well below this
 
 
-class _MishFunction(torch.autograd.Function):
-    """``x · tanh(softplus(x))`` with one exp: with ``e = eˣ`` and ``d = e² + 2e + 2``,
-    ``tanh(softplus(x)) = 1 − 2/d`` and ``mish'(x) = 1 − 2/d + 4x·e(e + 1)/d²``."""
-
-    @staticmethod
-    def forward(x):
-        e = x.clamp(max=_MISH_CLAMP).exp_()
-        r = e.add(2).mul_(e).add_(2).reciprocal_()  # 1 / d
-        return r.mul(-2).add_(1).mul_(x), e, r
-
-    @staticmethod
-    def setup_context(ctx, inputs, output):  # separate, so torch.func transforms accept it
-        _, e, r = output
-        ctx.mark_non_differentiable(e, r)
-        ctx.save_for_backward(inputs[0], e, r)
-
-    @staticmethod
-    def backward(ctx, grad, _grad_e, _grad_r):
-        x, e, r = ctx.saved_tensors
-        slope = e.add(1).mul_(e).mul_(r).mul_(r).mul_(x).mul_(4)
-        return slope.add_(1).sub_(r, alpha=2).mul_(grad)
-
-
 def mish(x: torch.Tensor) -> torch.Tensor:
     """Mish, ``x · tanh(softplus(x))`` (Misra 2019), equal to :func:`torch.nn.functional.mish` to float32 rounding.
 
-    ATen's CPU kernel costs about 4 ns per element on this project's machines;
-    the one-exp form above is 2–3× faster forward and backward on the U-Net's
-    activations (``benchmarks/bench_models.py``), so it is used from
-    ``_MISH_FAST_NUMEL`` elements up. First derivatives only (no double backward).
+    Without autograd (sampling), from ``_MISH_FAST_NUMEL`` elements up, it is computed with one exp:
+    with ``e = eˣ``, ``tanh(softplus(x)) = 1 − 2/(e² + 2e + 2)``, in place on one temporary, which
+    is several times faster than ATen's CPU kernel (``python benchmarks/bench_models.py`` prints
+    both). With autograd ATen's kernel is used: an autograd Function of the one-exp form (saving
+    its intermediates) was tried and made J's gradient and the training step slower.
 
     Examples:
         >>> x = torch.linspace(-30, 30, 10001)
-        >>> bool(torch.allclose(mish(x), torch.nn.functional.mish(x), atol=2e-6))
+        >>> with torch.no_grad():
+        ...     bool(torch.allclose(mish(x), torch.nn.functional.mish(x), atol=2e-6))
         True
     """
-    if x.numel() < _MISH_FAST_NUMEL or not x.dtype.is_floating_point:
+    if torch.is_grad_enabled() or x.numel() < _MISH_FAST_NUMEL or not x.dtype.is_floating_point:
         return nn.functional.mish(x)
-    if torch.is_grad_enabled():  # (x.requires_grad is not reliable under torch.func transforms)
-        return _MishFunction.apply(x)[0]
     e = x.clamp(max=_MISH_CLAMP).exp_()
     return e.add(2).mul_(e).add_(2).reciprocal_().mul_(-2).add_(1).mul_(x)
 
