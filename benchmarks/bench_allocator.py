@@ -16,12 +16,12 @@ import json
 import statistics
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 
 def worker(setting: str, repeats: int, threads: int) -> dict[str, float]:
     import torch
+    from bench_models import timed
     from bench_planner import parts
 
     from torchrl_dadp.modules import DADPPlanner, make_guide
@@ -43,16 +43,7 @@ def worker(setting: str, repeats: int, threads: int) -> dict[str, float]:
     for b in (1, 64):
         planner = DADPPlanner(model, horizon=32, guide=guide, return_predictor=J, num_candidates=b)
         cases[f"DADP-F plan, batch {b}"] = lambda p=planner: p._plan(obs, None)
-    out = {}
-    for name, fn in cases.items():
-        fn()
-        times = []
-        for _ in range(repeats):
-            t0 = time.perf_counter()
-            fn()
-            times.append(time.perf_counter() - t0)
-        out[name] = statistics.median(times)
-    return out
+    return {name: timed(fn, repeats, warmup=1) for name, fn in cases.items()}
 
 
 def main() -> None:

@@ -337,52 +337,21 @@ def sample_loop(
     # a guide that can defer its finite-gradient checks reports once per chain (one host sync)
     checks = guide.deferred() if hasattr(guide, "deferred") else contextlib.nullcontext()
     with checks:
-        x = _reverse_chain(
-            denoiser,
-            sampler,
-            steps,
-            x,
-            batch,
-            device,
-            guide,
-            pre_guide,
-            project,
-            conditioning,
-            generator,
-            chain,
-        )
+        for i, i_prev in steps:
+            t = torch.full(batch, i, device=device, dtype=torch.long)
+            if pre_guide is not None:
+                x = project(pre_guide(x, t, project))
+            out = sampler.step(denoiser(x, t), x, t, i_prev)
+            mean = out.mean
+            if guide is not None:
+                mean = guide(mean, out.guide_variance, t)
+            if i_prev >= 0:
+                noise = torch.randn(x.shape, generator=generator, device=device, dtype=x.dtype)
+                x = mean + out.variance.sqrt() * noise
+            else:
+                x = mean
+            if conditioning is not None:
+                x = conditioning.apply(x)
+            if chain is not None:
+                chain.append(x)
     return SampleOutput(x, chain)
-
-
-def _reverse_chain(
-    denoiser,
-    sampler,
-    steps,
-    x,
-    batch,
-    device,
-    guide,
-    pre_guide,
-    project,
-    conditioning,
-    generator,
-    chain,
-):
-    for i, i_prev in steps:
-        t = torch.full(batch, i, device=device, dtype=torch.long)
-        if pre_guide is not None:
-            x = project(pre_guide(x, t, project))
-        out = sampler.step(denoiser(x, t), x, t, i_prev)
-        mean = out.mean
-        if guide is not None:
-            mean = guide(mean, out.guide_variance, t)
-        if i_prev >= 0:
-            noise = torch.randn(x.shape, generator=generator, device=device, dtype=x.dtype)
-            x = mean + out.variance.sqrt() * noise
-        else:
-            x = mean
-        if conditioning is not None:
-            x = conditioning.apply(x)
-        if chain is not None:
-            chain.append(x)
-    return x
