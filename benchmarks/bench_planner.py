@@ -8,7 +8,9 @@ TemporalUnet (3.96M parameters), ReturnPredictor J and dynamics VAEs (hidden 256
 βE^F / βE^I. One plan = one guided reverse chain over a batch of candidates (1 or 64) plus ranking by J.
 Each variant runs twice, with this project's fast paths (fast Mish, cached step projections)
 and without them (``reference``: ATen's Mish, every projection recomputed), interleaved within
-each repeat so machine noise hits them alike; medians are printed with the before/after ratio,
+each repeat so machine noise hits them alike (with the fast paths also DADP-F / DADP-I whose VAE
+MLPs run in bfloat16, ``DynamicsEnergy(dtype=torch.bfloat16)``, "bf16 E"); medians are printed
+with the before/after ratio,
 the targets (batch 1 <= 0.1 s, batch 64 <= 0.75 s) and the ratios dadp / diffuser (paper
 Table 5: 1.04-1.05x; target <= 1.03).
 """
@@ -86,6 +88,21 @@ def build(batch: int, env: str = "hopper", fast: bool = True):
         planners[variant] = DADPPlanner(
             model, horizon=32, guide=guide, pre_guide=pre, return_predictor=J, num_candidates=batch
         )
+    if fast:  # the alignment's VAE MLPs in bfloat16 (DynamicsEnergy(dtype=...))
+        for variant in ("dadp-f", "dadp-i"):
+            energy = fwd if variant == "dadp-f" else inv
+            low = DynamicsEnergy(energy.vae, energy.layout, dtype=torch.bfloat16)
+            guide, _ = make_guide(
+                variant,
+                return_predictor=J,
+                forward_energy=low,
+                inverse_energy=low,
+                lam=0.9,
+                beta=0.1,
+            )
+            planners[variant + " bf16 E"] = DADPPlanner(
+                model, horizon=32, guide=guide, return_predictor=J, num_candidates=batch
+            )
     return planners
 
 
@@ -113,6 +130,9 @@ def main() -> None:
                 planner._plan(obs, None)
                 if repeat:  # the first round warms up
                     times[key].append(time.perf_counter() - t0)
+        for variant in ("dadp-f bf16 E", "dadp-i bf16 E"):
+            results[variant, batch] = statistics.median(times[variant, "fast"])
+            print(f"{variant} batch={batch} {results[variant, batch]:.3f} s")
         for variant in VARIANTS:
             before = statistics.median(times[variant, "before"])
             results[variant, batch] = statistics.median(times[variant, "fast"])
@@ -127,7 +147,7 @@ def main() -> None:
             f"target batch={batch}: dadp <= {targets[batch]} s: {worst:.3f} s "
             f"({'met' if worst <= targets[batch] else f'missed by x{worst / targets[batch]:.2f}'})"
         )
-        for variant in ("dadp-f", "dadp-i"):
+        for variant in ("dadp-f", "dadp-i", "dadp-f bf16 E", "dadp-i bf16 E"):
             ratio = results[variant, batch] / results["diffuser", batch]
             print(f"ratio {variant}/diffuser batch={batch} {ratio:.3f} (target <= 1.03)")
     if args.markdown:

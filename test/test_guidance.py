@@ -277,3 +277,31 @@ def test_compiled_guide_gradient_equals_eager():
     assert torch.allclose(got, want, atol=1e-5, rtol=1e-4) and want.abs().max() > 1e-3
     with pytest.raises(ValueError, match="compile must be"):
         DADPGuide(**kwargs, compile="yes")
+
+
+@pytest.mark.parametrize("kind", ["forward", "inverse"])
+def test_energy_in_another_dtype_follows_the_vae(kind):
+    """DynamicsEnergy(dtype=...): the VAE's MLPs on a copy in that dtype; values and gradients agree."""
+    fwd, inv = _energies()
+    base = fwd if kind == "forward" else inv
+    hi = DynamicsEnergy(base.vae, LAYOUT, dtype=torch.float64)
+    lo = DynamicsEnergy(base.vae, LAYOUT, dtype=torch.bfloat16)
+    x = torch.randn(4, 8, 6, requires_grad=True)
+    want, got_hi, got_lo = base(x), hi(x), lo(x)
+    assert got_hi.dtype == got_lo.dtype == torch.float32
+    assert torch.allclose(got_hi, want, rtol=1e-5, atol=1e-5)
+    assert ((got_lo - want).abs() / want.abs()).max() < 2e-2
+    (g,) = torch.autograd.grad(want.sum(), x)
+    (g_hi,) = torch.autograd.grad(got_hi.sum(), x)
+    (g_lo,) = torch.autograd.grad(got_lo.sum(), x)
+    assert torch.allclose(g_hi, g, rtol=1e-4, atol=1e-5)
+    assert torch.nn.functional.cosine_similarity(g_lo.flatten(), g.flatten(), dim=0) > 0.99
+    # the copy follows the VAE's weights (an optimizer step changes them in place)
+    opt = torch.optim.SGD(base.vae.parameters(), lr=0.5)
+    base(x.detach()).sum().backward()
+    opt.step()
+    assert not torch.allclose(base(x), want, rtol=1e-3)
+    assert torch.allclose(hi(x), base(x), rtol=1e-5, atol=1e-5)
+    assert list(hi.state_dict()) == list(base.state_dict())  # the copy is not a submodule
+    with pytest.raises(ValueError, match="dtype"):
+        DynamicsEnergy(base.vae, LAYOUT, dtype=torch.int32)

@@ -35,6 +35,7 @@ def _fails(args, cwd):
     "override,expected",
     [
         ("planner.action_mode=teleport", "planner.action_mode='teleport': expected one of"),
+        ("guidance.energy_dtype=int8", "guidance.energy_dtype='int8': expected one of"),
         ("eval.variants=[diffuser,dadp-x]", "eval.variants: unknown ['dadp-x']"),
         ("guidance.beta=-0.5", "guidance.beta=-0.5: expected a finite non-negative number"),
         ("data.horizon=12", "data.horizon=12: expected a positive multiple of 8"),

@@ -65,6 +65,7 @@ guidance:
   beta_forward: null    # per-variant β (null: beta)
   beta_inverse: null
   compile: false        # torch.compile the guidance gradient (pays off at batch 1 on CPU; compiling takes minutes)
+  energy_dtype: null    # bfloat16: the alignment's VAE MLPs in bfloat16 (faster at 64 candidates on AMX CPUs)
 
 planner:
   num_candidates: 1     # ranked by J: tasks without a return model plan one

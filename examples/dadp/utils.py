@@ -7,6 +7,7 @@ import math
 import shutil
 from pathlib import Path
 
+import torch
 from hydra.utils import get_original_cwd
 from omegaconf import OmegaConf
 from torchrl.data import RandomSampler, TensorDictReplayBuffer, TensorStorage
@@ -44,6 +45,7 @@ CHOICES = {
     "diffusion.prediction_type": ("epsilon", "sample"),
     "planner.action_mode": ("plan", "track", "follow"),
     "planner.sampler": ("ddpm", "ddim"),
+    "guidance.energy_dtype": (None, "float32", "bfloat16"),
 }
 
 
@@ -245,7 +247,9 @@ def make_task(cfg) -> EvalTask:
 
 def make_planner(cfg, variant, model, normalizers, *, return_predictor=None, vaes=None):
     layout = model.layout
-    energies = {k: DynamicsEnergy(v, layout) for k, v in (vaes or {}).items()}
+    dtype = cfg.guidance.get("energy_dtype")
+    dtype = None if dtype is None else getattr(torch, dtype)
+    energies = {k: DynamicsEnergy(v, layout, dtype=dtype) for k, v in (vaes or {}).items()}
     guide, pre_guide = make_guide(
         variant,
         return_predictor=return_predictor,

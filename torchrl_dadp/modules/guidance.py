@@ -17,6 +17,7 @@ holds ``T = H − 1`` transitions ``(s_t, a_t, s_{t+1})``.
 
 from __future__ import annotations
 
+import copy
 import warnings
 from typing import Literal
 
@@ -41,6 +42,11 @@ class DynamicsEnergy(nn.Module):
         weighting (str): ``"uniform"`` (γ_t = 1, default) or ``"variance"``
             (γ_t = 1 / mean predictive variance of step t, normalized to mean 1
             over the window; the paper's future work).
+        dtype (torch.dtype, optional): run the VAE's MLPs in this precision (e.g.
+            ``torch.bfloat16``, AMX on recent Xeons), on a copy that follows the VAE's
+            weights (refreshed when a weight changes); inputs, residuals and the energy
+            stay in the trajectory's dtype. ``None`` (default): the VAE as it is.
+            ``python benchmarks/bench_planner.py`` measures it.
 
     Examples:
         >>> from torchrl_dadp.modules import ForwardDynamicsVAE, TransitionLayout
@@ -55,8 +61,11 @@ class DynamicsEnergy(nn.Module):
         layout: TransitionLayout,
         *,
         weighting: Literal["uniform", "variance"] = "uniform",
+        dtype: torch.dtype | None = None,
     ):
         super().__init__()
+        if dtype is not None and not (isinstance(dtype, torch.dtype) and dtype.is_floating_point):
+            raise ValueError(f"dtype must be a floating torch.dtype or None, got {dtype!r}")
         if vae.kind not in ("forward", "inverse"):
             raise ValueError(f"expected a forward or inverse dynamics VAE, got kind {vae.kind!r}")
         if (vae.observation_dim, vae.action_dim) != (layout.observation_dim, layout.action_dim):
@@ -70,15 +79,30 @@ class DynamicsEnergy(nn.Module):
         self.layout = layout
         self.weighting = weighting
         self.kind = vae.kind
+        self.dtype = dtype
+        self._copy: list = []  # [(weights key, VAE copy in dtype)]; a list, so not a submodule
 
     def _transitions(self, x: torch.Tensor):
         obs, act = self.layout.unpack(x)
         return obs[..., :-1, :], act[..., :-1, :], obs[..., 1:, :]
 
+    def _vae_in_dtype(self) -> DynamicsVAE:
+        """The VAE's copy in ``self.dtype``, made again whenever a weight of the VAE changed."""
+        key = tuple((p.device, p.data_ptr(), p._version) for p in self.vae.parameters())
+        if not self._copy or self._copy[0][0] != key:
+            low = copy.deepcopy(self.vae).to(self.dtype).requires_grad_(False)
+            self._copy[:] = [(key, low)]
+        return self._copy[0][1]
+
     def per_step(self, x: torch.Tensor) -> torch.Tensor:
         """``‖M(·) − target‖²`` per transition, ``[*batch, horizon − 1]``."""
         s, a, s_next = self._transitions(x)
-        return self.vae.energy_residual(s, a, s_next).pow(2).sum(-1)
+        if self.dtype is None or self.dtype == x.dtype:
+            return self.vae.energy_residual(s, a, s_next).pow(2).sum(-1)
+        inputs, _ = self.vae.inputs_targets(s, a, s_next)
+        decoded = self._vae_in_dtype().decoded_mean(inputs.to(self.dtype)).to(x.dtype)
+        target = s_next if self.kind == "forward" else a
+        return (self.vae.to_prediction(decoded, s, a) - target).pow(2).sum(-1)
 
     def weights(self, x: torch.Tensor) -> torch.Tensor | None:
         """γ_t (``None`` for uniform weights)."""
