@@ -185,6 +185,8 @@ def test_dadp_paper_preset_has_the_paper_settings(task):
         assert (cfg.data.horizon, cfg.diffusion.num_steps) == (32, 20)  # App. C: N = 20
         assert cfg.return_model.enabled and cfg.guidance.lam == 0.9
         assert cfg.data.level == task.split("-", 1)[1]
+        # Diffuser's locomotion denoiser predicts τ^0, unclipped (test_top_step_gain_of_a_prediction_error)
+        assert (cfg.diffusion.prediction_type, cfg.diffusion.clip_denoised) == ("sample", False)
     # App. C.1 optimizers
     assert (cfg.diffusion.lr, cfg.diffusion.batch_size) == (2e-4, 32)
     assert (cfg.dynamics.lr, cfg.dynamics.batch_size, cfg.dynamics.latent_dim) == (1e-3, 64, 32)

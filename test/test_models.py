@@ -147,6 +147,29 @@ class TestDiffusionProcess:
         torch.testing.assert_close(out.mean, mean, atol=1e-4, rtol=1e-4)
         torch.testing.assert_close(out.variance, log_var.exp())
 
+    def test_top_step_gain_of_a_prediction_error(self):
+        # Why locomotion (N = 20, cosine, no clipping) predicts τ^0 as Diffuser does: at the first
+        # reverse step (i = 19, β clipped to 0.999) an error δ in a predicted ε moves the mean by
+        # −β / (√α · √(1 − ᾱ)) δ ≈ −31.6 δ, the same error in a predicted τ^0 by √ᾱ_18 β / (1 − ᾱ) δ ≈ 0.078 δ.
+        xt, delta = torch.randn(2, 8, 3), 1e-2 * torch.randn(2, 8, 3)
+        t = torch.full((2,), 19)
+        gains = {}
+        for kind in ("epsilon", "sample"):
+            p = DiffusionProcess(num_steps=20, prediction_type=kind)
+            out = torch.randn_like(xt)
+            moved = DDPMSampler(p).step(out + delta, xt, t, 18).mean
+            gains[kind] = (moved - DDPMSampler(p).step(out, xt, t, 18).mean) / delta
+        b, ab, ab_prev = 0.999, float(p.alphas_cumprod[19]), float(p.alphas_cumprod[18])
+        eps_gain = b / (math.sqrt(1 - b) * math.sqrt(1 - ab))
+        x0_gain = math.sqrt(ab_prev) * b / (1 - ab)
+        assert eps_gain == pytest.approx(31.6, abs=0.05) and x0_gain == pytest.approx(
+            0.078, abs=1e-3
+        )
+        torch.testing.assert_close(
+            gains["epsilon"], torch.full_like(xt, -eps_gain), rtol=2e-3, atol=0
+        )
+        torch.testing.assert_close(gains["sample"], torch.full_like(xt, x0_gain), rtol=2e-3, atol=0)
+
     def test_ddim_subsequence_and_determinism(self):
         model = _tiny_model(num_steps=20)
         sampler = DDIMSampler(model.process, num_steps=5)

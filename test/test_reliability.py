@@ -109,3 +109,59 @@ def test_cached_dataset_errors_name_the_path(tmp_path):
     with pytest.raises(DatasetError, match="no SAC actors shipped for 'Walker2d-v5'"):
         cached_dataset("locomotion", "Walker2d-v5", cache=tmp_path / "c", steps=100)
     assert not list(tmp_path.rglob("*.hdf5"))
+
+
+def _dadp_utils():
+    sys.path.insert(0, str(ROOT / "examples" / "dadp"))
+    try:
+        import utils
+    finally:
+        sys.path.pop(0)
+    return utils
+
+
+def test_dadp_app_refuses_a_stage_trained_with_other_settings(tmp_path):
+    # a finished stage is skipped: its checkpoint must match the config, or a changed
+    # prediction type (or architecture) would be ignored silently
+    from hydra import compose, initialize_config_dir
+
+    from torchrl_dadp.checkpoints import save_diffusion_checkpoint
+    from torchrl_dadp.modules import TransitionLayout
+
+    utils = _dadp_utils()
+    overrides = ["preset=smoke", f"data.cache={tmp_path / 'cache'}"]
+    with initialize_config_dir(str(ROOT / "examples" / "dadp"), version_base="1.3"):
+        cfg = compose("config", overrides=[*overrides, "diffusion.prediction_type=sample"])
+    run = tmp_path / "run"
+    (run / "checkpoints").mkdir(parents=True)
+    old = run / "checkpoints" / "diffusion.pt"
+    save_diffusion_checkpoint(old, utils.make_diffusion(cfg, TransitionLayout(4, 2)))
+    before = old.read_bytes()
+    message = _fails(
+        [str(ROOT / "examples" / "dadp" / "dadp.py"), *overrides, f"hydra.run.dir={run}"], tmp_path
+    )
+    assert f"{old} was trained with other settings" in message
+    assert "prediction_type='sample' there, 'epsilon' in the config" in message
+    assert "delete it" in message and old.read_bytes() == before  # left as it was
+    assert not (run / "checkpoints" / "return.pt").exists()
+
+
+def test_check_reused_names_every_differing_setting():
+    from torchrl_dadp.checkpoints import CheckpointError
+    from torchrl_dadp.modules import ForwardDynamicsVAE, ReturnPredictor
+
+    utils = _dadp_utils()
+    J = ReturnPredictor(6, 16, dim=8, dim_mults=(1, 4))
+    utils.check_reused(
+        "return.pt", J, ReturnPredictor(6, 16, dim=8, dim_mults=[1, 4])
+    )  # lists = tuples
+    other = ReturnPredictor(6, 32, dim=8, dim_mults=(1, 8))
+    with pytest.raises(
+        CheckpointError,
+        match=r"dim_mults=\[1, 4\] there, \[1, 8\] in the config; horizon=16 there, 32",
+    ):
+        utils.check_reused("return.pt", J, other)
+    with pytest.raises(CheckpointError, match="latent_dim=32 there, 16 in the config"):
+        utils.check_reused(
+            "forward.pt", ForwardDynamicsVAE(4, 2), ForwardDynamicsVAE(4, 2, latent_dim=16)
+        )

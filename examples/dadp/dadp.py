@@ -101,6 +101,7 @@ def run(cfg):
         )
         utils.finish_stage("diffusion")
     model, normalizers, _ = load_diffusion_checkpoint(ckpt / "diffusion.pt")
+    utils.check_reused(ckpt / "diffusion.pt", model, utils.make_diffusion(cfg, layout))
 
     # ---- return predictor
     J = None
@@ -113,6 +114,7 @@ def run(cfg):
             save_return_checkpoint(ckpt / "return.pt", J, target_loc=loc, target_scale=scale)
             utils.finish_stage("return")
         J, _, _, _ = load_return_checkpoint(ckpt / "return.pt")
+        utils.check_reused(ckpt / "return.pt", J, utils.make_return_predictor(cfg, layout))
 
     # ---- dynamics VAEs
     vaes = {}
@@ -127,6 +129,7 @@ def run(cfg):
             save_dynamics_checkpoint(ckpt / f"{kind}.pt", vae, normalizers=normalizers)
             utils.finish_stage(kind)
         vaes[kind], _, _ = load_dynamics_checkpoint(ckpt / f"{kind}.pt", kind=kind)
+        utils.check_reused(ckpt / f"{kind}.pt", vaes[kind], utils.make_vae(cfg, kind, layout))
 
     # ---- evaluation
     logger = utils.make_logger(cfg, "eval")

@@ -13,6 +13,7 @@ from omegaconf import OmegaConf
 from torchrl.data import RandomSampler, TensorDictReplayBuffer, TensorStorage
 from torchrl.record.loggers import get_logger
 
+from torchrl_dadp.checkpoints import CheckpointError
 from torchrl_dadp.data import (
     GaussianNormalizer,
     LimitsNormalizer,
@@ -159,6 +160,44 @@ def make_vae(cfg, kind: str, layout):
         hidden_dim=cfg.dynamics.hidden_dim,
         latent_dim=cfg.dynamics.latent_dim,
     )
+
+
+def _architecture(module) -> dict:
+    """A module's constructor arguments (and its denoiser's), flattened to dotted keys, tuples as lists."""
+    hparams = dict(module.hparams)
+    if isinstance(module, TrajectoryDiffusion):
+        hparams["denoiser"] = module.denoiser.hparams
+    flat = {}
+
+    def walk(prefix, value):
+        if isinstance(value, dict):
+            for k, v in value.items():
+                walk(f"{prefix}{k}.", v)
+        else:
+            flat[prefix[:-1]] = list(value) if isinstance(value, tuple) else value
+
+    walk("", hparams)
+    return flat
+
+
+def check_reused(path, loaded, wanted) -> None:
+    """Refuse a finished stage's checkpoint built with other settings than the config's.
+
+    Stages whose checkpoint exists are skipped, so without this check a changed
+    architecture or diffusion process (``diffusion.prediction_type``, ``dim_mults``,
+    ``dynamics.latent_dim``, ...) would be ignored silently. ``wanted`` is the module
+    the config builds (``make_diffusion``, ``make_return_predictor``, ``make_vae``).
+    """
+    have, want = _architecture(loaded), _architecture(wanted)
+    differ = [k for k in sorted(have.keys() | want.keys()) if have.get(k) != want.get(k)]
+    if differ:
+        shown = "; ".join(
+            f"{k}={have.get(k)!r} there, {want.get(k)!r} in the config" for k in differ
+        )
+        raise CheckpointError(
+            f"{Path(path).resolve()} was trained with other settings ({shown}): delete it to train this stage "
+            "again, or use another run folder (hydra.run.dir=...)"
+        )
 
 
 # ====================================================================
