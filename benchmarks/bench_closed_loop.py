@@ -1,6 +1,8 @@
 """Fast planner settings against closed-loop DDPM at the same episodes: score and seconds per decision.
 
     python benchmarks/bench_closed_loop.py [--task maze2d-umaze] [--episodes 10] [--variant dadp-f] [--reuse]
+    python benchmarks/bench_closed_loop.py --task hopper-medium --episodes 5 --ddim-steps 5 \
+        --run-dir outputs/dadp/hopper-medium/cpu-20k --set diffusion.steps=20000
 
 Runs the end-to-end app (``examples/dadp/dadp.py``, its default preset) once per planner setting
 with ``eval.episodes`` / ``eval.variants`` / ``eval.tag`` overrides; the stages already trained in
@@ -9,6 +11,8 @@ closed-loop DDPM (``planner.replan_every=1``, the reference), the task's own rep
 few-step DDIM at that rate. Prints score mean ± s.e., ms per environment step (simulator included)
 and the cost ratio to closed loop. ``--reuse`` reads ``results_<tag>.json`` files that exist instead
 of re-running them. All runs use glibc's default allocator (``keep_freed_memory=false``).
+``--run-dir`` evaluates the stages of another run folder; ``--set`` adds app overrides to every run
+(the settings that folder was trained with).
 """
 
 from __future__ import annotations
@@ -30,6 +34,10 @@ def main() -> None:
     parser.add_argument("--variant", default="dadp-f")
     parser.add_argument("--ddim-steps", type=int, default=8)
     parser.add_argument("--reuse", action="store_true", help="read existing results_<tag>.json")
+    parser.add_argument(
+        "--run-dir", type=Path, help="run folder (default outputs/dadp/<task>/<preset>)"
+    )
+    parser.add_argument("--set", nargs="*", default=[], help="extra app overrides for every run")
     args = parser.parse_args()
     n = args.episodes
     settings = {
@@ -40,7 +48,7 @@ def main() -> None:
             ["planner.sampler=ddim", f"planner.num_sample_steps={args.ddim_steps}"],
         ),
     }
-    run_dir = ROOT / "outputs" / "dadp" / args.task / args.preset
+    run_dir = (args.run_dir or ROOT / "outputs" / "dadp" / args.task / args.preset).resolve()
     rows = []
     for tag, (label, overrides) in settings.items():
         result = run_dir / f"results_{tag}.json"
@@ -48,6 +56,7 @@ def main() -> None:
             cmd = [sys.executable, str(ROOT / "examples" / "dadp" / "dadp.py")]
             cmd += [f"task={args.task}", f"preset={args.preset}", f"eval.episodes={n}"]
             cmd += [f"eval.variants=[{args.variant}]", f"eval.tag={tag}", "keep_freed_memory=false"]
+            cmd += [f"hydra.run.dir={run_dir}", *args.set]
             subprocess.run(cmd + overrides, cwd=ROOT, check=True, stdout=subprocess.DEVNULL)
         stats = json.loads(result.read_text())["variants"][args.variant]
         rows.append((label, stats["score_mean"], stats["score_se"], stats["seconds_per_step"]))

@@ -280,7 +280,6 @@ class DADPPlanner(TensorDictModuleBase):
             self._normalized = torch.zeros_like(self._plans)
             need = torch.ones(n, dtype=torch.bool, device=obs.device)
             cold = need.clone()
-            cold = need.clone()
         elif self.replan_every is None:
             need = torch.zeros(n, dtype=torch.bool, device=obs.device)
             cold = need.clone()
