@@ -2,13 +2,14 @@
 
     python benchmarks/bench_closed_loop.py [--task maze2d-umaze] [--episodes 10] [--variant dadp-f] [--reuse]
     python benchmarks/bench_closed_loop.py --task hopper-medium --episodes 5 --ddim-steps 5 \
-        --run-dir outputs/dadp/hopper-medium/cpu-20k --set diffusion.steps=20000
+        --run-dir outputs/dadp/hopper-medium/cpu-20k --set diffusion.steps=20000 --closed-loop-fast 4
 
 Runs the end-to-end app (``examples/dadp/dadp.py``, its default preset) once per planner setting
 with ``eval.episodes`` / ``eval.variants`` / ``eval.tag`` overrides; the stages already trained in
 the run folder are reused (the first call trains them: the main job, ~18 min on 2 cores). Settings:
 closed-loop DDPM (``planner.replan_every=1``, the reference), the task's own replanning rate, and
-few-step DDIM at that rate. Prints score mean ± s.e., ms per environment step (simulator included)
+few-step DDIM at that rate; ``--closed-loop-fast K`` adds two closed-loop settings with K denoiser calls
+per decision (K-step DDIM, warm starts at step K - 1). Prints score mean ± s.e., ms per environment step (simulator included)
 and the cost ratio to closed loop. ``--reuse`` reads ``results_<tag>.json`` files that exist instead
 of re-running them. All runs use glibc's default allocator (``keep_freed_memory=false``).
 ``--run-dir`` evaluates the stages of another run folder; ``--set`` adds app overrides to every run
@@ -38,6 +39,12 @@ def main() -> None:
         "--run-dir", type=Path, help="run folder (default outputs/dadp/<task>/<preset>)"
     )
     parser.add_argument("--set", nargs="*", default=[], help="extra app overrides for every run")
+    parser.add_argument(
+        "--closed-loop-fast",
+        type=int,
+        metavar="K",
+        help="also replan every step with K-step DDIM and with warm starts at step K - 1 (K calls)",
+    )
     args = parser.parse_args()
     n = args.episodes
     settings = {
@@ -48,6 +55,16 @@ def main() -> None:
             ["planner.sampler=ddim", f"planner.num_sample_steps={args.ddim_steps}"],
         ),
     }
+    k = args.closed_loop_fast
+    if k:
+        settings[f"ddim_{k}_r1_{n}ep"] = (
+            f"DDIM {k} steps, replan every step",
+            ["planner.replan_every=1", "planner.sampler=ddim", f"planner.num_sample_steps={k}"],
+        )
+        settings[f"warm_{k - 1}_r1_{n}ep"] = (
+            f"warm start at step {k - 1} ({k} denoiser calls), replan every step",
+            ["planner.replan_every=1", f"planner.warm_start={k - 1}"],
+        )
     run_dir = (args.run_dir or ROOT / "outputs" / "dadp" / args.task / args.preset).resolve()
     rows = []
     for tag, (label, overrides) in settings.items():

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import glob
 
+import gymnasium
 import numpy as np
 import pytest
 import torch
@@ -160,6 +161,30 @@ class TestLocomotion:
             assert arrays["terminals"][end] or length == 40
         assert not (arrays["terminals"] & arrays["timeouts"]).any()
 
+    @pytest.mark.parametrize("policy", ["random", "actor"])
+    def test_transitions_chain_and_resimulate(self, policy):
+        # every row is one real transition: s_{t+1} is the next row's s_t within an episode, the
+        # observation is the stored MuJoCo state's, and stepping that state with a_t gives s_{t+1}
+        torch.manual_seed(0)
+        actor = make_sac_actor(11, 3) if policy == "actor" else None
+        arrays = rollout_episodes("Hopper-v5", actor, steps=400, seed=5, num_envs=3, progress=False)
+        obs, nxt, act = arrays["observations"], arrays["next_observations"], arrays["actions"]
+        ends = np.flatnonzero(arrays["terminals"] | arrays["timeouts"])
+        inside = np.setdiff1d(np.arange(len(obs) - 1), ends)
+        np.testing.assert_array_equal(nxt[inside], obs[inside + 1])
+        assert len(np.unique(obs, axis=0)) == len(obs)
+        qpos, qvel = (
+            arrays["infos/qpos"].astype(np.float64),
+            arrays["infos/qvel"].astype(np.float64),
+        )
+        np.testing.assert_allclose(obs, np.c_[qpos[:, 1:], qvel.clip(-10, 10)], atol=1e-6)
+        sim = gymnasium.make("Hopper-v5").unwrapped
+        sim.reset(seed=0)
+        for t in range(0, len(obs), 7):
+            sim.set_state(qpos[t], qvel[t])
+            np.testing.assert_allclose(sim.step(act[t])[0], nxt[t], atol=1e-4, rtol=1e-4)
+        sim.close()
+
     def test_actor_rollouts_deterministic_and_in_bounds(self, tmp_path):
         torch.manual_seed(0)
         actor = make_sac_actor(11, 3)
@@ -254,6 +279,32 @@ class TestCLI:
         assert code == 0
         arrays = read_d4rl_hdf5(out)
         assert len(arrays["actions"]) == 800
+
+    def test_cached_locomotion_file_of_an_old_generator_is_generated_again(self, tmp_path):
+        import h5py
+
+        from torchrl_dadp.data.generate import cached_dataset
+        from torchrl_dadp.data.generation.locomotion import GENERATOR_VERSION
+
+        def make():
+            return cached_dataset(
+                "locomotion", "Hopper-v5", cache=tmp_path, steps=300, level="random"
+            )
+
+        path = make()
+        with h5py.File(path, "r") as f:
+            assert f["metadata/generator_version"][()] == GENERATOR_VERSION == 2
+            good = f["observations"][:]
+        stamp = path.stat().st_mtime_ns
+        assert make() == path and path.stat().st_mtime_ns == stamp  # current version: reused
+        with h5py.File(path, "r+") as f:  # a version-1 file: no entry, aliased observations
+            del f["metadata/generator_version"]
+            f["observations"][:] = good[-1]
+        with pytest.warns(UserWarning, match="generator version 1, whose observations are wrong"):
+            assert make() == path
+        with h5py.File(path, "r") as f:
+            assert f["metadata/generator_version"][()] == GENERATOR_VERSION
+            np.testing.assert_array_equal(f["observations"][:], good)  # same seed, same data
 
     @pytest.mark.parametrize(
         "argv,message",

@@ -19,6 +19,7 @@ import argparse
 import json
 import os
 import sys
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -147,6 +148,7 @@ def _load_selection(env_name: str, run: str | None) -> tuple[dict, Path]:
 
 def _locomotion(args) -> Path:
     from torchrl_dadp.data.generation.locomotion import (
+        GENERATOR_VERSION,
         LEVELS,
         load_actor_checkpoint,
         rollout_episodes,
@@ -167,6 +169,7 @@ def _locomotion(args) -> Path:
         raise ValueError(f"unknown env {args.env!r} ({err})") from err
     metadata = {
         "generator": "torchrl_dadp.data.generation.locomotion (D4RL protocol)",
+        "generator_version": GENERATOR_VERSION,
         "env_id": args.env,
         "level": args.level,
         "seed": args.seed,
@@ -248,6 +251,18 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _generator_version(path: Path) -> int | None:
+    """``metadata/generator_version`` of a generated file: 1 when absent, ``None`` when unreadable."""
+    import h5py
+
+    try:
+        with h5py.File(path, "r") as f:
+            entry = f.get("metadata/generator_version")
+            return 1 if entry is None else int(entry[()])
+    except (OSError, ValueError):
+        return None  # not HDF5: the loader names the problem
+
+
 def cached_dataset(
     kind: str,
     name: str,
@@ -263,8 +278,10 @@ def cached_dataset(
     ``kind="maze2d"``: ``name`` is the maze (``maze2d-<name>-<steps>-seed<seed>.hdf5``);
     ``kind="locomotion"``: ``name`` is the Gymnasium id and ``level`` the dataset
     (``<name>-<level>-<steps>-seed<seed>.hdf5``; ``run`` a SAC run folder). The file
-    is written atomically, so an interrupted generation leaves nothing to reuse.
-    Generation errors raise :class:`~torchrl_dadp.data.DatasetError`.
+    is written atomically, so an interrupted generation leaves nothing to reuse. A
+    locomotion file of an older generator (``metadata/generator_version`` below
+    :data:`~torchrl_dadp.data.generation.locomotion.GENERATOR_VERSION`) is generated
+    again, with a warning. Generation errors raise :class:`~torchrl_dadp.data.DatasetError`.
     """
     cache = Path(cache)
     if kind == "maze2d":
@@ -276,10 +293,24 @@ def cached_dataset(
         argv += [] if run is None else ["--run", str(run)]
     else:
         raise ValueError(f"kind must be 'maze2d' or 'locomotion', got {kind!r}")
-    if path.exists():
+    stale = False
+    if path.exists() and kind == "locomotion":
+        from torchrl_dadp.data.generation.locomotion import GENERATOR_VERSION
+
+        found = _generator_version(path)
+        stale = found is not None and found < GENERATOR_VERSION
+        if stale:
+            warnings.warn(
+                f"{path} was written by locomotion generator version {found}, whose observations "
+                f"are wrong; generating it again (version {GENERATOR_VERSION})",
+                stacklevel=2,
+            )
+    if path.exists() and not stale:
         return path
     args = _parser().parse_args(
-        argv + ["--steps", str(steps), "--seed", str(seed), "--out", str(path)]
+        argv
+        + ["--steps", str(steps), "--seed", str(seed), "--out", str(path)]
+        + (["--overwrite"] if stale else [])
     )
     try:
         cache.mkdir(parents=True, exist_ok=True)
