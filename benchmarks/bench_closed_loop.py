@@ -2,7 +2,8 @@
 
     python benchmarks/bench_closed_loop.py [--task maze2d-umaze] [--episodes 10] [--variant dadp-f] [--reuse]
     python benchmarks/bench_closed_loop.py --task hopper-medium --episodes 5 --ddim-steps 5 \
-        --run-dir outputs/dadp/hopper-medium/cpu-20k --set diffusion.steps=20000 --closed-loop-fast 4
+        --run-dir outputs/dadp/hopper-medium/cpu-v2 --set diffusion.steps=10000 env.max_episode_steps=200 \
+        --closed-loop-fast 4
 
 Runs the end-to-end app (``examples/dadp/dadp.py``, its default preset) once per planner setting
 with ``eval.episodes`` / ``eval.variants`` / ``eval.tag`` overrides; the stages already trained in
