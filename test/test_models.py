@@ -249,6 +249,7 @@ class TestLosses:
     @pytest.mark.parametrize("prediction_type,ratio", [("epsilon", 0.7), ("sample", 0.6)])
     def test_diffusion_loss_overfits(self, prediction_type, ratio):
         # ε-prediction keeps a floor (fresh noise every call), so its bar is lower
+        torch.manual_seed(0)  # the initial weights, whatever ran before
         loss = DiffusionLoss(_tiny_model(prediction_type=prediction_type), action_weight=10.0)
         first, last = _overfit(loss, _windows(), steps=300, key=["loss_diffusion"])
         assert last < ratio * first
