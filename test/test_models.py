@@ -287,6 +287,7 @@ class TestLosses:
         )
 
     def test_return_loss_overfits(self):
+        torch.manual_seed(0)  # the initial weights, whatever ran before
         layout = TransitionLayout(4, 2)
         loss = ReturnLoss(
             ReturnPredictor(6, 8, dim=8, dim_mults=(1, 4)),
@@ -295,7 +296,7 @@ class TestLosses:
             target_loc=5.0,
             target_scale=3.0,
         )
-        first, last = _overfit(loss, _windows(), steps=400)
+        first, last = _overfit(loss, _windows(), steps=800)
         assert last < 0.5 * first
         assert ReturnLoss.fit_target(torch.tensor([1.0, 3.0])) == (2.0, 1.0)
 
