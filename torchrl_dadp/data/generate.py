@@ -280,8 +280,8 @@ def cached_dataset(
     (``<name>-<level>-<steps>-seed<seed>.hdf5``; ``run`` a SAC run folder). The file
     is written atomically, so an interrupted generation leaves nothing to reuse. A
     locomotion file of an older generator (``metadata/generator_version`` below
-    :data:`~torchrl_dadp.data.generation.locomotion.GENERATOR_VERSION`) is generated
-    again, with a warning. Generation errors raise :class:`~torchrl_dadp.data.DatasetError`.
+    :data:`~torchrl_dadp.data.generation.locomotion.GENERATOR_VERSION`; medium-replay
+    excepted) is generated again, with a warning. Generation errors raise :class:`~torchrl_dadp.data.DatasetError`.
     """
     cache = Path(cache)
     if kind == "maze2d":
@@ -298,7 +298,8 @@ def cached_dataset(
         from torchrl_dadp.data.generation.locomotion import GENERATOR_VERSION
 
         found = _generator_version(path)
-        stale = found is not None and found < GENERATOR_VERSION
+        # medium-replay copies the SAC run's replay buffer, which the bug never touched
+        stale = found is not None and found < GENERATOR_VERSION and level != "medium-replay"
         if stale:
             warnings.warn(
                 f"{path} was written by locomotion generator version {found}, whose observations "
