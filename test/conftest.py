@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import glob
+import importlib.util
 import os
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -11,6 +13,16 @@ import pytest
 import torch
 
 torch.set_num_threads(1)  # tiny models gain nothing from threads; avoids oversubscription
+
+
+def example_utils(example: str):
+    """``examples/<example>/utils.py`` as a module of its own name (``<example>_utils``): the examples'
+    factory files are all called ``utils``, so a plain import would return whichever came first."""
+    path = Path(__file__).resolve().parents[1] / "examples" / example / "utils.py"
+    spec = importlib.util.spec_from_file_location(f"{example}_utils", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 def _hopper_episodes(num_episodes: int, seed: int, max_steps: int = 60) -> list[dict]:

@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from conftest import example_utils
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -230,11 +231,7 @@ def test_offline_baselines_share_the_dadp_data(tmp_path, algo):
 def test_baselines_refuse_multi2d_and_mppi_on_mujoco(tmp_path):
     from hydra import compose, initialize_config_dir
 
-    sys.path.insert(0, str(ROOT / "examples" / "baselines"))
-    try:
-        import utils as baseline_utils
-    finally:
-        sys.path.pop(0)
+    baseline_utils = example_utils("baselines")
     with initialize_config_dir(str(ROOT / "examples" / "baselines"), version_base="1.3"):
         cfg = compose("config", overrides=["env.multi_goal=true"])
         with pytest.raises(ValueError, match="single-task"):
@@ -242,7 +239,6 @@ def test_baselines_refuse_multi2d_and_mppi_on_mujoco(tmp_path):
         cfg = compose("config", overrides=["task=hopper-medium", "algo=mppi"])
         with pytest.raises(ValueError, match="known reward"):
             baseline_utils.make_mppi(cfg, None, None)
-    sys.modules.pop("utils", None)
 
 
 def test_sota_collect_pools_seeds_beside_the_paper(tmp_path):

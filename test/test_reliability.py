@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from conftest import example_utils
 
 from torchrl_dadp.data import DatasetError
 from torchrl_dadp.data.generate import cached_dataset
@@ -111,15 +112,6 @@ def test_cached_dataset_errors_name_the_path(tmp_path):
     assert not list(tmp_path.rglob("*.hdf5"))
 
 
-def _dadp_utils():
-    sys.path.insert(0, str(ROOT / "examples" / "dadp"))
-    try:
-        import utils
-    finally:
-        sys.path.pop(0)
-    return utils
-
-
 def test_dadp_app_refuses_a_stage_trained_with_other_settings(tmp_path):
     # a finished stage is skipped: its checkpoint must match the config, or a changed
     # prediction type (or architecture) would be ignored silently
@@ -128,7 +120,7 @@ def test_dadp_app_refuses_a_stage_trained_with_other_settings(tmp_path):
     from torchrl_dadp.checkpoints import save_diffusion_checkpoint
     from torchrl_dadp.modules import TransitionLayout
 
-    utils = _dadp_utils()
+    utils = example_utils("dadp")
     overrides = ["preset=smoke", f"data.cache={tmp_path / 'cache'}"]
     with initialize_config_dir(str(ROOT / "examples" / "dadp"), version_base="1.3"):
         cfg = compose("config", overrides=[*overrides, "diffusion.prediction_type=sample"])
@@ -150,7 +142,7 @@ def test_check_reused_names_every_differing_setting():
     from torchrl_dadp.checkpoints import CheckpointError
     from torchrl_dadp.modules import ForwardDynamicsVAE, ReturnPredictor
 
-    utils = _dadp_utils()
+    utils = example_utils("dadp")
     J = ReturnPredictor(6, 16, dim=8, dim_mults=(1, 4))
     utils.check_reused(
         "return.pt", J, ReturnPredictor(6, 16, dim=8, dim_mults=[1, 4])
