@@ -139,6 +139,44 @@ def test_constraints_hold_after_every_guided_step():
         assert torch.equal(x[:, 0, sl], s0) and torch.equal(x[:, -1, sl], goal)
 
 
+class _RecordingGuide(DADPGuide):
+    """A DADP-F guide that keeps every mean it is handed and the energy gradient it computed there."""
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.seen, self.grads = [], []
+
+    def forward(self, mean, variance, t):
+        self.seen.append(mean.clone())
+        self.grads.append(self.gradient(mean, t))
+        return super().forward(mean, variance, t)
+
+
+@pytest.mark.parametrize("sampler", ["ddpm", "ddim"])
+def test_guide_sees_the_conditioned_mean(sampler):
+    """Eq. 20 applied to μ before g: the guide's μ carries s_0 = current state and s_T = goal, and
+    E^F's gradient is taken there (the denoiser's raw output at those entries is never trained)."""
+    model = _model()
+    fwd, _ = _energies()
+    torch.manual_seed(4)
+    s0, goal = torch.randn(3, 4) * 3, torch.randn(3, 4) * 3
+    guide = _RecordingGuide(forward_energy=fwd, beta_f=1.0)
+    steps = None if sampler == "ddpm" else 5
+    model.sample(
+        horizon=8, observation=s0, goal=goal, guide=guide, sampler=sampler, num_sample_steps=steps
+    )
+    sl = LAYOUT.observation_slice
+    assert len(guide.seen) == (10 if sampler == "ddpm" else 5)
+    for mu, grad in zip(guide.seen, guide.grads):
+        assert torch.equal(mu[:, 0, sl], s0) and torch.equal(mu[:, -1, sl], goal)
+        # the gradient at a_0 is the one of the true s_0: recompute it from the pinned mean
+        pinned = mu.clone()
+        pinned[:, 0, sl], pinned[:, -1, sl] = s0, goal
+        mu_req = pinned.requires_grad_(True)
+        (expected,) = torch.autograd.grad(-fwd(mu_req).sum(), mu_req)
+        torch.testing.assert_close(grad, expected)
+
+
 def test_non_finite_gradient_is_skipped_with_warning():
     fwd, _ = _energies()
     guide = DADPGuide(forward_energy=fwd, beta_f=1.0)

@@ -292,10 +292,11 @@ def sample_loop(
 ) -> SampleOutput:
     """Reverse diffusion from ``N(0, I)`` (Algorithm 1, lines 2–11).
 
-    At each step: ``μ, Σ`` from the denoiser (line 4); ``μ ← guide(μ, Σ^i, i)``
-    if given (lines 5–8, e.g. ``μ + αΣ^i g``; for DDIM Σ^i is the step's
-    variance at ``eta = 1``, so guidance acts for any eta); ``τ^{i-1} = μ + √Σ·z`` (line 9);
-    inpainting re-imposed (line 10). ``pre_guide(τ^i, i, project)`` runs before
+    At each step: ``μ, Σ`` from the denoiser (line 4); the inpainting constraints
+    imposed on μ (Eq. 20 applied to the mean, so the guide sees the true s_0 and
+    s_T); ``μ ← guide(μ, Σ^i, i)`` if given (lines 5–8, e.g. ``μ + αΣ^i g``; for
+    DDIM Σ^i is the step's variance at ``eta = 1``, so guidance acts for any eta);
+    ``τ^{i-1} = μ + √Σ·z`` (line 9); inpainting re-imposed (line 10). ``pre_guide(τ^i, i, project)`` runs before
     the denoiser (Diffuser's gradient steps on the noisy sample; ``project``
     re-imposes the constraints between its inner steps).
 
@@ -342,7 +343,10 @@ def sample_loop(
             if pre_guide is not None:
                 x = project(pre_guide(x, t, project))
             out = sampler.step(denoiser(x, t), x, t, i_prev)
-            mean = out.mean
+            # Eq. 20 on μ before g: the denoiser's output at the conditioned entries is never
+            # trained (zero loss weight), so an unconditioned μ carries a wrong s_0 (and s_T) into
+            # E's first (and last) transition and would pull a_0 towards consistency with it
+            mean = project(out.mean)
             if guide is not None:
                 mean = guide(mean, out.guide_variance, t)
             if i_prev >= 0:
