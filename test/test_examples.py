@@ -182,16 +182,43 @@ def test_dadp_paper_preset_has_the_paper_settings(task):
         }[maze]
         assert cfg.env.multi_goal == task.startswith("multi2d")
         assert not cfg.return_model.enabled
+        # Diffuser's maze2d config: tau^0 with clipping; Multi2D trains on the goal-departure cuts
+        assert (cfg.diffusion.prediction_type, cfg.diffusion.clip_denoised) == ("sample", True)
+        assert cfg.data.goal_segmentation and not cfg.data.pad
     else:
-        assert (cfg.data.horizon, cfg.diffusion.num_steps) == (32, 20)  # App. C: N = 20
+        assert cfg.diffusion.num_steps == 20  # App. C: N = 20
         assert cfg.return_model.enabled and cfg.guidance.lam == 0.9
         assert cfg.data.level == task.split("-", 1)[1]
         # Diffuser's locomotion denoiser predicts τ^0, unclipped (test_top_step_gain_of_a_prediction_error)
         assert (cfg.diffusion.prediction_type, cfg.diffusion.clip_denoised) == ("sample", False)
-    # App. C.1 optimizers
+        # Diffuser's halfcheetah override: horizon 4, dim_mults (1, 4, 8), attention
+        cheetah = task.startswith("halfcheetah")
+        assert cfg.data.horizon == (4 if cheetah else 32)
+        assert list(cfg.diffusion.dim_mults) == ([1, 4, 8] if cheetah else [1, 2, 4, 8])
+        assert cfg.diffusion.attention == cheetah
+    # App. C.1 optimizers, Diffuser's trainer: 2 accumulated batches, EMA every 10 from update 2000
     assert (cfg.diffusion.lr, cfg.diffusion.batch_size) == (2e-4, 32)
+    assert cfg.diffusion.gradient_accumulate_every == 2
+    assert (cfg.diffusion.ema_decay, cfg.diffusion.ema_update_every) == (0.995, 10)
+    assert cfg.diffusion.ema_start_step == 2000
     assert (cfg.dynamics.lr, cfg.dynamics.batch_size, cfg.dynamics.latent_dim) == (1e-3, 64, 32)
     assert cfg.eval.episodes >= 20
+
+
+@pytest.mark.parametrize("task", ["multi2d-umaze", "maze2d-umaze"])
+def test_maze_tasks_train_on_long_goal_departure_segments(task, tmp_path):
+    """Diffuser's maze2d_set_terminals for Maze2D and Multi2D alike: at the task's horizon (128) at
+    least 90 % of the generated steps lie in some training window (cutting at every goal switch
+    left 6.7 %)."""
+    from torchrl_dadp.data.generation.maze2d import generate_maze2d
+
+    cfg = _compose([f"task={task}", "preset=paper"])
+    utils = example_utils("dadp")
+    arrays, _ = generate_maze2d("umaze", steps=100_000, seed=0, progress=False)
+    stats = utils.make_replay_buffer(cfg, arrays).metadata["windows"]
+    assert stats["horizon"] == 128
+    assert stats["usable_steps"] >= 0.9 * stats["steps"], stats
+    assert stats["windows"] >= 0.6 * stats["steps"], stats
 
 
 def test_dadp_presets_override_the_task():

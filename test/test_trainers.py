@@ -17,7 +17,7 @@ from torchrl_dadp.modules import (
     TrajectoryDiffusion,
     TransitionLayout,
 )
-from torchrl_dadp.objectives import DiffusionLoss, DynamicsVAELoss
+from torchrl_dadp.objectives import DiffuserEMA, DiffusionLoss, DynamicsVAELoss
 from torchrl_dadp.trainers import (
     OfflineUpdates,
     PlannerEvaluationHook,
@@ -247,3 +247,103 @@ def test_make_adam_is_fused_and_follows_the_adam_rule():
     # parameters the fused kernel cannot take fall back to the default implementation
     meta = torch.nn.Parameter(torch.zeros(3, device="meta"))
     assert make_adam([meta], lr=1e-3).defaults["fused"] is None
+
+
+def _first(params):
+    """The first trainable entry of a TensorDictParams (buffers are not averaged)."""
+    return next(v for v in params.values(True, True) if v.requires_grad)
+
+
+def test_diffuser_ema_schedule():
+    """Diffuser's trainer: update k acts when k % 10 == 0, copying the model before step_start_ema and
+    blending with decay 0.995 from then on; nothing happens between."""
+    loss = _diffusion_loss()
+    ema = DiffuserEMA(loss, eps=0.995, update_every=10, start_step=20)
+    online = _first(loss.diffusion_model_params)
+    key = next(k for k, v in loss.diffusion_model_params.items(True, True) if v is online)
+    target = loss.target_diffusion_model_params.get(key)
+    for k in range(41):
+        before = target.clone()
+        online.data.add_(0.01 * (k + 1))  # an "optimizer update"
+        ema.step()
+        if k % 10:
+            assert torch.equal(target, before), k
+        elif k < 20:
+            assert torch.equal(target, online.detach()), k
+        else:
+            torch.testing.assert_close(target, 0.995 * before + 0.005 * online.detach())
+            assert not torch.equal(target, online.detach())
+    assert ema.counter == 41
+    with pytest.raises(ValueError, match="update_every"):
+        DiffuserEMA(loss, update_every=0)
+    with pytest.raises(ValueError, match="start_step"):
+        DiffuserEMA(loss, start_step=-1)
+
+
+def test_gradient_accumulation_and_ema_counter_resume(maze_buffer, tmp_path):
+    """gradient_accumulate_every=2: two batches per Adam update; `steps` counts updates, the EMA
+    schedule steps once per update and its counter comes back with the trainer state."""
+    rb, normalizers = maze_buffer
+    drawn = []
+    sample = rb.sample
+
+    class Counting:
+        def sample(self, n):
+            drawn.append(n)
+            return sample(n)
+
+    loss = _diffusion_loss()
+    ema = DiffuserEMA(loss, update_every=2, start_step=2)
+    file = tmp_path / "trainer"
+    kwargs = dict(
+        batch_size=4, horizon=8, lr=1e-3, normalizers=normalizers, progress_bar=False,
+        gradient_accumulate_every=2, save_file=file, save_interval=3,
+    )
+    trainer = make_offline_trainer(loss, Counting(), steps=3, target_updater=ema, **kwargs)
+    trainer.train()
+    assert drawn == [32] * 6  # 3 updates x 2 batches of 4 windows x 8 steps
+    adam_steps = {int(s["step"]) for s in trainer.optimizer.state.values()}
+    assert adam_steps == {3}
+    assert ema.counter == 3
+
+    resumed_loss = _diffusion_loss()
+    resumed_ema = DiffuserEMA(resumed_loss, update_every=2, start_step=2)
+    resumed = make_offline_trainer(resumed_loss, rb, steps=5, target_updater=resumed_ema, **kwargs)
+    assert resumed_ema.counter == 3
+    resumed.train()
+    assert resumed_ema.counter == 5
+    assert {int(s["step"]) for s in resumed.optimizer.state.values()} == {5}
+    with pytest.raises(ValueError, match="gradient_accumulate_every"):
+        make_offline_trainer(loss, rb, steps=1, **{**kwargs, "gradient_accumulate_every": 0})
+
+
+def test_accumulated_gradient_is_the_mean_of_the_batches(maze_buffer):
+    """Accumulating two batches gives the gradient of their mean loss (Diffuser: loss / 2 per batch)."""
+    rb, normalizers = maze_buffer
+    hook = WindowBatchHook(rb, batch_size=4, horizon=8, normalizers=normalizers)
+    torch.manual_seed(5)
+    batches = [hook(), hook()]
+    loss = _diffusion_loss()
+    grads = []
+    for b in batches:
+        torch.manual_seed(7)
+        loss.zero_grad()
+        loss(b)["loss_diffusion"].backward()
+        grads.append(_first(loss.diffusion_model_params).grad.clone())
+    it = iter(batches)
+    trainer = make_offline_trainer(
+        loss, rb, batch_size=4, horizon=8, steps=1, lr=1e-3, progress_bar=False,
+        gradient_accumulate_every=2,
+    )
+    trainer._process_optim_batch_ops.clear()
+    trainer.register_op("process_optim_batch", lambda _: next(it))
+    seen = []
+    param = _first(loss.diffusion_model_params)
+    param.register_post_accumulate_grad_hook(lambda p: seen.append(p.grad.clone()))
+    loss.zero_grad()
+    torch.manual_seed(7)
+    trainer.train()
+    assert len(seen) == 2
+    # after the second micro-batch the accumulated gradient is the mean of the two
+    # (the second batch's noise draw differs from the solo run, so compare the first half only)
+    torch.testing.assert_close(seen[0], grads[0] / 2)

@@ -50,6 +50,7 @@ from typing import Any
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.trainers import Trainer, TrainerHookBase
+from torchrl.trainers.trainers import MixedPrecisionOptimizationStepper
 
 __all__ = [
     "RNGState",
@@ -294,6 +295,20 @@ class PlannerEvaluationHook(TrainerHookBase):
         trainer.register_module(name, self)
 
 
+class _OfflineStepper(MixedPrecisionOptimizationStepper):
+    """TorchRL's accumulating stepper, reporting the same metric keys at every micro-batch.
+
+    The Trainer averages the metrics of the micro-batches of one update key by key; the
+    parent reports ``grad_norm`` only at the micro-batch that steps Adam, so with
+    accumulation it is left out (the Trainer would fail on the missing key)."""
+
+    def step(self, trainer, sub_batch):
+        metrics = super().step(trainer, sub_batch)
+        if self.gradient_accumulation_steps > 1:
+            metrics.pop("grad_norm", None)
+        return metrics
+
+
 def make_offline_trainer(
     loss,
     replay_buffer,
@@ -310,6 +325,8 @@ def make_offline_trainer(
     save_interval: int = 1000,
     evaluation: PlannerEvaluationHook | None = None,
     clip_norm: float | None = None,
+    gradient_accumulate_every: int = 1,
+    autocast_dtype: torch.dtype | None = None,
     progress_bar: bool = True,
     ddp: bool = False,
     device: torch.device | str | None = None,
@@ -327,6 +344,16 @@ def make_offline_trainer(
     the weights an uninterrupted run would have. ``clip_norm`` clips the
     gradient norm.
 
+    ``gradient_accumulate_every=k`` (Diffuser's trainer: 2) accumulates the
+    gradients of ``k`` batches of ``batch_size`` before each Adam update (an
+    effective batch of ``k * batch_size``), through TorchRL's
+    ``MixedPrecisionOptimizationStepper``; ``steps`` still counts updates, and the
+    target updater and the hooks run once per update. ``autocast_dtype`` (e.g.
+    ``torch.bfloat16``) runs the forward passes under ``torch.autocast`` of the
+    loss's device type (``None``: full precision). A target updater with a
+    ``state_dict`` (e.g. :class:`~torchrl_dadp.objectives.DiffuserEMA`'s update
+    counter) is checkpointed with the trainer.
+
     ``ddp=True`` (inside ``torchrun``, after ``torch.distributed.init_process_group``)
     wraps the loss in PyTorch's ``DistributedDataParallel``: every process samples
     its own windows (seed each rank differently), gradients are averaged across
@@ -336,8 +363,10 @@ def make_offline_trainer(
     """
     from torchrl.checkpoint import Checkpoint
     from torchrl.trainers import TargetNetUpdaterHook
-    from torchrl.trainers.trainers import DefaultOptimizationStepper
-
+    if not isinstance(gradient_accumulate_every, int) or gradient_accumulate_every < 1:
+        raise ValueError(
+            f"gradient_accumulate_every must be an int >= 1, got {gradient_accumulate_every!r}"
+        )
     params = [p for p in loss.parameters() if p.requires_grad]
     optimizer = make_adam(params, lr=lr)
     save_file = None if save_file is None else pathlib.Path(save_file)
@@ -359,10 +388,17 @@ def make_offline_trainer(
         collector=OfflineUpdates(steps),
         total_frames=steps,
         frame_skip=1,
-        optim_steps_per_batch=1,
+        optim_steps_per_batch=gradient_accumulate_every,
         loss_module=module,
         optimizer=optimizer,
-        optimization_stepper=DefaultOptimizationStepper(),
+        optimization_stepper=_OfflineStepper(
+            optimizer,
+            mixed_precision=autocast_dtype is not None,
+            autocast_dtype=autocast_dtype or torch.bfloat16,
+            gradient_accumulation_steps=gradient_accumulate_every,
+            clip_norm=clip_norm,
+            device_type=(params[0].device.type if params else "cpu"),
+        ),
         logger=logger,
         clip_grad_norm=clip_norm is not None,
         clip_norm=clip_norm,
@@ -381,6 +417,7 @@ def make_offline_trainer(
     ).register(trainer)
     if target_updater is not None:
         TargetNetUpdaterHook(target_updater).register(trainer, name="ema")
+        trainer.register_module("ema_schedule", target_updater)
     if evaluation is not None:
         evaluation.register(trainer)
     if save_file is not None:

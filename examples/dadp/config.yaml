@@ -36,9 +36,14 @@ diffusion:
   action_weight: 1.0
   condition_on_goal: true
   lr: 2.0e-4
+  attention: false       # linear attention in the U-Net (Diffuser's HalfCheetah)
   batch_size: 32
+  gradient_accumulate_every: 2   # Diffuser's trainer: 2 batches per update (an effective 64)
   steps: 2000
   ema_decay: 0.995
+  ema_update_every: 10  # Diffuser's trainer: EMA every 10 updates,
+  ema_start_step: 2000  # a copy of the model before update 2000
+  autocast: null        # bfloat16: forward passes under torch.autocast (null: float32)
 
 return_model:
   enabled: false
@@ -48,6 +53,7 @@ return_model:
   terminal_penalty: 0.0
   lr: 2.0e-4
   batch_size: 32
+  gradient_accumulate_every: 2   # Diffuser's value trainer alike
   steps: 1000
 
 dynamics:

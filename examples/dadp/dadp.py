@@ -7,7 +7,7 @@
 Stages, each writing ``checkpoints/<stage>.pt`` in the run folder and skipped
 when that file exists: dataset (generated once into ``data.cache``),
 diffusion (+EMA, :class:`~torchrl_dadp.objectives.DiffusionLoss` and
-``SoftUpdate``), return predictor (when ``return_model.enabled``), forward and
+:class:`~torchrl_dadp.objectives.DiffuserEMA`, Diffuser's schedule), return predictor (when ``return_model.enabled``), forward and
 inverse VAEs, evaluation. Each training stage runs in TorchRL's ``Trainer``
 (:func:`~torchrl_dadp.trainers.make_offline_trainer`) and checkpoints its
 state every ``checkpoint_interval`` updates, so an interrupted stage resumes
@@ -31,7 +31,6 @@ import hydra
 import torch
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import OmegaConf
-from torchrl.objectives import SoftUpdate
 
 from torchrl_dadp.checkpoints import (
     CheckpointError,
@@ -91,7 +90,7 @@ def run(cfg):
             action_weight=cfg.diffusion.action_weight,
             condition_on_goal=cfg.diffusion.condition_on_goal,
         )
-        ema = SoftUpdate(loss, eps=cfg.diffusion.ema_decay)
+        ema = utils.make_ema(cfg, loss)
         evaluation = utils.make_training_evaluation(cfg, loss, normalizers)
         utils.train_stage(
             cfg, "diffusion", loss, rb, normalizers, cfg.diffusion, ema=ema, evaluation=evaluation

@@ -33,6 +33,7 @@ from torchrl_dadp.modules import (
     TransitionLayout,
     make_guide,
 )
+from torchrl_dadp.objectives import DiffuserEMA
 from torchrl_dadp.trainers import PlannerEvaluationHook, make_offline_trainer
 
 # ====================================================================
@@ -47,6 +48,7 @@ CHOICES = {
     "planner.action_mode": ("plan", "track", "follow"),
     "planner.sampler": ("ddpm", "ddim"),
     "guidance.energy_dtype": (None, "float32", "bfloat16"),
+    "diffusion.autocast": (None, "bfloat16", "float16"),
 }
 
 
@@ -135,7 +137,12 @@ def make_layout(data) -> TransitionLayout:
 
 def make_diffusion(cfg, layout) -> TrajectoryDiffusion:
     d = cfg.diffusion
-    net = TemporalUnet(layout.transition_dim, dim=d.dim, dim_mults=tuple(d.dim_mults))
+    net = TemporalUnet(
+        layout.transition_dim,
+        dim=d.dim,
+        dim_mults=tuple(d.dim_mults),
+        attention=bool(d.get("attention", False)),
+    )
     return TrajectoryDiffusion(
         net,
         layout,
@@ -205,6 +212,17 @@ def check_reused(path, loaded, wanted) -> None:
 # ----------------------------------------------------------------------
 
 
+def make_ema(cfg, loss) -> DiffuserEMA:
+    """The diffusion model's EMA on Diffuser's schedule (``diffusion.ema_*``)."""
+    d = cfg.diffusion
+    return DiffuserEMA(
+        loss,
+        eps=d.ema_decay,
+        update_every=int(d.get("ema_update_every", 1)),
+        start_step=int(d.get("ema_start_step", 0)),
+    )
+
+
 def make_logger(cfg, stage: str):
     """One TorchRL logger per stage (CSV by default; ``logger.backend=tensorboard|wandb``)."""
     if cfg.logger.backend in (None, "", "none"):
@@ -247,8 +265,10 @@ def train_stage(
 ):
     """Train ``loss`` in a TorchRL Trainer; its state is saved every ``checkpoint_interval``
     updates under ``checkpoints/<stage>_trainer`` and resumed from there after an interruption.
-    ``section`` is the stage's config (``batch_size``, ``steps``, ``lr``); ``batch_size`` counts
-    windows of ``data.horizon`` steps, or transitions with ``windows=False``."""
+    ``section`` is the stage's config (``batch_size``, ``steps``, ``lr``, optionally
+    ``gradient_accumulate_every`` and ``autocast``); ``batch_size`` counts windows of
+    ``data.horizon`` steps, or transitions with ``windows=False``."""
+    autocast = section.get("autocast")
     trainer = make_offline_trainer(
         loss,
         rb,
@@ -263,6 +283,8 @@ def train_stage(
         save_file=Path("checkpoints") / f"{stage}_trainer",
         save_interval=cfg.checkpoint_interval,
         clip_norm=cfg.optim.clip_norm,
+        gradient_accumulate_every=int(section.get("gradient_accumulate_every", 1)),
+        autocast_dtype=None if autocast is None else getattr(torch, autocast),
         evaluation=evaluation,
     )
     trainer.train()

@@ -2,10 +2,12 @@
 # Maze2D: D4RL's fixed evaluation goal, inpainted as s_T; episodes of 300 steps.
 # Paper / Diffuser settings (App. C; Diffuser's maze2d config where the paper defers):
 # horizon 128, 64 diffusion steps, U-Net dim 32 (1, 4, 8), Limits normalization,
-# batch 32, lr 2e-4, EMA 0.995, plan once per episode and track it with Diffuser's rule.
+# tau^0 prediction with clipping (Diffuser's maze2d branch: predict_epsilon False, clip_denoised True),
+# batch 32 x 2 accumulated, lr 2e-4, EMA 0.995 every 10 updates from update 2000,
+# plan once per episode and track it with Diffuser's rule.
 env: {kind: maze2d, name: umaze, multi_goal: false}
 data: {steps: 1_000_000, horizon: 128, pad: false, normalizer: limits, goal_segmentation: true}
-diffusion: {dim: 32, dim_mults: [1, 4, 8], num_steps: 64, prediction_type: epsilon, clip_denoised: true, action_weight: 1.0, condition_on_goal: true, steps: 2_000_000}
+diffusion: {dim: 32, dim_mults: [1, 4, 8], num_steps: 64, prediction_type: sample, clip_denoised: true, action_weight: 1.0, condition_on_goal: true, steps: 2_000_000}
 return_model: {enabled: false}
 dynamics: {steps: 200_000}
 guidance: {alpha: 1.0, lam: 0.0, beta: 0.1}
