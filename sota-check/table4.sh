@@ -1,15 +1,36 @@
 #!/usr/bin/env bash
-# Table 4: held-out (last 10 %) MSE of the forward and inverse dynamics VAEs, Maze2D U / M / L,
-# beside the paper's values (examples/dynamics/train_dynamics.py).
+# Table 4: held-out (last 10 %) MSE of the forward and inverse dynamics VAEs beside the paper's values
+# (examples/dynamics/train_dynamics.py), Maze2D U / M / L and the MuJoCo rows.
 #   STEPS=20000 bash sota-check/table4.sh                       -> sota-check/results/table4.md
+# MuJoCo rows: a D4RL file under $D4RL_DATASET_DIR (<task>-v2.hdf5) is used when present; otherwise
+# the data are generated, which needs the env's SAC actors (shipped: Hopper-v5; medium-replay also
+# needs a SAC run folder, RUN_<ENV>=outputs/sac/<Env>-v5/seed0). Rows that cannot be made are listed
+# as skipped.
 source "$(dirname "$0")/common.sh"
 STEPS=${STEPS:-20000}
+TASKS=${TASKS:-"maze2d-umaze maze2d-medium maze2d-large hopper-medium hopper-medium-replay hopper-medium-expert walker2d-medium walker2d-medium-replay walker2d-medium-expert halfcheetah-medium halfcheetah-medium-replay halfcheetah-medium-expert"}
+D4RL_DIR=${D4RL_DATASET_DIR:-$HOME/.d4rl/datasets}
 out="$RESULTS/table4.md"
 : > "$out.tmp"
-for maze in umaze medium large; do
-  python examples/dynamics/train_dynamics.py data.maze="$maze" data.steps="$(data_steps "maze2d-$maze")" \
-    optim.steps="$STEPS" hydra.run.dir="$RUNS/table4/$maze"
-  { echo "### maze2d-$maze"; echo; cat "$RUNS/table4/$maze/table4.md"; echo; } >> "$out.tmp"
+for task in $TASKS; do
+  env=${task%%-*}
+  extra=()
+  if [ "$env" != maze2d ]; then
+    run_var="RUN_$(echo "$env" | tr '[:lower:]' '[:upper:]')"
+    if [ -f "$D4RL_DIR/$task-v2.hdf5" ]; then
+      extra=(data.source="d4rl:$task-v2")
+    elif [ "$env" != hopper ] && [ -z "${!run_var:-}" ]; then
+      echo "skipped $task: no $D4RL_DIR/$task-v2.hdf5 and no SAC actors for $env (set $run_var)" | tee -a "$out.tmp"
+      continue
+    elif [[ "$task" == *-medium-replay ]] && [ -z "${!run_var:-}" ]; then
+      echo "skipped $task: medium-replay needs the SAC run folder (set $run_var)" | tee -a "$out.tmp"
+      continue
+    fi
+    [ -n "${!run_var:-}" ] && extra+=(data.run="${!run_var}")
+  fi
+  python examples/dynamics/train_dynamics.py data.task="$task" data.steps="$(data_steps "$task")" \
+    optim.steps="$STEPS" hydra.run.dir="$RUNS/table4/$task" "${extra[@]}"
+  { echo "### $task"; echo; cat "$RUNS/table4/$task/table4.md"; echo; } >> "$out.tmp"
 done
 mv "$out.tmp" "$out"
 cat "$out"

@@ -147,6 +147,15 @@ def test_dadp_pipeline_stages_and_skip(tmp_path, task):
     assert list(scalars.glob("loss_diffusion*"))
     score = list(scalars.rglob("*score*"))
     assert score and score[0].read_text().strip().split(",")[0] == "3"
+    # each VAE stage logged its held-out MSE, kept its best weights, and the results carry it
+    for kind in ("forward", "inverse"):
+        assert list((run / "logs" / f"{exp}_{kind}" / "scalars").rglob("*mse_normalized*"))
+    held_out = json.loads((run / "results.json").read_text())["dynamics_held_out"]
+    for kind in ("forward", "inverse"):
+        report = held_out[kind]
+        assert report["best_step"] == 5  # smoke: 5 updates, evaluated at the last
+        assert report["mse_normalized"] > 0 and report["mse_raw"] > 0
+        assert report["baseline"] == ("copy the state" if kind == "forward" else "mean action")
 
 
 DADP_TASKS = sorted(p.stem for p in (ROOT / "examples" / "dadp" / "task").glob("*.yaml"))
@@ -427,3 +436,14 @@ def test_ddp_training_with_gloo_keeps_ranks_in_sync(tmp_path):
 
 if __name__ == "__main__":
     pytest.main([__file__, "--capture", "no", "--exitfirst"] + sys.argv[1:])
+
+
+def test_train_dynamics_tasks():
+    """Table 4's rows: Maze2D mazes and MuJoCo env-level pairs; anything else names what is expected."""
+    utils = example_utils("dynamics")
+    assert utils.parse_task("maze2d-large") == ("maze2d", "large", "")
+    assert utils.parse_task("hopper-medium-replay") == ("locomotion", "Hopper-v5", "medium-replay")
+    assert utils.parse_task("halfcheetah-medium") == ("locomotion", "HalfCheetah-v5", "medium")
+    for bad in ("hopper-fast", "ant-medium", "maze2d"):
+        with pytest.raises(ValueError, match="data.task"):
+            utils.parse_task(bad)

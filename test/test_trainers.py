@@ -19,6 +19,7 @@ from torchrl_dadp.modules import (
 )
 from torchrl_dadp.objectives import DiffuserEMA, DiffusionLoss, DynamicsVAELoss
 from torchrl_dadp.trainers import (
+    BestValidationHook,
     OfflineUpdates,
     PlannerEvaluationHook,
     WindowBatchHook,
@@ -296,8 +297,14 @@ def test_gradient_accumulation_and_ema_counter_resume(maze_buffer, tmp_path):
     ema = DiffuserEMA(loss, update_every=2, start_step=2)
     file = tmp_path / "trainer"
     kwargs = dict(
-        batch_size=4, horizon=8, lr=1e-3, normalizers=normalizers, progress_bar=False,
-        gradient_accumulate_every=2, save_file=file, save_interval=3,
+        batch_size=4,
+        horizon=8,
+        lr=1e-3,
+        normalizers=normalizers,
+        progress_bar=False,
+        gradient_accumulate_every=2,
+        save_file=file,
+        save_interval=3,
     )
     trainer = make_offline_trainer(loss, Counting(), steps=3, target_updater=ema, **kwargs)
     trainer.train()
@@ -332,7 +339,13 @@ def test_accumulated_gradient_is_the_mean_of_the_batches(maze_buffer):
         grads.append(_first(loss.diffusion_model_params).grad.clone())
     it = iter(batches)
     trainer = make_offline_trainer(
-        loss, rb, batch_size=4, horizon=8, steps=1, lr=1e-3, progress_bar=False,
+        loss,
+        rb,
+        batch_size=4,
+        horizon=8,
+        steps=1,
+        lr=1e-3,
+        progress_bar=False,
         gradient_accumulate_every=2,
     )
     trainer._process_optim_batch_ops.clear()
@@ -347,3 +360,39 @@ def test_accumulated_gradient_is_the_mean_of_the_batches(maze_buffer):
     # after the second micro-batch the accumulated gradient is the mean of the two
     # (the second batch's noise draw differs from the solo run, so compare the first half only)
     torch.testing.assert_close(seen[0], grads[0] / 2)
+
+
+def test_best_validation_hook_restores_the_best_weights(maze_buffer, tmp_path):
+    """Evaluated every 2 updates and at the last; the weights of the lowest held-out loss come back,
+    also through a trainer checkpoint."""
+    rb, normalizers = maze_buffer
+    loss = DynamicsVAELoss(ForwardDynamicsVAE(4, 2, hidden_dim=16, latent_dim=4))
+    vae = loss.vae
+    scripted, snapshots = iter([3.0, 1.0, 2.0, 5.0]), {}
+
+    def metric():
+        snapshots[len(snapshots)] = {k: v.clone() for k, v in vae.state_dict().items()}
+        return {"mse_normalized": next(scripted), "note": "x"}
+
+    hook = BestValidationHook(metric, vae, interval=2)
+    kwargs = dict(batch_size=8, horizon=None, lr=1e-2, normalizers=normalizers, progress_bar=False)
+    flat = load_offline_dataset(rb.transitions, horizon=None)
+    trainer = make_offline_trainer(
+        loss, flat, steps=5, validation=hook, save_file=tmp_path / "t", save_interval=100, **kwargs
+    )
+    trainer.train()
+    assert [s for s, _ in hook.history] == [2, 4, 5]  # every 2 updates, and the last
+    assert (hook.best, hook.best_step) == (1.0, 4)
+    hook.restore()
+    for k, v in vae.state_dict().items():
+        assert torch.equal(v, snapshots[1][k]), k
+    # a resumed trainer keeps the best weights and the history
+    fresh = DynamicsVAELoss(ForwardDynamicsVAE(4, 2, hidden_dim=16, latent_dim=4))
+    again = BestValidationHook(metric, fresh.vae, interval=2)
+    make_offline_trainer(fresh, flat, steps=5, validation=again, save_file=tmp_path / "t", **kwargs)
+    assert (again.best, again.best_step, len(again.history)) == (1.0, 4, 3)
+    again.restore()
+    for k, v in fresh.vae.state_dict().items():
+        assert torch.equal(v, snapshots[1][k]), k
+    with pytest.raises(ValueError, match="interval"):
+        BestValidationHook(metric, vae, interval=0)

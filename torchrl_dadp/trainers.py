@@ -12,6 +12,9 @@ same anatomy here, for any of DADP's losses:
   bar, logging intervals and checkpoint intervals count updates;
 * :class:`WindowBatchHook` -- ``process_optim_batch``: trajectory windows from
   an :class:`~torchrl_dadp.data.OfflineReplayBuffer`, normalized;
+* :class:`BestValidationHook` -- ``post_steps``: every ``interval`` rounds (and at
+  the last), a held-out loss; the weights of the best evaluation are kept and
+  restored at the end (the paper's best-by-validation VAEs, App. C.3);
 * :class:`PlannerEvaluationHook` -- ``post_steps``: every ``interval`` rounds,
   build a planner from the current weights and evaluate it through TorchRL's
   ``Evaluator`` (:func:`~torchrl_dadp.envs.evaluate_policy`), logging the
@@ -57,6 +60,7 @@ __all__ = [
     "OfflineUpdates",
     "WindowBatchHook",
     "PlannerEvaluationHook",
+    "BestValidationHook",
     "make_offline_trainer",
     "make_adam",
 ]
@@ -295,6 +299,81 @@ class PlannerEvaluationHook(TrainerHookBase):
         trainer.register_module(name, self)
 
 
+class BestValidationHook(TrainerHookBase):
+    """``post_steps``: a held-out loss every ``interval`` rounds and at the last; keeps the best weights.
+
+    Args:
+        metric (callable): ``metric() -> dict`` of floats, computed on held-out data with the
+            current weights; ``key`` names the entry to minimize.
+        module (nn.Module): whose ``state_dict`` is kept at the best evaluation.
+        interval (int): rounds between evaluations.
+        key (str): the entry of ``metric()`` that ranks evaluations. Defaults to ``"mse_normalized"``.
+
+    Every float of ``metric()`` is logged as ``validation/<name>``. :meth:`restore` loads the best
+    weights into ``module`` (:attr:`best_step`, :attr:`best` say which); the best weights and the
+    history are part of the trainer's checkpoint, so a resumed stage keeps them.
+    """
+
+    def __init__(
+        self,
+        metric: Callable[[], Mapping[str, Any]],
+        module: torch.nn.Module,
+        *,
+        interval: int,
+        key: str = "mse_normalized",
+    ):
+        if interval < 1:
+            raise ValueError(f"interval must be >= 1, got {interval}")
+        self.metric, self.module, self.interval, self.key = metric, module, interval, key
+        self.history: list[tuple[int, dict[str, Any]]] = []
+        self.best = float("inf")
+        self.best_step = -1
+        self.best_state: dict[str, torch.Tensor] | None = None
+        self._trainer: Trainer | None = None
+
+    def __call__(self) -> None:
+        trainer = self._trainer
+        step = trainer.collected_frames
+        if step % self.interval and step < trainer.total_frames:
+            return
+        values = dict(self.metric())
+        if self.key not in values:
+            raise KeyError(f"validation metric returned no {self.key!r} (got {sorted(values)})")
+        self.history.append((step, values))
+        if trainer.logger is not None:
+            for name, value in values.items():
+                if isinstance(value, (int, float)):
+                    trainer.logger.log_scalar(f"validation/{name}", float(value), step=step)
+        if float(values[self.key]) < self.best:
+            self.best, self.best_step = float(values[self.key]), step
+            self.best_state = {k: v.detach().clone() for k, v in self.module.state_dict().items()}
+
+    def restore(self) -> None:
+        """Load the best evaluated weights into the module (nothing when none was evaluated)."""
+        if self.best_state is not None:
+            self.module.load_state_dict(self.best_state)
+
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "history": json.dumps(self.history),
+            "best": self.best,
+            "best_step": self.best_step,
+            "best_state": self.best_state or {},
+        }
+
+    def load_state_dict(self, state_dict: Mapping[str, Any]) -> None:
+        self.history = [(int(s), dict(v)) for s, v in json.loads(state_dict.get("history", "[]"))]
+        self.best = float(state_dict.get("best", float("inf")))
+        self.best_step = int(state_dict.get("best_step", -1))
+        best_state = state_dict.get("best_state") or None
+        self.best_state = None if best_state is None else dict(best_state)
+
+    def register(self, trainer: Trainer, name: str = "validation") -> None:
+        self._trainer = trainer
+        trainer.register_op("post_steps", self)
+        trainer.register_module(name, self)
+
+
 class _OfflineStepper(MixedPrecisionOptimizationStepper):
     """TorchRL's accumulating stepper, reporting the same metric keys at every micro-batch.
 
@@ -324,6 +403,7 @@ def make_offline_trainer(
     save_file: str | pathlib.Path | None = None,
     save_interval: int = 1000,
     evaluation: PlannerEvaluationHook | None = None,
+    validation: BestValidationHook | None = None,
     clip_norm: float | None = None,
     gradient_accumulate_every: int = 1,
     autocast_dtype: torch.dtype | None = None,
@@ -359,10 +439,13 @@ def make_offline_trainer(
     its own windows (seed each rank differently), gradients are averaged across
     processes, so the weights stay identical and the effective batch is
     ``world_size * batch_size``; only rank 0 logs. (No ``save_file`` with DDP yet.)
+    ``validation`` (a :class:`BestValidationHook`) evaluates held-out data along training and
+    keeps the best weights; call its ``restore()`` after ``train()``.
     ``device``: where the batches go (the loss's device; the buffer stays where it is).
     """
     from torchrl.checkpoint import Checkpoint
     from torchrl.trainers import TargetNetUpdaterHook
+
     if not isinstance(gradient_accumulate_every, int) or gradient_accumulate_every < 1:
         raise ValueError(
             f"gradient_accumulate_every must be an int >= 1, got {gradient_accumulate_every!r}"
@@ -420,6 +503,8 @@ def make_offline_trainer(
         trainer.register_module("ema_schedule", target_updater)
     if evaluation is not None:
         evaluation.register(trainer)
+    if validation is not None:
+        validation.register(trainer)
     if save_file is not None:
         RNGState().register(trainer)
         # a save killed mid-way leaves only its staging folder (the checkpoint itself is

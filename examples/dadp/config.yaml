@@ -63,6 +63,8 @@ dynamics:
   lr: 1.0e-3
   batch_size: 64        # transitions (i.i.d.), App. C.3
   steps: 20_000
+  validation_fraction: 0.1    # the last 10 % of the transitions held out (App. C.3)
+  validation_interval: 1000   # updates between held-out evaluations; the best VAE is kept
 
 guidance:
   alpha: 1.0

@@ -116,18 +116,35 @@ def run(cfg):
         utils.check_reused(ckpt / "return.pt", J, utils.make_return_predictor(cfg, layout))
 
     # ---- dynamics VAEs
-    vaes = {}
-    transitions = utils.make_transition_buffer(data)
+    vaes, held_out = {}, {}
+    train_part, test_part = utils.split_transitions(data, cfg.dynamics.validation_fraction)
+    transitions = utils.make_transition_buffer(train_part)
     for kind in ("forward", "inverse"):
         if not (ckpt / f"{kind}.pt").exists():
             vae = utils.make_vae(cfg, kind, layout)
             loss = DynamicsVAELoss(vae, kl_weight=cfg.dynamics.kl_weight)
+            validation = utils.make_vae_validation(cfg, vae, test_part, normalizers)
             utils.train_stage(
-                cfg, kind, loss, transitions, normalizers, cfg.dynamics, windows=False
+                cfg,
+                kind,
+                loss,
+                transitions,
+                normalizers,
+                cfg.dynamics,
+                windows=False,
+                validation=validation,
             )
-            save_dynamics_checkpoint(ckpt / f"{kind}.pt", vae, normalizers=normalizers)
+            validation.restore()  # the best-by-validation VAE (App. C.3)
+            report = {
+                **utils.vae_held_out(vae, test_part, normalizers),
+                "best_step": validation.best_step,
+            }
+            save_dynamics_checkpoint(
+                ckpt / f"{kind}.pt", vae, normalizers=normalizers, extra={"held_out": report}
+            )
             utils.finish_stage(kind)
-        vaes[kind], _, _ = load_dynamics_checkpoint(ckpt / f"{kind}.pt", kind=kind)
+        vaes[kind], _, saved = load_dynamics_checkpoint(ckpt / f"{kind}.pt", kind=kind)
+        held_out[kind] = saved["extra"].get("held_out")
         utils.check_reused(ckpt / f"{kind}.pt", vaes[kind], utils.make_vae(cfg, kind, layout))
 
     # ---- evaluation
@@ -186,6 +203,7 @@ def run(cfg):
         "preset": HydraConfig.get().runtime.choices.preset,
         "score_name": name,
         "variants": dict(rows),
+        "dynamics_held_out": held_out,
         "config": OmegaConf.to_container(cfg, resolve=True),
     }
     Path(f"results{suffix}.json").write_text(json.dumps(record, indent=1) + "\n")

@@ -33,8 +33,8 @@ from torchrl_dadp.modules import (
     TransitionLayout,
     make_guide,
 )
-from torchrl_dadp.objectives import DiffuserEMA
-from torchrl_dadp.trainers import PlannerEvaluationHook, make_offline_trainer
+from torchrl_dadp.objectives import DiffuserEMA, dynamics_test_mse
+from torchrl_dadp.trainers import BestValidationHook, PlannerEvaluationHook, make_offline_trainer
 
 # ====================================================================
 # Data
@@ -232,6 +232,40 @@ def make_logger(cfg, stage: str):
     )
 
 
+def split_transitions(data, fraction: float):
+    """``(train, held_out)``: the last ``fraction`` of the transitions held out (App. C.3's split)."""
+    if not 0.0 < fraction < 1.0:
+        raise ValueError(f"dynamics.validation_fraction={fraction!r}: expected a number in (0, 1)")
+    cut = int(round(data.shape[0] * (1.0 - fraction)))
+    return data[:cut], data[cut:]
+
+
+def vae_held_out(vae, held_out, normalizers) -> dict:
+    """Held-out MSE of the mean predictor in normalized and raw units, with its baseline (Table 4)."""
+    was_training = vae.training
+    vae.eval()
+    try:
+        return dynamics_test_mse(
+            vae,
+            held_out["observation"],
+            held_out["action"],
+            held_out["next", "observation"],
+            observation_normalizer=normalizers["observation"],
+            action_normalizer=normalizers["action"],
+        )
+    finally:
+        vae.train(was_training)
+
+
+def make_vae_validation(cfg, vae, held_out, normalizers) -> BestValidationHook:
+    """Held-out MSE every ``dynamics.validation_interval`` updates; the best weights are kept."""
+    return BestValidationHook(
+        lambda: vae_held_out(vae, held_out, normalizers),
+        vae,
+        interval=cfg.dynamics.validation_interval,
+    )
+
+
 def make_transition_buffer(data):
     """Single transitions of the loaded dataset (no copy), sampled i.i.d. (the dynamics VAEs)."""
     return TensorDictReplayBuffer(storage=TensorStorage(data), sampler=RandomSampler())
@@ -261,7 +295,17 @@ def make_training_evaluation(cfg, loss, normalizers):
 
 
 def train_stage(
-    cfg, stage: str, loss, rb, normalizers, section, *, ema=None, windows=True, evaluation=None
+    cfg,
+    stage: str,
+    loss,
+    rb,
+    normalizers,
+    section,
+    *,
+    ema=None,
+    windows=True,
+    evaluation=None,
+    validation=None,
 ):
     """Train ``loss`` in a TorchRL Trainer; its state is saved every ``checkpoint_interval``
     updates under ``checkpoints/<stage>_trainer`` and resumed from there after an interruption.
@@ -286,6 +330,7 @@ def train_stage(
         gradient_accumulate_every=int(section.get("gradient_accumulate_every", 1)),
         autocast_dtype=None if autocast is None else getattr(torch, autocast),
         evaluation=evaluation,
+        validation=validation,
     )
     trainer.train()
     return trainer

@@ -1,7 +1,9 @@
 # Train the forward and inverse dynamics VAEs (paper §3.4, App. C.3) and report held-out MSE (Table 4).
 data:
-  source: null          # a dataset source for load_offline_dataset; null generates Maze2D below
+  source: null          # a dataset source for load_offline_dataset; null generates data.task
   maze: umaze
+  task: maze2d-${data.maze}   # maze2d-<maze>, or <env>-<level> for MuJoCo (hopper-medium, ...)
+  run: null             # MuJoCo: a SAC run folder (examples/sac) for medium-replay or other actors
   steps: 200_000
   seed: 0
   cache: datasets       # generated files go here (relative to the run folder's parent)
@@ -21,13 +23,13 @@ optim:
 
 logger:
   backend: csv
-  exp_name: dynamics_${data.maze}
+  exp_name: dynamics_${data.task}
 
 seed: 0
 threads: 2
 
 hydra:
   run:
-    dir: outputs/dynamics/${data.maze}
+    dir: outputs/dynamics/${data.task}
   job:
     chdir: true

@@ -1,6 +1,7 @@
 """Train the forward (M_f) and inverse (M_i) dynamics VAEs and report held-out MSE beside Table 4.
 
     python examples/dynamics/train_dynamics.py data.maze=umaze optim.steps=20000
+    python examples/dynamics/train_dynamics.py data.task=hopper-medium data.steps=1000000
 
 Both VAEs train on Gaussian-normalized transitions (the diffusion model's space),
 on the first 90 % of the dataset; the last 10 % is the held-out test set. Each
@@ -20,9 +21,18 @@ from torchrl_dadp.checkpoints import save_dynamics_checkpoint
 from torchrl_dadp.objectives import dynamics_test_mse
 
 PAPER_TABLE4 = {  # (forward, inverse) held-out MSE, paper Table 4
-    "umaze": (0.0014, 0.0183),
-    "medium": (0.0022, 0.0150),
-    "large": (0.0016, 0.0204),
+    "halfcheetah-medium-expert": (0.8538, 0.0086),
+    "halfcheetah-medium": (0.9465, 0.0089),
+    "halfcheetah-medium-replay": (1.1733, 0.0148),
+    "hopper-medium-expert": (0.0360, 0.0320),
+    "hopper-medium": (0.0373, 0.0254),
+    "hopper-medium-replay": (0.0762, 0.0486),
+    "walker2d-medium-expert": (0.3338, 0.0322),
+    "walker2d-medium": (0.3498, 0.0320),
+    "walker2d-medium-replay": (0.8267, 0.0879),
+    "maze2d-umaze": (0.0014, 0.0183),
+    "maze2d-medium": (0.0022, 0.0150),
+    "maze2d-large": (0.0016, 0.0204),
 }
 
 
@@ -69,7 +79,7 @@ def main(cfg):
             extra={"test_mse": report, "steps": cfg.optim.steps},
         )
         paper = (
-            PAPER_TABLE4.get(cfg.data.maze, (float("nan"),) * 2)[k]
+            PAPER_TABLE4.get(cfg.data.task, (float("nan"),) * 2)[k]
             if cfg.data.source is None
             else float("nan")
         )

@@ -7,8 +7,8 @@ from pathlib import Path
 from hydra.utils import get_original_cwd
 from tensordict import TensorDict
 
-from torchrl_dadp.data import GaussianNormalizer, load_offline_dataset, write_d4rl_hdf5
-from torchrl_dadp.data.generation.maze2d import generate_maze2d
+from torchrl_dadp.data import GaussianNormalizer, load_offline_dataset
+from torchrl_dadp.data.generate import cached_dataset
 from torchrl_dadp.modules import ForwardDynamicsVAE, InverseDynamicsVAE
 from torchrl_dadp.objectives import DynamicsVAELoss
 from torchrl_dadp.trainers import make_adam
@@ -18,15 +18,43 @@ from torchrl_dadp.trainers import make_adam
 # ----------------------------------------------------------------------
 
 
+LOCOMOTION = {"hopper": "Hopper-v5", "walker2d": "Walker2d-v5", "halfcheetah": "HalfCheetah-v5"}
+
+
+def parse_task(task: str) -> tuple[str, str, str]:
+    """``(kind, name, level)`` of ``maze2d-<maze>`` or ``<env>-<level>`` (``hopper-medium-replay``)."""
+    head, _, rest = task.partition("-")
+    if head == "maze2d" and rest:
+        return "maze2d", rest, ""
+    if head in LOCOMOTION and rest in (
+        "random",
+        "medium",
+        "medium-replay",
+        "medium-expert",
+        "expert",
+    ):
+        return "locomotion", LOCOMOTION[head], rest
+    raise ValueError(
+        f"data.task={task!r}: expected maze2d-<umaze|medium|large> or "
+        f"<{'|'.join(LOCOMOTION)}>-<medium|medium-replay|medium-expert|random|expert>"
+    )
+
+
 def make_dataset(cfg):
-    """The transitions: ``cfg.data.source``, or a generated (cached) Maze2D file."""
+    """The transitions: ``cfg.data.source``, or ``cfg.data.task`` generated once into the cache
+    (MuJoCo levels need the env's SAC actors, shipped for Hopper-v5, or ``data.run``)."""
     source = cfg.data.source
     if source is None:
-        cache = Path(get_original_cwd()) / cfg.data.cache
-        source = cache / f"maze2d-{cfg.data.maze}-{cfg.data.steps}-seed{cfg.data.seed}.hdf5"
-        if not source.exists():
-            arrays, meta = generate_maze2d(cfg.data.maze, steps=cfg.data.steps, seed=cfg.data.seed)
-            write_d4rl_hdf5(source, arrays, metadata=meta)
+        kind, name, level = parse_task(cfg.data.task)
+        source = cached_dataset(
+            kind,
+            name,
+            cache=Path(get_original_cwd()) / cfg.data.cache,
+            steps=cfg.data.steps,
+            seed=cfg.data.seed,
+            level=level or "medium",
+            run=cfg.data.get("run"),
+        )
     return load_offline_dataset(source).transitions
 
 

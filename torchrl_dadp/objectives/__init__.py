@@ -2,8 +2,8 @@
 
 from torchrl_dadp.objectives.common import KeyedLossModule, reduce_loss
 from torchrl_dadp.objectives.diffusion import DiffusionLoss
-from torchrl_dadp.objectives.ema import DiffuserEMA
 from torchrl_dadp.objectives.dynamics import DynamicsVAELoss, dynamics_test_mse
+from torchrl_dadp.objectives.ema import DiffuserEMA
 from torchrl_dadp.objectives.guidance import DADPGuidanceLoss
 from torchrl_dadp.objectives.returns import ReturnLoss
 
