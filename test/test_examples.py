@@ -150,7 +150,15 @@ def test_dadp_pipeline_stages_and_skip(tmp_path, task):
     # each VAE stage logged its held-out MSE, kept its best weights, and the results carry it
     for kind in ("forward", "inverse"):
         assert list((run / "logs" / f"{exp}_{kind}" / "scalars").rglob("*mse_normalized*"))
-    held_out = json.loads((run / "results.json").read_text())["dynamics_held_out"]
+    record = json.loads((run / "results.json").read_text())
+    # every variant's plans were checked in the simulator and tabled beside E under the VAEs
+    assert (run / "plan_check.png").exists() and "sim MSE raw" in out
+    for variant in ("diffuser", "dadp-f", "dadp-i"):
+        check = record["variants"][variant]["plan_check"]
+        assert check["plans"] >= 2 and check["sim_mse_raw"] > 0
+        assert check["vae_e_forward"] > 0 and check["vae_e_inverse"] > 0
+        assert ("success_rate" in check) == (task == "maze2d-umaze")
+    held_out = record["dynamics_held_out"]
     for kind in ("forward", "inverse"):
         report = held_out[kind]
         assert report["best_step"] == 5  # smoke: 5 updates, evaluated at the last

@@ -92,6 +92,7 @@ eval:
   every: 0              # >0: evaluate the EMA diffusion model (diffuser) every this many updates
   every_episodes: 5     #     on this many episodes (logged as evaluation/score)
   variants: [diffuser, dadp-f, dadp-i]
+  check_plans: 400      # plans per variant checked in the simulator (null: all)
 
 optim:
   clip_norm: null       # gradient-norm clipping in every stage (null: none)

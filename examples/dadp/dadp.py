@@ -14,9 +14,12 @@ state every ``checkpoint_interval`` updates, so an interrupted stage resumes
 where it stopped. The evaluation runs every variant on the same
 seeded episodes through TorchRL's ``Evaluator`` and prints a table: variant,
 normalized score mean ± s.e. (our env's references), the D4RL-constant score,
-E_eval. It also saves ``results.md``, ``results.json`` (per variant: score,
-s.e., return, D4RL-constant score, E_eval, seconds per env step; the config)
-and Fig. 3-style plots; ``eval.tag=x`` names them ``results_x.*`` (sweeps
+E_eval, and a second table with the simulator check of every plan
+(:func:`~torchrl_dadp.envs.check_plans`: the true dynamics inconsistency of the
+plans beside E under both VAEs; for mazes wall states and crossings, success rate
+and time to the goal). It also saves ``results.md``, ``results.json`` (per variant:
+score, s.e., return, D4RL-constant score, E_eval, seconds per env step, the plan
+check; the VAEs' held-out MSE; the config), Fig. 3-style plots and ``plan_check.png``; ``eval.tag=x`` names them ``results_x.*`` (sweeps
 over planner settings reuse the trained stages of one run folder).
 """
 
@@ -44,11 +47,16 @@ from torchrl_dadp.checkpoints import (
 from torchrl_dadp.data import DatasetError, normalized_score
 from torchrl_dadp.envs import (
     MAZES,
+    PlanRecorder,
+    check_plans,
     evaluate_policy,
+    make_simulator,
     plan_inconsistency,
     plot_inconsistency,
     plot_maze_plans,
+    plot_plan_check,
 )
+from torchrl_dadp.modules import DynamicsEnergy
 from torchrl_dadp.objectives import DiffusionLoss, DynamicsVAELoss, ReturnLoss
 from torchrl_dadp.runtime import keep_freed_memory
 
@@ -152,22 +160,35 @@ def run(cfg):
     task = utils.make_task(cfg)
     env = task.make_env(cfg.eval.seed)
     max_steps, name, d4rl_name = task.max_steps, task.score_name, task.d4rl_score_name
-    rows, series = [], {}
+    rows, series, checks = [], {}, {}
+    simulator = make_simulator(cfg.env.kind, cfg.env.name)
+    energies = {k: DynamicsEnergy(v, layout) for k, v in vaes.items()}
     for variant in cfg.eval.variants:
         planner = utils.make_planner(
             cfg, variant, model, normalizers, return_predictor=J, vaes=vaes
         )
         start = time.perf_counter()
-        summary, episodes = evaluate_policy(
-            env,
-            planner,
-            num_episodes=cfg.eval.episodes,
-            max_steps=max_steps,
-            score_name=name,
-            seed=cfg.eval.seed,
-        )
+        with PlanRecorder(planner) as record:
+            summary, episodes = evaluate_policy(
+                env,
+                planner,
+                num_episodes=cfg.eval.episodes,
+                max_steps=max_steps,
+                score_name=name,
+                seed=cfg.eval.seed,
+            )
         steps = int(episodes["episode_length"].sum()) if "episode_length" in episodes.keys() else 0
         summary["seconds_per_step"] = (time.perf_counter() - start) / max(steps, 1)
+        # every plan of the evaluation against the true dynamics (and E under both VAEs)
+        checks[variant] = summary["plan_check"] = check_plans(
+            record.plans[: cfg.eval.check_plans],
+            simulator,
+            layout,
+            observation_normalizer=normalizers["observation"],
+            action_normalizer=normalizers["action"],
+            energies=energies,
+            episodes=record.episodes,
+        )
         env.set_seed(cfg.eval.seed)
         rollout = env.rollout(max_steps, policy=planner)
         series[variant] = plan_inconsistency(rollout, layout).tolist()
@@ -184,7 +205,9 @@ def run(cfg):
             logger.log_scalar(f"{variant}/e_eval", sum(series[variant]), step=0)
             logger.log_scalar(f"{variant}/fallbacks", planner.fallbacks, step=0)
     env.close()
+    simulator.close()
     plot_inconsistency(series, "e_eval.png")
+    plot_plan_check(checks, "plan_check.png", title=f"simulator check of every plan ({name})")
     lines = [
         f"| variant | score ({name}) mean ± s.e. | D4RL-constant score | E_eval (one episode) | episodes |",
         "|---|---|---|---|---|",
@@ -194,6 +217,7 @@ def run(cfg):
             f"| {variant} | {s['score_mean']:.1f} ± {s['score_se']:.1f} | {s['d4rl_score']:.1f} "
             f"| {s['e_eval']:.2f} | {s['episodes']} |"
         )
+    lines += ["", utils.plan_check_table(checks)]
     table = "\n".join(lines)
     print(table)
     suffix = f"_{cfg.eval.tag}" if cfg.eval.tag else ""

@@ -351,6 +351,44 @@ def make_task(cfg) -> EvalTask:
     return EvalTask.from_config(cfg)
 
 
+def plan_check_table(checks: dict) -> str:
+    """The simulator check of every variant's plans as a Markdown table."""
+    maze = all("wall_state_share" in c for c in checks.values())
+    head = [
+        "variant",
+        "plans",
+        "sim MSE raw",
+        "sim MSE norm.",
+        "sim E norm.",
+        "E_F (VAE)",
+        "E_I (VAE)",
+    ]
+    if maze:
+        head += ["in a wall", "crossing a wall", "success", "time to goal"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+
+    def f(c, key, fmt):
+        return format(c[key], fmt) if key in c else "–"
+
+    for variant, c in checks.items():
+        cells = [
+            variant,
+            str(c["plans"]),
+            f(c, "sim_mse_raw", ".4g"),
+            f(c, "sim_mse_normalized", ".4g"),
+        ]
+        cells += [
+            f(c, "sim_e_normalized", ".4g"),
+            f(c, "vae_e_forward", ".4g"),
+            f(c, "vae_e_inverse", ".4g"),
+        ]
+        if maze:
+            cells += [f(c, "wall_state_share", ".1%"), f(c, "wall_crossing_share", ".1%")]
+            cells += [f(c, "success_rate", ".0%"), f(c, "mean_time_to_goal", ".1f")]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def make_planner(cfg, variant, model, normalizers, *, return_predictor=None, vaes=None):
     layout = model.layout
     dtype = cfg.guidance.get("energy_dtype")

@@ -19,6 +19,14 @@ from torchrl_dadp.envs.maze2d import (
     make_maze2d_gym,
     maze_spec,
 )
+from torchrl_dadp.envs.plan_check import (
+    LocomotionSimulator,
+    MazeSimulator,
+    PlanRecorder,
+    check_plans,
+    make_simulator,
+    plot_plan_check,
+)
 from torchrl_dadp.envs.tasks import EvalTask
 
 __all__ = [
@@ -39,4 +47,10 @@ __all__ = [
     "make_maze2d_env",
     "make_maze2d_gym",
     "maze_spec",
+    "LocomotionSimulator",
+    "MazeSimulator",
+    "PlanRecorder",
+    "check_plans",
+    "make_simulator",
+    "plot_plan_check",
 ]

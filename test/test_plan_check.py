@@ -1,0 +1,210 @@
+"""The simulator check of plans: a plan the simulator produced scores 0, a teleport through a wall does not."""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+from tensordict import TensorDict
+
+from torchrl_dadp.data import LimitsNormalizer
+from torchrl_dadp.envs import (
+    LocomotionSimulator,
+    MazeSimulator,
+    PlanRecorder,
+    check_plans,
+    evaluate_policy,
+    make_maze2d_env,
+    make_simulator,
+    plot_plan_check,
+)
+from torchrl_dadp.envs.maze2d import make_maze2d_gym
+from torchrl_dadp.modules import (
+    DADPPlanner,
+    DynamicsEnergy,
+    ForwardDynamicsVAE,
+    TemporalUnet,
+    TrajectoryDiffusion,
+    TransitionLayout,
+)
+
+MAZE = TransitionLayout(4, 2)
+
+
+def _maze_rollout(steps=40, seed=0):
+    """(states [T+1, 4], actions [T, 2]) of the real U-Maze env under random actions."""
+    env = make_maze2d_gym("umaze")
+    obs, _ = env.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    states, actions = [obs["observation"]], []
+    for _ in range(steps):
+        a = rng.uniform(-1, 1, size=2)
+        obs, *_ = env.step(a)
+        states.append(obs["observation"])
+        actions.append(a)
+    env.close()
+    return np.array(states), np.array(actions)
+
+
+def _plan(states, actions, layout):
+    """A plan [1, T+1, D] holding (a_t, s_t) rows (the last action repeated)."""
+    acts = np.concatenate([actions, actions[-1:]])
+    return layout.pack(
+        torch.as_tensor(states, dtype=torch.float64)[None],
+        torch.as_tensor(acts, dtype=torch.float64)[None],
+    )
+
+
+def test_a_simulator_rollout_scores_zero():
+    states, actions = _maze_rollout()
+    sim = MazeSimulator("umaze")
+    out = check_plans(_plan(states, actions, MAZE), sim, MAZE)
+    sim.close()
+    assert out["plans"] == 1 and out["transitions"] == 40
+    assert out["sim_mse_raw"] < 1e-12 and out["sim_e_raw"] < 1e-10
+    assert out["wall_state_share"] == 0.0 and out["wall_crossing_share"] == 0.0
+
+
+def test_a_plan_through_the_wall_is_caught():
+    """A straight line from the top-left cell to the bottom-left one, through U-Maze's inner wall."""
+    y = torch.linspace(1.0, -1.0, 9, dtype=torch.float64)
+    states = torch.stack(
+        [torch.full_like(y, -1.0), y, torch.zeros_like(y), torch.zeros_like(y)], -1
+    )
+    plan = MAZE.pack(states[None], torch.zeros(1, 9, 2, dtype=torch.float64))
+    sim = MazeSimulator("umaze")
+    out = check_plans(plan, sim, MAZE)
+    # two cells in 8 steps at zero velocity and action: each step is a 0.25 teleport (and a
+    # state inside the wall is pushed out by the contact, which adds to it)
+    assert out["sim_mse_raw"] > 0.9 * 0.25**2
+    # y = 0.5, 0.25, 0, -0.25 lie in the wall cell (its square is [0.5, -0.5), top edge included)
+    assert out["wall_state_share"] == pytest.approx(4 / 9)
+    assert out["wall_crossing_share"] >= 2 / 8
+    # a real rollout with one state moved across the wall: only that step and the next are off
+    states_np, actions = _maze_rollout(steps=10)
+    moved = states_np.copy()
+    moved[5, :2] = [-1.0, 0.0]  # the middle of the inner wall
+    out = check_plans(_plan(moved, actions, MAZE), sim, MAZE)
+    sim.close()
+    assert out["sim_mse_raw"] > 0.01 and out["wall_state_share"] == pytest.approx(1 / 11)
+
+
+def test_normalized_units_and_vae_energies():
+    states, actions = _maze_rollout()
+    plan = _plan(states, actions, MAZE)
+    obs_norm = LimitsNormalizer.fit(torch.as_tensor(states, dtype=torch.float32))
+    act_norm = LimitsNormalizer.fit(torch.as_tensor(actions, dtype=torch.float32))
+    shifted = plan.clone()
+    shifted[0, 1:, MAZE.observation_slice] += 0.1  # every planned next state off by 0.1 per entry
+    torch.manual_seed(0)
+    energy = DynamicsEnergy(ForwardDynamicsVAE(4, 2, hidden_dim=16, latent_dim=4), MAZE)
+    sim = MazeSimulator("umaze")
+    out = check_plans(
+        shifted,
+        sim,
+        MAZE,
+        observation_normalizer=obs_norm,
+        action_normalizer=act_norm,
+        energies={"forward": energy},
+    )
+    sim.close()
+    # limits normalization is affine: an offset of 0.1 per entry becomes `step` per entry
+    step = (obs_norm.normalize(torch.full((4,), 0.1)) - obs_norm.normalize(torch.zeros(4))).double()
+    first = step.pow(2).sum()  # transition 0: s_0 is exact, the target moved by 0.1
+    assert out["sim_e_normalized"] >= float(first) - 1e-6
+    normalized = MAZE.pack(
+        obs_norm.normalize(MAZE.unpack(shifted.float())[0]),
+        act_norm.normalize(MAZE.unpack(shifted.float())[1]),
+    )
+    with torch.no_grad():
+        assert out["vae_e_forward"] == pytest.approx(float(energy(normalized)), rel=1e-5)
+    with pytest.raises(ValueError, match="normalizer"):
+        check_plans(shifted, MazeSimulator("umaze"), MAZE, energies={"forward": energy})
+
+
+def test_hopper_rollout_scores_zero():
+    env = gym.make("Hopper-v5")
+    obs, _ = env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    states, actions = [obs], []
+    for _ in range(15):
+        a = rng.uniform(-1, 1, size=3)
+        obs, _, terminated, _, _ = env.step(a)
+        states.append(obs)
+        actions.append(a)
+        if terminated:
+            break
+    env.close()
+    layout = TransitionLayout(11, 3)
+    sim = make_simulator("locomotion", "Hopper-v5")
+    assert isinstance(sim, LocomotionSimulator)
+    out = check_plans(_plan(np.array(states), np.array(actions), layout), sim, layout)
+    sim.close()
+    assert out["sim_mse_raw"] < 1e-12
+    assert "wall_state_share" not in out
+    with pytest.raises(ValueError, match="kind"):
+        make_simulator("atari", "Pong")
+
+
+def test_plan_recorder_collects_plans_and_episode_outcomes():
+    torch.manual_seed(0)
+    model = TrajectoryDiffusion(TemporalUnet(6, dim=8, dim_mults=(1, 2)), MAZE, num_steps=3)
+    planner = DADPPlanner(model, horizon=8, num_candidates=1, replan_every=4, action_mode="track")
+    env = make_maze2d_env("umaze", seed=0)
+    with PlanRecorder(planner) as record:
+        evaluate_policy(
+            env, planner, num_episodes=2, max_steps=10, score_name="maze2d-umaze-pointmaze"
+        )
+    env.close()
+    assert record.plans.shape == (6, 8, 6)  # plans at steps 0, 4, 8 of each 10-step episode
+    assert [e["steps"] for e in record.episodes] == [10, 10]
+    assert planner._forward_hooks == {}  # the hook is removed
+
+    # success and time to the goal from the steps the policy saw (synthetic steps, two envs)
+    record = PlanRecorder(planner)
+
+    def step(init, success, plan_step):
+        return TensorDict(
+            {
+                "is_init": torch.tensor(init)[:, None],
+                "success": torch.tensor(success),
+                ("planner", "step"): torch.tensor(plan_step)[:, None],
+                ("planner", "trajectory"): torch.zeros(2, 8, 6),
+            },
+            [2],
+        )
+
+    for td in (
+        step([True, True], [False, False], [0, 0]),
+        step([False, False], [False, True], [1, 1]),
+        step([False, False], [True, True], [2, 2]),
+        step([False, True], [True, False], [3, 0]),  # env 1 starts a new episode
+    ):
+        record._hook(planner, (), td)
+    record._close_all()
+    assert [(e["success"], e["time_to_goal"], e["steps"]) for e in record.episodes] == [
+        (True, 1, 3),  # env 1's first episode, closed at its reset
+        (True, 2, 4),
+        (False, None, 1),
+    ]
+    out = check_plans(torch.zeros(1, 3, 6), MazeSimulator("umaze"), MAZE, episodes=record.episodes)
+    assert out["success_rate"] == pytest.approx(2 / 3)
+    assert out["mean_time_to_goal"] == pytest.approx(1.5)
+    out = check_plans(
+        torch.zeros(1, 3, 6), MazeSimulator("umaze"), MAZE, episodes=[record.episodes[-1]]
+    )
+    assert math.isnan(out["mean_time_to_goal"]) and out["success_rate"] == 0.0
+    with pytest.raises(ValueError, match="no plan"):
+        _ = PlanRecorder(planner).plans
+
+
+def test_plot_plan_check(tmp_path):
+    checks = {
+        "diffuser": {"sim_e_normalized": 2.0, "vae_e_forward": 1.0, "wall_crossing_share": 0.2},
+        "dadp-f": {"sim_e_normalized": 1.0, "vae_e_forward": 0.5, "wall_crossing_share": 0.1},
+    }
+    path = plot_plan_check(checks, tmp_path / "plan_check.png", title="U-Maze")
+    assert path.exists() and path.stat().st_size > 1000
