@@ -455,3 +455,92 @@ def test_train_dynamics_tasks():
     for bad in ("hopper-fast", "ant-medium", "maze2d"):
         with pytest.raises(ValueError, match="data.task"):
             utils.parse_task(bad)
+
+
+def test_td3bc_updates_the_actor_and_targets_every_second_update(tmp_path):
+    """TorchRL's td3_bc recipe: separate Adams, the critic every update, the actor and the target
+    networks every policy_delay = 2 updates; the schedule resumes from the trainer checkpoint."""
+    import torch
+    from omegaconf import OmegaConf
+
+    from torchrl_dadp.data import load_offline_dataset
+    from torchrl_dadp.data.generation.maze2d import generate_maze2d
+    from torchrl_dadp.envs import make_maze2d_env
+    from torchrl_dadp.trainers import make_offline_trainer
+
+    utils = example_utils("baselines")
+    cfg = OmegaConf.create(
+        {
+            "algo": {
+                "name": "td3bc",
+                "alpha": 2.5,
+                "policy_noise": 0.2,
+                "noise_clip": 0.5,
+                "actor_lr": 3e-4,
+                "critic_lr": 1e-3,
+                "adam_eps": 1e-4,
+                "policy_delay": 2,
+            },
+            "network": {"hidden": 16, "layers": 2},
+            "optim": {"gamma": 0.99, "tau": 0.005},
+        }
+    )
+    env = make_maze2d_env("umaze")
+    arrays, _ = generate_maze2d("umaze", steps=2000, seed=0, progress=False)
+    rb = load_offline_dataset(arrays)
+    loss, _, updater = utils.make_loss(cfg, 4, env.action_spec)
+    env.close()
+    targets = []
+    step = updater.step
+    updater.step = lambda: targets.append(1) or step()
+    groups = utils.make_optimizer_groups(cfg, loss)
+    assert groups[1] == 2 and [g.name for g in groups[0]] == ["critic", "actor"]
+    kwargs = dict(batch_size=8, horizon=None, lr=0.0, progress_bar=False, save_file=tmp_path / "t")
+    actor = [p.clone() for p in loss.actor_network_params.values(True, True)]
+    trainer = make_offline_trainer(
+        loss,
+        rb,
+        steps=5,
+        target_updater=updater,
+        optimizer_groups=groups[0],
+        target_every=2,
+        **kwargs,
+    )
+    trainer.train()
+    critic_opt, actor_opt = (g.optimizer for g in groups[0])
+    assert {int(s["step"]) for s in critic_opt.state.values()} == {5}
+    assert {int(s["step"]) for s in actor_opt.state.values()} == {3}  # updates 0, 2, 4
+    assert critic_opt.param_groups[0]["lr"] == 1e-3 and actor_opt.param_groups[0]["eps"] == 1e-4
+    assert len(targets) == 3
+    assert any(
+        not torch.equal(a, b) for a, b in zip(actor, loss.actor_network_params.values(True, True))
+    )
+    # resumed: the update counter and both Adams come back
+    loss2, _, updater2 = utils.make_loss(cfg, 4, make_maze2d_env("umaze").action_spec)
+    groups2 = utils.make_optimizer_groups(cfg, loss2)
+    resumed = make_offline_trainer(
+        loss2,
+        rb,
+        steps=6,
+        target_updater=updater2,
+        optimizer_groups=groups2[0],
+        target_every=2,
+        **kwargs,
+    )
+    assert resumed.optimization_stepper.updates == 5
+    resumed.train()
+    assert {int(s["step"]) for s in groups2[0][1].optimizer.state.values()} == {
+        3
+    }  # update 5: no actor
+    assert {int(s["step"]) for s in groups2[0][0].optimizer.state.values()} == {6}
+    # CQL's critic group trains the conservative term too; its BC warm-start entry is left out
+    cql = OmegaConf.merge(
+        cfg, {"algo": {"name": "cql", "temperature": 1.0, "min_q_weight": 5.0, "alpha_lr": 3e-4}}
+    )
+    loss3, _, _ = utils.make_loss(cql, 4, make_maze2d_env("umaze").action_spec)
+    keys = {g.name: tuple(g.loss_keys) for g in utils.make_optimizer_groups(cql, loss3)[0]}
+    assert keys == {
+        "actor": ("loss_actor",),
+        "critic": ("loss_qvalue", "loss_cql"),
+        "alpha": ("loss_alpha",),
+    }

@@ -47,13 +47,14 @@ from __future__ import annotations
 import json
 import pathlib
 import shutil
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.trainers import Trainer, TrainerHookBase
-from torchrl.trainers.trainers import MixedPrecisionOptimizationStepper
+from torchrl.trainers.trainers import MixedPrecisionOptimizationStepper, OptimizationStepper
 
 __all__ = [
     "RNGState",
@@ -61,6 +62,8 @@ __all__ = [
     "WindowBatchHook",
     "PlannerEvaluationHook",
     "BestValidationHook",
+    "OptimizerGroup",
+    "PerNetworkStepper",
     "make_offline_trainer",
     "make_adam",
 ]
@@ -374,6 +377,89 @@ class BestValidationHook(TrainerHookBase):
         trainer.register_module(name, self)
 
 
+@dataclass
+class OptimizerGroup:
+    """One network's optimizer in a :class:`PerNetworkStepper`.
+
+    Args:
+        name: the group's name (``"actor"``, ``"qvalue"``, ...), used in checkpoints.
+        loss_keys: the loss entries that train it (e.g. ``("loss_actor",)``).
+        optimizer: its optimizer (e.g. ``make_adam(loss.actor_network_params.values(True, True), 3e-4)``).
+        every: it steps every ``every`` updates (TD3's delayed actor: 2), counted from update 0.
+    """
+
+    name: str
+    loss_keys: Sequence[str]
+    optimizer: torch.optim.Optimizer
+    every: int = 1
+
+
+class PerNetworkStepper(OptimizationStepper):
+    """One optimizer per network, each on its own loss entries and schedule (TorchRL's sota scripts).
+
+    TorchRL's IQL / CQL / TD3+BC sota-implementations keep an Adam per network (actor, critic,
+    value) with its own learning rate, and TD3+BC updates the actor and the target networks only
+    every ``policy_update_delay`` critic updates. Each update here backpropagates the sum of the
+    due groups' loss entries (TorchRL's losses detach the other networks, so each entry reaches
+    only its own network), steps those groups' optimizers, and steps ``target_updater`` when
+    update ``k`` satisfies ``k % target_every == 0``. The optimizers' states and the update
+    counter are checkpointed with the trainer.
+    """
+
+    def __init__(
+        self,
+        groups: Sequence[OptimizerGroup],
+        *,
+        target_updater=None,
+        target_every: int = 1,
+        clip_norm: float | None = None,
+    ):
+        names = [g.name for g in groups]
+        if not groups or len(set(names)) != len(names):
+            raise ValueError(f"expected optimizer groups with distinct names, got {names}")
+        for g in groups:
+            if not isinstance(g.every, int) or g.every < 1:
+                raise ValueError(
+                    f"optimizer group {g.name!r}: every must be an int >= 1, got {g.every!r}"
+                )
+        if not isinstance(target_every, int) or target_every < 1:
+            raise ValueError(f"target_every must be an int >= 1, got {target_every!r}")
+        self.groups = list(groups)
+        self.target_updater = target_updater
+        self.target_every = target_every
+        self.clip_norm = clip_norm
+        self.updates = 0
+
+    def step(self, trainer: Trainer, sub_batch: TensorDictBase) -> TensorDictBase:
+        k, self.updates = self.updates, self.updates + 1
+        losses = trainer.compute_loss(sub_batch)
+        due = [g for g in self.groups if k % g.every == 0]
+        missing = [key for g in due for key in g.loss_keys if key not in losses.keys()]
+        if missing:
+            raise KeyError(f"the loss returned no {missing} (it has {sorted(losses.keys())})")
+        total = sum(losses.get(key) for g in due for key in g.loss_keys)
+        total.backward()
+        for g in due:
+            if self.clip_norm is not None:
+                params = [p for group in g.optimizer.param_groups for p in group["params"]]
+                torch.nn.utils.clip_grad_norm_(params, self.clip_norm)
+            g.optimizer.step()
+        for g in self.groups:  # gradients of groups not due this update are dropped
+            g.optimizer.zero_grad(set_to_none=True)
+        if self.target_updater is not None and k % self.target_every == 0:
+            self.target_updater.step()
+        return losses.detach()
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"updates": self.updates, **{g.name: g.optimizer.state_dict() for g in self.groups}}
+
+    def load_state_dict(self, state_dict: Mapping[str, Any]) -> None:
+        self.updates = int(state_dict.get("updates", 0))
+        for g in self.groups:
+            if g.name in state_dict:
+                g.optimizer.load_state_dict(state_dict[g.name])
+
+
 class _OfflineStepper(MixedPrecisionOptimizationStepper):
     """TorchRL's accumulating stepper, reporting the same metric keys at every micro-batch.
 
@@ -404,6 +490,8 @@ def make_offline_trainer(
     save_interval: int = 1000,
     evaluation: PlannerEvaluationHook | None = None,
     validation: BestValidationHook | None = None,
+    optimizer_groups: Sequence[OptimizerGroup] | None = None,
+    target_every: int = 1,
     clip_norm: float | None = None,
     gradient_accumulate_every: int = 1,
     autocast_dtype: torch.dtype | None = None,
@@ -439,6 +527,10 @@ def make_offline_trainer(
     its own windows (seed each rank differently), gradients are averaged across
     processes, so the weights stay identical and the effective batch is
     ``world_size * batch_size``; only rank 0 logs. (No ``save_file`` with DDP yet.)
+    ``optimizer_groups`` replaces the single Adam (and ``lr``) by one optimizer per network
+    (:class:`PerNetworkStepper`); ``target_updater`` is then stepped every ``target_every``
+    updates by the stepper (TD3+BC's delayed target update).
+
     ``validation`` (a :class:`BestValidationHook`) evaluates held-out data along training and
     keeps the best weights; call its ``restore()`` after ``train()``.
     ``device``: where the batches go (the loss's device; the buffer stays where it is).
@@ -451,7 +543,28 @@ def make_offline_trainer(
             f"gradient_accumulate_every must be an int >= 1, got {gradient_accumulate_every!r}"
         )
     params = [p for p in loss.parameters() if p.requires_grad]
-    optimizer = make_adam(params, lr=lr)
+    if optimizer_groups is not None:
+        if gradient_accumulate_every != 1 or autocast_dtype is not None:
+            raise ValueError(
+                "optimizer_groups do not combine with gradient accumulation or autocast"
+            )
+        optimizer = None
+        stepper = PerNetworkStepper(
+            optimizer_groups,
+            target_updater=target_updater,
+            target_every=target_every,
+            clip_norm=clip_norm,
+        )
+    else:
+        optimizer = make_adam(params, lr=lr)
+        stepper = _OfflineStepper(
+            optimizer,
+            mixed_precision=autocast_dtype is not None,
+            autocast_dtype=autocast_dtype or torch.bfloat16,
+            gradient_accumulation_steps=gradient_accumulate_every,
+            clip_norm=clip_norm,
+            device_type=(params[0].device.type if params else "cpu"),
+        )
     save_file = None if save_file is None else pathlib.Path(save_file)
     module = loss
     if ddp:
@@ -474,14 +587,7 @@ def make_offline_trainer(
         optim_steps_per_batch=gradient_accumulate_every,
         loss_module=module,
         optimizer=optimizer,
-        optimization_stepper=_OfflineStepper(
-            optimizer,
-            mixed_precision=autocast_dtype is not None,
-            autocast_dtype=autocast_dtype or torch.bfloat16,
-            gradient_accumulation_steps=gradient_accumulate_every,
-            clip_norm=clip_norm,
-            device_type=(params[0].device.type if params else "cpu"),
-        ),
+        optimization_stepper=stepper,
         logger=logger,
         clip_grad_norm=clip_norm is not None,
         clip_norm=clip_norm,
@@ -499,7 +605,8 @@ def make_offline_trainer(
         device=device,
     ).register(trainer)
     if target_updater is not None:
-        TargetNetUpdaterHook(target_updater).register(trainer, name="ema")
+        if optimizer_groups is None:  # a PerNetworkStepper steps it on its own schedule
+            TargetNetUpdaterHook(target_updater).register(trainer, name="ema")
         trainer.register_module("ema_schedule", target_updater)
     if evaluation is not None:
         evaluation.register(trainer)

@@ -9,7 +9,9 @@ size and seed), the evaluation is the same (:class:`~torchrl_dadp.envs.EvalTask`
 same env, seeded episodes, normalized score). IQL, CQL, TD3+BC and BC are
 TorchRL's loss modules, trained in TorchRL's ``Trainer`` through
 :func:`~torchrl_dadp.trainers.make_offline_trainer` (single transitions,
-target networks by ``SoftUpdate``); MPPI is TorchRL's ``MPPIPlanner`` over the
+target networks by ``SoftUpdate``) with one Adam per network as TorchRL's sota
+scripts (TD3+BC: the actor and the targets every second update;
+``utils.make_optimizer_groups``); MPPI is TorchRL's ``MPPIPlanner`` over the
 forward VAE M_f trained here on the same data. Prints one table row and writes
 ``results.md`` and ``results.json`` in the run folder.
 """
@@ -57,16 +59,18 @@ def run(cfg):
     rb = utils.make_replay_buffer(cfg)
     env = task.make_env(cfg.eval.seed)
 
-    def train(loss, steps, batch_size, lr, target_updater=None, normalizers=None, horizon=None):
+    def train(loss, steps, batch_size, lr, target_updater=None, normalizers=None, groups=(None, 1)):
         trainer = make_offline_trainer(
             loss,
             rb,
             batch_size=batch_size,
-            horizon=horizon,
+            horizon=None,
             steps=steps,
             lr=lr,
             normalizers=normalizers,
             target_updater=target_updater,
+            optimizer_groups=groups[0],
+            target_every=groups[1],
             logger=logger,
             log_interval=cfg.logger.log_interval,
             save_file=Path(f"{cfg.algo.name}_trainer"),
@@ -89,7 +93,10 @@ def run(cfg):
     else:
         obs_dim = rb.transitions["observation"].shape[-1]
         loss, policy, target_updater = utils.make_loss(cfg, obs_dim, env.action_spec)
-        train(loss, cfg.optim.steps, cfg.optim.batch_size, cfg.optim.lr, target_updater)
+        groups = utils.make_optimizer_groups(cfg, loss)
+        train(
+            loss, cfg.optim.steps, cfg.optim.batch_size, cfg.optim.lr, target_updater, groups=groups
+        )
 
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
         summary, _ = evaluate_policy(

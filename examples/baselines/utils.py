@@ -29,6 +29,7 @@ from torchrl_dadp.modules import (
     make_vae_world_model,
 )
 from torchrl_dadp.objectives import DynamicsVAELoss
+from torchrl_dadp.trainers import OptimizerGroup
 
 ALGOS = ("iql", "cql", "td3bc", "bc", "mppi")
 
@@ -155,6 +156,60 @@ def make_loss(cfg, obs_dim, action_spec):
     if name == "bc":
         return BCLoss(actor, loss_function="l2"), actor, None
     raise ValueError(f"unknown algo {name!r}; expected one of {ALGOS}")
+
+
+def make_optimizer_groups(cfg, loss):
+    """``(groups, target_every)``: one Adam per network as TorchRL's sota scripts (``None`` for BC).
+
+    * IQL (``sota-implementations/iql``): actor, Q and V, each its Adam (``actor_lr``,
+      ``qvalue_lr``, ``value_lr``); targets every update.
+    * CQL (``sota-implementations/cql``): actor (``loss_actor``), critic (``loss_qvalue`` +
+      ``loss_cql``) and the entropy temperature (``loss_alpha``), ``actor_lr`` / ``critic_lr`` /
+      ``alpha_lr``. ``loss_actor_bc`` (the sota script's BC warm start) is not trained.
+    * TD3+BC (``sota-implementations/td3_bc``): critic every update, actor and the target networks
+      every ``policy_delay`` updates (``policy_update_delay: 2``), Adam eps ``adam_eps``.
+    """
+    a = cfg.algo
+
+    def adam(params, lr, eps=1e-8):
+        params = list(params)
+        return torch.optim.Adam(
+            params, lr=lr, eps=eps, fused=all(p.is_floating_point() for p in params) or None
+        )
+
+    def params(name):
+        return getattr(loss, f"{name}_network_params").values(True, True)
+
+    if a.name == "iql":
+        groups = [
+            OptimizerGroup("actor", ("loss_actor",), adam(params("actor"), a.actor_lr)),
+            OptimizerGroup("qvalue", ("loss_qvalue",), adam(params("qvalue"), a.qvalue_lr)),
+            OptimizerGroup("value", ("loss_value",), adam(params("value"), a.value_lr)),
+        ]
+        return groups, 1
+    if a.name == "cql":
+        groups = [
+            OptimizerGroup("actor", ("loss_actor",), adam(params("actor"), a.actor_lr)),
+            OptimizerGroup(
+                "critic", ("loss_qvalue", "loss_cql"), adam(params("qvalue"), a.critic_lr)
+            ),
+            OptimizerGroup("alpha", ("loss_alpha",), adam([loss.log_alpha], a.alpha_lr)),
+        ]
+        return groups, 1
+    if a.name == "td3bc":
+        groups = [
+            OptimizerGroup(
+                "critic", ("loss_qvalue",), adam(params("qvalue"), a.critic_lr, a.adam_eps)
+            ),
+            OptimizerGroup(
+                "actor",
+                ("loss_actor",),
+                adam(params("actor"), a.actor_lr, a.adam_eps),
+                every=a.policy_delay,
+            ),
+        ]
+        return groups, a.policy_delay
+    return None, 1
 
 
 # ====================================================================
