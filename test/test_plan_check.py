@@ -208,3 +208,42 @@ def test_plot_plan_check(tmp_path):
     }
     path = plot_plan_check(checks, tmp_path / "plan_check.png", title="U-Maze")
     assert path.exists() and path.stat().st_size > 1000
+
+
+def test_evaluate_batched_scores_each_envs_first_episode():
+    """The batched evaluation equals running each env alone with its seed of the chain, masking the
+    steps after the first done (Hopper under a constant action falls at different times)."""
+    import functools
+
+    from torchrl_dadp.envs import EvalTask, evaluate_batched
+
+    class Constant(torch.nn.Module):
+        def forward(self, td):
+            td["action"] = torch.full((*td.batch_size, 3), 0.3)
+            return td
+
+    policy = Constant()
+    task = EvalTask("locomotion", "Hopper-v5")
+    make_env = functools.partial(task.make_env, None)
+    summary, rollout = evaluate_batched(
+        make_env, policy, num_episodes=3, max_steps=80, score_name=task.score_name, seed=5
+    )
+    mask = rollout["collector", "mask"]
+    returns, lengths, seed = [], [], 5
+    for _ in range(3):
+        env = make_env()
+        next_seed = env.set_seed(seed)
+        alone = env.rollout(80, policy=policy)  # stops at the first done
+        env.close()
+        returns.append(float(alone["next", "reward"].sum()))
+        lengths.append(alone.shape[0])
+        seed = next_seed
+    assert mask.sum(-1).tolist() == lengths
+    assert summary["return_mean"] == pytest.approx(float(np.mean(returns)), rel=1e-5)
+    assert min(lengths) < 80  # an episode ended inside the window, so the mask mattered
+    again, _ = evaluate_batched(
+        make_env, policy, num_episodes=3, max_steps=80, score_name=task.score_name, seed=5
+    )
+    assert again["return_mean"] == summary["return_mean"]
+    with pytest.raises(ValueError, match="num_episodes"):
+        evaluate_batched(make_env, policy, num_episodes=0, max_steps=5, score_name=task.score_name)

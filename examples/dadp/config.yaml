@@ -93,6 +93,8 @@ eval:
   every_episodes: 5     #     on this many episodes (logged as evaluation/score)
   variants: [diffuser, dadp-f, dadp-i]
   check_plans: 400      # plans per variant checked in the simulator (null: all)
+  batched: true         # all episodes at once (a SerialEnv; one denoiser batch per replanning step);
+                        # false: one after the other through TorchRL's Evaluator
 
 optim:
   clip_norm: null       # gradient-norm clipping in every stage (null: none)

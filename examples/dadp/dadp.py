@@ -25,6 +25,7 @@ over planner settings reuse the trained stages of one run folder).
 
 from __future__ import annotations
 
+import functools
 import json
 import sys
 import time
@@ -49,6 +50,7 @@ from torchrl_dadp.envs import (
     MAZES,
     PlanRecorder,
     check_plans,
+    evaluate_batched,
     evaluate_policy,
     make_simulator,
     plan_inconsistency,
@@ -169,15 +171,28 @@ def run(cfg):
         )
         start = time.perf_counter()
         with PlanRecorder(planner) as record:
-            summary, episodes = evaluate_policy(
-                env,
-                planner,
-                num_episodes=cfg.eval.episodes,
-                max_steps=max_steps,
-                score_name=name,
-                seed=cfg.eval.seed,
-            )
-        steps = int(episodes["episode_length"].sum()) if "episode_length" in episodes.keys() else 0
+            if cfg.eval.batched:  # every episode's plans in one denoiser batch
+                summary, rollout = evaluate_batched(
+                    functools.partial(task.make_env, None),
+                    planner,
+                    num_episodes=cfg.eval.episodes,
+                    max_steps=max_steps,
+                    score_name=name,
+                    seed=cfg.eval.seed,
+                )
+                steps = rollout.numel()
+                first = rollout[0][rollout[0].get(("collector", "mask"))]  # env 0's episode
+            else:
+                summary, episodes = evaluate_policy(
+                    env,
+                    planner,
+                    num_episodes=cfg.eval.episodes,
+                    max_steps=max_steps,
+                    score_name=name,
+                    seed=cfg.eval.seed,
+                )
+                steps = int(episodes["episode_length"].sum())
+                first = None
         summary["seconds_per_step"] = (time.perf_counter() - start) / max(steps, 1)
         # every plan of the evaluation against the true dynamics (and E under both VAEs)
         checks[variant] = summary["plan_check"] = check_plans(
@@ -189,12 +204,13 @@ def run(cfg):
             energies=energies,
             episodes=record.episodes,
         )
-        env.set_seed(cfg.eval.seed)
-        rollout = env.rollout(max_steps, policy=planner)
-        series[variant] = plan_inconsistency(rollout, layout).tolist()
+        if first is None:  # sequential evaluation: one more episode for E_eval and the plot
+            env.set_seed(cfg.eval.seed)
+            first = env.rollout(max_steps, policy=planner)
+        series[variant] = plan_inconsistency(first, layout).tolist()
         if cfg.env.kind == "maze2d":
             plot_maze_plans(
-                rollout, MAZES[cfg.env.name], layout, f"plans_{variant}.png", title=variant
+                first, MAZES[cfg.env.name], layout, f"plans_{variant}.png", title=variant
             )
         summary["d4rl_score"] = normalized_score(d4rl_name, summary["return_mean"])
         summary["e_eval"] = float(sum(series[variant]))

@@ -2,6 +2,7 @@
 
 from torchrl_dadp.envs.evaluation import (
     bootstrap_interval,
+    evaluate_batched,
     evaluate_policy,
     evaluate_policy_sharded,
     plan_inconsistency,
@@ -32,6 +33,7 @@ from torchrl_dadp.envs.tasks import EvalTask
 __all__ = [
     "EvalTask",
     "bootstrap_interval",
+    "evaluate_batched",
     "evaluate_policy",
     "evaluate_policy_sharded",
     "plan_inconsistency",

@@ -15,6 +15,7 @@ from torchrl_dadp.data.scores import normalized_score
 
 __all__ = [
     "evaluate_policy",
+    "evaluate_batched",
     "evaluate_policy_sharded",
     "pool_moments",
     "score_summary",
@@ -111,6 +112,54 @@ def evaluate_policy(
         if close and not env.is_closed:
             env.close()
     return score_summary(episodes["episode_reward"].reshape(-1).tolist(), score_name), episodes
+
+
+def evaluate_batched(
+    make_env,
+    policy,
+    *,
+    num_episodes: int,
+    max_steps: int,
+    score_name: str,
+    seed: int | None = 0,
+) -> tuple[dict[str, float], TensorDictBase]:
+    """All ``num_episodes`` episodes at once, in one process: a TorchRL ``SerialEnv`` of that many envs.
+
+    The policy acts on the whole batch at every step, so a
+    :class:`~torchrl_dadp.modules.DADPPlanner` denoises the plans of every episode that
+    replans in one batch (``python benchmarks/bench_eval_batched.py`` measures it against
+    :func:`evaluate_policy`). Episodes are seeded by ``SerialEnv.set_seed(seed)`` (env k
+    gets TorchRL's k-th derived seed), so two policies evaluated alike start from the
+    same states. Each env contributes its first episode: steps after its first ``done``
+    (an env reset by the rollout) are masked out.
+
+    Returns:
+        ``(summary, rollout)``: :func:`score_summary` of the first-episode returns (plus
+        ``episode_length`` statistics) and the ``[num_episodes, max_steps]`` rollout with
+        ``("collector", "mask")`` marking each env's first episode.
+    """
+    from torchrl.envs import SerialEnv
+
+    if num_episodes < 1:
+        raise ValueError(f"num_episodes must be >= 1, got {num_episodes}")
+    env = SerialEnv(num_episodes, make_env)
+    try:
+        if seed is not None:
+            env.set_seed(seed)
+        rollout = env.rollout(
+            max_steps, policy=policy, break_when_any_done=False, auto_cast_to_device=True
+        )
+    finally:
+        if not env.is_closed:
+            env.close()
+    done = rollout.get(("next", "done")).reshape(num_episodes, -1).to(torch.int64)
+    first = (done.cumsum(-1) - done) == 0  # up to and including the first done
+    rewards = rollout.get(("next", "reward")).reshape(num_episodes, -1)
+    returns = (rewards * first).sum(-1)
+    rollout.set(("collector", "mask"), first.reshape(rollout.shape))
+    summary = score_summary(returns.tolist(), score_name)
+    summary["episode_length_mean"] = float(first.sum(-1).double().mean())
+    return summary, rollout
 
 
 def pool_moments(means, stds, counts) -> tuple[float, float]:
