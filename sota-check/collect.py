@@ -4,9 +4,10 @@
     python sota-check/collect.py table2 RUNS_DIR OUT.md      # MuJoCo (Table 2)
     python sota-check/collect.py table3 RUNS_DIR OUT.md      # ablation (Table 3)
     python sota-check/collect.py sweep RUNS_DIR OUT.md       # Fig. 5 / Fig. 6 (tagged results, + PNG)
+    python sota-check/collect.py curve RUNS_DIR OUT.md       # score vs diffusion updates (+ PNG)
 
 RUNS_DIR holds ``<task>/seed<k>/results*.json`` written by ``examples/dadp/dadp.py`` and
-``<task>/<algo>/results.json`` written by ``examples/baselines/offline.py``. Seeds are pooled:
+``<task>/<algo>/seed<k>/results.json`` written by ``examples/baselines/offline.py``. Seeds are pooled:
 the table reports the mean over seeds of each seed's mean score, ± the standard error over
 seeds (over episodes when there is one seed). Missing runs are shown as "—".
 """
@@ -142,13 +143,74 @@ def dadp_scores(runs: Path, task: str, tag: str = "", key: str = "score_mean") -
 
 
 def baseline_scores(runs: Path, task: str, key: str = "score_mean") -> dict[str, str]:
+    """``{algorithm label: "mean ± s.e."}`` pooled over ``<task>/<algo>/seed*/results.json`` (or one
+    ``<task>/<algo>/results.json``)."""
     out = {}
     for algo, label in BASELINES.items():
-        f = runs / task / algo / "results.json"
-        if f.exists():
-            r = _load(f)
-            out[label] = _pool([r[key]], [r["score_se"] if key == "score_mean" else float("nan")])
+        files = sorted((runs / task / algo).glob("seed*/results.json"))
+        files = files or [f for f in [runs / task / algo / "results.json"] if f.exists()]
+        if files:
+            records = [_load(f) for f in files]
+            ses = [r["score_se"] if key == "score_mean" else float("nan") for r in records]
+            out[label] = _pool([r[key] for r in records], ses)
     return out
+
+
+def curve(runs: Path, out_png: Path) -> str:
+    """The three variants' score-vs-updates curves (``<task>/seed*/curve.json``), pooled over seeds."""
+    lines = ["| task | updates | " + " | ".join(VARIANTS.values()) + " |", "|---|---|---|---|---|"]
+    pooled = {}
+    for task_dir in sorted(p for p in runs.iterdir() if p.is_dir()):
+        files = sorted(task_dir.glob("seed*/curve.json"))
+        if not files:
+            continue
+        per_seed = [_load(f) for f in files]
+        for variant in VARIANTS:
+            points = {}
+            for c in per_seed:
+                for p in c.get(variant, []):
+                    points.setdefault(p["update"], []).append(p["score"])
+            pooled[(task_dir.name, variant)] = sorted(points.items())
+        updates = sorted(
+            {u for (t, _), pts in pooled.items() if t == task_dir.name for u, _ in pts}
+        )
+        for u in updates:
+            cells = []
+            for variant in VARIANTS:
+                scores = dict(pooled[(task_dir.name, variant)]).get(u, [])
+                cells.append(_pool(scores, [float("nan")] * len(scores)))
+            lines.append(f"| {task_dir.name} | {u} | " + " | ".join(cells) + " |")
+    if pooled:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        tasks = sorted({t for t, _ in pooled})
+        fig, axes = plt.subplots(1, len(tasks), figsize=(5 * len(tasks), 3.5), squeeze=False)
+        for ax, task in zip(axes[0], tasks):
+            for variant, label in VARIANTS.items():
+                pts = pooled.get((task, variant), [])
+                if not pts:
+                    continue
+                xs = [u for u, _ in pts]
+                means = [sum(v) / len(v) for _, v in pts]
+                ses = [
+                    math.sqrt(sum((x - m) ** 2 for x in v) / (len(v) - 1) / len(v))
+                    if len(v) > 1
+                    else 0.0
+                    for (_, v), m in zip(pts, means)
+                ]
+                ax.errorbar(xs, means, yerr=ses, marker="o", capsize=3, label=label)
+            ax.set_xlabel("diffusion updates")
+            ax.set_ylabel("normalized score (mean ± s.e. over seeds)")
+            ax.set_title(task)
+            ax.legend()
+        fig.tight_layout()
+        tmp = out_png.with_suffix(".tmp.png")
+        fig.savefig(tmp, dpi=100)
+        os.replace(tmp, out_png)
+    return "\n".join(lines)
 
 
 def _score_name(runs: Path, task: str) -> str:
@@ -243,15 +305,15 @@ def sweep(runs: Path, out_png: Path) -> str:
 
 
 def main(argv: list[str]) -> int:
-    if len(argv) != 3 or argv[0] not in ("table1", "table2", "table3", "sweep"):
+    if len(argv) != 3 or argv[0] not in ("table1", "table2", "table3", "sweep", "curve"):
         print(__doc__, file=sys.stderr)
         return 2
     kind, runs, out = argv[0], Path(argv[1]), Path(argv[2])
     if not runs.is_dir():
         print(f"error: runs folder {runs} does not exist", file=sys.stderr)
         return 2
-    if kind == "sweep":
-        text = sweep(runs, out.with_suffix(".png"))
+    if kind in ("sweep", "curve"):
+        text = {"sweep": sweep, "curve": curve}[kind](runs, out.with_suffix(".png"))
     else:
         text = {"table1": table1, "table2": table2, "table3": table3}[kind](runs)
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -30,10 +30,12 @@ dadp() {
     hydra.run.dir="$RUNS/$task/seed$seed" "$@"
 }
 
-# baseline TASK ALGO [overrides...]: a TorchRL offline baseline on the same data and episodes
+# baseline TASK ALGO SEED [overrides...]: a TorchRL offline baseline on the same data and the same
+# episodes as `dadp TASK SEED` (training seed SEED, evaluation seed 1000 * SEED)
 baseline() {
-  local task=$1 algo=$2
-  shift 2
-  python examples/baselines/offline.py task="$task" algo="$algo" data.steps="$(data_steps "$task")" \
-    hydra.run.dir="$RUNS/$task/$algo" "$@"
+  local task=$1 algo=$2 seed=$3
+  shift 3
+  python examples/baselines/offline.py task="$task" algo="$algo" seed="$seed" \
+    eval.seed=$((1000 * seed)) data.steps="$(data_steps "$task")" \
+    hydra.run.dir="$RUNS/$task/$algo/seed$seed" "$@"
 }

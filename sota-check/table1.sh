@@ -5,6 +5,6 @@
 source "$(dirname "$0")/common.sh"
 for task in maze2d-umaze maze2d-medium maze2d-large multi2d-umaze multi2d-medium multi2d-large; do
   for seed in $SEEDS; do dadp "$task" "$seed"; done
-  case "$task" in maze2d-*) for algo in iql cql; do baseline "$task" "$algo"; done ;; esac
+  case "$task" in maze2d-*) for algo in iql cql; do for seed in $SEEDS; do baseline "$task" "$algo" "$seed"; done; done ;; esac
 done
 python sota-check/collect.py table1 "$RUNS" "$RESULTS/table1_$PRESET.md"

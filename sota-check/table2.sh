@@ -13,7 +13,7 @@ for env in hopper walker2d halfcheetah; do
     extra=()
     if [ -n "${!run_var:-}" ]; then extra=(data.run="${!run_var}"); fi
     for seed in $SEEDS; do dadp "$task" "$seed" "${extra[@]}"; done
-    for algo in cql iql; do baseline "$task" "$algo" "${extra[@]}"; done
+    for algo in cql iql; do for seed in $SEEDS; do baseline "$task" "$algo" "$seed" "${extra[@]}"; done; done
   done
 done
 python sota-check/collect.py table2 "$RUNS" "$RESULTS/table2_$PRESET.md"

@@ -145,8 +145,11 @@ def test_dadp_pipeline_stages_and_skip(tmp_path, task):
     scalars = run / "logs" / f"{exp}_diffusion" / "scalars"
     # the diffusion Trainer logged its loss and the periodic EMA-planner evaluation (at update 3)
     assert list(scalars.glob("loss_diffusion*"))
-    score = list(scalars.rglob("*score*"))
-    assert score and score[0].read_text().strip().split(",")[0] == "3"
+    score = sorted(scalars.rglob("*score*"))
+    assert len(score) == 3 and all(f.read_text().strip().split(",")[0] == "3" for f in score)
+    curve = json.loads((run / "curve.json").read_text())  # the ablation's score-vs-updates curve
+    assert sorted(curve) == ["dadp-f", "dadp-i", "diffuser"]
+    assert [p["update"] for p in curve["dadp-f"]] == [3] and (run / "curve.png").exists()
     # each VAE stage logged its held-out MSE, kept its best weights, and the results carry it
     for kind in ("forward", "inverse"):
         assert list((run / "logs" / f"{exp}_{kind}" / "scalars").rglob("*mse_normalized*"))
@@ -302,6 +305,14 @@ def test_sota_collect_pools_seeds_beside_the_paper(tmp_path):
         record = {"score_name": "maze2d-umaze-pointmaze", "variants": variants}
         (folder / "results.json").write_text(json.dumps(record))
         (folder / "results_k_4.json").write_text(json.dumps(record))
+        curve = {
+            v: [{"update": 100, "score": score + k, "se": 1.0}] for k, v in enumerate(variants)
+        }
+        (folder / "curve.json").write_text(json.dumps(curve))
+        (runs / "maze2d-umaze" / "td3bc" / f"seed{seed}").mkdir(parents=True)
+        (runs / "maze2d-umaze" / "td3bc" / f"seed{seed}" / "results.json").write_text(
+            json.dumps({"score_mean": 30.0 + 10 * seed, "score_se": 2.0, "d4rl_score": 40.0})
+        )
     (runs / "maze2d-umaze" / "iql").mkdir()
     (runs / "maze2d-umaze" / "iql" / "results.json").write_text(
         json.dumps({"score_mean": 3.0, "score_se": 0.5, "d4rl_score": 4.0})
@@ -314,6 +325,7 @@ def test_sota_collect_pools_seeds_beside_the_paper(tmp_path):
     )
     assert "| maze2d-umaze | DADP-I | 17.0 ± 5.0 (2 seeds) |" in text
     assert "| maze2d-umaze | IQL | 3.0 ± 0.5 | 4.0 | 47.4 |" in text
+    assert "| maze2d-umaze | TD3+BC | 35.0 ± 5.0 (2 seeds) |" in text  # baselines pooled alike
     assert "maze2d-large" not in text  # no runs, no rows
     _run(
         [str(ROOT / "sota-check" / "collect.py"), "table3", str(runs), str(tmp_path / "t3.md")],
@@ -327,6 +339,15 @@ def test_sota_collect_pools_seeds_beside_the_paper(tmp_path):
     assert (tmp_path / "f6.png").exists() and "| maze2d-umaze | k_4 | dadp-f |" in (
         tmp_path / "f6.md"
     ).read_text()
+    _run(
+        [str(ROOT / "sota-check" / "collect.py"), "curve", str(runs), str(tmp_path / "c.md")],
+        tmp_path,
+    )
+    assert (tmp_path / "c.png").exists()
+    assert (
+        "| maze2d-umaze | 100 | 15.0 ± 5.0 (2 seeds) | 16.0 ± 5.0 (2 seeds) | 17.0 ± 5.0 (2 seeds) |"
+        in (tmp_path / "c.md").read_text()
+    )
 
 
 def test_dadp_resumes_after_sigkill_with_identical_results(tmp_path):

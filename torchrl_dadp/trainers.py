@@ -238,13 +238,17 @@ class PlannerEvaluationHook(TrainerHookBase):
     Args:
         make_policy (callable): ``make_policy(trainer) -> policy`` (e.g. a
             :class:`~torchrl_dadp.modules.DADPPlanner` around the EMA model).
-        env: the evaluation environment (reused; seeded per evaluation).
+        env: the evaluation environment (reused; seeded per evaluation), evaluated with
+            :func:`~torchrl_dadp.envs.evaluate_policy`; or a callable building one env, in
+            which case all episodes run at once (:func:`~torchrl_dadp.envs.evaluate_batched`,
+            one denoiser batch per replanning step).
         interval (int): rounds between evaluations.
-        num_episodes, max_steps, score_name, seed: forwarded to
-            :func:`~torchrl_dadp.envs.evaluate_policy`.
+        num_episodes, max_steps, score_name, seed: forwarded to the evaluation.
+        name (str): the logged names, ``<name>/score`` and ``<name>/return``. Defaults to
+            ``"evaluation"``; hooks evaluating several planners need distinct names.
 
-    The latest summary is kept in :attr:`history` and logged as
-    ``evaluation/score`` and ``evaluation/return`` at the trainer's round count.
+    The summaries are kept in :attr:`history` (``[(round, summary)]``) and logged at the
+    trainer's round count.
     """
 
     def __init__(
@@ -257,6 +261,7 @@ class PlannerEvaluationHook(TrainerHookBase):
         max_steps: int,
         score_name: str,
         seed: int = 0,
+        name: str = "evaluation",
     ):
         if interval < 1:
             raise ValueError(f"interval must be >= 1, got {interval}")
@@ -267,17 +272,19 @@ class PlannerEvaluationHook(TrainerHookBase):
         self.max_steps = max_steps
         self.score_name = score_name
         self.seed = seed
+        self.name = name
         self.history: list[tuple[int, dict[str, float]]] = []
         self._trainer: Trainer | None = None
 
     def __call__(self) -> None:
-        from torchrl_dadp.envs.evaluation import evaluate_policy
+        from torchrl_dadp.envs.evaluation import evaluate_batched, evaluate_policy
 
         trainer = self._trainer
         step = trainer.collected_frames
         if step % self.interval:
             return
-        summary, _ = evaluate_policy(
+        evaluate = evaluate_policy if hasattr(self.env, "rollout") else evaluate_batched
+        summary, _ = evaluate(
             self.env,
             self.make_policy(trainer),
             num_episodes=self.num_episodes,
@@ -287,8 +294,8 @@ class PlannerEvaluationHook(TrainerHookBase):
         )
         self.history.append((step, summary))
         if trainer.logger is not None:
-            trainer.logger.log_scalar("evaluation/score", summary["score_mean"], step=step)
-            trainer.logger.log_scalar("evaluation/return", summary["return_mean"], step=step)
+            trainer.logger.log_scalar(f"{self.name}/score", summary["score_mean"], step=step)
+            trainer.logger.log_scalar(f"{self.name}/return", summary["return_mean"], step=step)
 
     def state_dict(self) -> dict[str, Any]:
         return {"history": json.dumps(self.history)}  # a string: any checkpoint format keeps it
@@ -296,10 +303,10 @@ class PlannerEvaluationHook(TrainerHookBase):
     def load_state_dict(self, state_dict: Mapping[str, Any]) -> None:
         self.history = [(int(s), dict(v)) for s, v in json.loads(state_dict.get("history", "[]"))]
 
-    def register(self, trainer: Trainer, name: str = "planner_evaluation") -> None:
+    def register(self, trainer: Trainer, name: str | None = None) -> None:
         self._trainer = trainer
         trainer.register_op("post_steps", self)
-        trainer.register_module(name, self)
+        trainer.register_module(name or f"planner_{self.name}".replace("/", "_"), self)
 
 
 class BestValidationHook(TrainerHookBase):
@@ -488,7 +495,7 @@ def make_offline_trainer(
     log_interval: int = 50,
     save_file: str | pathlib.Path | None = None,
     save_interval: int = 1000,
-    evaluation: PlannerEvaluationHook | None = None,
+    evaluation: PlannerEvaluationHook | Sequence[PlannerEvaluationHook] | None = None,
     validation: BestValidationHook | None = None,
     optimizer_groups: Sequence[OptimizerGroup] | None = None,
     target_every: int = 1,
@@ -608,8 +615,9 @@ def make_offline_trainer(
         if optimizer_groups is None:  # a PerNetworkStepper steps it on its own schedule
             TargetNetUpdaterHook(target_updater).register(trainer, name="ema")
         trainer.register_module("ema_schedule", target_updater)
-    if evaluation is not None:
-        evaluation.register(trainer)
+    hooks = [] if evaluation is None else [evaluation] if callable(evaluation) else evaluation
+    for hook in hooks:
+        hook.register(trainer)
     if validation is not None:
         validation.register(trainer)
     if save_file is not None:

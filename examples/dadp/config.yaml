@@ -89,8 +89,9 @@ eval:
   episodes: 20
   seed: 0
   tag: ""               # results_<tag>.md/json (sweeps of planner settings in one run folder)
-  every: 0              # >0: evaluate the EMA diffusion model (diffuser) every this many updates
-  every_episodes: 5     #     on this many episodes (logged as evaluation/score)
+  every: 0              # >0: evaluate the EMA diffusion model every this many updates as each
+  every_episodes: 5     #     planner of curve_variants, on this many episodes (<variant>/score,
+  curve_variants: [diffuser, dadp-f, dadp-i]   # curve.json, curve.png)
   variants: [diffuser, dadp-f, dadp-i]
   check_plans: 400      # plans per variant checked in the simulator (null: all)
   batched: true         # all episodes at once (a SerialEnv; one denoiser batch per replanning step);

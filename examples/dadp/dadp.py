@@ -92,39 +92,6 @@ def run(cfg):
     layout = utils.make_layout(data)
     normalizers = utils.make_normalizers(cfg, data)
 
-    # ---- diffusion model (+EMA)
-    if not (ckpt / "diffusion.pt").exists():
-        model = utils.make_diffusion(cfg, layout)
-        loss = DiffusionLoss(
-            model,
-            action_weight=cfg.diffusion.action_weight,
-            condition_on_goal=cfg.diffusion.condition_on_goal,
-        )
-        ema = utils.make_ema(cfg, loss)
-        evaluation = utils.make_training_evaluation(cfg, loss, normalizers)
-        utils.train_stage(
-            cfg, "diffusion", loss, rb, normalizers, cfg.diffusion, ema=ema, evaluation=evaluation
-        )
-        save_diffusion_checkpoint(
-            ckpt / "diffusion.pt", model, ema_state=loss.ema_state_dict(), normalizers=normalizers
-        )
-        utils.finish_stage("diffusion")
-    model, normalizers, _ = load_diffusion_checkpoint(ckpt / "diffusion.pt")
-    utils.check_reused(ckpt / "diffusion.pt", model, utils.make_diffusion(cfg, layout))
-
-    # ---- return predictor
-    J = None
-    if cfg.return_model.enabled:
-        if not (ckpt / "return.pt").exists():
-            J = utils.make_return_predictor(cfg, layout)
-            loc, scale = ReturnLoss.fit_target(data["return_to_go"])
-            loss = ReturnLoss(J, model.process, layout, target_loc=loc, target_scale=scale)
-            utils.train_stage(cfg, "return", loss, rb, normalizers, cfg.return_model)
-            save_return_checkpoint(ckpt / "return.pt", J, target_loc=loc, target_scale=scale)
-            utils.finish_stage("return")
-        J, _, _, _ = load_return_checkpoint(ckpt / "return.pt")
-        utils.check_reused(ckpt / "return.pt", J, utils.make_return_predictor(cfg, layout))
-
     # ---- dynamics VAEs
     vaes, held_out = {}, {}
     train_part, test_part = utils.split_transitions(data, cfg.dynamics.validation_fraction)
@@ -156,6 +123,43 @@ def run(cfg):
         vaes[kind], _, saved = load_dynamics_checkpoint(ckpt / f"{kind}.pt", kind=kind)
         held_out[kind] = saved["extra"].get("held_out")
         utils.check_reused(ckpt / f"{kind}.pt", vaes[kind], utils.make_vae(cfg, kind, layout))
+
+    # ---- return predictor
+    J = None
+    if cfg.return_model.enabled:
+        if not (ckpt / "return.pt").exists():
+            J = utils.make_return_predictor(cfg, layout)
+            loc, scale = ReturnLoss.fit_target(data["return_to_go"])
+            process = utils.make_diffusion(cfg, layout).process  # the schedule J is trained on
+            loss = ReturnLoss(J, process, layout, target_loc=loc, target_scale=scale)
+            utils.train_stage(cfg, "return", loss, rb, normalizers, cfg.return_model)
+            save_return_checkpoint(ckpt / "return.pt", J, target_loc=loc, target_scale=scale)
+            utils.finish_stage("return")
+        J, _, _, _ = load_return_checkpoint(ckpt / "return.pt")
+        utils.check_reused(ckpt / "return.pt", J, utils.make_return_predictor(cfg, layout))
+
+    # ---- diffusion model (+EMA), last: evaluating it along training needs J and the VAEs
+    if not (ckpt / "diffusion.pt").exists():
+        model = utils.make_diffusion(cfg, layout)
+        loss = DiffusionLoss(
+            model,
+            action_weight=cfg.diffusion.action_weight,
+            condition_on_goal=cfg.diffusion.condition_on_goal,
+        )
+        ema = utils.make_ema(cfg, loss)
+        evaluation = utils.make_training_evaluation(
+            cfg, loss, normalizers, return_predictor=J, vaes=vaes
+        )
+        utils.train_stage(
+            cfg, "diffusion", loss, rb, normalizers, cfg.diffusion, ema=ema, evaluation=evaluation
+        )
+        save_diffusion_checkpoint(
+            ckpt / "diffusion.pt", model, ema_state=loss.ema_state_dict(), normalizers=normalizers
+        )
+        utils.save_curve(evaluation)
+        utils.finish_stage("diffusion")
+    model, normalizers, _ = load_diffusion_checkpoint(ckpt / "diffusion.pt")
+    utils.check_reused(ckpt / "diffusion.pt", model, utils.make_diffusion(cfg, layout))
 
     # ---- evaluation
     logger = utils.make_logger(cfg, "eval")

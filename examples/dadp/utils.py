@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import copy
+import functools
+import json
 import math
 import shutil
 from pathlib import Path
@@ -58,9 +60,10 @@ def check_config(cfg) -> None:
         value = OmegaConf.select(cfg, key)
         if value not in allowed:
             raise ValueError(f"{key}={value!r}: expected one of {list(allowed)}")
-    unknown = [v for v in cfg.eval.variants if v not in VARIANTS]
-    if unknown:
-        raise ValueError(f"eval.variants: unknown {unknown}; expected names from {list(VARIANTS)}")
+    for key in ("eval.variants", "eval.curve_variants"):
+        unknown = [v for v in OmegaConf.select(cfg, key) or [] if v not in VARIANTS]
+        if unknown:
+            raise ValueError(f"{key}: unknown {unknown}; expected names from {list(VARIANTS)}")
     for key in ("guidance.alpha", "guidance.lam", "guidance.beta"):
         value = OmegaConf.select(cfg, key)
         if not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
@@ -271,27 +274,80 @@ def make_transition_buffer(data):
     return TensorDictReplayBuffer(storage=TensorStorage(data), sampler=RandomSampler())
 
 
-def make_training_evaluation(cfg, loss, normalizers):
-    """Every ``eval.every`` diffusion updates: the EMA model as a ``diffuser`` planner, evaluated
-    on ``eval.every_episodes`` episodes through TorchRL's Evaluator (``None`` when ``eval.every`` is 0)."""
+def make_training_evaluation(cfg, loss, normalizers, *, return_predictor=None, vaes=None):
+    """Every ``eval.every`` diffusion updates: the EMA model as each planner of ``eval.curve_variants``
+    (``diffuser``, ``dadp-f``, ``dadp-i``: a score-vs-updates curve of the ablation), evaluated on
+    ``eval.every_episodes`` episodes at once (logged as ``<variant>/score``). ``[]`` when ``eval.every``
+    is 0."""
     if not cfg.eval.every:
-        return None
+        return []
     task = make_task(cfg)
 
-    def policy(trainer):
-        model = copy.deepcopy(loss.diffusion_model)
-        model.load_state_dict(loss.ema_state_dict())
-        return make_planner(cfg, "diffuser", model.eval(), normalizers)
+    def policy_of(variant):
+        def policy(trainer):
+            model = copy.deepcopy(loss.diffusion_model)
+            model.load_state_dict(loss.ema_state_dict())
+            return make_planner(
+                cfg,
+                variant,
+                model.eval(),
+                normalizers,
+                return_predictor=return_predictor,
+                vaes=vaes,
+            )
 
-    return PlannerEvaluationHook(
-        policy,
-        task.make_env(cfg.eval.seed),
-        interval=cfg.eval.every,
-        num_episodes=cfg.eval.every_episodes,
-        max_steps=task.max_steps,
-        score_name=task.score_name,
-        seed=cfg.eval.seed,
-    )
+        return policy
+
+    return [
+        PlannerEvaluationHook(
+            policy_of(variant),
+            functools.partial(task.make_env, None),
+            interval=cfg.eval.every,
+            num_episodes=cfg.eval.every_episodes,
+            max_steps=task.max_steps,
+            score_name=task.score_name,
+            seed=cfg.eval.seed,
+            name=variant,
+        )
+        for variant in cfg.eval.curve_variants
+    ]
+
+
+def save_curve(hooks, path="curve.json") -> None:
+    """The score-vs-updates curve of the hooks of :func:`make_training_evaluation`: JSON and a plot."""
+    if not hooks:
+        return
+    curve = {
+        h.name: [
+            {"update": step, "score": s["score_mean"], "se": s["score_se"]} for step, s in h.history
+        ]
+        for h in hooks
+    }
+    tmp = Path(f"{path}.tmp")
+    tmp.write_text(json.dumps(curve, indent=1) + "\n")
+    tmp.replace(path)
+    plot_curve(curve, Path(path).with_suffix(".png"))
+
+
+def plot_curve(curve: dict, path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5, 3.5))
+    for name, points in curve.items():
+        x = [p["update"] for p in points]
+        y = [p["score"] for p in points]
+        se = [p["se"] if p["se"] == p["se"] else 0.0 for p in points]
+        ax.errorbar(x, y, yerr=se, marker="o", capsize=3, label=name)
+    ax.set_xlabel("diffusion updates")
+    ax.set_ylabel("normalized score")
+    ax.legend()
+    tmp = Path(path).with_suffix(".tmp.png")
+    fig.savefig(tmp, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    tmp.replace(path)
 
 
 def train_stage(
