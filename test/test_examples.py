@@ -139,8 +139,14 @@ def test_dadp_pipeline_stages_and_skip(tmp_path, task):
     )
     assert (run / "results.md").exists() and (run / "e_eval.png").exists()
     mtimes = {p.name: p.stat().st_mtime_ns for p in (run / "checkpoints").iterdir()}
+    first = json.loads((run / "results.json").read_text())["variants"]
     _run(args, tmp_path)  # every stage's checkpoint exists: nothing is retrained
     assert {p.name: p.stat().st_mtime_ns for p in (run / "checkpoints").iterdir()} == mtimes
+    # each variant is evaluated with the same seeded sampling noise, whatever ran before it
+    again = json.loads((run / "results.json").read_text())["variants"]
+    for variant in ("diffuser", "dadp-f", "dadp-i"):
+        assert again[variant]["return_mean"] == first[variant]["return_mean"], variant
+        assert again[variant]["plan_check"] == first[variant]["plan_check"], variant
     exp = "dadp_umaze" if task == "maze2d-umaze" else "dadp_Hopper-v5"
     scalars = run / "logs" / f"{exp}_diffusion" / "scalars"
     # the diffusion Trainer logged its loss and the periodic EMA-planner evaluation (at update 3)

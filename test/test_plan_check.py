@@ -125,6 +125,18 @@ def test_normalized_units_and_vae_energies():
         check_plans(shifted, MazeSimulator("umaze"), MAZE, energies={"forward": energy})
 
 
+def test_non_finite_plans_are_counted_not_simulated():
+    states, actions = _maze_rollout(steps=10)
+    plan = _plan(states, actions, MAZE).repeat(3, 1, 1)
+    plan[1, 4, 0] = float("nan")
+    sim = MazeSimulator("umaze")
+    out = check_plans(plan, sim, MAZE)
+    assert (out["plans"], out["non_finite_plans"]) == (2, 1) and out["sim_mse_raw"] < 1e-12
+    with pytest.raises(ValueError, match="non-finite"):
+        check_plans(plan[1:2], sim, MAZE)
+    sim.close()
+
+
 def test_hopper_rollout_scores_zero():
     env = gym.make("Hopper-v5")
     obs, _ = env.reset(seed=0)

@@ -173,6 +173,8 @@ def run(cfg):
         planner = utils.make_planner(
             cfg, variant, model, normalizers, return_predictor=J, vaes=vaes
         )
+        # common random numbers: every variant draws the same sampling noise, whatever ran before
+        torch.manual_seed(cfg.eval.seed)
         start = time.perf_counter()
         with PlanRecorder(planner) as record:
             if cfg.eval.batched:  # every episode's plans in one denoiser batch

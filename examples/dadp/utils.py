@@ -427,9 +427,10 @@ def plan_check_table(checks: dict) -> str:
         return format(c[key], fmt) if key in c else "–"
 
     for variant, c in checks.items():
+        diverged = c.get("non_finite_plans", 0)
         cells = [
             variant,
-            str(c["plans"]),
+            str(c["plans"]) + (f" (+{diverged} diverged)" if diverged else ""),
             f(c, "sim_mse_raw", ".4g"),
             f(c, "sim_mse_normalized", ".4g"),
         ]

@@ -217,7 +217,8 @@ def check_plans(
         segment_points: points per planned segment checked for walls (mazes).
 
     Returns:
-        ``plans``, ``transitions``; ``sim_mse_raw`` / ``sim_mse_normalized`` (mean squared error
+        ``plans`` (the finite ones, which are checked), ``non_finite_plans`` (left out),
+        ``transitions``; ``sim_mse_raw`` / ``sim_mse_normalized`` (mean squared error
         per planned transition, summed over the state's entries); ``sim_e_raw`` /
         ``sim_e_normalized`` (its sum over a plan's transitions, mean over plans: the simulator's
         E); ``vae_e_<kind>`` (mean E under each VAE); for mazes ``wall_state_share`` and
@@ -225,6 +226,11 @@ def check_plans(
         (NaN when no episode reached the goal).
     """
     plans = plans.detach().to("cpu", torch.float64)
+    finite = torch.isfinite(plans).flatten(1).all(-1)
+    non_finite = int((~finite).sum())
+    plans = plans[finite]  # a diverged plan is counted, never fed to the simulator
+    if plans.shape[0] == 0:
+        raise ValueError(f"check_plans: all {non_finite} plans hold non-finite values")
     obs, act = layout.unpack(plans)
     p, h = obs.shape[0], obs.shape[1]
     s, a, target = obs[:, :-1].numpy(), act[:, :-1].numpy(), obs[:, 1:].numpy()
@@ -241,6 +247,7 @@ def check_plans(
         err_n = err_raw
     out: dict[str, float] = {
         "plans": p,
+        "non_finite_plans": non_finite,
         "transitions": p * (h - 1),
         "sim_mse_raw": float(err_raw.mean()),
         "sim_mse_normalized": float(err_n.mean()),

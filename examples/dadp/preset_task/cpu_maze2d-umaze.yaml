@@ -1,12 +1,13 @@
 # @package _global_
-# The README main job: Maze2D U-Maze sized for 2 CPU cores (<= 20 min), chosen by measurement
-# (README, "End to end"): the paper's horizon 128 and U-Net dim 32 (1, 4, 8), but N = 32 diffusion
-# steps with x0-prediction and clipping, 3600 updates on 200k generated steps, replanning every
-# 32 steps and following each plan's path with the data's PD controller. beta_I is the low end
-# of the paper's range: 0.1 pulled U-Maze plans straight through the wall.
+# The README main job: Maze2D U-Maze sized for 2 CPU cores (<= 20 min), chosen on validation episodes
+# (eval.seed=100; docs/alignment.md has every configuration tried): the paper's horizon 128 and
+# U-Net levels (1, 4, 8) at width 16 (0.92M parameters, 2.8x the updates per minute of width 32),
+# N = 32 diffusion steps predicting tau^0 with clipping (Diffuser's maze2d config), 8000 updates on
+# 200k generated steps, replanning every 32 steps and following each plan's path with the data's
+# PD controller. beta_F 0.1 / beta_I 0.01: beta_I >= 0.1 makes DADP-I's plans diverge on U-Maze.
 data: {steps: 200_000, horizon: 128}
-diffusion: {num_steps: 32, prediction_type: sample, clip_denoised: true, steps: 3600}
+diffusion: {dim: 16, num_steps: 32, prediction_type: sample, clip_denoised: true, steps: 8000}
 dynamics: {steps: 10_000}
 guidance: {beta: 0.1, beta_forward: 0.1, beta_inverse: 0.01}
 planner: {action_mode: follow, replan_every: 32, num_candidates: 1}
-eval: {episodes: 20}
+eval: {episodes: 50}
