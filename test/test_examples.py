@@ -167,6 +167,12 @@ def test_dadp_pipeline_stages_and_skip(tmp_path, task):
         assert check["plans"] >= 2 and check["sim_mse_raw"] > 0
         assert check["vae_e_forward"] > 0 and check["vae_e_inverse"] > 0
         assert ("success_rate" in check) == (task == "maze2d-umaze")
+    # the aligned variants are compared with diffuser episode by episode (same episodes and noise)
+    assert "paired Δ vs diffuser" in out
+    for variant in ("dadp-f", "dadp-i"):
+        v, d = record["variants"][variant], record["variants"]["diffuser"]
+        diffs = [a - b for a, b in zip(v["scores"], d["scores"])]
+        assert v["paired_vs_diffuser"]["mean"] == pytest.approx(sum(diffs) / len(diffs))
     held_out = record["dynamics_held_out"]
     for kind in ("forward", "inverse"):
         report = held_out[kind]

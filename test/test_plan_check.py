@@ -259,3 +259,14 @@ def test_evaluate_batched_scores_each_envs_first_episode():
     assert again["return_mean"] == summary["return_mean"]
     with pytest.raises(ValueError, match="num_episodes"):
         evaluate_batched(make_env, policy, num_episodes=0, max_steps=5, score_name=task.score_name)
+
+
+def test_paired_difference_and_episode_scores():
+    from torchrl_dadp.envs import paired_difference, score_summary
+
+    s = score_summary([161.86, 23.85, 92.855], "maze2d-umaze-v1")
+    assert s["scores"] == pytest.approx([100.0, 0.0, 50.0])
+    m, se = paired_difference([10.0, 20.0, 30.0, 40.0], [9.0, 18.0, 27.0, 36.0])
+    assert m == pytest.approx(2.5) and se == pytest.approx(np.std([1, 2, 3, 4], ddof=1) / 2)
+    with pytest.raises(ValueError, match="equal-length"):
+        paired_difference([1.0, 2.0], [1.0])

@@ -123,7 +123,7 @@ def test_dadp_app_refuses_a_stage_trained_with_other_settings(tmp_path):
     utils = example_utils("dadp")
     overrides = ["preset=smoke", f"data.cache={tmp_path / 'cache'}"]
     with initialize_config_dir(str(ROOT / "examples" / "dadp"), version_base="1.3"):
-        cfg = compose("config", overrides=[*overrides, "diffusion.prediction_type=sample"])
+        cfg = compose("config", overrides=[*overrides, "diffusion.prediction_type=epsilon"])
     run = tmp_path / "run"
     (run / "checkpoints").mkdir(parents=True)
     old = run / "checkpoints" / "diffusion.pt"
@@ -133,9 +133,10 @@ def test_dadp_app_refuses_a_stage_trained_with_other_settings(tmp_path):
         [str(ROOT / "examples" / "dadp" / "dadp.py"), *overrides, f"hydra.run.dir={run}"], tmp_path
     )
     assert f"{old} was trained with other settings" in message
-    assert "prediction_type='sample' there, 'epsilon' in the config" in message
+    assert "prediction_type='epsilon' there, 'sample' in the config" in message
     assert "delete it" in message and old.read_bytes() == before  # left as it was
-    assert not (run / "checkpoints" / "return.pt").exists()
+    # refused before any training: no other stage was trained
+    assert sorted(p.name for p in (run / "checkpoints").iterdir()) == ["diffusion.pt"]
 
 
 def test_check_reused_names_every_differing_setting():

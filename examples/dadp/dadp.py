@@ -53,6 +53,7 @@ from torchrl_dadp.envs import (
     evaluate_batched,
     evaluate_policy,
     make_simulator,
+    paired_difference,
     plan_inconsistency,
     plot_inconsistency,
     plot_maze_plans,
@@ -92,6 +93,9 @@ def run(cfg):
     layout = utils.make_layout(data)
     normalizers = utils.make_normalizers(cfg, data)
 
+    # finished stages are skipped: refuse any built with other settings before training anything
+    utils.check_finished_stages(cfg, ckpt, layout)
+
     # ---- dynamics VAEs
     vaes, held_out = {}, {}
     train_part, test_part = utils.split_transitions(data, cfg.dynamics.validation_fraction)
@@ -122,7 +126,6 @@ def run(cfg):
             utils.finish_stage(kind)
         vaes[kind], _, saved = load_dynamics_checkpoint(ckpt / f"{kind}.pt", kind=kind)
         held_out[kind] = saved["extra"].get("held_out")
-        utils.check_reused(ckpt / f"{kind}.pt", vaes[kind], utils.make_vae(cfg, kind, layout))
 
     # ---- return predictor
     J = None
@@ -136,7 +139,6 @@ def run(cfg):
             save_return_checkpoint(ckpt / "return.pt", J, target_loc=loc, target_scale=scale)
             utils.finish_stage("return")
         J, _, _, _ = load_return_checkpoint(ckpt / "return.pt")
-        utils.check_reused(ckpt / "return.pt", J, utils.make_return_predictor(cfg, layout))
 
     # ---- diffusion model (+EMA), last: evaluating it along training needs J and the VAEs
     if not (ckpt / "diffusion.pt").exists():
@@ -159,7 +161,6 @@ def run(cfg):
         utils.save_curve(evaluation)
         utils.finish_stage("diffusion")
     model, normalizers, _ = load_diffusion_checkpoint(ckpt / "diffusion.pt")
-    utils.check_reused(ckpt / "diffusion.pt", model, utils.make_diffusion(cfg, layout))
 
     # ---- evaluation
     logger = utils.make_logger(cfg, "eval")
@@ -230,14 +231,21 @@ def run(cfg):
     simulator.close()
     plot_inconsistency(series, "e_eval.png")
     plot_plan_check(checks, "plan_check.png", title=f"simulator check of every plan ({name})")
+    base = dict(rows).get("diffuser")
     lines = [
-        f"| variant | score ({name}) mean ± s.e. | D4RL-constant score | E_eval (one episode) | episodes |",
-        "|---|---|---|---|---|",
+        f"| variant | score ({name}) mean ± s.e. | paired Δ vs diffuser | D4RL-constant score "
+        "| E_eval (one episode) | episodes |",
+        "|---|---|---|---|---|---|",
     ]
     for variant, s in rows:
+        delta = "–"
+        if base is not None and variant != "diffuser" and len(s["scores"]) > 1:
+            m, se = paired_difference(s["scores"], base["scores"])  # same episodes and noise
+            s["paired_vs_diffuser"] = {"mean": m, "se": se}
+            delta = f"{m:+.1f} ± {se:.1f}"
         lines.append(
-            f"| {variant} | {s['score_mean']:.1f} ± {s['score_se']:.1f} | {s['d4rl_score']:.1f} "
-            f"| {s['e_eval']:.2f} | {s['episodes']} |"
+            f"| {variant} | {s['score_mean']:.1f} ± {s['score_se']:.1f} | {delta} | "
+            f"{s['d4rl_score']:.1f} | {s['e_eval']:.2f} | {s['episodes']} |"
         )
     lines += ["", utils.plan_check_table(checks)]
     table = "\n".join(lines)

@@ -210,6 +210,38 @@ def check_reused(path, loaded, wanted) -> None:
         )
 
 
+def check_finished_stages(cfg, ckpt: Path, layout) -> None:
+    """:func:`check_reused` for every finished stage in ``ckpt``, before any stage trains."""
+    from torchrl_dadp.checkpoints import (
+        load_diffusion_checkpoint,
+        load_dynamics_checkpoint,
+        load_return_checkpoint,
+    )
+
+    stages = {
+        "diffusion.pt": (
+            lambda p: load_diffusion_checkpoint(p)[0],
+            lambda: make_diffusion(cfg, layout),
+        ),
+        "forward.pt": (
+            lambda p: load_dynamics_checkpoint(p, kind="forward")[0],
+            lambda: make_vae(cfg, "forward", layout),
+        ),
+        "inverse.pt": (
+            lambda p: load_dynamics_checkpoint(p, kind="inverse")[0],
+            lambda: make_vae(cfg, "inverse", layout),
+        ),
+    }
+    if cfg.return_model.enabled:
+        stages["return.pt"] = (
+            lambda p: load_return_checkpoint(p)[0],
+            lambda: make_return_predictor(cfg, layout),
+        )
+    for name, (load, build) in stages.items():
+        if (ckpt / name).exists():
+            check_reused(ckpt / name, load(ckpt / name), build())
+
+
 # ====================================================================
 # Training
 # ----------------------------------------------------------------------

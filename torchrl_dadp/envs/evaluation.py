@@ -19,6 +19,7 @@ __all__ = [
     "evaluate_policy_sharded",
     "pool_moments",
     "score_summary",
+    "paired_difference",
     "bootstrap_interval",
     "plan_inconsistency",
     "plot_maze_plans",
@@ -57,7 +58,28 @@ def score_summary(returns, name: str) -> dict[str, float]:
         "score_se": se,
         "score_ci_low": lo,
         "score_ci_high": hi,
+        "scores": [float(x) for x in np.atleast_1d(scores)],
     }
+
+
+def paired_difference(scores, baseline) -> tuple[float, float]:
+    """Mean and standard error of the per-episode differences ``scores − baseline``.
+
+    For two policies evaluated on the same episodes (same starts, same sampling noise),
+    the paired difference removes the episodes' shared difficulty from the comparison.
+
+    Examples:
+        >>> m, se = paired_difference([3.0, 5.0, 7.0], [1.0, 4.0, 5.0])
+        >>> round(m, 4), round(se, 4)
+        (1.6667, 0.3333)
+    """
+    a, b = np.asarray(scores, dtype=np.float64), np.asarray(baseline, dtype=np.float64)
+    if a.shape != b.shape or a.ndim != 1 or len(a) < 2:
+        raise ValueError(
+            f"paired_difference needs two equal-length lists of >= 2 episodes, got {a.shape} and {b.shape}"
+        )
+    d = a - b
+    return float(d.mean()), float(d.std(ddof=1) / math.sqrt(len(d)))
 
 
 def evaluate_policy(
