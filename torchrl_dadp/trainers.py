@@ -596,8 +596,6 @@ def make_offline_trainer(
         optimizer=optimizer,
         optimization_stepper=stepper,
         logger=logger,
-        clip_grad_norm=clip_norm is not None,
-        clip_norm=clip_norm,
         progress_bar=progress_bar,
         save_trainer_interval=save_interval,
         log_interval=log_interval,

@@ -165,7 +165,8 @@ def run(cfg):
     # ---- evaluation
     logger = utils.make_logger(cfg, "eval")
     task = utils.make_task(cfg)
-    env = task.make_env(cfg.eval.seed)
+    # the sequential evaluation reuses one env; the batched one builds its own SerialEnv
+    env = None if cfg.eval.batched else task.make_env(cfg.eval.seed)
     max_steps, name, d4rl_name = task.max_steps, task.score_name, task.d4rl_score_name
     rows, series, checks = [], {}, {}
     simulator = make_simulator(cfg.env.kind, cfg.env.name)
@@ -227,7 +228,8 @@ def run(cfg):
             logger.log_scalar(f"{variant}/score", summary["score_mean"], step=0)
             logger.log_scalar(f"{variant}/e_eval", sum(series[variant]), step=0)
             logger.log_scalar(f"{variant}/fallbacks", planner.fallbacks, step=0)
-    env.close()
+    if env is not None:
+        env.close()
     simulator.close()
     plot_inconsistency(series, "e_eval.png")
     plot_plan_check(checks, "plan_check.png", title=f"simulator check of every plan ({name})")
