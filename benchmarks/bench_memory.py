@@ -61,6 +61,7 @@ def main() -> None:
         goal_key="desired_goal",
     )
     env = make_maze2d_env("umaze", seed=0)
+    env.append_transform(planner.make_tensordict_primer())
     marks = {}
     for episode in range(1, args.episodes + 1):
         env.rollout(args.max_steps, policy=planner)

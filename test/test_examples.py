@@ -131,17 +131,18 @@ def test_dadp_pipeline_stages_and_skip(tmp_path, task):
     out = _run(args, tmp_path)
     for variant in ("diffuser", "dadp-f", "dadp-i"):
         assert f"| {variant} |" in out
-    stages = sorted(p.name for p in (run / "checkpoints").iterdir())
+    stages = sorted(p.name for p in (run / "checkpoints").glob("*.pt"))
     assert stages == (
         ["diffusion.pt", "forward.pt", "inverse.pt", "return.pt"]
         if task == "hopper-medium"
         else ["diffusion.pt", "forward.pt", "inverse.pt"]
     )
+    assert (run / "checkpoints" / "planner.json").exists()  # what load_planner rebuilds from
     assert (run / "results.md").exists() and (run / "e_eval.png").exists()
-    mtimes = {p.name: p.stat().st_mtime_ns for p in (run / "checkpoints").iterdir()}
+    mtimes = {p.name: p.stat().st_mtime_ns for p in (run / "checkpoints").glob("*.pt")}
     first = json.loads((run / "results.json").read_text())["variants"]
     _run(args, tmp_path)  # every stage's checkpoint exists: nothing is retrained
-    assert {p.name: p.stat().st_mtime_ns for p in (run / "checkpoints").iterdir()} == mtimes
+    assert {p.name: p.stat().st_mtime_ns for p in (run / "checkpoints").glob("*.pt")} == mtimes
     # each variant is evaluated with the same seeded sampling noise, whatever ran before it
     again = json.loads((run / "results.json").read_text())["variants"]
     for variant in ("diffuser", "dadp-f", "dadp-i"):
@@ -179,6 +180,43 @@ def test_dadp_pipeline_stages_and_skip(tmp_path, task):
         assert report["best_step"] == 5  # smoke: 5 updates, evaluated at the last
         assert report["mse_normalized"] > 0 and report["mse_raw"] > 0
         assert report["baseline"] == ("copy the state" if kind == "forward" else "mean action")
+    # load_planner gives back the planner the app evaluated: the same episodes score the same
+    _check_loaded_planner(run, record)
+
+
+def _check_loaded_planner(run, record):
+    import functools
+
+    import torch
+    from omegaconf import OmegaConf
+
+    from torchrl_dadp import load_planner
+    from torchrl_dadp.envs import EvalTask, evaluate_batched
+
+    cfg = OmegaConf.create(record["config"])
+    task = EvalTask.from_config(cfg)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(cfg.threads)
+    try:
+        for variant in ("diffuser", "dadp-f"):
+            planner = load_planner(run, variant)
+            assert planner.horizon == cfg.data.horizon
+            assert planner.replan_every == cfg.planner.replan_every
+            assert planner.action_mode == cfg.planner.action_mode
+            assert (planner.guide is not None and planner.guide.beta_f > 0) == (variant == "dadp-f")
+            torch.manual_seed(cfg.eval.seed)  # the app's common random numbers
+            summary, _ = evaluate_batched(
+                functools.partial(task.make_env, None),
+                planner,
+                num_episodes=cfg.eval.episodes,
+                max_steps=task.max_steps,
+                score_name=task.score_name,
+                seed=cfg.eval.seed,
+            )
+            want = record["variants"][variant]["return_mean"]
+            assert summary["return_mean"] == pytest.approx(want, rel=1e-4, abs=1e-4), variant
+    finally:
+        torch.set_num_threads(threads)
 
 
 DADP_TASKS = sorted(p.stem for p in (ROOT / "examples" / "dadp" / "task").glob("*.yaml"))

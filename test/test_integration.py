@@ -115,6 +115,7 @@ def test_maze_planner_open_and_closed_loop(maze_components, replan_every):
         goal_key="desired_goal",
     )
     env = make_maze2d_env("umaze", seed=1)
+    env.append_transform(planner.make_tensordict_primer())
     td = env.rollout(24 if replan_every != 1 else 6, policy=planner)
     env.close()
     assert torch.isfinite(td["action"]).all() and td["action"].abs().max() <= 1.0
@@ -174,6 +175,7 @@ def test_hopper_planner_with_trained_parts():
             action_normalizer=act_norm,
         )
         env = make_locomotion_env("Hopper-v5", seed=0)
+        env.append_transform(planner.make_tensordict_primer())
         td = env.rollout(12, policy=planner)
         env.close()
         assert torch.isfinite(td["action"]).all() and td["action"].abs().max() <= 1.0

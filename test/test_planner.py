@@ -5,6 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 from tensordict import TensorDict
+from torchrl.envs.utils import step_mdp
 
 from torchrl_dadp.data import GaussianNormalizer
 from torchrl_dadp.envs import make_locomotion_env, make_maze2d_env
@@ -46,6 +47,7 @@ def test_pointmaze_rollout_tracks_goal_conditioned_plan():
         goal_key="desired_goal",
     )
     env = make_maze2d_env("umaze", seed=0)
+    env.append_transform(planner.make_tensordict_primer())
     td = env.rollout(12, policy=planner)
     env.close()
     assert td.shape == (12,)
@@ -89,19 +91,28 @@ def test_open_loop_every_k_steps_and_reset_at_episode_start():
     model, _, _ = _parts(11, 3)
     planner = DADPPlanner(model, horizon=8, num_candidates=2, replan_every=4)
     env = make_locomotion_env("Hopper-v5", seed=1)
-    td = env.rollout(10, policy=planner, break_when_any_done=False)
-    steps = td["planner", "step"].squeeze(-1)
-    done = td["next", "done"].squeeze(-1)
-    if not done.any():
-        assert steps.tolist() == [0, 1, 2, 3, 0, 1, 2, 3, 0, 1]
+    env.append_transform(planner.make_tensordict_primer())
+    td = env.rollout(30, policy=planner, break_when_any_done=False)
+    env.close()
+    steps = td["planner", "step"].squeeze(-1).tolist()
+    starts = td["is_init"].squeeze(-1).tolist()
+    assert sum(starts) >= 2  # Hopper falls within 30 random-plan steps: a reset mid-rollout
+    want, k = [], 0
+    for start in starts:  # every 4 steps, and at once at each episode start
+        k = 0 if start or k == 4 else k
+        want.append(k)
+        k += 1
+    assert steps == want
     plans = td["planner", "trajectory"]
     assert torch.equal(plans[1], plans[0]) and not torch.equal(plans[4], plans[0])
-    # a new episode (is_init) replans at once
-    state = TensorDict(
-        {"observation": td["observation"][3], "is_init": torch.ones(1, dtype=torch.bool)}, []
-    )
-    assert planner(state)["planner", "step"].item() == 0
-    env.close()
+    # the plan travels in the TensorDict: mid-plan it continues, at is_init it is replaced
+    mid = td[2].clone()
+    mid = step_mdp(mid)  # the state after step 2: step 3 of plan 0
+    for is_init, step in ((False, 3), (True, 0)):
+        state = mid.clone().set("is_init", torch.tensor([is_init]))
+        out = planner(state)
+        assert out["planner", "step"].item() == step
+        assert torch.equal(out["planner", "trajectory"], plans[0]) is (not is_init)
 
 
 def test_parallel_env_batch():
@@ -129,11 +140,19 @@ def test_collector():
     model, _, _ = _parts(11, 3)
     planner = DADPPlanner(model, horizon=8, num_candidates=2, replan_every=2)
     collector = Collector(
-        lambda: make_locomotion_env("Hopper-v5"), planner, frames_per_batch=6, total_frames=12
+        lambda: make_locomotion_env("Hopper-v5"),
+        planner,
+        frames_per_batch=6,
+        total_frames=12,
+        auto_register_policy_transforms=True,  # the planner's primer on the collector's env
     )
     batches = [b for b in collector]
     collector.shutdown()
     assert len(batches) == 2 and batches[0]["action"].shape[-1] == 3
+    steps = torch.cat([b["planner", "step"].reshape(-1) for b in batches])
+    starts = torch.cat([b["is_init"].reshape(-1) for b in batches])
+    if not starts[1:].any():  # one episode: a new plan every 2 steps, across batches
+        assert steps.tolist() == [0, 1] * 6
 
 
 def test_diverged_model_falls_back_within_bounds():
@@ -180,6 +199,7 @@ def test_evaluator_scores_and_inconsistency(tmp_path):
         plan_inconsistency,
         plot_inconsistency,
         plot_maze_plans,
+        with_policy_state,
     )
 
     model, _, _ = _parts(4, 2)
@@ -203,7 +223,7 @@ def test_evaluator_scores_and_inconsistency(tmp_path):
     )
     assert summary["score_mean"] == pytest.approx(want)
     # E_eval: planned vs executed next states (executed actions are the planned ones)
-    rollout = env.rollout(8, policy=planner)
+    rollout = with_policy_state(env, planner).rollout(8, policy=planner)
     err = plan_inconsistency(rollout, model.layout)
     obs_plan, _ = model.layout.unpack(rollout["planner", "trajectory"][0])
     assert err[0].item() == pytest.approx(
@@ -223,19 +243,19 @@ def test_follow_mode_pd_towards_the_point_ahead_on_the_path():
     )
     path = torch.zeros(1, 8, 2)
     path[0, :, 0] = torch.arange(8) * 0.1  # x = 0, 0.1, ..., 0.7 along y = 0
-    planner._progress = torch.zeros(1, dtype=torch.long)
+    progress = torch.zeros(1, dtype=torch.long)
     obs = torch.tensor([[0.3, 0.0, 0.5, 0.0]])  # at x = 0.3 moving with vx = 0.5
     # nearest planned point is index 3; the first point >= 0.25 beyond it is x = 0.6 (index 6)
-    action = planner._follow(obs, path)
+    action, progress = planner._follow(obs, path, progress)
     assert torch.allclose(action, torch.tensor([[10.0 * (0.6 - 0.3) - 0.5, 0.0]]), atol=1e-5)
-    assert int(planner._progress) == 3
+    assert int(progress) == 3
     # progress never goes back: pushed back to x = 0, it still heads to a point beyond index 3
-    action = planner._follow(torch.tensor([[0.0, 0.0, 0.0, 0.0]]), path)
-    assert int(planner._progress) == 3
+    action, progress = planner._follow(torch.tensor([[0.0, 0.0, 0.0, 0.0]]), path, progress)
+    assert int(progress) == 3
     assert torch.allclose(action, torch.tensor([[10.0 * 0.4, 0.0]]), atol=1e-5)
     # at the end of the path: hold its last point
-    action = planner._follow(torch.tensor([[0.7, 0.0, 0.0, 0.0]]), path)
-    assert int(planner._progress) == 7 and torch.allclose(action, torch.zeros(1, 2), atol=1e-5)
+    action, progress = planner._follow(torch.tensor([[0.7, 0.0, 0.0, 0.0]]), path, progress)
+    assert int(progress) == 7 and torch.allclose(action, torch.zeros(1, 2), atol=1e-5)
 
 
 def test_follow_mode_rollout_on_pointmaze_resets_progress():
@@ -249,6 +269,7 @@ def test_follow_mode_rollout_on_pointmaze_resets_progress():
         action_mode="follow",
         goal_key="desired_goal",
     )
+    env.append_transform(planner.make_tensordict_primer())
     rollout = env.rollout(12, policy=planner)
     env.close()
     steps = rollout["planner", "step"].squeeze(-1).tolist()
@@ -270,11 +291,12 @@ def test_warm_start_replans_from_the_shifted_previous_plan():
     td = TensorDict(
         {"observation": torch.zeros(1, 4), "is_init": torch.ones(1, 1, dtype=torch.bool)}, [1]
     )
-    planner(td)
-    first = planner._normalized.clone()
+    td = planner(td)
+    first = planner._normalized_plans(td["planner", "trajectory"])
+    td = step_mdp(td)
     td["is_init"] = torch.zeros(1, 1, dtype=torch.bool)
     for _ in range(3):
-        planner(td)
+        td = step_mdp(planner(td))
     assert [c[1] for c in calls] == [None, 2]  # episode start from noise, replanning warm
     init = calls[1][0]
     assert init.shape == (2, 8, 6)  # one copy per candidate
@@ -315,6 +337,8 @@ def test_evaluation_sharded_over_processes():
         goal_key="desired_goal",
     )
     make_env = functools.partial(make_maze2d_env, "umaze", max_episode_steps=20)
+    sizes, plan = [], planner._plan
+    planner._plan = lambda obs, goal, init=None: sizes.append(len(obs)) or plan(obs, goal, init)
     summary, episodes = evaluate_policy(
         make_env,
         planner,
@@ -324,7 +348,8 @@ def test_evaluation_sharded_over_processes():
         num_workers=2,
     )
     assert summary["episodes"] == 4 and episodes["episode_length"].reshape(-1).tolist() == [20] * 4
-    assert planner._plans.shape[0] == 2  # one batched plan call for both workers
+    assert sizes[0] == 2  # one batched plan call for both workers' first steps
+    assert len(sizes) <= 4 * 20 // 4  # plans carried between steps (every 4 steps at most)
     with pytest.raises(ValueError, match="callable that builds one env"):
         evaluate_policy(
             make_env(), planner, num_episodes=1, max_steps=5, score_name="x", num_workers=2

@@ -158,3 +158,66 @@ def test_check_reused_names_every_differing_setting():
         utils.check_reused(
             "forward.pt", ForwardDynamicsVAE(4, 2), ForwardDynamicsVAE(4, 2, latent_dim=16)
         )
+
+
+def test_leftover_trainer_state_is_checked_before_any_training(tmp_path):
+    """An interrupted stage's trainer state from other settings: one error line naming the folder
+    and the differing settings, before any stage trains; state without a record is refused too."""
+    from hydra import compose, initialize_config_dir
+
+    from torchrl_dadp.trainers import _write_record
+
+    utils = example_utils("dadp")
+    overrides = ["preset=smoke", f"data.cache={tmp_path / 'cache'}"]
+    with initialize_config_dir(str(ROOT / "examples" / "dadp"), version_base="1.3"):
+        cfg = compose("config", overrides=[*overrides, "diffusion.dim=16"])
+    run = tmp_path / "run"
+    state = run / "checkpoints" / "diffusion_trainer"
+    state.mkdir(parents=True)
+    _write_record(state, {"config": utils.stage_settings(cfg, "diffusion")}, {})
+    app = [str(ROOT / "examples" / "dadp" / "dadp.py"), *overrides, f"hydra.run.dir={run}"]
+    message = _fails(app, tmp_path)
+    assert f"{state} holds trainer state saved with other settings" in message
+    assert "config.dim=16 there, 8 now" in message and "delete it" in message
+    assert sorted(p.name for p in (run / "checkpoints").iterdir()) == [
+        "diffusion_trainer",
+        "diffusion_trainer.settings.json",
+    ]  # nothing was trained
+    (run / "checkpoints" / "diffusion_trainer.settings.json").unlink()
+    message = _fails(app, tmp_path)
+    assert "trainer state without a readable record of its settings" in message
+
+
+def test_a_finished_baseline_run_cannot_break_the_next(tmp_path):
+    args = [
+        str(ROOT / "examples" / "baselines" / "offline.py"),
+        "algo=iql",
+        "threads=1",
+        "data.steps=5000",
+        f"data.cache={tmp_path / 'cache'}",
+        "optim.steps=10",
+        "optim.batch_size=32",
+        "eval.episodes=1",
+        "env.max_episode_steps=10",
+        f"hydra.run.dir={tmp_path / 'run'}",
+    ]
+    env = {**os.environ, "MPLBACKEND": "Agg", "OMP_NUM_THREADS": "1"}
+
+    def ok(extra):
+        out = subprocess.run(
+            [sys.executable, *args, *extra], cwd=tmp_path, env=env, capture_output=True, text=True
+        )
+        assert out.returncode == 0, out.stderr[-2000:]
+        return out.stdout
+
+    ok([])
+    # a quick trial with smaller networks left its finished state: the next run says so
+    message = _fails([*args, "network.hidden=64"], tmp_path)
+    assert (
+        f"{tmp_path / 'run' / 'iql_trainer'} holds trainer state saved with other settings"
+        in message
+    )
+    assert "config.network.hidden=256 there, 64 now" in message
+    # the same settings again: the finished state is reused (evaluation only); more steps resume it
+    assert "| iql |" in ok([])
+    assert "| iql |" in ok(["optim.steps=12"])

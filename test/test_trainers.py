@@ -146,6 +146,45 @@ def test_trainer_checkpoint_resumes_remaining_updates(maze_buffer, tmp_path):
     assert resumed._optim_count == 6  # only the two remaining updates ran
 
 
+def test_resuming_with_other_settings_names_each_difference(maze_buffer, tmp_path):
+    from torchrl_dadp.checkpoints import CheckpointError
+
+    rb, normalizers = maze_buffer
+    file = tmp_path / "trainer"
+    kwargs = dict(horizon=8, lr=1e-3, normalizers=normalizers, progress_bar=False)
+    make_offline_trainer(
+        _diffusion_loss(), rb, batch_size=4, steps=2, save_file=file, settings={"dim": 8}, **kwargs
+    ).train()
+    with pytest.raises(CheckpointError) as err:
+        make_offline_trainer(
+            _diffusion_loss(),
+            rb,
+            batch_size=8,
+            steps=2,
+            save_file=file,
+            settings={"dim": 16},
+            **kwargs,
+        )
+    message = str(err.value)
+    assert str(file.resolve()) in message and "batch_size=4 there, 8 now" in message
+    assert "config.dim=8 there, 16 now" in message and "delete it" in message
+    # another architecture: the loss's entries are named with both shapes, not a load traceback
+    wider = DiffusionLoss(
+        TrajectoryDiffusion(
+            TemporalUnet(6, dim=16, dim_mults=(1, 2)), TransitionLayout(4, 2), num_steps=4
+        )
+    )
+    with pytest.raises(CheckpointError, match=r"of shape \[\d+(, \d+)*\] there, \[\d+"):
+        make_offline_trainer(
+            wider, rb, batch_size=4, steps=2, save_file=file, settings={"dim": 8}, **kwargs
+        )
+    # more steps of the same settings: resumed
+    resumed = make_offline_trainer(
+        _diffusion_loss(), rb, batch_size=4, steps=3, save_file=file, settings={"dim": 8}, **kwargs
+    )
+    assert resumed.collected_frames == 2
+
+
 def test_planner_evaluation_hook_logs_scores(maze_buffer):
     rb, normalizers = maze_buffer
     loss = _diffusion_loss()

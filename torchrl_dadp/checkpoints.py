@@ -30,6 +30,7 @@ from torchrl_dadp.modules import (
     TrajectoryDiffusion,
     TransitionLayout,
 )
+from torchrl_dadp.modules.planner import PlannerSpec
 
 __all__ = [
     "CheckpointError",
@@ -41,6 +42,8 @@ __all__ = [
     "load_return_checkpoint",
     "save_dynamics_checkpoint",
     "load_dynamics_checkpoint",
+    "save_planner_spec",
+    "load_planner",
 ]
 
 FORMAT_VERSION = 1
@@ -247,3 +250,120 @@ def load_dynamics_checkpoint(
     vae = cls(obs_dim, act_dim, **hp)
     _load_state(ckpt["path"], vae, ckpt["state"]["model"])
     return vae, ckpt["normalizers"], ckpt
+
+
+# ---------------------------------------------------------------------------
+# A whole trained planner (the DADP app's run folder)
+
+PLANNER_FILE = "planner.json"
+
+
+def save_planner_spec(
+    path, spec: PlannerSpec, *, training_horizon: int, variants: list[str] | None = None
+) -> Path:
+    """Write a run's planner settings (``checkpoints/planner.json``) atomically, as JSON.
+
+    ``training_horizon`` is the window length the diffusion model was trained on;
+    ``variants`` the planners the run evaluated."""
+    import json
+
+    from torchrl_dadp._version import __version__
+
+    payload = {
+        "format_version": FORMAT_VERSION,
+        "code_version": __version__,
+        "planner": spec.to_dict(),
+        "training_horizon": int(training_horizon),
+        "variants": list(variants or []),
+    }
+    path = Path(path)
+    with atomic_path(path, overwrite=True) as tmp:
+        tmp.write_text(json.dumps(payload, indent=1) + "\n")
+    return path
+
+
+def _planner_folder(source) -> Path:
+    source = Path(source).expanduser()
+    for folder in (source / "checkpoints", source):
+        if (folder / PLANNER_FILE).is_file():
+            return folder
+    raise FileNotFoundError(
+        f"{source.resolve()}: no {PLANNER_FILE} there or in its checkpoints/ folder; expected the run "
+        "folder of examples/dadp/dadp.py after its evaluation stage (or that folder's checkpoints/)"
+    )
+
+
+def load_planner(
+    source,
+    variant: str = "dadp-f",
+    *,
+    device: torch.device | str | None = None,
+    action_spec=None,
+    use_ema: bool = True,
+    tag: str = "",
+    **overrides,
+):
+    """The trained planner of a DADP run: the one ``examples/dadp/dadp.py`` evaluated.
+
+    Args:
+        source: the app's run folder (``hydra.run.dir``) or its ``checkpoints/`` folder: the
+            diffusion model (EMA weights), J when trained, both dynamics VAEs, the normalizers
+            and ``planner.json`` (the planner and guidance settings).
+        variant (str): ``"diffuser"`` (w/o alignment), ``"dadp-f"``, ``"dadp-i"``, ``"dadp-fi"``.
+
+    Keyword Args:
+        device: where the planner runs (its plans, guidance and normalizers). Defaults to the CPU.
+        action_spec: the env's action spec, whose bounds clamp the actions (default: ``[-1, 1]``).
+        use_ema (bool): the EMA weights of the diffusion model (the ones the app evaluates).
+        tag (str): the settings of an ``eval.tag=...`` evaluation (``planner_<tag>.json``).
+        **overrides: :class:`~torchrl_dadp.modules.PlannerSpec` fields to change (``horizon``,
+            ``replan_every``, ``sampler``, ``beta_forward``, ...). A horizon other than the
+            training horizon warns: the model has seen windows of that length only.
+
+    Returns:
+        A :class:`~torchrl_dadp.modules.DADPPlanner` in eval mode; use it in an env with
+        ``InitTracker`` and ``env.append_transform(planner.make_tensordict_primer())``.
+    """
+    import json
+    import warnings
+
+    folder = _planner_folder(source)
+    name = f"planner_{tag}.json" if tag else PLANNER_FILE
+    path = folder / name
+    try:
+        payload = json.loads(path.read_text())
+        spec = PlannerSpec.from_dict(payload["planner"])
+        training_horizon = int(payload["training_horizon"])
+    except FileNotFoundError as err:
+        raise FileNotFoundError(f"{path.resolve()}: not found (eval.tag={tag!r})") from err
+    except (ValueError, KeyError, TypeError) as err:
+        raise CheckpointError(f"{path.resolve()}: not a planner settings file ({err})") from err
+    spec = spec.replace(**overrides)
+    if spec.horizon != training_horizon:
+        warnings.warn(
+            f"load_planner: planning horizon {spec.horizon} differs from the training horizon "
+            f"{training_horizon} of {folder.resolve()} (the model saw windows of {training_horizon} steps)",
+            UserWarning,
+            stacklevel=2,
+        )
+    model, normalizers, _ = load_diffusion_checkpoint(folder / "diffusion.pt", use_ema=use_ema)
+    layout = model.layout
+    dims = {"observation_dim": layout.observation_dim, "action_dim": layout.action_dim}
+    return_predictor = None
+    if (folder / "return.pt").is_file():
+        return_predictor, _, _, _ = load_return_checkpoint(
+            folder / "return.pt", transition_dim=layout.transition_dim
+        )
+    vaes = {}
+    for kind in ("forward", "inverse"):
+        if (folder / f"{kind}.pt").is_file():
+            vaes[kind], _, _ = load_dynamics_checkpoint(folder / f"{kind}.pt", kind=kind, **dims)
+    planner = spec.build(
+        variant,
+        model.eval(),
+        normalizers,
+        return_predictor=None if return_predictor is None else return_predictor.eval(),
+        vaes={k: v.eval() for k, v in vaes.items()},
+        action_spec=action_spec,
+    )
+    return planner.to(torch.device("cpu") if device is None else device).eval()

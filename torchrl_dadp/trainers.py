@@ -66,7 +66,85 @@ __all__ = [
     "PerNetworkStepper",
     "make_offline_trainer",
     "make_adam",
+    "check_trainer_state",
 ]
+
+_UNCHECKED = ("steps", "config.steps")  # what a resumed trainer may change (train longer)
+
+
+def _flat(entries: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """Nested settings as dotted keys; tuples as lists, other non-JSON values as strings."""
+    out = {}
+    for key, value in entries.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, Mapping):
+            out.update(_flat(value, f"{name}."))
+        elif isinstance(value, (list, tuple)):
+            out[name] = [v if isinstance(v, (int, float, str, bool)) else str(v) for v in value]
+        elif value is None or isinstance(value, (int, float, str, bool)):
+            out[name] = value
+        else:
+            out[name] = str(value)
+    return out
+
+
+def _record_path(save_file: pathlib.Path) -> pathlib.Path:
+    return save_file.with_name(f"{save_file.name}.settings.json")
+
+
+def check_trainer_state(
+    save_file, settings: Mapping[str, Any] | None = None, shapes: Mapping[str, list] | None = None
+) -> None:
+    """Refuse to resume trainer state saved with other settings than these.
+
+    ``save_file`` is a trainer's state (:func:`make_offline_trainer`'s ``save_file``), next to
+    which ``<save_file>.settings.json`` records what it was saved with: ``settings`` (nested
+    dicts allowed; ``steps`` may change, to train longer) and the ``shapes`` of the loss
+    module's entries. Nothing is checked when there is no state. Raises a
+    :class:`~torchrl_dadp.checkpoints.CheckpointError` naming the folder and every setting that
+    differs (a state without a record, from an older version, is refused too).
+    """
+    from torchrl_dadp.checkpoints import CheckpointError
+
+    save_file = pathlib.Path(save_file)
+    if not save_file.exists():
+        return
+    advice = "delete it to train from the start, or use another run folder (hydra.run.dir=...)"
+    record_path = _record_path(save_file)
+    try:
+        have = json.loads(record_path.read_text())
+    except (OSError, ValueError) as err:
+        raise CheckpointError(
+            f"{save_file.resolve()}: trainer state without a readable record of its settings "
+            f"({record_path.name}: {type(err).__name__}); {advice}"
+        ) from err
+    differ = []
+    if settings is not None:
+        want, old = _flat(settings), have.get("settings", {})
+        for key in sorted(want.keys() | old.keys()):
+            if key not in _UNCHECKED and want.get(key) != old.get(key):
+                differ.append(f"{key}={old.get(key)!r} there, {want.get(key)!r} now")
+    if shapes is not None:
+        old = have.get("shapes", {})
+        for key in sorted(shapes.keys() | old.keys()):
+            if list(shapes.get(key, [])) != list(old.get(key, [])) or (key in shapes) != (
+                key in old
+            ):
+                differ.append(
+                    f"{key} of shape {old.get(key, 'absent')} there, {shapes.get(key, 'absent')} now"
+                )
+    if differ:
+        shown = "; ".join(differ[:8]) + (f"; and {len(differ) - 8} more" if len(differ) > 8 else "")
+        raise CheckpointError(
+            f"{save_file.resolve()} holds trainer state saved with other settings ({shown}): {advice}"
+        )
+
+
+def _write_record(save_file: pathlib.Path, settings: Mapping[str, Any], shapes: Mapping) -> None:
+    from torchrl_dadp.data.formats import atomic_path
+
+    with atomic_path(_record_path(save_file), overwrite=True) as tmp:
+        tmp.write_text(json.dumps({"settings": _flat(settings), "shapes": dict(shapes)}, indent=1))
 
 
 def make_adam(params, lr: float) -> torch.optim.Adam:
@@ -505,6 +583,7 @@ def make_offline_trainer(
     progress_bar: bool = True,
     ddp: bool = False,
     device: torch.device | str | None = None,
+    settings: Mapping[str, Any] | None = None,
 ) -> Trainer:
     """A TorchRL ``Trainer`` running ``steps`` Adam updates of ``loss`` on windows of ``replay_buffer``.
 
@@ -534,6 +613,11 @@ def make_offline_trainer(
     its own windows (seed each rank differently), gradients are averaged across
     processes, so the weights stay identical and the effective batch is
     ``world_size * batch_size``; only rank 0 logs. (No ``save_file`` with DDP yet.)
+
+    ``settings`` (e.g. the app's config of the stage) is recorded with the saved state, with
+    this call's hyperparameters and the shapes of the loss module's entries; resuming a state
+    saved with other settings raises a :class:`~torchrl_dadp.checkpoints.CheckpointError`
+    naming each difference (:func:`check_trainer_state`) instead of a shape traceback.
     ``optimizer_groups`` replaces the single Adam (and ``lr``) by one optimizer per network
     (:class:`PerNetworkStepper`); ``target_updater`` is then stepped every ``target_every``
     updates by the stepper (TD3+BC's delayed target update).
@@ -624,6 +708,32 @@ def make_offline_trainer(
         # published atomically): drop those, then resume from the last complete checkpoint
         for stale in save_file.parent.glob(f".{save_file.name}.stage-*"):
             shutil.rmtree(stale, ignore_errors=True)
+        # the state there must come from the same settings and loss (check_trainer_state)
+        record = {
+            "batch_size": batch_size,
+            "horizon": horizon,
+            "lr": lr,
+            "steps": steps,
+            "gradient_accumulate_every": gradient_accumulate_every,
+            "autocast_dtype": None if autocast_dtype is None else str(autocast_dtype),
+            "target_every": target_every,
+            "clip_norm": clip_norm,
+            "config": dict(settings or {}),
+        }
+        shapes = {
+            k: list(v.shape) for k, v in loss.state_dict().items() if isinstance(v, torch.Tensor)
+        }
+        check_trainer_state(save_file, record, shapes)
+        _write_record(save_file, record, shapes)
         if save_file.exists():
-            trainer.load_from_file(save_file)
+            try:
+                trainer.load_from_file(save_file)
+            except (RuntimeError, KeyError, ValueError) as err:
+                from torchrl_dadp.checkpoints import CheckpointError
+
+                raise CheckpointError(
+                    f"{save_file.resolve()}: the trainer state there does not fit this trainer "
+                    f"({type(err).__name__}: {str(err).splitlines()[0][:200]}); delete it to train "
+                    "from the start, or use another run folder"
+                ) from err
     return trainer

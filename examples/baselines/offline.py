@@ -27,6 +27,7 @@ import torch
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.record.loggers import get_logger
 
+from torchrl_dadp.checkpoints import CheckpointError
 from torchrl_dadp.data import DatasetError, normalized_score
 from torchrl_dadp.envs import evaluate_policy
 from torchrl_dadp.runtime import keep_freed_memory
@@ -38,7 +39,7 @@ def main(cfg):
     """Bad input ends the run with one line naming it and exit status 2."""
     try:
         run(cfg)
-    except (DatasetError, ValueError, FileNotFoundError) as err:
+    except (DatasetError, CheckpointError, ValueError, FileNotFoundError) as err:
         print(f"error: {err}", file=sys.stderr)
         sys.exit(2)
 
@@ -75,6 +76,7 @@ def run(cfg):
             log_interval=cfg.logger.log_interval,
             save_file=Path(f"{cfg.algo.name}_trainer"),
             save_interval=cfg.checkpoint_interval,
+            settings=utils.trainer_settings(cfg),
         )
         trainer.train()
 

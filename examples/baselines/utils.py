@@ -8,6 +8,7 @@ from pathlib import Path
 
 import torch
 from hydra.utils import get_original_cwd
+from omegaconf import OmegaConf
 from tensordict.nn import (
     InteractionType,
     NormalParamExtractor,
@@ -36,6 +37,20 @@ ALGOS = ("iql", "cql", "td3bc", "bc", "mppi")
 # ====================================================================
 # Data and evaluation task
 # ----------------------------------------------------------------------
+
+
+def trainer_settings(cfg) -> dict:
+    """What a baseline's trainer state depends on (checked before resuming it): the optimizer
+    section (its ``steps`` may grow), the algorithm, the networks, the data and the task."""
+    data = OmegaConf.to_container(cfg.data, resolve=True)
+    data.pop("cache", None)  # where the generated file lives, not what it holds
+    return {
+        **OmegaConf.to_container(cfg.optim, resolve=True),
+        "algo": OmegaConf.to_container(cfg.algo, resolve=True),
+        "network": OmegaConf.to_container(cfg.network, resolve=True),
+        "data": data,
+        "env": OmegaConf.to_container(cfg.env, resolve=True),
+    }
 
 
 def make_task(cfg) -> EvalTask:

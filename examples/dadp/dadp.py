@@ -43,6 +43,7 @@ from torchrl_dadp.checkpoints import (
     load_return_checkpoint,
     save_diffusion_checkpoint,
     save_dynamics_checkpoint,
+    save_planner_spec,
     save_return_checkpoint,
 )
 from torchrl_dadp.data import DatasetError, normalized_score
@@ -58,6 +59,7 @@ from torchrl_dadp.envs import (
     plot_inconsistency,
     plot_maze_plans,
     plot_plan_check,
+    with_policy_state,
 )
 from torchrl_dadp.modules import DynamicsEnergy
 from torchrl_dadp.objectives import DiffusionLoss, DynamicsVAELoss, ReturnLoss
@@ -83,6 +85,7 @@ def run(cfg):
     if cfg.get("keep_freed_memory", True):
         keep_freed_memory()  # faster planning on CPU: benchmarks/bench_allocator.py
     torch.manual_seed(cfg.seed)
+    device = utils.make_device(cfg)
     ckpt = Path("checkpoints")
     ckpt.mkdir(exist_ok=True)
 
@@ -102,7 +105,7 @@ def run(cfg):
     transitions = utils.make_transition_buffer(train_part)
     for kind in ("forward", "inverse"):
         if not (ckpt / f"{kind}.pt").exists():
-            vae = utils.make_vae(cfg, kind, layout)
+            vae = utils.make_vae(cfg, kind, layout).to(device)
             loss = DynamicsVAELoss(vae, kl_weight=cfg.dynamics.kl_weight)
             validation = utils.make_vae_validation(cfg, vae, test_part, normalizers)
             utils.train_stage(
@@ -125,13 +128,14 @@ def run(cfg):
             )
             utils.finish_stage(kind)
         vaes[kind], _, saved = load_dynamics_checkpoint(ckpt / f"{kind}.pt", kind=kind)
+        vaes[kind] = vaes[kind].to(device).eval()
         held_out[kind] = saved["extra"].get("held_out")
 
     # ---- return predictor
     J = None
     if cfg.return_model.enabled:
         if not (ckpt / "return.pt").exists():
-            J = utils.make_return_predictor(cfg, layout)
+            J = utils.make_return_predictor(cfg, layout).to(device)
             loc, scale = ReturnLoss.fit_target(data["return_to_go"])
             process = utils.make_diffusion(cfg, layout).process  # the schedule J is trained on
             loss = ReturnLoss(J, process, layout, target_loc=loc, target_scale=scale)
@@ -139,10 +143,11 @@ def run(cfg):
             save_return_checkpoint(ckpt / "return.pt", J, target_loc=loc, target_scale=scale)
             utils.finish_stage("return")
         J, _, _, _ = load_return_checkpoint(ckpt / "return.pt")
+        J = J.to(device).eval()
 
     # ---- diffusion model (+EMA), last: evaluating it along training needs J and the VAEs
     if not (ckpt / "diffusion.pt").exists():
-        model = utils.make_diffusion(cfg, layout)
+        model = utils.make_diffusion(cfg, layout).to(device)
         loss = DiffusionLoss(
             model,
             action_weight=cfg.diffusion.action_weight,
@@ -161,6 +166,16 @@ def run(cfg):
         utils.save_curve(evaluation)
         utils.finish_stage("diffusion")
     model, normalizers, _ = load_diffusion_checkpoint(ckpt / "diffusion.pt")
+    model = model.to(device).eval()
+    normalizers = {k: n.to(device) for k, n in normalizers.items()}
+    # the settings load_planner(run folder, variant) rebuilds this evaluation's planners from
+    suffix = f"_{cfg.eval.tag}" if cfg.eval.tag else ""
+    save_planner_spec(
+        ckpt / f"planner{suffix}.json",
+        utils.make_planner_spec(cfg),
+        training_horizon=cfg.data.horizon,
+        variants=list(cfg.eval.variants),
+    )
 
     # ---- evaluation
     logger = utils.make_logger(cfg, "eval")
@@ -214,7 +229,7 @@ def run(cfg):
         )
         if first is None:  # sequential evaluation: one more episode for E_eval and the plot
             env.set_seed(cfg.eval.seed)
-            first = env.rollout(max_steps, policy=planner)
+            first = with_policy_state(env, planner).rollout(max_steps, policy=planner)
         series[variant] = plan_inconsistency(first, layout).tolist()
         if cfg.env.kind == "maze2d":
             plot_maze_plans(
@@ -252,7 +267,6 @@ def run(cfg):
     lines += ["", utils.plan_check_table(checks)]
     table = "\n".join(lines)
     print(table)
-    suffix = f"_{cfg.eval.tag}" if cfg.eval.tag else ""
     Path(f"results{suffix}.md").write_text(table + "\n")
     record = {
         "task": HydraConfig.get().runtime.choices.task,

@@ -25,18 +25,21 @@ from torchrl_dadp.data.generate import cached_dataset
 from torchrl_dadp.envs import MAZES, EvalTask
 from torchrl_dadp.modules import (
     VARIANTS,
-    DADPPlanner,
-    DynamicsEnergy,
     ForwardDynamicsVAE,
     InverseDynamicsVAE,
+    PlannerSpec,
     ReturnPredictor,
     TemporalUnet,
     TrajectoryDiffusion,
     TransitionLayout,
-    make_guide,
 )
 from torchrl_dadp.objectives import DiffuserEMA, dynamics_test_mse
-from torchrl_dadp.trainers import BestValidationHook, PlannerEvaluationHook, make_offline_trainer
+from torchrl_dadp.trainers import (
+    BestValidationHook,
+    PlannerEvaluationHook,
+    check_trainer_state,
+    make_offline_trainer,
+)
 
 # ====================================================================
 # Data
@@ -79,6 +82,20 @@ def check_config(cfg) -> None:
             f"{2 ** (len(cfg.diffusion.dim_mults) - 1)} (the U-Net halves it "
             f"{len(cfg.diffusion.dim_mults) - 1} times for dim_mults={list(cfg.diffusion.dim_mults)})"
         )
+
+
+def make_device(cfg) -> torch.device:
+    """``device``: ``auto`` (CUDA when available, else the CPU), ``cpu``, ``cuda``, ``cuda:1``, ..."""
+    name = str(cfg.get("device", "cpu") or "cpu")
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    try:
+        device = torch.device(name)
+    except RuntimeError as err:
+        raise ValueError(f"device={name!r}: not a torch device ({err})") from err
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(f"device={name!r}: CUDA is not available on this machine (use device=cpu)")
+    return device
 
 
 def make_dataset_path(cfg) -> Path:
@@ -240,6 +257,28 @@ def check_finished_stages(cfg, ckpt: Path, layout) -> None:
     for name, (load, build) in stages.items():
         if (ckpt / name).exists():
             check_reused(ckpt / name, load(ckpt / name), build())
+    # and every interrupted stage's trainer state (resumed when its stage runs)
+    for stage in ("forward", "inverse", "return", "diffusion"):
+        check_trainer_state(ckpt / f"{stage}_trainer", {"config": stage_settings(cfg, stage)})
+
+
+STAGE_SECTIONS = {
+    "forward": "dynamics",
+    "inverse": "dynamics",
+    "return": "return_model",
+    "diffusion": "diffusion",
+}
+
+
+def stage_settings(cfg, stage: str) -> dict:
+    """What a stage's trainer state depends on: its config section, the data and the task."""
+    section = OmegaConf.to_container(cfg[STAGE_SECTIONS[stage]], resolve=True)
+    data = OmegaConf.to_container(cfg.data, resolve=True)
+    data.pop("cache", None)  # where the generated file lives, not what it holds
+    out = {**section, "data": data, "env": OmegaConf.to_container(cfg.env, resolve=True)}
+    if stage == "return":  # J is trained on the diffusion process's noise levels
+        out["diffusion_num_steps"] = cfg.diffusion.num_steps
+    return out
 
 
 # ====================================================================
@@ -404,6 +443,7 @@ def train_stage(
     trainer = make_offline_trainer(
         loss,
         rb,
+        device=next(loss.parameters()).device,
         batch_size=section.batch_size,
         horizon=cfg.data.horizon if windows else None,
         steps=section.steps,
@@ -419,6 +459,7 @@ def train_stage(
         autocast_dtype=None if autocast is None else getattr(torch, autocast),
         evaluation=evaluation,
         validation=validation,
+        settings=stage_settings(cfg, stage),
     )
     trainer.train()
     return trainer
@@ -427,6 +468,7 @@ def train_stage(
 def finish_stage(stage: str) -> None:
     """Drop the trainer state once the stage's component checkpoint is written."""
     shutil.rmtree(Path("checkpoints") / f"{stage}_trainer", ignore_errors=True)
+    (Path("checkpoints") / f"{stage}_trainer.settings.json").unlink(missing_ok=True)
 
 
 # ====================================================================
@@ -478,39 +520,33 @@ def plan_check_table(checks: dict) -> str:
     return "\n".join(lines)
 
 
-def make_planner(cfg, variant, model, normalizers, *, return_predictor=None, vaes=None):
-    layout = model.layout
-    dtype = cfg.guidance.get("energy_dtype")
-    dtype = None if dtype is None else getattr(torch, dtype)
-    energies = {k: DynamicsEnergy(v, layout, dtype=dtype) for k, v in (vaes or {}).items()}
-    guide, pre_guide = make_guide(
-        variant,
-        return_predictor=return_predictor,
-        forward_energy=energies.get("forward"),
-        inverse_energy=energies.get("inverse"),
-        process=model.process,
-        alpha=cfg.guidance.alpha,
-        lam=cfg.guidance.lam,
-        beta=cfg.guidance.beta,
-        beta_f=cfg.guidance.beta_forward,
-        beta_i=cfg.guidance.beta_inverse,
-        compile=bool(cfg.guidance.get("compile", False)),
-    )
-    return DADPPlanner(
-        model,
+def make_planner_spec(cfg) -> PlannerSpec:
+    """The planner and guidance settings of the config (saved as ``checkpoints/planner.json``)."""
+    g, p = cfg.guidance, cfg.planner
+    return PlannerSpec(
         horizon=cfg.data.horizon,
-        guide=guide,
-        pre_guide=pre_guide,
-        return_predictor=return_predictor,
-        num_candidates=cfg.planner.num_candidates if return_predictor is not None else 1,
-        replan_every=cfg.planner.replan_every,
-        action_mode=cfg.planner.action_mode,
-        follow_gains=tuple(cfg.planner.follow_gains),
-        lookahead=cfg.planner.lookahead,
-        warm_start=cfg.planner.warm_start,
-        observation_normalizer=normalizers["observation"],
-        action_normalizer=normalizers["action"],
         goal_key="desired_goal" if cfg.env.kind == "maze2d" else None,
-        sampler=cfg.planner.sampler,
-        num_sample_steps=cfg.planner.num_sample_steps,
+        num_candidates=p.num_candidates,
+        replan_every=p.replan_every,
+        action_mode=p.action_mode,
+        follow_gains=tuple(p.follow_gains),
+        lookahead=p.lookahead,
+        warm_start=p.warm_start,
+        sampler=p.sampler,
+        num_sample_steps=p.num_sample_steps,
+        seed=cfg.eval.seed,
+        alpha=g.alpha,
+        lam=g.lam,
+        beta=g.beta,
+        beta_forward=g.beta_forward,
+        beta_inverse=g.beta_inverse,
+        energy_dtype=g.get("energy_dtype"),
+        compile=bool(g.get("compile", False)),
+    )
+
+
+def make_planner(cfg, variant, model, normalizers, *, return_predictor=None, vaes=None):
+    """``variant``'s planner as :func:`torchrl_dadp.load_planner` rebuilds it from the run folder."""
+    return make_planner_spec(cfg).build(
+        variant, model, normalizers, return_predictor=return_predictor, vaes=vaes
     )

@@ -96,12 +96,12 @@ class _FieldNormalizer(ObservationNorm):
         return cls(loc, scale, in_keys=in_keys, in_keys_inv=in_keys_inv, eps=eps)
 
     def normalize(self, x: torch.Tensor) -> torch.Tensor:
-        """``(x − loc) / scale``; differentiable."""
-        return (x - self.loc) / self.scale
+        """``(x − loc) / scale``; differentiable, on ``x``'s device."""
+        return (x - self.loc.to(x.device)) / self.scale.to(x.device)
 
     def denormalize(self, x: torch.Tensor) -> torch.Tensor:
-        """``x · scale + loc``; differentiable."""
-        return x * self.scale + self.loc
+        """``x · scale + loc``; differentiable, on ``x``'s device."""
+        return x * self.scale.to(x.device) + self.loc.to(x.device)
 
     def _apply_transform(self, obs: torch.Tensor) -> torch.Tensor:
         return self.normalize(obs)

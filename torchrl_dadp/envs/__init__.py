@@ -10,6 +10,7 @@ from torchrl_dadp.envs.evaluation import (
     plot_inconsistency,
     plot_maze_plans,
     score_summary,
+    with_policy_state,
 )
 from torchrl_dadp.envs.locomotion import LOCOMOTION_ENVS, make_locomotion_env
 from torchrl_dadp.envs.maze2d import (
@@ -36,6 +37,7 @@ __all__ = [
     "bootstrap_interval",
     "evaluate_batched",
     "evaluate_policy",
+    "with_policy_state",
     "evaluate_policy_sharded",
     "paired_difference",
     "plan_inconsistency",

@@ -15,6 +15,7 @@ from torchrl_dadp.data.scores import normalized_score
 
 __all__ = [
     "evaluate_policy",
+    "with_policy_state",
     "evaluate_batched",
     "evaluate_policy_sharded",
     "pool_moments",
@@ -82,6 +83,25 @@ def paired_difference(scores, baseline) -> tuple[float, float]:
     return float(d.mean()), float(d.std(ddof=1) / math.sqrt(len(d)))
 
 
+def with_policy_state(env, policy):
+    """``env`` with the state entries ``policy`` carries between steps (its TensorDict primer).
+
+    For a policy with ``make_tensordict_primer()`` (a :class:`~torchrl_dadp.modules.DADPPlanner`,
+    TorchRL's ``TdMpc2Planner``, an LSTM policy) whose entries ``env`` does not yet produce,
+    a ``TransformedEnv(env, primer)`` (``env`` itself is left as it is); otherwise ``env``.
+    """
+    make = getattr(policy, "make_tensordict_primer", None)
+    if make is None:
+        return env
+    from torchrl.envs import TransformedEnv
+
+    primer = make()
+    have = set(env.observation_spec.keys(True, True))
+    if all(key in have for key in primer.primers.keys(True, True)):
+        return env
+    return TransformedEnv(env, primer, auto_unwrap=False)
+
+
 def evaluate_policy(
     env,
     policy,
@@ -119,6 +139,7 @@ def evaluate_policy(
             raise ValueError("num_workers > 1 needs env to be a callable that builds one env")
         env = ParallelEnv(num_workers, env)
         close = True
+    env = with_policy_state(env, policy)
     evaluator = Evaluator(
         env,
         policy,
@@ -164,7 +185,7 @@ def evaluate_batched(
 
     if num_episodes < 1:
         raise ValueError(f"num_episodes must be >= 1, got {num_episodes}")
-    env = SerialEnv(num_episodes, make_env)
+    env = with_policy_state(SerialEnv(num_episodes, make_env), policy)
     try:
         if seed is not None:
             env.set_seed(seed)
@@ -198,9 +219,13 @@ def pool_moments(means, stds, counts) -> tuple[float, float]:
     return mean, (math.sqrt(ss / (n - 1) / n) if n > 1 else float("nan"))
 
 
-def _seeded_env(make_env, seed: int):
+def _seeded_env(make_env, seed: int, primer=None):
     env = make_env()
     env.set_seed(seed)
+    if primer is not None:
+        from torchrl.envs import TransformedEnv
+
+        env = TransformedEnv(env, primer.clone(), auto_unwrap=False)
     return env
 
 
@@ -231,12 +256,16 @@ def evaluate_policy_sharded(
         raise ValueError(
             f"need 1 <= num_workers <= num_episodes, got {num_workers} workers for {num_episodes} episodes"
         )
+    # the policy's state entries (a planner's plan), built once here for every worker's env
+    probe = make_policy()
+    primer = probe.make_tensordict_primer() if hasattr(probe, "make_tensordict_primer") else None
+    del probe
     shares = [
         num_episodes // num_workers + (k < num_episodes % num_workers) for k in range(num_workers)
     ]
     evaluators = [
         Evaluator(
-            functools.partial(_seeded_env, make_env, seed + 1000 * k),
+            functools.partial(_seeded_env, make_env, seed + 1000 * k, primer),
             policy_factory=make_policy,
             num_trajectories=n,
             max_steps=None,  # the env's own time limit ends episodes (a StepCounter is present)

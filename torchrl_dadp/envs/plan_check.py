@@ -262,7 +262,8 @@ def check_plans(
         )
         with torch.no_grad():
             for kind, energy in energies.items():
-                out[f"vae_e_{kind}"] = float(energy(normalized).mean())
+                device = next(energy.parameters()).device
+                out[f"vae_e_{kind}"] = float(energy(normalized.to(device)).mean())
     spec = getattr(simulator, "spec", None)
     if spec is not None:
         pos = obs[..., :2].numpy()

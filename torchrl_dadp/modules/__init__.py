@@ -24,7 +24,7 @@ from torchrl_dadp.modules.models import (
     ReturnPredictor,
     TemporalUnet,
 )
-from torchrl_dadp.modules.planner import DADPPlanner
+from torchrl_dadp.modules.planner import DADPPlanner, PlannerSpec
 from torchrl_dadp.modules.world_model import (
     ForwardModelStep,
     GoalReward,
@@ -36,6 +36,7 @@ from torchrl_dadp.modules.wrappers import dynamics_module, trajectory_module
 
 __all__ = [
     "DADPPlanner",
+    "PlannerSpec",
     "VARIANTS",
     "DiffuserValueGuide",
     "make_guide",

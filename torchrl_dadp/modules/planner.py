@@ -6,8 +6,23 @@ the guided reverse diffusion (constraints s_0 = current state, s_T = goal;
 Eq. 20), ranks them by the return predictor J when there is one (Diffuser's
 ``sort_by_values``), keeps the best, and un-normalizes it. Between
 replanning steps it executes the stored plan open loop (``replan_every = k``,
-the paper's §4.4); ``replan_every = 1`` is closed-loop control. Plans are
-kept per environment of a batch and dropped at episode starts (``is_init``).
+the paper's §4.4); ``replan_every = 1`` is closed-loop control.
+
+The plan in execution is TensorDict state, as TorchRL's ``TdMpc2Planner`` keeps
+its own: the planner reads ``("planner", "_plan" | "_step" | "_progress")`` from
+its input and writes their next values under ``"next"``, so a rollout carries each
+env's plan from step to step (``("planner", "trajectory")`` and ``("planner",
+"step")`` report the plan and its step index used at each step). ``env.append_transform(
+planner.make_tensordict_primer())`` gives an env those entries (``step = -1``: no
+plan yet, at every reset); a new plan starts at ``is_init`` (TorchRL's
+``InitTracker``), at a primed reset, or every step when the input has no state.
+The module itself holds no plan: two rollouts, or two calls on the same input,
+never share one.
+
+Sampling follows TorchRL's interaction type: under ``ExplorationType.RANDOM``
+(or none set) plans draw from the global RNG; under ``DETERMINISTIC``, ``MODE``
+or ``MEAN`` every plan draws its noise from a generator seeded with ``seed``, so
+the same input gives the same plan and action.
 
 Action modes:
 
@@ -30,6 +45,7 @@ model) is replaced by zeros with a warning and counted in ``fallbacks``.
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
 from typing import Literal
 
@@ -37,10 +53,13 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
+from torchrl.envs.utils import ExplorationType, exploration_type
 
 from torchrl_dadp.modules.diffusion.model import TrajectoryDiffusion
 
-__all__ = ["DADPPlanner"]
+__all__ = ["DADPPlanner", "PlannerSpec"]
+
+_DETERMINISTIC = (ExplorationType.DETERMINISTIC, ExplorationType.MODE, ExplorationType.MEAN)
 
 
 class DADPPlanner(TensorDictModuleBase):
@@ -68,9 +87,10 @@ class DADPPlanner(TensorDictModuleBase):
         observation_normalizer, action_normalizer: the normalizers the model was trained with.
         goal_key (NestedKey, optional): goal entry (e.g. ``"desired_goal"``); inpainted as the last
             state, padded with zeros to ``observation_dim`` (Diffuser's ``(x, y, 0, 0)``).
-        action_low, action_high: action bounds (floats or tensors). Default to ``-1`` and ``1``.
-        action_spec: a TorchRL bounded spec (e.g. ``env.action_spec``); its bounds replace the two above.
+        action_spec: a TorchRL bounded spec (``env.action_spec``): actions are clamped to its bounds.
+        action_low, action_high: the bounds without a spec (floats or tensors). Default to ``-1`` and ``1``.
         sampler, num_sample_steps, eta: forwarded to :meth:`TrajectoryDiffusion.sample`.
+        seed (int): the noise seed of deterministic interaction types. Defaults to ``0``.
         observation_key, action_key, plan_key: TensorDict keys.
 
     Examples:
@@ -79,9 +99,18 @@ class DADPPlanner(TensorDictModuleBase):
         >>> model = TrajectoryDiffusion(TemporalUnet(6, dim=8, dim_mults=(1, 2)), TransitionLayout(4, 2), num_steps=4)
         >>> planner = DADPPlanner(model, horizon=8, num_candidates=4)
         >>> td = planner(TensorDict({"observation": torch.zeros(3, 4)}, [3]))
-        >>> td["action"].shape, td["planner", "trajectory"].shape
-        (torch.Size([3, 2]), torch.Size([3, 8, 6]))
+        >>> td["action"].shape, td["planner", "trajectory"].shape, td["next", "planner", "_step"].tolist()
+        (torch.Size([3, 2]), torch.Size([3, 8, 6]), [[1], [1], [1]])
     """
+
+    step_key = ("planner", "step")
+    # the state carried from step to step: private entries (a leading "_"), which TorchRL's
+    # step_mdp never keeps from the root, so a stale plan cannot pass for the current one
+    state_keys = {
+        "plan": ("planner", "_plan"),
+        "step": ("planner", "_step"),
+        "progress": ("planner", "_progress"),
+    }
 
     def __init__(
         self,
@@ -100,12 +129,13 @@ class DADPPlanner(TensorDictModuleBase):
         observation_normalizer=None,
         action_normalizer=None,
         goal_key: NestedKey | None = None,
+        action_spec=None,
         action_low: float | torch.Tensor = -1.0,
         action_high: float | torch.Tensor = 1.0,
-        action_spec=None,
         sampler: Literal["ddpm", "ddim"] = "ddpm",
         num_sample_steps: int | None = None,
         eta: float = 0.0,
+        seed: int = 0,
         observation_key: NestedKey = "observation",
         action_key: NestedKey = "action",
         plan_key: NestedKey = ("planner", "trajectory"),
@@ -162,30 +192,64 @@ class DADPPlanner(TensorDictModuleBase):
             torch.as_tensor(action_high, dtype=torch.float32).expand(layout.action_dim).clone(),
         )
         self.sample_kwargs = {"sampler": sampler, "num_sample_steps": num_sample_steps, "eta": eta}
+        self.seed = int(seed)
         self.observation_key, self.action_key, self.plan_key = observation_key, action_key, plan_key
-        self.in_keys = [observation_key, "is_init"] + ([goal_key] if goal_key is not None else [])
-        self.out_keys = [action_key, plan_key, ("planner", "step")]
+        state = list(self.state_keys.values())
+        self.in_keys = [observation_key, "is_init", *state] + (
+            [goal_key] if goal_key is not None else []
+        )
+        self.out_keys = [action_key, plan_key, self.step_key, *(_next(k) for k in state)]
         self.fallbacks = 0
-        self.reset()
+        self._warned: set[str] = set()
+
+    def make_tensordict_primer(self):
+        """The TorchRL ``TensorDictPrimer`` that gives an env this planner's state entries.
+
+        ``env.append_transform(planner.make_tensordict_primer())``: the plan (zeros), its
+        step (``-1``: no plan yet) and the ``"follow"`` progress, reset with the env.
+        """
+        from torchrl.data import Unbounded
+        from torchrl.envs import TensorDictPrimer
+
+        keys = self.state_keys
+        specs = {
+            keys["plan"]: Unbounded(shape=(self.horizon, self.layout.transition_dim)),
+            keys["step"]: Unbounded(shape=(1,), dtype=torch.int64),
+            keys["progress"]: Unbounded(shape=(1,), dtype=torch.int64),
+        }
+        return TensorDictPrimer(
+            specs,
+            default_value={keys["plan"]: 0.0, keys["step"]: -1, keys["progress"]: 0},
+            expand_specs=True,
+        )
 
     def reset(self) -> None:
-        """Forget every stored plan."""
-        self._plans: torch.Tensor | None = None  # raw units [N, H, D]
-        self._steps: torch.Tensor | None = None  # steps executed from each plan [N]
-        self._progress: torch.Tensor | None = None  # "follow": plan index reached [N]
-        self._normalized: torch.Tensor | None = None  # the plans as sampled [N, H, D]
+        """Nothing to forget: the plans live in the TensorDict (kept for older callers)."""
 
     # ------------------------------------------------------------------
+
+    def _warn_once(self, what: str, message: str) -> None:
+        if what not in self._warned:
+            self._warned.add(what)
+            warnings.warn(f"DADPPlanner: {message}", UserWarning, stacklevel=3)
 
     def _normalize_obs(self, x):
         return (
             x if self.observation_normalizer is None else self.observation_normalizer.normalize(x)
         )
 
+    def _normalized_plans(self, plans: torch.Tensor) -> torch.Tensor:
+        obs, act = self.layout.unpack(plans)
+        if self.observation_normalizer is not None:
+            obs = self.observation_normalizer.normalize(obs)
+        if self.action_normalizer is not None:
+            act = self.action_normalizer.normalize(act)
+        return self.layout.pack(obs, act)
+
     def _plan(
         self, obs: torch.Tensor, goal: torch.Tensor | None, init: torch.Tensor | None = None
-    ) -> tuple[torch.Tensor, torch.Tensor]:
-        """Best-of-K plans for ``obs [n, obs_dim]``: ``(raw, normalized)``, each ``[n, H, D]``.
+    ) -> torch.Tensor:
+        """Best-of-K plans for ``obs [n, obs_dim]`` in raw units, ``[n, H, D]``.
 
         ``init`` (normalized ``[n, H, D]``) warm-starts the sampler at ``warm_start``."""
         n, k = obs.shape[0], self.num_candidates
@@ -195,6 +259,9 @@ class DADPPlanner(TensorDictModuleBase):
             full = torch.zeros(n, self.layout.observation_dim, dtype=obs.dtype, device=obs.device)
             full[:, : goal.shape[-1]] = goal
             goal_n = self._normalize_obs(full).repeat_interleave(k, 0)
+        generator = None
+        if exploration_type() in _DETERMINISTIC:
+            generator = torch.Generator(device=obs.device).manual_seed(self.seed)
         out = self.model.sample(
             horizon=self.horizon,
             observation=obs_n,
@@ -203,6 +270,7 @@ class DADPPlanner(TensorDictModuleBase):
             pre_guide=self.pre_guide,
             init=None if init is None else init.repeat_interleave(k, 0),
             start_step=None if init is None else self.warm_start,
+            generator=generator,
             **self.sample_kwargs,
         )
         plans = out.trajectory.reshape(n, k, self.horizon, -1)
@@ -220,40 +288,43 @@ class DADPPlanner(TensorDictModuleBase):
             plan_obs = self.observation_normalizer.denormalize(plan_obs)
         if self.action_normalizer is not None:
             plan_act = self.action_normalizer.denormalize(plan_act)
-        return self.layout.pack(plan_obs, plan_act), chosen
+        return self.layout.pack(plan_obs, plan_act)
 
-    def _shifted(self, rows: torch.Tensor) -> torch.Tensor:
-        """The stored normalized plans of ``rows``, advanced by their executed steps (last state held)."""
-        plans, steps = self._normalized[rows], self._steps[rows].clamp_max(self.horizon - 1)
+    def _shifted(self, plans: torch.Tensor, steps: torch.Tensor) -> torch.Tensor:
+        """Normalized ``plans`` advanced by their executed ``steps`` (the last state held)."""
+        plans = self._normalized_plans(plans)
+        steps = steps.clamp(0, self.horizon - 1)
         index = (torch.arange(self.horizon, device=plans.device)[None] + steps[:, None]).clamp_max(
             self.horizon - 1
         )
         return plans.gather(1, index[..., None].expand(-1, -1, plans.shape[-1]))
 
-    def _action(self, obs: torch.Tensor, plans: torch.Tensor, steps: torch.Tensor) -> torch.Tensor:
+    def _action(self, obs, plans, steps, progress) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(action, progress)`` for the step ``steps`` of ``plans``."""
         n = obs.shape[0]
         idx = torch.arange(n, device=obs.device)
         plan_obs, plan_act = self.layout.unpack(plans)
         if self.action_mode == "plan":
-            return plan_act[idx, steps.clamp_max(self.horizon - 1)]
+            return plan_act[idx, steps.clamp_max(self.horizon - 1)], progress
         a = self.layout.action_dim
         if self.action_mode == "follow":
-            return self._follow(obs, plan_obs[..., :a])
+            return self._follow(obs, plan_obs[..., :a], progress)
         nxt = steps + 1
         target = plan_obs[idx, nxt.clamp_max(self.horizon - 1)].clone()
         target[nxt >= self.horizon, a : 2 * a] = 0.0  # past the plan: hold the last position
-        return (target[:, :a] - obs[:, :a]) + (target[:, a : 2 * a] - obs[:, a : 2 * a])
+        action = (target[:, :a] - obs[:, :a]) + (target[:, a : 2 * a] - obs[:, a : 2 * a])
+        return action, progress
 
-    def _follow(self, obs: torch.Tensor, path: torch.Tensor) -> torch.Tensor:
+    def _follow(self, obs, path, progress) -> tuple[torch.Tensor, torch.Tensor]:
         """PD control towards the point ``lookahead`` ahead on the planned path ``[n, H, a]``."""
         a = path.shape[-1]
         pos, vel = obs[:, :a], obs[:, a : 2 * a]
         index = torch.arange(self.horizon, device=obs.device)
-        behind = index[None] < self._progress[:, None]
+        behind = index[None] < progress[:, None]
         dist = (path - pos[:, None]).norm(dim=-1)
         nearest = dist.masked_fill(behind, float("inf")).argmin(-1)
-        self._progress = torch.maximum(self._progress, nearest)
-        ahead = (index[None] > self._progress[:, None]) & (dist >= self.lookahead)
+        progress = torch.maximum(progress, nearest)
+        ahead = (index[None] > progress[:, None]) & (dist >= self.lookahead)
         # first qualifying point, else the plan's end
         first = torch.where(
             ahead, index[None], torch.full_like(dist, self.horizon, dtype=torch.long)
@@ -261,47 +332,68 @@ class DADPPlanner(TensorDictModuleBase):
         target_index = first.min(-1).values.clamp_max(self.horizon - 1)
         target = path[torch.arange(obs.shape[0], device=obs.device), target_index]
         kp, kd = self.follow_gains
-        return kp * (target - pos) - kd * vel
+        return kp * (target - pos) - kd * vel, progress
+
+    def _state(self, tensordict: TensorDictBase, n: int, device) -> tuple[torch.Tensor, ...]:
+        """``(plans [n, H, D], steps [n], progress [n])`` from the input (``steps = -1``: no plan)."""
+        keys = self.state_keys
+        plans = tensordict.get(keys["plan"], None)
+        steps = tensordict.get(keys["step"], None)
+        progress = tensordict.get(keys["progress"], None)
+        if plans is None or steps is None:
+            starts = tensordict.get("is_init", None)
+            if self.replan_every != 1 and (starts is None or not bool(starts.all())):
+                self._warn_once(
+                    "state",
+                    f"the input has no {keys['plan']} / {keys['step']} entries, so every call plans "
+                    "anew; add env.append_transform(planner.make_tensordict_primer()) to execute "
+                    f"plans over several steps (replan_every={self.replan_every})",
+                )
+            shape = (n, self.horizon, self.layout.transition_dim)
+            return (
+                torch.zeros(shape, device=device),
+                torch.full((n,), -1, dtype=torch.long, device=device),
+                torch.zeros(n, dtype=torch.long, device=device),
+            )
+        plans = plans.reshape(n, self.horizon, -1).to(device=device, dtype=torch.float32)
+        steps = steps.reshape(n).to(device=device, dtype=torch.long)
+        if progress is None:
+            progress = torch.zeros(n, dtype=torch.long, device=device)
+        return plans.clone(), steps, progress.reshape(n).to(device=device, dtype=torch.long)
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         obs = tensordict.get(self.observation_key)
         batch = obs.shape[:-1]
-        obs = obs.reshape(-1, obs.shape[-1]).to(self.action_low.dtype)
+        device = self.action_low.device
+        obs = obs.reshape(-1, obs.shape[-1]).to(device=device, dtype=self.action_low.dtype)
         n = obs.shape[0]
         goal = None
         if self.goal_key is not None:
-            goal = tensordict.get(self.goal_key).reshape(n, -1).to(obs.dtype)
-        if self._plans is None or self._plans.shape[0] != n:
-            self._plans = torch.zeros(
-                n, self.horizon, self.layout.transition_dim, device=obs.device
-            )
-            self._steps = torch.full((n,), self.horizon, dtype=torch.long, device=obs.device)
-            self._progress = torch.zeros(n, dtype=torch.long, device=obs.device)
-            self._normalized = torch.zeros_like(self._plans)
-            need = torch.ones(n, dtype=torch.bool, device=obs.device)
-            cold = need.clone()
-        elif self.replan_every is None:
-            need = torch.zeros(n, dtype=torch.bool, device=obs.device)
-            cold = need.clone()
-        else:
-            need = self._steps >= self.replan_every
-            cold = torch.zeros(n, dtype=torch.bool, device=obs.device)
+            goal = tensordict.get(self.goal_key).reshape(n, -1).to(obs)
+        plans, steps, progress = self._state(tensordict, n, device)
         is_init = tensordict.get("is_init", None)
-        if is_init is not None:
-            is_init = is_init.reshape(n).to(torch.bool)
-            need, cold = need | is_init, cold | is_init
-        if self.warm_start is None:
-            cold = need
+        if is_init is None:
+            if bool((steps >= 0).any()):
+                self._warn_once(
+                    "is_init",
+                    "the input has no 'is_init' entry: add TorchRL's InitTracker() to the env so "
+                    "that a new episode always starts a new plan",
+                )
+            fresh = steps < 0
+        else:
+            fresh = (steps < 0) | is_init.reshape(n).to(device=device, dtype=torch.bool)
+        need = fresh if self.replan_every is None else fresh | (steps >= self.replan_every)
+        cold = need if self.warm_start is None else fresh
         for group in (need & cold, need & ~cold):
             if not bool(group.any()):
                 continue
             rows = group.nonzero().squeeze(-1)
-            init = None if bool(cold[rows].all()) else self._shifted(rows)
-            raw, normalized = self._plan(obs[rows], None if goal is None else goal[rows], init)
-            self._plans[rows], self._normalized[rows] = raw, normalized
-            self._steps[rows] = 0
-            self._progress[rows] = 0
-        action = self._action(obs, self._plans, self._steps)
+            init = None if bool(cold[rows].all()) else self._shifted(plans[rows], steps[rows])
+            plans[rows] = self._plan(obs[rows], None if goal is None else goal[rows], init)
+            steps[rows] = 0
+            progress[rows] = 0
+        action, progress = self._action(obs, plans, steps, progress)
+        next_steps = steps + 1
         finite = torch.isfinite(action).all(-1)
         if not bool(finite.all()):
             self.fallbacks += int((~finite).sum())
@@ -311,10 +403,135 @@ class DADPPlanner(TensorDictModuleBase):
                 stacklevel=2,
             )
             action = torch.where(finite[:, None], action, torch.zeros_like(action))
-            self._steps[~finite] = self.horizon  # replan next time
+            next_steps[~finite] = -1  # replan next time
         action = torch.maximum(torch.minimum(action, self.action_high), self.action_low)
+        plans = plans.reshape(*batch, self.horizon, -1)
         tensordict.set(self.action_key, action.reshape(*batch, -1))
-        tensordict.set(self.plan_key, self._plans.reshape(*batch, self.horizon, -1).clone())
-        tensordict.set(("planner", "step"), self._steps.reshape(*batch, 1).clone())
-        self._steps = self._steps + 1
+        tensordict.set(self.plan_key, plans)
+        tensordict.set(self.step_key, steps.reshape(*batch, 1))
+        keys = self.state_keys
+        tensordict.set(_next(keys["plan"]), plans)
+        tensordict.set(_next(keys["step"]), next_steps.reshape(*batch, 1))
+        tensordict.set(_next(keys["progress"]), progress.reshape(*batch, 1))
         return tensordict
+
+
+def _next(key: NestedKey) -> tuple:
+    return ("next", *((key,) if isinstance(key, str) else key))
+
+
+@dataclasses.dataclass
+class PlannerSpec:
+    """Everything besides the trained networks that makes a :class:`DADPPlanner`: a run's planner.
+
+    The DADP app writes it next to its checkpoints (``checkpoints/planner.json``);
+    :func:`torchrl_dadp.load_planner` reads it back, so the planner it returns is the one the
+    app evaluated. Guidance: ``alpha`` (α), ``lam`` (λ), ``beta`` (β, or ``beta_forward`` /
+    ``beta_inverse`` per variant), Eq. 18–19.
+
+    Examples:
+        >>> spec = PlannerSpec(horizon=128, action_mode="follow", replan_every=32)
+        >>> PlannerSpec.from_dict(spec.to_dict()) == spec
+        True
+        >>> PlannerSpec.from_dict({"horizon": 8, "depth": 3})
+        Traceback (most recent call last):
+        ...
+        ValueError: planner settings: unknown entries ['depth']; expected names from ...
+    """
+
+    horizon: int
+    goal_key: str | None = None
+    num_candidates: int = 1
+    replan_every: int | None = 1
+    action_mode: str = "plan"
+    follow_gains: tuple[float, float] = (10.0, 1.0)
+    lookahead: float = 0.25
+    warm_start: int | None = None
+    sampler: str = "ddpm"
+    num_sample_steps: int | None = None
+    eta: float = 0.0
+    seed: int = 0
+    alpha: float = 1.0
+    lam: float = 0.0
+    beta: float = 0.1
+    beta_forward: float | None = None
+    beta_inverse: float | None = None
+    energy_dtype: str | None = None
+    compile: bool = False
+
+    def to_dict(self) -> dict:
+        out = dataclasses.asdict(self)
+        out["follow_gains"] = list(self.follow_gains)
+        return out
+
+    @classmethod
+    def from_dict(cls, entries: dict) -> PlannerSpec:
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(entries) - names)
+        if unknown:
+            raise ValueError(
+                f"planner settings: unknown entries {unknown}; expected names from {sorted(names)}"
+            )
+        entries = dict(entries)
+        if "follow_gains" in entries:
+            entries["follow_gains"] = tuple(float(g) for g in entries["follow_gains"])
+        return cls(**entries)
+
+    def replace(self, **changes) -> PlannerSpec:
+        """A copy with ``changes`` (unknown names are an error)."""
+        return PlannerSpec.from_dict({**self.to_dict(), **changes})
+
+    def build(
+        self,
+        variant: str,
+        diffusion_model: TrajectoryDiffusion,
+        normalizers: dict,
+        *,
+        return_predictor=None,
+        vaes: dict | None = None,
+        action_spec=None,
+    ) -> DADPPlanner:
+        """The planner of ``variant`` (``"diffuser"``, ``"dadp-f"``, ...) over the trained parts.
+
+        ``normalizers``: ``{"observation": ..., "action": ...}``; ``vaes``: ``{"forward": ...,
+        "inverse": ...}`` (the variants that need one); ``return_predictor`` ranks candidates
+        (without it one plan is sampled)."""
+        from torchrl_dadp.modules.guidance import DynamicsEnergy, make_guide
+
+        layout = diffusion_model.layout
+        dtype = None if self.energy_dtype is None else getattr(torch, self.energy_dtype)
+        energies = {k: DynamicsEnergy(v, layout, dtype=dtype) for k, v in (vaes or {}).items()}
+        guide, pre_guide = make_guide(
+            variant,
+            return_predictor=return_predictor,
+            forward_energy=energies.get("forward"),
+            inverse_energy=energies.get("inverse"),
+            process=diffusion_model.process,
+            alpha=self.alpha,
+            lam=self.lam,
+            beta=self.beta,
+            beta_f=self.beta_forward,
+            beta_i=self.beta_inverse,
+            compile=self.compile,
+        )
+        return DADPPlanner(
+            diffusion_model,
+            horizon=self.horizon,
+            guide=guide,
+            pre_guide=pre_guide,
+            return_predictor=return_predictor,
+            num_candidates=self.num_candidates if return_predictor is not None else 1,
+            replan_every=self.replan_every,
+            action_mode=self.action_mode,
+            follow_gains=self.follow_gains,
+            lookahead=self.lookahead,
+            warm_start=self.warm_start,
+            observation_normalizer=normalizers.get("observation"),
+            action_normalizer=normalizers.get("action"),
+            goal_key=self.goal_key,
+            action_spec=action_spec,
+            sampler=self.sampler,
+            num_sample_steps=self.num_sample_steps,
+            eta=self.eta,
+            seed=self.seed,
+        )

@@ -152,6 +152,10 @@ def dynamics_test_mse(
     def denorm(n, x):
         return x if n is None else n.denormalize(x)
 
+    device = next(vae.parameters()).device
+    observation, action, next_observation = (
+        x.to(device) for x in (observation, action, next_observation)
+    )
     obs_n, act_n, nxt_n = (
         norm(observation_normalizer, observation),
         norm(action_normalizer, action),
