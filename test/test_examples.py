@@ -615,3 +615,20 @@ def test_td3bc_updates_the_actor_and_targets_every_second_update(tmp_path):
         "critic": ("loss_qvalue", "loss_cql"),
         "alpha": ("loss_alpha",),
     }
+
+
+def test_apps_take_a_device():
+    import torch
+
+    for example in ("dadp", "baselines"):
+        with open(ROOT / "examples" / example / "config.yaml") as f:
+            assert "\ndevice: auto" in f.read(), example
+    utils = example_utils("dadp")
+    assert utils.make_device(_compose(["device=cpu"])) == torch.device("cpu")
+    auto = utils.make_device(_compose([]))
+    assert auto.type == ("cuda" if torch.cuda.is_available() else "cpu")
+    with pytest.raises(ValueError, match="device='tpu9': not a torch device"):
+        utils.make_device(_compose(["device=tpu9"]))
+    if not torch.cuda.is_available():
+        with pytest.raises(ValueError, match="device='cuda': CUDA is not available"):
+            utils.make_device(_compose(["device=cuda"]))

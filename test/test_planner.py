@@ -408,3 +408,53 @@ def test_evaluation_sharded_over_evaluator_processes():
         evaluate_policy_sharded(
             make_env, _tiny_planner, num_workers=3, num_episodes=2, score_name="x"
         )
+
+
+def test_deterministic_interaction_gives_the_same_action_for_the_same_input():
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    model, _, _ = _parts(11, 3)
+    planner = DADPPlanner(model, horizon=8, num_candidates=1, seed=3)
+    td = TensorDict({"observation": torch.randn(2, 11)}, [2])
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        a = planner(td.clone())["action"]
+        torch.randn(5)  # the global RNG moves: no effect on a deterministic plan
+        b = planner(td.clone())["action"]
+    assert torch.equal(a, b)
+    other = DADPPlanner(model, horizon=8, num_candidates=1, seed=4)
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        assert not torch.equal(other(td.clone())["action"], a)  # the seed is the noise
+    with set_exploration_type(ExplorationType.RANDOM):
+        c, d = planner(td.clone())["action"], planner(td.clone())["action"]
+    assert not torch.equal(c, d)  # sampling: fresh noise every plan
+
+
+def test_a_second_rollout_starts_its_own_plan():
+    """The module keeps no plan: a new rollout (reset, the primer's step -1) plans afresh, and under
+    a deterministic interaction type two seeded rollouts are identical."""
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    model, _, _ = _parts(11, 3)
+    planner = DADPPlanner(model, horizon=8, num_candidates=1, replan_every=None)
+    env = make_locomotion_env("Hopper-v5", seed=0)
+    env.append_transform(planner.make_tensordict_primer())
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        env.set_seed(0)
+        first = env.rollout(3, policy=planner)
+        env.set_seed(0)
+        second = env.rollout(3, policy=planner)
+    env.close()
+    assert second["planner", "step"].reshape(-1).tolist() == [0, 1, 2]
+    assert torch.equal(first["action"], second["action"])
+    assert torch.equal(first["planner", "trajectory"], second["planner", "trajectory"])
+
+
+def test_primer_specs_and_state_keys_are_private():
+    model, _, _ = _parts(4, 2, horizon=8)
+    planner = DADPPlanner(model, horizon=8, replan_every=4, action_mode="follow")
+    env = make_maze2d_env("umaze", seed=0)
+    env.append_transform(planner.make_tensordict_primer())
+    td = env.reset()
+    assert td["planner", "_step"].item() == -1 and td["planner", "_plan"].shape == (8, 6)
+    assert all(k[-1].startswith("_") for k in planner.state_keys.values())
+    env.close()

@@ -43,3 +43,34 @@ def test_readme_trainer_composition_runs(tmp_path, monkeypatch):
     assert step == 200 and summary["episodes"] == 2
     assert namespace["trainer"]._optim_count == 200
     assert list((tmp_path / "logs" / "dadp" / "scalars").glob("loss_diffusion*"))
+
+
+def test_readme_plan_with_a_trained_planner_runs(tmp_path, monkeypatch):
+    """The README's "Plan with a trained DADP in your own loop" block runs as written on an app run."""
+    import sys
+
+    run = tmp_path / "outputs" / "dadp" / "maze2d-umaze" / "cpu"
+    subprocess.run(
+        [
+            sys.executable,
+            str(ROOT / "examples" / "dadp" / "dadp.py"),
+            "preset=smoke",
+            "threads=1",
+            f"data.cache={tmp_path / 'cache'}",
+            f"hydra.run.dir={run}",
+        ],
+        cwd=tmp_path,
+        check=True,
+        capture_output=True,
+    )
+    text = (ROOT / "README.md").read_text()
+    section = text.split("## Plan with a trained DADP in your own loop", 1)[1].split("\n## ", 1)[0]
+    code = re.search(r"```python\n(.*?)```", section, re.S).group(1)
+    monkeypatch.chdir(tmp_path)
+    namespace: dict = {}
+    exec(compile(code, "README.md", "exec"), namespace)
+    planner, rollout = namespace["planner"], namespace["rollout"]
+    assert planner.horizon == 16 and planner.replan_every == 8  # the smoke run's settings
+    assert planner.guide.beta_f > 0 and planner.guide.beta_i == 0  # dadp-f
+    steps = rollout["planner", "step"].reshape(-1).tolist()
+    assert steps[:10] == [0, 1, 2, 3, 4, 5, 6, 7, 0, 1]  # a plan executed over 8 steps

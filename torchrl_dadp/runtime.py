@@ -16,7 +16,9 @@ from __future__ import annotations
 import ctypes
 import ctypes.util
 
-__all__ = ["keep_freed_memory"]
+import torch
+
+__all__ = ["keep_freed_memory", "resolve_device"]
 
 _M_TRIM_THRESHOLD = -1  # <malloc.h>
 _M_MMAP_THRESHOLD = -3
@@ -51,3 +53,38 @@ def keep_freed_memory(
     return bool(mallopt(_M_TRIM_THRESHOLD, trim)) and bool(
         mallopt(_M_MMAP_THRESHOLD, mmap_threshold)
     )
+
+
+def resolve_device(name: str | None) -> torch.device:
+    """A ``device`` setting as a torch device: ``auto`` (CUDA when available, else the CPU), ``cpu``,
+    ``cuda``, ``cuda:1``, ... A device this machine does not have is a ``ValueError`` naming it.
+
+    Examples:
+        >>> resolve_device("cpu")
+        device(type='cpu')
+        >>> resolve_device("tpu9")
+        Traceback (most recent call last):
+        ...
+        ValueError: device='tpu9': not a torch device (expected auto, cpu, cuda or cuda:<index>)
+    """
+    name = str(name or "cpu")
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    try:
+        device = torch.device(name)
+    except RuntimeError as err:
+        raise ValueError(
+            f"device={name!r}: not a torch device (expected auto, cpu, cuda or cuda:<index>)"
+        ) from err
+    if device.type == "cuda":
+        if not torch.cuda.is_available():
+            raise ValueError(
+                f"device={name!r}: CUDA is not available on this machine (use device=cpu)"
+            )
+        if device.index is not None and device.index >= torch.cuda.device_count():
+            raise ValueError(
+                f"device={name!r}: this machine has {torch.cuda.device_count()} CUDA devices"
+            )
+    elif device.type != "cpu":
+        raise ValueError(f"device={name!r}: only cpu and cuda devices are supported")
+    return device

@@ -40,6 +40,7 @@ logger:
 
 checkpoint_interval: 5000
 seed: 0
+device: auto              # auto (CUDA when available, else CPU) | cpu | cuda | cuda:1 ...
 threads: 2
 keep_freed_memory: true   # keep freed memory in the process (glibc): faster planning on CPU
 

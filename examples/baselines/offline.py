@@ -13,7 +13,8 @@ target networks by ``SoftUpdate``) with one Adam per network as TorchRL's sota
 scripts (TD3+BC: the actor and the targets every second update;
 ``utils.make_optimizer_groups``); MPPI is TorchRL's ``MPPIPlanner`` over the
 forward VAE M_f trained here on the same data. Prints one table row and writes
-``results.md`` and ``results.json`` in the run folder.
+``results.md`` and ``results.json`` in the run folder. ``device=cuda`` trains (and evaluates the
+policy) on a GPU, the simulator staying on the CPU; MPPI plans on the CPU.
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ from torchrl.record.loggers import get_logger
 from torchrl_dadp.checkpoints import CheckpointError
 from torchrl_dadp.data import DatasetError, normalized_score
 from torchrl_dadp.envs import evaluate_policy
-from torchrl_dadp.runtime import keep_freed_memory
+from torchrl_dadp.runtime import keep_freed_memory, resolve_device
 from torchrl_dadp.trainers import make_offline_trainer
 
 
@@ -51,6 +52,7 @@ def run(cfg):
     if cfg.get("keep_freed_memory", True):
         keep_freed_memory()  # faster planning on CPU: benchmarks/bench_allocator.py
     torch.manual_seed(cfg.seed)
+    device = resolve_device(cfg.get("device", "cpu"))
     logger = None
     if cfg.logger.backend not in (None, "", "none"):
         logger = get_logger(
@@ -62,8 +64,9 @@ def run(cfg):
 
     def train(loss, steps, batch_size, lr, target_updater=None, normalizers=None, groups=(None, 1)):
         trainer = make_offline_trainer(
-            loss,
+            loss.to(device),
             rb,
+            device=device,
             batch_size=batch_size,
             horizon=None,
             steps=steps,
@@ -94,12 +97,14 @@ def run(cfg):
         )
     else:
         obs_dim = rb.transitions["observation"].shape[-1]
-        loss, policy, target_updater = utils.make_loss(cfg, obs_dim, env.action_spec)
+        loss, policy, target_updater = utils.make_loss(cfg, obs_dim, env.action_spec, device)
         groups = utils.make_optimizer_groups(cfg, loss)
         train(
             loss, cfg.optim.steps, cfg.optim.batch_size, cfg.optim.lr, target_updater, groups=groups
         )
 
+    if device.type != "cpu" and cfg.algo.name != "mppi":
+        env = env.to(device)  # the simulator stays on the CPU; TorchRL moves its tensors
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
         summary, _ = evaluate_policy(
             env,

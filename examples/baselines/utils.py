@@ -82,18 +82,21 @@ def make_replay_buffer(cfg):
 # ----------------------------------------------------------------------
 
 
-def _mlp(cfg, in_features, out_features):
+def _mlp(cfg, in_features, out_features, device=None):
     return MLP(
         in_features=in_features,
         out_features=out_features,
         num_cells=[cfg.network.hidden] * cfg.network.layers,
         activation_class=nn.ReLU,
+        device=device,
     )
 
 
 def make_stochastic_actor(cfg, obs_dim, action_spec):
-    """TanhNormal actor, deterministic (its mode) when evaluated."""
-    net = nn.Sequential(_mlp(cfg, obs_dim, 2 * action_spec.shape[-1]), NormalParamExtractor())
+    """TanhNormal actor, deterministic (its mode) when evaluated; on the action spec's device."""
+    net = nn.Sequential(
+        _mlp(cfg, obs_dim, 2 * action_spec.shape[-1], action_spec.device), NormalParamExtractor()
+    )
     module = TensorDictModule(net, in_keys=["observation"], out_keys=["loc", "scale"])
     return ProbabilisticActor(
         module,
@@ -113,7 +116,9 @@ def make_stochastic_actor(cfg, obs_dim, action_spec):
 def make_deterministic_actor(cfg, obs_dim, action_spec):
     """MLP → tanh squashed into the action bounds (TD3+BC, BC)."""
     net = TensorDictModule(
-        _mlp(cfg, obs_dim, action_spec.shape[-1]), in_keys=["observation"], out_keys=["param"]
+        _mlp(cfg, obs_dim, action_spec.shape[-1], action_spec.device),
+        in_keys=["observation"],
+        out_keys=["param"],
     )
     squash = TanhModule(
         in_keys=["param"],
@@ -124,15 +129,19 @@ def make_deterministic_actor(cfg, obs_dim, action_spec):
     return TensorDictSequential(net, squash)
 
 
-def make_loss(cfg, obs_dim, action_spec):
-    """``(loss, policy, target_updater)`` for ``cfg.algo.name``."""
+def make_loss(cfg, obs_dim, action_spec, device=None):
+    """``(loss, policy, target_updater)`` for ``cfg.algo.name``, every network on ``device``."""
     name, a = cfg.algo.name, cfg.algo
+    action_spec = action_spec.to(device or "cpu")
+    device = action_spec.device
     act_dim = action_spec.shape[-1]
-    qvalue = ValueOperator(_mlp(cfg, obs_dim + act_dim, 1), in_keys=["observation", "action"])
+    qvalue = ValueOperator(
+        _mlp(cfg, obs_dim + act_dim, 1, device), in_keys=["observation", "action"]
+    )
     if name in ("iql", "cql"):
         actor = make_stochastic_actor(cfg, obs_dim, action_spec)
         if name == "iql":
-            value = ValueOperator(_mlp(cfg, obs_dim, 1), in_keys=["observation"])
+            value = ValueOperator(_mlp(cfg, obs_dim, 1, device), in_keys=["observation"])
             loss = IQLLoss(
                 actor,
                 qvalue,
@@ -252,6 +261,7 @@ def make_mppi(cfg, rb, vae_steps_fn):
         obs_dim, act_dim, hidden_dim=cfg.algo.vae_hidden, latent_dim=cfg.algo.vae_latent
     )
     vae_steps_fn(DynamicsVAELoss(vae, kl_weight=cfg.algo.kl_weight), normalizers)
+    vae = vae.cpu()  # trained on the app's device; MPPI plans on the CPU beside the simulator
     goal = torch.as_tensor(MAZES[cfg.env.name].eval_goal, dtype=torch.float32)
     world = make_vae_world_model(
         vae,

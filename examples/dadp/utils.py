@@ -34,6 +34,7 @@ from torchrl_dadp.modules import (
     TransitionLayout,
 )
 from torchrl_dadp.objectives import DiffuserEMA, dynamics_test_mse
+from torchrl_dadp.runtime import resolve_device
 from torchrl_dadp.trainers import (
     BestValidationHook,
     PlannerEvaluationHook,
@@ -86,16 +87,7 @@ def check_config(cfg) -> None:
 
 def make_device(cfg) -> torch.device:
     """``device``: ``auto`` (CUDA when available, else the CPU), ``cpu``, ``cuda``, ``cuda:1``, ..."""
-    name = str(cfg.get("device", "cpu") or "cpu")
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    try:
-        device = torch.device(name)
-    except RuntimeError as err:
-        raise ValueError(f"device={name!r}: not a torch device ({err})") from err
-    if device.type == "cuda" and not torch.cuda.is_available():
-        raise ValueError(f"device={name!r}: CUDA is not available on this machine (use device=cpu)")
-    return device
+    return resolve_device(cfg.get("device", "cpu"))
 
 
 def make_dataset_path(cfg) -> Path:

@@ -363,7 +363,7 @@ class DADPPlanner(TensorDictModuleBase):
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         obs = tensordict.get(self.observation_key)
-        batch = obs.shape[:-1]
+        batch, home = obs.shape[:-1], obs.device  # outputs go back to the input's device
         device = self.action_low.device
         obs = obs.reshape(-1, obs.shape[-1]).to(device=device, dtype=self.action_low.dtype)
         n = obs.shape[0]
@@ -405,14 +405,14 @@ class DADPPlanner(TensorDictModuleBase):
             action = torch.where(finite[:, None], action, torch.zeros_like(action))
             next_steps[~finite] = -1  # replan next time
         action = torch.maximum(torch.minimum(action, self.action_high), self.action_low)
-        plans = plans.reshape(*batch, self.horizon, -1)
-        tensordict.set(self.action_key, action.reshape(*batch, -1))
+        plans = plans.reshape(*batch, self.horizon, -1).to(home)
+        tensordict.set(self.action_key, action.reshape(*batch, -1).to(home))
         tensordict.set(self.plan_key, plans)
-        tensordict.set(self.step_key, steps.reshape(*batch, 1))
+        tensordict.set(self.step_key, steps.reshape(*batch, 1).to(home))
         keys = self.state_keys
         tensordict.set(_next(keys["plan"]), plans)
-        tensordict.set(_next(keys["step"]), next_steps.reshape(*batch, 1))
-        tensordict.set(_next(keys["progress"]), progress.reshape(*batch, 1))
+        tensordict.set(_next(keys["step"]), next_steps.reshape(*batch, 1).to(home))
+        tensordict.set(_next(keys["progress"]), progress.reshape(*batch, 1).to(home))
         return tensordict
 
 

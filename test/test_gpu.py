@@ -1,0 +1,110 @@
+"""The device option on a CUDA device (marked ``gpu``; skipped without one, run by the device tool).
+
+    python -m pytest test/test_gpu.py -m gpu -q
+
+Each test checks a CUDA path against the CPU result of the same computation.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from tensordict import TensorDict
+
+from torchrl_dadp.envs import make_maze2d_env
+from torchrl_dadp.modules import DADPPlanner, TemporalUnet, TrajectoryDiffusion, TransitionLayout
+
+ROOT = Path(__file__).resolve().parents[1]
+pytestmark = [
+    pytest.mark.gpu,
+    pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device"),
+]
+
+
+def _model():
+    torch.manual_seed(0)
+    return TrajectoryDiffusion(
+        TemporalUnet(6, dim=8, dim_mults=(1, 2)), TransitionLayout(4, 2), num_steps=4
+    )
+
+
+def test_planner_on_cuda_in_a_cpu_env():
+    """The simulator stays on the CPU; observations go to the planner's device and actions back."""
+    planner = DADPPlanner(
+        _model(), horizon=8, replan_every=4, action_mode="follow", goal_key="desired_goal"
+    ).to("cuda")
+    env = make_maze2d_env("umaze", seed=0, max_episode_steps=12)
+    env.append_transform(planner.make_tensordict_primer())
+    rollout = env.rollout(12, policy=planner)
+    env.close()
+    assert rollout.device == torch.device("cpu") and rollout["action"].device.type == "cpu"
+    assert rollout["planner", "step"].reshape(-1).tolist() == [0, 1, 2, 3] * 3
+
+
+def test_deterministic_plans_repeat_on_cuda():
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    planner = DADPPlanner(_model(), horizon=8, num_candidates=1).to("cuda")
+    td = TensorDict({"observation": torch.randn(3, 4)}, [3])
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        a = planner(td.clone())["action"]
+        b = planner(td.clone())["action"]
+    assert a.device.type == "cpu"  # back on the input's device
+    assert torch.equal(a, b) and torch.isfinite(a).all()
+
+
+def test_app_smoke_on_cuda_and_load_planner(tmp_path):
+    from torchrl_dadp import load_planner
+
+    run = tmp_path / "run"
+    env = {**os.environ, "MPLBACKEND": "Agg"}
+    out = subprocess.run(
+        [
+            sys.executable,
+            str(ROOT / "examples" / "dadp" / "dadp.py"),
+            "preset=smoke",
+            "device=cuda",
+            f"data.cache={tmp_path / 'cache'}",
+            f"hydra.run.dir={run}",
+        ],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert "| dadp-f |" in out.stdout
+    planner = load_planner(run, "dadp-f", device="cuda")
+    assert next(planner.parameters()).device.type == "cuda"
+    assert planner.guide.forward_energy is not None
+
+
+def test_baseline_trains_on_cuda(tmp_path):
+    env = {**os.environ, "MPLBACKEND": "Agg"}
+    out = subprocess.run(
+        [
+            sys.executable,
+            str(ROOT / "examples" / "baselines" / "offline.py"),
+            "algo=td3bc",
+            "device=cuda",
+            "data.steps=5000",
+            f"data.cache={tmp_path / 'cache'}",
+            "optim.steps=20",
+            "eval.episodes=1",
+            "env.max_episode_steps=10",
+            f"hydra.run.dir={tmp_path / 'run'}",
+        ],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert "| td3bc |" in out.stdout
