@@ -333,7 +333,8 @@ class TestLosses:
 
     def test_set_keys_custom_and_nested(self):
         loss = DiffusionLoss(_tiny_model())
-        loss.set_keys(observation=("window", "obs"), action=("window", "act"), mask="valid")
+        loss.set_keys(observation=("window", "obs"), action=("window", "act"))
+        loss.loss_mask_key = "valid"  # TorchRL's masking
         batch = _windows()
         td = TensorDict(
             {
@@ -358,6 +359,63 @@ class TestLosses:
             [5],
         )
         assert torch.isfinite(vae_loss(td)["loss_mse"])
+
+    def test_a_nan_on_a_masked_step_never_reaches_any_loss(self):
+        """Every loss reduces through TorchRL's masking: a NaN at a padded step (mask False) leaves
+        the loss and its gradient as with any finite value there."""
+        from torchrl_dadp.modules import (
+            DADPGuide,
+            DiffusionProcess,
+            DynamicsEnergy,
+            ReturnPredictor,
+            TransitionLayout,
+        )
+        from torchrl_dadp.objectives import DADPGuidanceLoss, ReturnLoss
+
+        layout = TransitionLayout(4, 2)
+        batch = _windows()
+        batch["next", "observation"] = batch["observation"].roll(-1, 1)
+        batch["return_to_go"] = torch.randn(16, 8, 1)
+        mask = torch.ones(16, 8, dtype=torch.bool)
+        mask[3, 5:] = False  # window 3 padded after step 4
+        mask[7, :] = False  # window 7 all padding
+        batch["collector", "mask"] = mask
+        poisoned = batch.clone()
+        for key in ("observation", "action", ("next", "observation"), "return_to_go"):
+            poisoned[key][~mask] = float("nan")
+        vae = ForwardDynamicsVAE(4, 2)
+        losses = {
+            "loss_diffusion": DiffusionLoss(_tiny_model()),
+            "loss_mse": DynamicsVAELoss(vae),
+            "loss_return": ReturnLoss(
+                ReturnPredictor(6, 8, dim=8, dim_mults=(1, 4)),
+                DiffusionProcess(num_steps=5),
+                layout,
+            ),
+            "loss_dynamics": DADPGuidanceLoss(
+                DADPGuide(forward_energy=DynamicsEnergy(vae, layout), beta_f=0.5), layout
+            ),
+        }
+        for key, loss in losses.items():
+            values = []
+            for data in (batch, poisoned):
+                torch.manual_seed(0)
+                loss.zero_grad()
+                value = loss(data.clone())[key]
+                value.backward()
+                grads = [p.grad.clone() for p in loss.parameters() if p.grad is not None]
+                values.append((value.detach(), grads))
+            (clean, clean_grads), (value, grads) = values
+            assert torch.isfinite(value), key
+            torch.testing.assert_close(value, clean, msg=key)
+            assert grads and all(torch.isfinite(g).all() for g in grads), key
+            for a, b in zip(clean_grads, grads):
+                torch.testing.assert_close(a, b, msg=key)
+        # and the mask changes the loss: without it the padded steps count
+        loss = DiffusionLoss(_tiny_model())
+        loss.loss_mask_key = None
+        torch.manual_seed(0)
+        assert not torch.isfinite(loss(poisoned.clone())["loss_diffusion"])
 
     def test_reduction_none(self):
         loss = DiffusionLoss(_tiny_model(), reduction="none")

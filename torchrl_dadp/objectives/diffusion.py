@@ -24,9 +24,10 @@ class DiffusionLoss(KeyedLossModule):
     training steps. As in Diffuser, the conditioned entries (``s_0``, and
     ``s_{H-1}`` with ``condition_on_goal``) are inpainted into ``τ^i`` and
     carry no loss; the first action's entries weigh ``action_weight``
-    (Diffuser: 10 locomotion, 1 Maze2D). ``m_t`` is the window validity mask
-    (``("collector", "mask")`` from :class:`~torchrl_dadp.data.TrajectoryWindowSampler`;
-    all ones when absent).
+    (Diffuser: 10 locomotion, 1 Maze2D). ``m_t`` is the window validity mask,
+    TorchRL's ``loss_mask_key`` (``("collector", "mask")`` from
+    :class:`~torchrl_dadp.data.TrajectoryWindowSampler`; all ones when absent); masked steps are
+    selected out, so a NaN there does not reach the loss.
 
     The model is registered with target parameters, so an EMA copy is kept
     by :class:`~torchrl.objectives.SoftUpdate` (``SoftUpdate(loss, eps=0.995)``,
@@ -58,17 +59,17 @@ class DiffusionLoss(KeyedLossModule):
         Attributes:
             observation (NestedKey): window observations ``[B, H, obs_dim]``. Defaults to ``"observation"``.
             action (NestedKey): window actions ``[B, H, act_dim]``. Defaults to ``"action"``.
-            mask (NestedKey): window validity ``[B, H]``. Defaults to ``("collector", "mask")``.
+
+        The step validity mask is TorchRL's ``loss.loss_mask_key``.
         """
 
         observation: NestedKey = "observation"
         action: NestedKey = "action"
-        mask: NestedKey = ("collector", "mask")
 
     tensor_keys: _AcceptedKeys
     default_keys = _AcceptedKeys
     out_keys = ["loss_diffusion", "a0_loss"]
-    _in_key_fields = ("observation", "action", "mask")
+    _in_key_fields = ("observation", "action")
 
     diffusion_model: TrajectoryDiffusion
     diffusion_model_params: TensorDictParams
@@ -110,14 +111,10 @@ class DiffusionLoss(KeyedLossModule):
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
         obs = tensordict.get(self.tensor_keys.observation)
         act = tensordict.get(self.tensor_keys.action)
+        valid = self._input_mask(tensordict, obs.shape[:-1])
+        obs, act = self._masked_input(obs, valid), self._masked_input(act, valid)
         x0 = self.layout.pack(obs, act)
         horizon = x0.shape[-2]
-        mask = tensordict.get(self.tensor_keys.mask, None)
-        valid = (
-            torch.ones(x0.shape[:-1], device=x0.device)
-            if mask is None
-            else mask.reshape(x0.shape[:-1]).to(x0.dtype)
-        )
         goal = obs[..., -1, :] if self.condition_on_goal else None
         conditioning = self.layout.inpainting(horizon, observation=obs[..., 0, :], goal=goal)
 
@@ -130,9 +127,11 @@ class DiffusionLoss(KeyedLossModule):
             target = process.training_target(x0, noise)
 
         err = (prediction - target) ** 2
-        weights = self.loss_weights(horizon, x0.device) * valid.unsqueeze(-1)
+        if valid is not None:  # select, not multiply: a NaN on a padded step stays out
+            err = torch.where(valid.unsqueeze(-1), err, torch.zeros_like(err))
+        weights = self.loss_weights(horizon, x0.device)
         per_window = (err * weights).flatten(-2).sum(-1) / (horizon * self.layout.transition_dim)
-        a0 = err[..., 0, self.layout.action_slice].mean(-1) * valid[..., 0]
+        a0 = err[..., 0, self.layout.action_slice].mean(-1)
         return TensorDict(
             {
                 "loss_diffusion": reduce_loss(per_window, self.reduction),

@@ -51,13 +51,13 @@ class DynamicsVAELoss(KeyedLossModule):
             observation (NestedKey): ``s_t``. Defaults to ``"observation"``.
             action (NestedKey): ``a_t``. Defaults to ``"action"``.
             next_observation (NestedKey): ``s_{t+1}``. Defaults to ``("next", "observation")``.
-            mask (NestedKey): step validity (optional). Defaults to ``("collector", "mask")``.
+
+        The step validity mask is TorchRL's ``loss.loss_mask_key``.
         """
 
         observation: NestedKey = "observation"
         action: NestedKey = "action"
         next_observation: NestedKey = ("next", "observation")
-        mask: NestedKey = ("collector", "mask")
 
     tensor_keys: _AcceptedKeys
     default_keys = _AcceptedKeys
@@ -90,16 +90,12 @@ class DynamicsVAELoss(KeyedLossModule):
     @dispatch
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
         k = self.tensor_keys
+        obs = tensordict.get(k.observation)
+        valid = self._input_mask(tensordict, obs.shape[:-1])
         obs, act, nxt = (
-            tensordict.get(k.observation),
-            tensordict.get(k.action),
-            tensordict.get(k.next_observation),
-        )
-        mask = tensordict.get(k.mask, None)
-        valid = (
-            torch.ones(obs.shape[:-1], device=obs.device)
-            if mask is None
-            else mask.reshape(obs.shape[:-1]).to(obs.dtype)
+            self._masked_input(obs, valid),
+            self._masked_input(tensordict.get(k.action), valid),
+            self._masked_input(tensordict.get(k.next_observation), valid),
         )
         with self.vae_params.to_module(self.vae):
             x, y = self.vae.inputs_targets(obs, act, nxt)
@@ -108,13 +104,11 @@ class DynamicsVAELoss(KeyedLossModule):
             kl = self.vae.kl_to_prior(out["z_mean"], out["z_log_std"])
             mean_pred = self.vae.decode(out["z_mean"])[0]
         mse = ((mean_pred - y) ** 2).mean(-1)  # ‖M(x) − y‖² / dim: residual or not, the same error
-        denom = valid.sum().clamp_min(1.0) if self.reduction == "mean" else None
 
-        def reduce(v):
-            v = v * valid
-            if self.reduction == "mean":
-                return v.sum() / denom
-            return reduce_loss(v, self.reduction)
+        def reduce(
+            v,
+        ):  # TorchRL's masked reduction: masked steps selected out (shape kept for "none")
+            return self._reduce_loss(v, tensordict)
 
         return TensorDict(
             {

@@ -17,22 +17,25 @@ __all__ = ["DADPGuidanceLoss"]
 
 
 class DADPGuidanceLoss(KeyedLossModule):
-    """The guidance objective of a :class:`~torchrl_dadp.modules.DADPGuide` as a TorchRL loss.
+    """The guidance objective of a :class:`~torchrl_dadp.modules.DADPGuide` as a TorchRL loss (Eqs. 16–18).
 
-    On normalized trajectories ``[B, H]`` (``observation``, ``action``), it
-    returns ``loss_dynamics = β_F E^F + β_I E^I`` and ``loss_return = −λJ``
-    (batch means; their sum is ``−(λJ − βE)``, so minimising it ascends the
-    guidance objective), ``objective`` (λJ − βE), the unweighted ``energy_forward``
-    / ``energy_inverse`` / ``return`` means, and the per-step inconsistencies
-    ``energy_forward_per_step`` / ``energy_inverse_per_step`` ``[B, H − 1]``. The
-    same object scores plans during planning and reports evaluation metrics.
-    J is evaluated at diffusion step ``diffusion_step`` (0: clean plans).
+    A real loss over *trajectories*: on normalized plans ``[B, H]`` (``observation``, ``action``)
+    ``loss_dynamics + loss_return = −(λJ − β_F E^F − β_I E^I)`` (batch means), so minimising it
+    with respect to the plans ascends the guidance objective (plan optimisation, or a consistency
+    regulariser on sampled plans); gradients also reach the guide's networks when they require
+    them. Metrics, detached: ``objective`` (λJ − βE), ``energy_forward`` / ``energy_inverse``
+    (unweighted E per plan, batch mean) with ``energy_*_per_step`` ``[B, H − 1]``, and ``return``
+    (J). Which entries exist depends on the guide (``out_keys`` lists them). Transitions touching
+    a masked step (TorchRL's ``loss_mask_key``) are left out of every energy. J is evaluated at
+    diffusion step ``diffusion_step`` (0: clean plans).
 
     Examples:
         >>> from torchrl_dadp.modules import DynamicsEnergy, ForwardDynamicsVAE, TransitionLayout
         >>> layout = TransitionLayout(4, 2)
         >>> guide = DADPGuide(forward_energy=DynamicsEnergy(ForwardDynamicsVAE(4, 2), layout), beta_f=0.1)
         >>> loss = DADPGuidanceLoss(guide, layout)
+        >>> loss.out_keys
+        ['loss_dynamics', 'loss_return', 'objective', 'energy_forward', 'energy_forward_per_step']
         >>> td = TensorDict({"observation": torch.randn(3, 8, 4), "action": torch.randn(3, 8, 2)}, [3, 8])
         >>> out = loss(td)
         >>> out["loss_dynamics"].shape, out["energy_forward_per_step"].shape
@@ -53,7 +56,6 @@ class DADPGuidanceLoss(KeyedLossModule):
 
     tensor_keys: _AcceptedKeys
     default_keys = _AcceptedKeys
-    out_keys = ["loss_dynamics", "loss_return", "objective"]
     _in_key_fields = ("observation", "action")
 
     def __init__(self, guide: DADPGuide, layout: TransitionLayout, *, diffusion_step: int = 0):
@@ -61,32 +63,45 @@ class DADPGuidanceLoss(KeyedLossModule):
         self.guide = guide
         self.layout = layout
         self.diffusion_step = diffusion_step
+        keys = ["loss_dynamics", "loss_return", "objective"]
+        for name, energy in (("forward", guide.forward_energy), ("inverse", guide.inverse_energy)):
+            if energy is not None:
+                keys += [f"energy_{name}", f"energy_{name}_per_step"]
+        if guide.lam > 0:
+            keys.append("return")
+        self.out_keys = keys
 
     @dispatch
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
-        x = self.layout.pack(
-            tensordict.get(self.tensor_keys.observation), tensordict.get(self.tensor_keys.action)
-        )
+        obs = tensordict.get(self.tensor_keys.observation)
+        valid = self._input_mask(tensordict, obs.shape[:-1])
+        act = self._masked_input(tensordict.get(self.tensor_keys.action), valid)
+        x = self.layout.pack(self._masked_input(obs, valid), act)
         g = self.guide
+        pair = None if valid is None else valid[..., :-1] & valid[..., 1:]  # both ends valid
         t = torch.full(x.shape[:-2], self.diffusion_step + 1, dtype=torch.long, device=x.device)
-        objective, parts = g.objective(x, t)
-        loss_dynamics = torch.zeros((), device=x.device)
-        if "energy_forward" in parts:
-            loss_dynamics = loss_dynamics + g.beta_f * parts["energy_forward"].mean()
-        if "energy_inverse" in parts:
-            loss_dynamics = loss_dynamics + g.beta_i * parts["energy_inverse"].mean()
-        out = {
-            "loss_dynamics": loss_dynamics,
-            "loss_return": -g.lam * parts["return"].mean()
-            if "return" in parts
-            else torch.zeros((), device=x.device),
-            "objective": objective.mean().detach(),
-        }
-        for name, energy in (("forward", g.forward_energy), ("inverse", g.inverse_energy)):
-            if energy is not None:
-                per_step = energy.per_step(x).detach()
-                out[f"energy_{name}_per_step"] = per_step
-                out[f"energy_{name}"] = per_step.sum(-1).mean()
-        if "return" in parts:
-            out["return"] = parts["return"].mean().detach()
+        zero = torch.zeros((), device=x.device)
+        out = {"loss_dynamics": zero, "loss_return": zero}
+        objective = torch.zeros(x.shape[:-2], device=x.device)
+        for name, energy, beta in (
+            ("forward", g.forward_energy, g.beta_f),
+            ("inverse", g.inverse_energy, g.beta_i),
+        ):
+            if energy is None:
+                continue
+            per_step = energy.per_step(x)
+            if pair is not None:  # select, not multiply: a NaN on a masked step stays out
+                per_step = torch.where(pair, per_step, torch.zeros_like(per_step))
+            w = energy.weights(x)
+            per_plan = (per_step if w is None else per_step * w).sum(-1)
+            out["loss_dynamics"] = out["loss_dynamics"] + beta * per_plan.mean()
+            objective = objective - beta * per_plan
+            out[f"energy_{name}_per_step"] = per_step.detach()
+            out[f"energy_{name}"] = per_step.detach().sum(-1).mean()
+        if g.lam > 0:
+            value = g.return_predictor(x, (t - 1).clamp_min(0))
+            out["loss_return"] = -g.lam * value.mean()
+            objective = objective + g.lam * value
+            out["return"] = value.mean().detach()
+        out["objective"] = objective.mean().detach()
         return TensorDict(out, batch_size=[])

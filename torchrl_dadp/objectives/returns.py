@@ -26,7 +26,8 @@ class ReturnLoss(KeyedLossModule):
     ``target_loc`` / ``target_scale`` the dataset's mean and std (App. C.2's
     GaussianNormalizer; :meth:`fit_target` computes them). The input is the
     noised window ``τ^i = q(τ^i | τ^0)`` with ``s_0`` inpainted, ``i`` uniform:
-    J is trained on every noise level it will see during guided sampling.
+    J is trained on every noise level it will see during guided sampling. Windows whose first
+    step is masked (TorchRL's ``loss_mask_key``, e.g. padding) carry no loss.
 
     Args:
         return_predictor (ReturnPredictor): J.
@@ -101,9 +102,15 @@ class ReturnLoss(KeyedLossModule):
     @dispatch
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
         obs = tensordict.get(self.tensor_keys.observation)
-        x0 = self.layout.pack(obs, tensordict.get(self.tensor_keys.action))
+        valid = self._input_mask(tensordict, obs.shape[:-1])
+        obs = self._masked_input(obs, valid)
+        x0 = self.layout.pack(
+            obs, self._masked_input(tensordict.get(self.tensor_keys.action), valid)
+        )
         rtg = tensordict.get(self.tensor_keys.return_to_go)
         returns = rtg[..., 0, 0] if rtg.ndim == x0.ndim else rtg[..., 0]
+        if valid is not None:
+            returns = torch.where(valid[..., 0], returns, torch.zeros_like(returns))
         target = (returns - self.target_loc) / self.target_scale
         conditioning = self.layout.inpainting(x0.shape[-2], observation=obs[..., 0, :])
         t = torch.randint(0, self.process.num_steps, x0.shape[:-2], device=x0.device)
@@ -111,9 +118,15 @@ class ReturnLoss(KeyedLossModule):
         with self.return_predictor_params.to_module(self.return_predictor):
             pred = self.return_predictor(x_t, t)
         per_window = (pred - target) ** 2
+        if valid is None:
+            loss = reduce_loss(per_window, self.reduction)
+        elif self.reduction == "none":
+            loss = torch.where(valid[..., 0], per_window, torch.zeros_like(per_window))
+        else:  # the window's target is its first step's return: valid windows only
+            loss = self._reduce_loss(per_window, mask=valid[..., 0])
         return TensorDict(
             {
-                "loss_return": reduce_loss(per_window, self.reduction),
+                "loss_return": loss,
                 "return_pred_mean": pred.mean().detach(),
                 "return_target_mean": target.mean().detach(),
             },
