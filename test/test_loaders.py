@@ -211,3 +211,70 @@ if __name__ == "__main__":
     import sys
 
     pytest.main([__file__, "--capture", "no", "--exitfirst"] + sys.argv[1:])
+
+
+class TestD4RLMaze2DFrame:
+    """A real D4RL maze2d file is in D4RL's (row, col) frame; it loads into the PointMaze frame."""
+
+    @staticmethod
+    def _to_d4rl_frame(arrays, spec):
+        """The inverse map, written out independently: PointMaze (x, y) → D4RL (x_d, y_d)."""
+        rows, cols = spec.shape
+
+        def position(p):
+            return np.stack([rows / 2 - p[..., 1] - 0.7, p[..., 0] - 0.7 + cols / 2], -1)
+
+        def rotate(v):  # (v_x, v_y) = (v_y_d, -v_x_d)  =>  (v_x_d, v_y_d) = (-v_y, v_x)
+            return np.stack([-v[..., 1], v[..., 0]], -1)
+
+        out = dict(arrays)
+        for key in ("observations", "next_observations"):
+            if key in arrays:
+                obs = arrays[key]
+                out[key] = np.concatenate([position(obs[:, :2]), rotate(obs[:, 2:4])], -1).astype(
+                    np.float32
+                )
+        out["actions"] = rotate(arrays["actions"]).astype(np.float32)
+        return out
+
+    def test_a_file_in_d4rls_frame_loads_as_the_generated_data(self, tmp_path):
+        from torchrl_dadp.data import load_offline_dataset
+        from torchrl_dadp.data.formats import write_d4rl_hdf5
+        from torchrl_dadp.data.generation.maze2d import generate_maze2d
+        from torchrl_dadp.envs import MAZES, maze2d_frame_of
+
+        spec = MAZES["umaze"]
+        arrays, _ = generate_maze2d("umaze", steps=3000, seed=0)
+        arrays = {k: v for k, v in arrays.items() if not k.startswith("infos/")}
+        d4rl = self._to_d4rl_frame(arrays, spec)
+        assert maze2d_frame_of(d4rl) == "d4rl" and maze2d_frame_of(arrays) == "pointmaze"
+        # D4RL's integer point of its U-Maze goal cell (1, 1) is our evaluation goal
+        path = write_d4rl_hdf5(tmp_path / "maze2d-umaze-sparse-v1.hdf5", d4rl)
+        ours = load_offline_dataset(arrays, maze="umaze")
+        for frame in ("auto", "d4rl"):
+            theirs = load_offline_dataset(path, maze="umaze", maze2d_frame=frame)
+            assert theirs.metadata["maze2d_frame"].startswith("d4rl (row, col) converted")
+            for key in ("observation", "action", ("next", "observation")):
+                torch.testing.assert_close(
+                    theirs.transitions[key], ours.transitions[key], atol=2e-6, rtol=0
+                )
+        # the same file read as stored, or a PointMaze file: unchanged
+        kept = load_offline_dataset(path, maze="umaze", maze2d_frame="pointmaze")
+        assert kept.metadata["maze2d_frame"] == "pointmaze (as stored)"
+        assert not torch.allclose(kept.transitions["observation"], ours.transitions["observation"])
+        from torchrl_dadp.envs import d4rl_maze2d_to_pointmaze
+
+        goal = d4rl_maze2d_to_pointmaze(
+            {"observations": np.array([[1.0, 1.0, 0.0, 0.0]]), "actions": np.zeros((1, 2))}, "umaze"
+        )["observations"][0, :2]
+        np.testing.assert_allclose(goal, spec.eval_goal, atol=1e-12)
+
+    def test_bad_frame_arguments(self, tmp_path):
+        from torchrl_dadp.data import load_offline_dataset
+        from torchrl_dadp.data.generation.maze2d import generate_maze2d
+
+        arrays, _ = generate_maze2d("umaze", steps=500, seed=0)
+        with pytest.raises(ValueError, match="maze2d_frame='rowcol': expected"):
+            load_offline_dataset(arrays, maze="umaze", maze2d_frame="rowcol")
+        with pytest.raises(ValueError, match="maze='spiral': expected one of"):
+            load_offline_dataset(arrays, maze="spiral")

@@ -221,3 +221,17 @@ def test_a_finished_baseline_run_cannot_break_the_next(tmp_path):
     # the same settings again: the finished state is reused (evaluation only); more steps resume it
     assert "| iql |" in ok([])
     assert "| iql |" in ok(["optim.steps=12"])
+
+
+def test_a_relative_data_source_is_resolved_against_the_start_directory(tmp_path):
+    (tmp_path / "elsewhere").mkdir()
+    message = _fails(
+        [
+            str(ROOT / "examples" / "dadp" / "dadp.py"),
+            "preset=smoke",
+            "data.source=missing/umaze.hdf5",
+            f"hydra.run.dir={tmp_path / 'elsewhere' / 'run'}",
+        ],
+        tmp_path,
+    )
+    assert str(tmp_path.resolve() / "missing" / "umaze.hdf5") in message

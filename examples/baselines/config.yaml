@@ -12,6 +12,7 @@ env:
 
 data:                   # must match the DADP run compared against (examples/dadp, preset=cpu)
   source: null          # null: the generated file in data.cache (generated when absent)
+  frame: auto           # maze2d sources: auto | d4rl (D4RL's (row, col) frame, converted) | pointmaze
   level: medium
   run: null
   steps: 200_000

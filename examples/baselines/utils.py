@@ -20,7 +20,7 @@ from torchrl.modules import MLP, ProbabilisticActor, TanhModule, TanhNormal, Val
 from torchrl.objectives import BCLoss, CQLLoss, IQLLoss, SoftUpdate, TD3BCLoss
 
 from torchrl_dadp.data import GaussianNormalizer, load_offline_dataset
-from torchrl_dadp.data.generate import cached_dataset
+from torchrl_dadp.data.generate import cached_dataset, resolve_source
 from torchrl_dadp.envs import MAZES, EvalTask
 from torchrl_dadp.modules import (
     ForwardDynamicsVAE,
@@ -65,16 +65,24 @@ def make_replay_buffer(cfg):
             "the baselines are single-task (their networks see the observation only); "
             "Multi2D needs goal-conditioned networks"
         )
-    source = cfg.data.source or cached_dataset(
-        cfg.env.kind,
-        cfg.env.name,
-        cache=Path(get_original_cwd()) / cfg.data.cache,
-        steps=cfg.data.steps,
-        seed=cfg.data.seed,
-        level=cfg.data.level,
-        run=cfg.data.run,
+    if cfg.data.source is not None:
+        source = resolve_source(cfg.data.source, get_original_cwd())
+    else:
+        source = cached_dataset(
+            cfg.env.kind,
+            cfg.env.name,
+            cache=Path(get_original_cwd()) / cfg.data.cache,
+            steps=cfg.data.steps,
+            seed=cfg.data.seed,
+            level=cfg.data.level,
+            run=cfg.data.run,
+        )
+    return load_offline_dataset(
+        source,
+        batch_size=cfg.optim.batch_size,
+        maze=cfg.env.name if cfg.env.kind == "maze2d" else None,
+        maze2d_frame=cfg.data.get("frame", "auto"),
     )
-    return load_offline_dataset(source, batch_size=cfg.optim.batch_size)
 
 
 # ====================================================================

@@ -16,7 +16,9 @@ env:
   max_episode_steps: null
 
 data:
-  source: null          # null: generate (maze2d) or use the shipped SAC actors (locomotion)
+  source: null          # null: generate (maze2d) or use the shipped SAC actors (locomotion); a
+                        # path (relative: to where the app was started), d4rl:<name> or minari:<id>
+  frame: auto           # maze2d sources: auto | d4rl (D4RL's (row, col) frame, converted) | pointmaze
   level: medium         # locomotion level when generating
   run: null             # SAC run folder (examples/sac) for medium-replay, or instead of the shipped actors
   steps: 200_000

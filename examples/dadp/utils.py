@@ -21,7 +21,7 @@ from torchrl_dadp.data import (
     LimitsNormalizer,
     load_offline_dataset,
 )
-from torchrl_dadp.data.generate import cached_dataset
+from torchrl_dadp.data.generate import cached_dataset, resolve_source
 from torchrl_dadp.envs import MAZES, EvalTask
 from torchrl_dadp.modules import (
     VARIANTS,
@@ -93,7 +93,7 @@ def make_device(cfg) -> torch.device:
 def make_dataset_path(cfg) -> Path:
     """The dataset file: ``cfg.data.source``, or one generated once into the cache."""
     if cfg.data.source is not None:
-        return Path(cfg.data.source)
+        return resolve_source(cfg.data.source, get_original_cwd())
     return cached_dataset(
         cfg.env.kind,
         cfg.env.name,
@@ -119,6 +119,8 @@ def make_replay_buffer(cfg, path, batch_size: int | None = None):
         maze2d_goal=goal,
         discount=cfg.return_model.discount,
         terminal_penalty=cfg.return_model.terminal_penalty,
+        maze=cfg.env.name if cfg.env.kind == "maze2d" else None,
+        maze2d_frame=cfg.data.get("frame", "auto"),
     )
 
 

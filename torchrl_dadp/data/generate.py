@@ -26,9 +26,26 @@ import numpy as np
 
 from torchrl_dadp.data.errors import DatasetError
 
-__all__ = ["main", "ASSETS", "sac_assets_dir", "cached_dataset"]
+__all__ = ["main", "ASSETS", "sac_assets_dir", "cached_dataset", "resolve_source"]
 
 ASSETS = Path(__file__).resolve().parents[1] / "assets"
+
+
+def resolve_source(source: str, base) -> str | Path:
+    """A dataset source as a user typed it: ``d4rl:<name>`` / ``minari:<id>`` kept, a path made
+    absolute against ``base`` (the directory an app was started from), so errors name it in full.
+
+    Examples:
+        >>> resolve_source("d4rl:maze2d-umaze-v1", "/home/me")
+        'd4rl:maze2d-umaze-v1'
+        >>> str(resolve_source("data/umaze.hdf5", "/home/me"))
+        '/home/me/data/umaze.hdf5'
+    """
+    text = str(source)
+    if text.lower().startswith(("d4rl:", "minari:")):
+        return text
+    path = Path(text).expanduser()
+    return path if path.is_absolute() else (Path(base) / path).resolve()
 
 
 def sac_assets_dir(env_name: str) -> Path:

@@ -565,6 +565,26 @@ def _read_source(source, root) -> tuple[dict, str]:
     return read_d4rl_hdf5(path), str(path)
 
 
+def _to_pointmaze_frame(arrays, origin: str, maze: str, frame: str):
+    from torchrl_dadp.envs.maze2d import MAZES, d4rl_maze2d_to_pointmaze, maze2d_frame_of
+
+    if maze not in MAZES:
+        raise ValueError(f"maze={maze!r}: expected one of {sorted(MAZES)}")
+    if frame not in ("auto", "d4rl", "pointmaze"):
+        raise ValueError(f"maze2d_frame={frame!r}: expected 'auto', 'd4rl' or 'pointmaze'")
+    obs = np.asarray(arrays["observations"])
+    if obs.ndim != 2 or obs.shape[-1] < 4:
+        raise DatasetError(
+            f"{origin}: a Maze2D dataset has observations [N, 4] (x, y, vx, vy), got {list(obs.shape)}"
+        )
+    found = maze2d_frame_of(arrays) if frame == "auto" else frame
+    if found == "pointmaze":
+        return arrays, "pointmaze (as stored)"
+    return d4rl_maze2d_to_pointmaze(arrays, maze), (
+        "d4rl (row, col) converted to pointmaze" + (" (detected)" if frame == "auto" else "")
+    )
+
+
 def load_offline_dataset(
     source,
     *,
@@ -577,6 +597,8 @@ def load_offline_dataset(
     terminal_penalty: float = 0.0,
     root: str | os.PathLike | None = None,
     prefetch: int | None = None,
+    maze: str | None = None,
+    maze2d_frame: str = "auto",
 ) -> OfflineReplayBuffer:
     """Load an offline RL dataset into a TorchRL replay buffer (TED layout, original order).
 
@@ -603,6 +625,13 @@ def load_offline_dataset(
             (Diffuser: ``-100``).
         root: folder to resolve ``d4rl:`` / ``minari:`` names in.
         prefetch (int, optional): forwarded to the replay buffer.
+        maze (str, optional): the Maze2D maze of a D4RL-format source (``"umaze"``, ...): its
+            positions are then brought into the PointMaze frame of this package's envs
+            (:func:`~torchrl_dadp.envs.d4rl_maze2d_to_pointmaze`) when they are in D4RL's
+            (row, col) frame.
+        maze2d_frame (str): the source's frame with ``maze``: ``"auto"`` (detected from the
+            positions, :func:`~torchrl_dadp.envs.maze2d_frame_of`), ``"d4rl"`` or ``"pointmaze"``.
+            ``metadata["maze2d_frame"]`` says what was done.
 
     Raises:
         FileNotFoundError: missing file or dataset.
@@ -623,6 +652,9 @@ def load_offline_dataset(
         (2, torch.Size([2, 3]))
     """
     arrays, origin = _read_source(source, root)
+    frame_note = None
+    if maze is not None:
+        arrays, frame_note = _to_pointmaze_frame(arrays, origin, maze, maze2d_frame)
     data, meta = _assemble(origin, arrays, maze2d_goal=maze2d_goal, goal_radius=goal_radius)
     if discount is not None:
         data["return_to_go"] = discounted_returns(
@@ -643,6 +675,8 @@ def load_offline_dataset(
         "reward_mean": float(data["next", "reward"].mean()),
         **meta,
     }
+    if frame_note is not None:
+        metadata["maze2d_frame"] = frame_note
     if batch_size is not None and (not isinstance(batch_size, int) or batch_size < 1):
         raise ValueError(f"batch_size must be a positive int, got {batch_size!r}")
     if horizon is not None:

@@ -18,8 +18,10 @@ from torchrl_dadp.envs.maze2d import (
     MAZES,
     Maze2DTask,
     MazeSpec,
+    d4rl_maze2d_to_pointmaze,
     make_maze2d_env,
     make_maze2d_gym,
+    maze2d_frame_of,
     maze_spec,
 )
 from torchrl_dadp.envs.plan_check import (
@@ -34,6 +36,8 @@ from torchrl_dadp.envs.tasks import EvalTask
 
 __all__ = [
     "EvalTask",
+    "d4rl_maze2d_to_pointmaze",
+    "maze2d_frame_of",
     "bootstrap_interval",
     "evaluate_batched",
     "evaluate_policy",

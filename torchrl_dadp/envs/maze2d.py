@@ -27,6 +27,7 @@ all use it, so a Maze2D task here is D4RL's, wall for wall.
 from __future__ import annotations
 
 import os
+from collections.abc import Mapping
 from dataclasses import dataclass
 from functools import cached_property
 from typing import Literal
@@ -42,10 +43,74 @@ __all__ = [
     "make_maze2d_env",
     "maze_spec",
     "D4RL_OFFSET",
+    "d4rl_maze2d_to_pointmaze",
+    "maze2d_frame_of",
 ]
 
 #: Offset of D4RL's nominal cell point from the true cell centre, in PointMaze's (x, y).
 D4RL_OFFSET = np.array([0.2, -0.2])
+
+
+def maze2d_frame_of(arrays: Mapping[str, np.ndarray]) -> str:
+    """``"d4rl"`` or ``"pointmaze"``: the frame of a Maze2D dataset's positions.
+
+    D4RL's maze2d files (mujoco-py) have x = row and y = column of the maze, both at least
+    about 0.5 (the outer walls are cells 0 and the last); PointMaze's frame is centred on
+    the maze, so its positions reach negative values in every maze.
+    """
+    obs = np.asarray(arrays["observations"])
+    return "d4rl" if float(obs[:, :2].min()) > 0.0 else "pointmaze"
+
+
+def d4rl_maze2d_to_pointmaze(arrays: Mapping[str, np.ndarray], maze: str) -> dict[str, np.ndarray]:
+    """D4RL maze2d arrays (its (row, col) frame) in this package's PointMaze frame.
+
+    D4RL's observation (x_d, y_d) has x_d along the rows and y_d along the columns, and its
+    walls sit 0.2 off its integer points (``../datasets.md`` §1): the true centre of cell
+    ``(r, c)`` is ``(r − 0.2, c − 0.2)``. Here that centre is ``(c + 0.5 − W/2, H/2 − r − 0.5)``,
+    so ``x = y_d + 0.2 + 0.5 − W/2``, ``y = H/2 − (x_d + 0.2) − 0.5``, velocities and the two
+    force axes alike ``(v_x, v_y) = (v_y_d, −v_x_d)``. D4RL's integer point ``(r, c)`` lands on
+    :meth:`MazeSpec.nominal_point` (centre + ``D4RL_OFFSET``), walls on walls. Positions in
+    ``observations``, ``next_observations``, ``infos/goal`` and ``infos/qpos``, velocities in
+    ``infos/qvel`` are converted; other entries are kept.
+
+    Examples:
+        >>> spec = MAZES["umaze"]
+        >>> arrays = {"observations": np.array([[1.0, 1.0, 0.5, 0.0]]), "actions": np.array([[1.0, 0.0]])}
+        >>> out = d4rl_maze2d_to_pointmaze(arrays, "umaze")
+        >>> np.allclose(out["observations"][0, :2], spec.nominal_point((1, 1))), out["observations"][0, 2:].tolist()
+        (True, [0.0, -0.5])
+        >>> out["actions"].tolist()
+        [[0.0, -1.0]]
+    """
+    spec = MAZES[maze]
+    rows, cols = spec.shape
+
+    def position(p):
+        p = np.asarray(p, dtype=np.float64)
+        x = p[..., 1] + 0.2 + 0.5 - cols / 2
+        y = rows / 2 - (p[..., 0] + 0.2) - 0.5
+        return np.stack([x, y], -1)
+
+    def rotate(v):
+        v = np.asarray(v, dtype=np.float64)
+        return np.stack([v[..., 1], -v[..., 0]], -1)
+
+    out = dict(arrays)
+    for key in ("observations", "next_observations"):
+        if key in arrays:
+            obs = np.asarray(arrays[key])
+            converted = np.concatenate([position(obs[:, :2]), rotate(obs[:, 2:4]), obs[:, 4:]], -1)
+            out[key] = converted.astype(obs.dtype)
+    out["actions"] = rotate(arrays["actions"]).astype(np.asarray(arrays["actions"]).dtype)
+    for key, convert in (
+        ("infos/goal", position),
+        ("infos/qpos", position),
+        ("infos/qvel", rotate),
+    ):
+        if key in arrays:
+            out[key] = convert(arrays[key]).astype(np.asarray(arrays[key]).dtype)
+    return out
 
 
 @dataclass(frozen=True)
