@@ -335,7 +335,7 @@ def test_baselines_refuse_multi2d_and_mppi_on_mujoco(tmp_path):
             baseline_utils.make_replay_buffer(cfg)
         cfg = compose("config", overrides=["task=hopper-medium", "algo=mppi"])
         with pytest.raises(ValueError, match="known reward"):
-            baseline_utils.make_mppi(cfg, None, None)
+            baseline_utils.make_mppi(cfg, None, None, None)
 
 
 def test_sota_collect_pools_seeds_beside_the_paper(tmp_path):

@@ -666,3 +666,23 @@ def test_step_projection_cache_is_exact_and_follows_weight_updates():
 def _no_cache(net, x, t):
     with torch.enable_grad():
         return net(x, t).detach()
+
+
+def test_world_model_env_takes_its_specs_from_the_real_env():
+    from torchrl_dadp.envs import make_maze2d_env
+    from torchrl_dadp.modules import GoalReward, VAEWorldModelEnv, make_vae_world_model
+
+    real = make_maze2d_env("umaze", seed=0)
+    imagined = VAEWorldModelEnv(
+        make_vae_world_model(ForwardDynamicsVAE(4, 2), GoalReward([0.0, 0.0])), env=real
+    )
+    assert imagined.action_spec == real.action_spec
+    assert imagined.observation_spec["observation"] == real.observation_spec["observation"]
+    td = imagined.reset(TensorDict({"observation": torch.ones(4)}, []))
+    assert imagined.rollout(3, tensordict=td, auto_reset=False)["next", "observation"].shape == (
+        3,
+        4,
+    )
+    with pytest.raises(ValueError, match="env= .a real env. or observation_dim and action_dim"):
+        VAEWorldModelEnv(make_vae_world_model(ForwardDynamicsVAE(4, 2), GoalReward([0.0, 0.0])))
+    real.close()

@@ -260,8 +260,10 @@ class WindowBatchHook(TrainerHookBase):
         horizon (int or None): window length (the buffer's sampler must use the same);
             ``None`` samples ``batch_size`` single transitions (a buffer built without a horizon,
             e.g. for TorchRL's IQL / CQL / TD3+BC losses).
-        normalizers (dict, optional): ``{"observation": ..., "action": ...}``; observation,
-            next observation and action are normalized with them.
+        normalizers (dict, optional): ``{"observation": ..., "action": ...}``: the normalizer
+            transforms (:class:`~torchrl_dadp.data.LimitsNormalizer`, ...), applied to each batch
+            as TorchRL transforms on their ``in_keys`` (observation and next observation,
+            action), as a transform on a replay buffer would.
         device: where the batch goes (defaults to where it is).
     """
 
@@ -281,6 +283,18 @@ class WindowBatchHook(TrainerHookBase):
         self.horizon = horizon
         self.normalizers = dict(normalizers or {})
         self.device = device
+        # applied as transforms on the sampled TensorDict (their own in_keys; an entry a batch
+        # lacks, e.g. ("next", "observation") of a plain window, is skipped)
+        keys = {"observation": ["observation", ("next", "observation")], "action": ["action"]}
+        self._transforms = []
+        for role, normalizer in self.normalizers.items():
+            if role not in keys:
+                raise ValueError(
+                    f"normalizers: unknown entry {role!r}; expected 'observation', 'action'"
+                )
+            transform = normalizer.to_transform(in_keys=keys[role])
+            transform.set_missing_tolerance(True)
+            self._transforms.append(transform)
 
     def __call__(self, batch: TensorDictBase | None = None) -> TensorDictBase:
         if self.horizon is None:
@@ -289,14 +303,8 @@ class WindowBatchHook(TrainerHookBase):
             sample = self.replay_buffer.sample(self.batch_size * self.horizon)
             if sample.batch_size != torch.Size([self.batch_size, self.horizon]):
                 sample = sample.reshape(self.batch_size, self.horizon)
-        obs = self.normalizers.get("observation")
-        act = self.normalizers.get("action")
-        if obs is not None:
-            sample["observation"] = obs.normalize(sample["observation"])
-            if ("next", "observation") in sample.keys(True):
-                sample["next", "observation"] = obs.normalize(sample["next", "observation"])
-        if act is not None:
-            sample["action"] = act.normalize(sample["action"])
+        for transform in self._transforms:  # the normalizers are TorchRL transforms
+            sample = transform(sample)
         return sample.to(self.device) if self.device is not None else sample
 
     def state_dict(self) -> dict[str, Any]:

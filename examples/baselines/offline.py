@@ -94,6 +94,7 @@ def run(cfg):
                 cfg.algo.vae_lr,
                 normalizers=normalizers,
             ),
+            env,
         )
     else:
         obs_dim = rb.transitions["observation"].shape[-1]

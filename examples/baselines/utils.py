@@ -249,7 +249,7 @@ def make_optimizer_groups(cfg, loss):
 # ----------------------------------------------------------------------
 
 
-def make_mppi(cfg, rb, vae_steps_fn):
+def make_mppi(cfg, rb, vae_steps_fn, real_env):
     """TorchRL's ``MPPIPlanner`` in an imagined env stepping M_f (trained here on the same data),
     scored by the known Maze2D goal reward (dense: minus the distance to the goal)."""
     from torchrl.modules import MPPIPlanner
@@ -277,7 +277,7 @@ def make_mppi(cfg, rb, vae_steps_fn):
         observation_normalizer=normalizers["observation"],
         action_normalizer=normalizers["action"],
     )
-    env = VAEWorldModelEnv(world, obs_dim, act_dim)
+    env = VAEWorldModelEnv(world, env=real_env)  # the real env's specs
     planner = MPPIPlanner(
         env,
         ReturnAdvantage(),

@@ -131,15 +131,6 @@ def make_normalizers(cfg, data):
     return {"observation": obs, "action": act}
 
 
-def normalized_batch(batch, normalizers):
-    """Normalize a window batch in place (observation, next observation, action)."""
-    obs, act = normalizers["observation"], normalizers["action"]
-    batch["observation"] = obs.normalize(batch["observation"])
-    batch["next", "observation"] = obs.normalize(batch["next", "observation"])
-    batch["action"] = act.normalize(batch["action"])
-    return batch
-
-
 # ====================================================================
 # Models
 # ----------------------------------------------------------------------

@@ -5,7 +5,6 @@ from __future__ import annotations
 from pathlib import Path
 
 from hydra.utils import get_original_cwd
-from tensordict import TensorDict
 
 from torchrl_dadp.data import GaussianNormalizer, load_offline_dataset
 from torchrl_dadp.data.generate import cached_dataset
@@ -69,14 +68,10 @@ def make_normalizers(train):
 
 
 def normalized(data, obs_norm, act_norm):
-    return TensorDict(
-        {
-            "observation": obs_norm.normalize(data["observation"]),
-            "action": act_norm.normalize(data["action"]),
-            ("next", "observation"): obs_norm.normalize(data["next", "observation"]),
-        },
-        data.shape,
-    )
+    """The transitions in the VAEs' space: the normalizers applied as TorchRL transforms."""
+    td = data.select("observation", "action", ("next", "observation"))
+    td = obs_norm.to_transform(in_keys=["observation", ("next", "observation")])(td)
+    return act_norm.to_transform(in_keys=["action"])(td)
 
 
 # ====================================================================

@@ -112,7 +112,9 @@ class VAEWorldModelEnv(ModelBasedEnvBase):
     """An imagined env stepping the learned forward dynamics (for ``MPPIPlanner``, ``CEMPlanner``, ``env.rollout``).
 
     ``reset`` keeps the ``observation`` of the tensordict passed in (the
-    planner's current state); without one it starts from zeros.
+    planner's current state); without one it starts from zeros. ``env=`` (the real env) gives
+    it that env's observation and action specs (shapes, dtypes, action bounds); otherwise
+    ``observation_dim``, ``action_dim`` and the bounds ``action_low`` / ``action_high``.
 
     Examples:
         >>> vae = ForwardDynamicsVAE(4, 2)
@@ -125,9 +127,10 @@ class VAEWorldModelEnv(ModelBasedEnvBase):
     def __init__(
         self,
         world_model: WorldModelWrapper,
-        observation_dim: int,
-        action_dim: int,
+        observation_dim: int | None = None,
+        action_dim: int | None = None,
         *,
+        env=None,
         action_low: float = -1.0,
         action_high: float = 1.0,
         device="cpu",
@@ -135,12 +138,24 @@ class VAEWorldModelEnv(ModelBasedEnvBase):
     ):
         super().__init__(world_model, device=device, batch_size=batch_size)
         shape = self.batch_size
-        self.observation_spec = Composite(
-            observation=Unbounded((*shape, observation_dim)), shape=shape
-        )
-        self.state_spec = Composite(observation=Unbounded((*shape, observation_dim)), shape=shape)
-        self.action_spec = Bounded(action_low, action_high, (*shape, action_dim))
-        self.reward_spec = Unbounded((*shape, 1))
+        if env is not None:  # the real env's observation and action specs (bounds, dtypes)
+            if observation_dim is not None or action_dim is not None:
+                raise ValueError("pass either env or observation_dim / action_dim, not both")
+            observation = env.observation_spec["observation"]
+            obs_spec = observation.clone().expand(*shape, *observation.shape[len(env.batch_size) :])
+            action = env.action_spec
+            act_spec = action.clone().expand(*shape, *action.shape[len(env.batch_size) :])
+        elif observation_dim is None or action_dim is None:
+            raise ValueError(
+                "VAEWorldModelEnv needs env= (a real env) or observation_dim and action_dim"
+            )
+        else:
+            obs_spec = Unbounded((*shape, observation_dim))
+            act_spec = Bounded(action_low, action_high, (*shape, action_dim))
+        self.observation_spec = Composite(observation=obs_spec.to(self.device), shape=shape)
+        self.state_spec = Composite(observation=obs_spec.clone().to(self.device), shape=shape)
+        self.action_spec = act_spec.to(self.device)
+        self.reward_spec = Unbounded((*shape, 1), device=self.device)
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         batch = tensordict.batch_size if tensordict is not None else self.batch_size
