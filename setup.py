@@ -12,6 +12,16 @@ ROOT = Path(__file__).parent
 version = {}
 exec((ROOT / "torchrl_dadp" / "_version.py").read_text(), version)
 
+EXTRAS_ALL = [
+    "gymnasium[mujoco]>=1.2",
+    "gymnasium-robotics>=1.4",
+    "mujoco>=3.2",
+    "minari>=0.5.3",
+    "hydra-core>=1.3,<1.4",
+    "matplotlib",
+    "tqdm",
+]
+
 setup(
     name="torchrl_dadp",
     version=version["__version__"],
@@ -24,21 +34,25 @@ setup(
     python_requires=">=3.10",
     packages=find_packages(include=["torchrl_dadp", "torchrl_dadp.*"]),
     package_data={"torchrl_dadp": ["assets/*", "assets/**/*"]},
+    # the core, as TorchRL's own: the tensors, the RL stack, Gymnasium's API and the HDF5 reader
     install_requires=[
         "torch>=2.11",
         "torchrl>=0.15,<0.16",  # TrajectoryWindowSampler extends SliceSampler hooks of 0.15
         "tensordict>=0.15.2,<0.16",
-        "gymnasium[mujoco]>=1.2",
-        "gymnasium-robotics>=1.4",
-        "mujoco>=3.2",
-        "hydra-core>=1.3,<1.4",
+        "gymnasium>=1.2",
+        "numpy",
         "h5py>=3.10",
-        "tqdm",
-        "matplotlib",
-        "minari>=0.5.3",
     ],
     extras_require={
-        "test": ["pytest>=8"],
-        "dev": ["pytest>=8", "ruff"],
+        # MuJoCo locomotion and PointMaze envs, and the datasets generated from them
+        "envs": ["gymnasium[mujoco]>=1.2", "gymnasium-robotics>=1.4", "mujoco>=3.2"],
+        "minari": ["minari>=0.5.3"],
+        # the example apps: Hydra configs, plots, progress bars
+        "examples": ["hydra-core>=1.3,<1.4", "matplotlib", "tqdm"],
+        "tensorboard": ["tensorboard"],  # logger.backend=tensorboard
+        "all": EXTRAS_ALL,
+        # the README's commands install ".[test]": everything the suite and the apps use
+        "test": [*EXTRAS_ALL, "pytest>=8"],
+        "dev": [*EXTRAS_ALL, "pytest>=8", "ruff"],
     },
 )

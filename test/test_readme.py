@@ -74,3 +74,40 @@ def test_readme_plan_with_a_trained_planner_runs(tmp_path, monkeypatch):
     assert planner.guide.beta_f > 0 and planner.guide.beta_i == 0  # dadp-f
     steps = rollout["planner", "step"].reshape(-1).tolist()
     assert steps[:10] == [0, 1, 2, 3, 4, 5, 6, 7, 0, 1]  # a plan executed over 8 steps
+
+
+def test_core_dependencies_are_torchrls_and_the_rest_are_extras(monkeypatch):
+    import setuptools
+
+    captured = {}
+    monkeypatch.setattr(setuptools, "setup", lambda **kwargs: captured.update(kwargs))
+    exec(
+        compile((ROOT / "setup.py").read_text(), "setup.py", "exec"),
+        {"__file__": str(ROOT / "setup.py")},
+    )
+    names = {re.split(r"[<>=\[]", r)[0] for r in captured["install_requires"]}
+    assert names == {"torch", "torchrl", "tensordict", "gymnasium", "numpy", "h5py"}
+    extras = captured["extras_require"]
+    test = {re.split(r"[<>=\[]", r)[0] for r in extras["test"]}
+    # the README installs ".[test]": the apps' and the suite's needs are all there
+    assert {
+        "hydra-core",
+        "matplotlib",
+        "minari",
+        "gymnasium-robotics",
+        "mujoco",
+        "tqdm",
+        "pytest",
+    } <= test
+
+
+def test_the_library_imports_without_hydra_or_matplotlib():
+    import sys
+
+    code = (
+        "import sys; import torchrl_dadp, torchrl_dadp.modules, torchrl_dadp.objectives, "
+        "torchrl_dadp.data, torchrl_dadp.envs, torchrl_dadp.trainers; "
+        "bad = [m for m in ('hydra', 'matplotlib', 'minari') if m in sys.modules]; "
+        "assert not bad, bad"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT)

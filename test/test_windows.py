@@ -165,3 +165,19 @@ if __name__ == "__main__":
     import sys
 
     pytest.main([__file__, "--capture", "no", "--exitfirst"] + sys.argv[1:])
+
+
+def test_window_sampler_keeps_the_base_batch_size_multiplier():
+    from tensordict import TensorDict
+    from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+
+    from torchrl_dadp.data import TrajectoryWindowSampler
+
+    episode = torch.tensor([0] * 6 + [1] * 8)
+    td = TensorDict({"step": torch.arange(14), "episode": episode}, [14])
+    sampler = TrajectoryWindowSampler(4)
+    rb = TensorDictReplayBuffer(storage=LazyTensorStorage(14), sampler=sampler, batch_size=8)
+    rb.extend(td)
+    assert rb.sample().shape == (2, 4)
+    sampler._batch_size_multiplier = 3  # as TorchRL's SliceSampler scales a requested batch
+    assert rb.sample().shape == (6, 4)

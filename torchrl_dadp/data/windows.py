@@ -168,11 +168,20 @@ class TrajectoryWindowSampler(SliceSampler):
         return result
 
     def sample(self, storage, batch_size: int):
+        """``SliceSampler.sample`` with the episode drawn by window count (``weighting``); the
+        base sampler's batch-size multiplier and short-batch warning are kept."""
+        if self._batch_size_multiplier is not None:
+            batch_size = batch_size * self._batch_size_multiplier
         start_idx, stop_idx, lengths = self._get_stop_and_length(storage)
+        if start_idx.shape[1] != storage.ndim:
+            raise RuntimeError(
+                f"expected a {storage.ndim}-dimensional end-of-episode signal, got "
+                f"{start_idx.shape[1]} dimensions"
+            )
         start_idx, stop_idx, lengths, weights = self._admissible(start_idx, stop_idx, lengths)
         seq_length, num_slices = self._adjusted_batch_size(batch_size)
         traj_idx = torch.multinomial(weights, num_slices, replacement=True, generator=self._rng)
-        return self._sample_slices(
+        result = self._sample_slices(
             lengths,
             start_idx,
             stop_idx,
@@ -182,3 +191,5 @@ class TrajectoryWindowSampler(SliceSampler):
             traj_idx=traj_idx,
             storage=storage,
         )
+        self._warn_if_short_batch(result[0], batch_size)
+        return result
