@@ -141,7 +141,11 @@ def test_dadp_pipeline_stages_and_skip(tmp_path, task):
     assert (run / "results.md").exists() and (run / "e_eval.png").exists()
     mtimes = {p.name: p.stat().st_mtime_ns for p in (run / "checkpoints").glob("*.pt")}
     first = json.loads((run / "results.json").read_text())["variants"]
-    _run(args, tmp_path)  # every stage's checkpoint exists: nothing is retrained
+    log = (run / "dadp.log").read_text()  # what a person reads: announced stages, the table, files
+    assert "diffusion model: training" in log and "| dadp-f |" in log and "written in" in log
+    assert "evaluation: dadp-i: score" in log
+    again_out = _run(args, tmp_path)  # every stage's checkpoint exists: nothing is retrained
+    assert "diffusion model: " in again_out and "diffusion.pt exists, skipped" in again_out
     assert {p.name: p.stat().st_mtime_ns for p in (run / "checkpoints").glob("*.pt")} == mtimes
     # each variant is evaluated with the same seeded sampling noise, whatever ran before it
     again = json.loads((run / "results.json").read_text())["variants"]
@@ -153,7 +157,8 @@ def test_dadp_pipeline_stages_and_skip(tmp_path, task):
     # the diffusion Trainer logged its loss and the periodic EMA-planner evaluation (at update 3)
     assert list(scalars.glob("loss_diffusion*"))
     score = sorted(scalars.rglob("*score*"))
-    assert len(score) == 3 and all(f.read_text().strip().split(",")[0] == "3" for f in score)
+    rows = [f.read_text().splitlines() for f in score]  # a header, then step,value rows
+    assert len(score) == 3 and all(r[0] == "step,score" and r[1].split(",")[0] == "3" for r in rows)
     curve = json.loads((run / "curve.json").read_text())  # the ablation's score-vs-updates curve
     assert sorted(curve) == ["dadp-f", "dadp-i", "diffuser"]
     assert [p["update"] for p in curve["dadp-f"]] == [3] and (run / "curve.png").exists()
@@ -615,6 +620,18 @@ def test_td3bc_updates_the_actor_and_targets_every_second_update(tmp_path):
         "critic": ("loss_qvalue", "loss_cql"),
         "alpha": ("loss_alpha",),
     }
+
+
+def test_logger_backend_is_checked_before_training():
+    import importlib.util
+
+    utils = example_utils("dadp")
+    with pytest.raises(ValueError, match="logger.backend='mlflowx': expected one of"):
+        utils.check_config(_compose(["logger.backend=mlflowx"]))
+    if importlib.util.find_spec("tensorboard") is None:
+        with pytest.raises(ValueError, match="needs the optional 'tensorboard' package"):
+            utils.check_config(_compose(["logger.backend=tensorboard"]))
+    utils.check_config(_compose(["logger.backend=none"]))
 
 
 def test_apps_take_a_device():

@@ -270,3 +270,36 @@ def test_paired_difference_and_episode_scores():
     assert m == pytest.approx(2.5) and se == pytest.approx(np.std([1, 2, 3, 4], ddof=1) / 2)
     with pytest.raises(ValueError, match="equal-length"):
         paired_difference([1.0, 2.0], [1.0])
+
+
+def test_maze_plan_plot_draws_at_most_max_plans(tmp_path, monkeypatch):
+    """A planner replanning every step makes hundreds of plans: the figure shows a few, spread out."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.axes
+    from tensordict import TensorDict
+
+    from torchrl_dadp.envs import MAZES, plot_maze_plans
+    from torchrl_dadp.modules import TransitionLayout
+
+    layout = TransitionLayout(4, 2)
+    n = 40
+    rollout = TensorDict(
+        {
+            "observation": torch.zeros(n, 4),
+            ("planner", "step"): torch.zeros(n, 1, dtype=torch.long),  # a new plan every step
+            ("planner", "trajectory"): torch.randn(n, 8, 6) * 0.3,
+        },
+        [n],
+    )
+    calls = []
+    plot = matplotlib.axes.Axes.plot
+    monkeypatch.setattr(
+        matplotlib.axes.Axes,
+        "plot",
+        lambda self, *a, **k: calls.append(k.get("label")) or plot(self, *a, **k),
+    )
+    plot_maze_plans(rollout, MAZES["umaze"], layout, tmp_path / "p.png", max_plans=5)
+    assert len(calls) == 1 + 5  # the executed path and five plans
+    assert "planned (5 of 40)" in calls and (tmp_path / "p.png").exists()

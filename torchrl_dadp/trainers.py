@@ -567,6 +567,20 @@ class _OfflineStepper(MixedPrecisionOptimizationStepper):
         return metrics
 
 
+class _OfflineTrainer(Trainer):
+    """TorchRL's ``Trainer`` whose progress bar keeps a name (the stage) before its metrics."""
+
+    progress_desc: str | None = None
+
+    def _pbar_description(self) -> None:
+        super()._pbar_description()
+        if self.progress_bar and self.progress_desc:
+            metrics = self._pbar.desc.rstrip(": ")
+            self._pbar.set_description(
+                self.progress_desc + (f" ({metrics})" if metrics else ""), refresh=False
+            )
+
+
 def make_offline_trainer(
     loss,
     replay_buffer,
@@ -592,6 +606,7 @@ def make_offline_trainer(
     ddp: bool = False,
     device: torch.device | str | None = None,
     settings: Mapping[str, Any] | None = None,
+    progress_desc: str | None = None,
 ) -> Trainer:
     """A TorchRL ``Trainer`` running ``steps`` Adam updates of ``loss`` on windows of ``replay_buffer``.
 
@@ -626,6 +641,7 @@ def make_offline_trainer(
     this call's hyperparameters and the shapes of the loss module's entries; resuming a state
     saved with other settings raises a :class:`~torchrl_dadp.checkpoints.CheckpointError`
     naming each difference (:func:`check_trainer_state`) instead of a shape traceback.
+    ``progress_desc`` names the progress bar (e.g. the stage).
     ``optimizer_groups`` replaces the single Adam (and ``lr``) by one optimizer per network
     (:class:`PerNetworkStepper`); ``target_updater`` is then stepped every ``target_every``
     updates by the stepper (TD3+BC's delayed target update).
@@ -679,7 +695,7 @@ def make_offline_trainer(
         module = DistributedDataParallel(loss)
         if dist.get_rank() != 0:
             logger, progress_bar = None, False
-    trainer = Trainer(
+    trainer = _OfflineTrainer(
         collector=OfflineUpdates(steps),
         total_frames=steps,
         frame_skip=1,
@@ -694,6 +710,9 @@ def make_offline_trainer(
         save_trainer_file=save_file,
         checkpoint=Checkpoint() if save_file is not None else None,
     )
+    trainer.progress_desc = progress_desc
+    if progress_desc and trainer.progress_bar:  # named from the first frame
+        trainer.register_op("setup", lambda: trainer._pbar.set_description(progress_desc))
     WindowBatchHook(
         replay_buffer,
         batch_size=batch_size,

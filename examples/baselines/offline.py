@@ -26,11 +26,11 @@ from pathlib import Path
 import hydra
 import torch
 from torchrl.envs.utils import ExplorationType, set_exploration_type
-from torchrl.record.loggers import get_logger
 
 from torchrl_dadp.checkpoints import CheckpointError
 from torchrl_dadp.data import DatasetError, normalized_score
 from torchrl_dadp.envs import evaluate_policy
+from torchrl_dadp.loggers import make_stage_logger
 from torchrl_dadp.runtime import keep_freed_memory, resolve_device
 from torchrl_dadp.trainers import make_offline_trainer
 
@@ -53,11 +53,7 @@ def run(cfg):
         keep_freed_memory()  # faster planning on CPU: benchmarks/bench_allocator.py
     torch.manual_seed(cfg.seed)
     device = resolve_device(cfg.get("device", "cpu"))
-    logger = None
-    if cfg.logger.backend not in (None, "", "none"):
-        logger = get_logger(
-            cfg.logger.backend, logger_name="logs", experiment_name=cfg.logger.exp_name
-        )
+    logger = make_stage_logger(cfg.logger.backend, cfg.logger.exp_name)  # checked before training
     task = utils.make_task(cfg)
     rb = utils.make_replay_buffer(cfg)
     env = task.make_env(cfg.eval.seed)

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import functools
 import json
+import logging
 import sys
 import time
 from pathlib import Path
@@ -65,6 +66,8 @@ from torchrl_dadp.modules import DynamicsEnergy
 from torchrl_dadp.objectives import DiffusionLoss, DynamicsVAELoss, ReturnLoss
 from torchrl_dadp.runtime import keep_freed_memory
 
+log = logging.getLogger("dadp")  # Hydra: the console and <run folder>/dadp.log
+
 
 @hydra.main(config_path="", config_name="config", version_base="1.3")
 def main(cfg):
@@ -93,6 +96,11 @@ def run(cfg):
     path = utils.make_dataset_path(cfg)
     rb = utils.make_replay_buffer(cfg, path)
     data = rb.transitions
+    log.info(
+        f"run folder: {Path.cwd()}; dataset {path} ({data.shape[0]:,} transitions), device {device}"
+    )
+    if "maze2d_frame" in rb.metadata and rb.metadata["maze2d_frame"].startswith("d4rl"):
+        log.info(f"dataset: {rb.metadata['maze2d_frame']}")
     layout = utils.make_layout(data)
     normalizers = utils.make_normalizers(cfg, data)
 
@@ -104,6 +112,7 @@ def run(cfg):
     train_part, test_part = utils.split_transitions(data, cfg.dynamics.validation_fraction)
     transitions = utils.make_transition_buffer(train_part)
     for kind in ("forward", "inverse"):
+        utils.announce_stage(kind, ckpt)
         if not (ckpt / f"{kind}.pt").exists():
             vae = utils.make_vae(cfg, kind, layout).to(device)
             loss = DynamicsVAELoss(vae, kl_weight=cfg.dynamics.kl_weight)
@@ -134,6 +143,7 @@ def run(cfg):
     # ---- return predictor
     J = None
     if cfg.return_model.enabled:
+        utils.announce_stage("return", ckpt)
         if not (ckpt / "return.pt").exists():
             J = utils.make_return_predictor(cfg, layout).to(device)
             loc, scale = ReturnLoss.fit_target(data["return_to_go"])
@@ -146,6 +156,7 @@ def run(cfg):
         J = J.to(device).eval()
 
     # ---- diffusion model (+EMA), last: evaluating it along training needs J and the VAEs
+    utils.announce_stage("diffusion", ckpt)
     if not (ckpt / "diffusion.pt").exists():
         model = utils.make_diffusion(cfg, layout).to(device)
         loss = DiffusionLoss(
@@ -216,7 +227,12 @@ def run(cfg):
                 )
                 steps = int(episodes["episode_length"].sum())
                 first = None
-        summary["seconds_per_step"] = (time.perf_counter() - start) / max(steps, 1)
+        elapsed = time.perf_counter() - start
+        summary["seconds_per_step"] = elapsed / max(steps, 1)
+        log.info(
+            f"evaluation: {variant}: score {summary['score_mean']:.1f} ± {summary['score_se']:.1f} "
+            f"({name}) over {summary['episodes']} episodes, {elapsed:.0f} s"
+        )
         # every plan of the evaluation against the true dynamics (and E under both VAEs)
         checks[variant] = summary["plan_check"] = check_plans(
             record.plans[: cfg.eval.check_plans],
@@ -229,6 +245,7 @@ def run(cfg):
         )
         if first is None:  # sequential evaluation: one more episode for E_eval and the plot
             env.set_seed(cfg.eval.seed)
+            torch.manual_seed(cfg.eval.seed)  # its plans too: a rerun reproduces E_eval
             first = with_policy_state(env, planner).rollout(max_steps, policy=planner)
         series[variant] = plan_inconsistency(first, layout).tolist()
         if cfg.env.kind == "maze2d":
@@ -266,7 +283,9 @@ def run(cfg):
         )
     lines += ["", utils.plan_check_table(checks)]
     table = "\n".join(lines)
-    print(table)
+    log.info(
+        f"results ({cfg.eval.episodes} episodes per variant, eval.seed={cfg.eval.seed}):\n{table}"
+    )
     Path(f"results{suffix}.md").write_text(table + "\n")
     record = {
         "task": HydraConfig.get().runtime.choices.task,
@@ -277,6 +296,11 @@ def run(cfg):
         "config": OmegaConf.to_container(cfg, resolve=True),
     }
     Path(f"results{suffix}.json").write_text(json.dumps(record, indent=1) + "\n")
+    written = [f"results{suffix}.md", f"results{suffix}.json", "e_eval.png", "plan_check.png"]
+    written += [f"plans_{v}.png" for v in series if cfg.env.kind == "maze2d"]
+    written += ["curve.json", "curve.png"] if Path("curve.json").exists() else []
+    written += [f"checkpoints/planner{suffix}.json (torchrl_dadp.load_planner)"]
+    log.info(f"written in {Path.cwd()}: " + ", ".join(written) + ", dadp.log, logs/")
 
 
 if __name__ == "__main__":

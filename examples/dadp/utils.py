@@ -5,6 +5,7 @@ from __future__ import annotations
 import copy
 import functools
 import json
+import logging
 import math
 import shutil
 from pathlib import Path
@@ -13,7 +14,6 @@ import torch
 from hydra.utils import get_original_cwd
 from omegaconf import OmegaConf
 from torchrl.data import RandomSampler, TensorDictReplayBuffer, TensorStorage
-from torchrl.record.loggers import get_logger
 
 from torchrl_dadp.checkpoints import CheckpointError
 from torchrl_dadp.data import (
@@ -23,6 +23,7 @@ from torchrl_dadp.data import (
 )
 from torchrl_dadp.data.generate import cached_dataset, resolve_source
 from torchrl_dadp.envs import MAZES, EvalTask
+from torchrl_dadp.loggers import check_logger_backend, make_stage_logger
 from torchrl_dadp.modules import (
     VARIANTS,
     ForwardDynamicsVAE,
@@ -60,6 +61,7 @@ CHOICES = {
 
 def check_config(cfg) -> None:
     """Fail before any training on settings that would only fail at evaluation."""
+    check_logger_backend(cfg.logger.backend)
     for key, allowed in CHOICES.items():
         value = OmegaConf.select(cfg, key)
         if value not in allowed:
@@ -283,12 +285,8 @@ def make_ema(cfg, loss) -> DiffuserEMA:
 
 
 def make_logger(cfg, stage: str):
-    """One TorchRL logger per stage (CSV by default; ``logger.backend=tensorboard|wandb``)."""
-    if cfg.logger.backend in (None, "", "none"):
-        return None
-    return get_logger(
-        cfg.logger.backend, logger_name="logs", experiment_name=f"{cfg.logger.exp_name}_{stage}"
-    )
+    """One TorchRL logger per stage (CSV with headers by default; ``logger.backend=tensorboard|wandb``)."""
+    return make_stage_logger(cfg.logger.backend, f"{cfg.logger.exp_name}_{stage}")
 
 
 def split_transitions(data, fraction: float):
@@ -445,9 +443,34 @@ def train_stage(
         evaluation=evaluation,
         validation=validation,
         settings=stage_settings(cfg, stage),
+        progress_desc=STAGE_NAMES[stage],
     )
+    if trainer.collected_frames:
+        logging.getLogger("dadp").info(
+            f"{STAGE_NAMES[stage]}: resumed at update {trainer.collected_frames} of {section.steps}"
+        )
     trainer.train()
     return trainer
+
+
+STAGE_NAMES = {
+    "forward": "forward VAE",
+    "inverse": "inverse VAE",
+    "return": "return predictor J",
+    "diffusion": "diffusion model",
+}
+
+
+def announce_stage(stage: str, ckpt: Path) -> None:
+    """One line per stage: skipped (its checkpoint exists), resumed, or trained from the start."""
+    log = logging.getLogger("dadp")
+    name = STAGE_NAMES[stage]
+    if (ckpt / f"{stage}.pt").exists():
+        log.info(f"{name}: {ckpt / f'{stage}.pt'} exists, skipped")
+    elif (ckpt / f"{stage}_trainer").exists():
+        log.info(f"{name}: resuming from the trainer state in {ckpt / f'{stage}_trainer'}")
+    else:
+        log.info(f"{name}: training")
 
 
 def finish_stage(stage: str) -> None:

@@ -15,9 +15,9 @@ from __future__ import annotations
 import hydra
 import torch
 import tqdm
-from torchrl.record.loggers import get_logger
 
 from torchrl_dadp.checkpoints import save_dynamics_checkpoint
+from torchrl_dadp.loggers import make_stage_logger
 from torchrl_dadp.objectives import dynamics_test_mse
 
 PAPER_TABLE4 = {  # (forward, inverse) held-out MSE, paper Table 4
@@ -42,7 +42,7 @@ def main(cfg):
 
     torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.seed)
-    logger = get_logger(cfg.logger.backend, logger_name="logs", experiment_name=cfg.logger.exp_name)
+    logger = make_stage_logger(cfg.logger.backend, cfg.logger.exp_name)
     data = utils.make_dataset(cfg)
     train, test = utils.split(data, cfg.data.test_fraction)
     obs_norm, act_norm = utils.make_normalizers(train)

@@ -17,7 +17,6 @@ from pathlib import Path
 import hydra
 import torch
 import tqdm
-from torchrl.record.loggers import get_logger
 
 from torchrl_dadp.data import (
     d4rl_arrays_from_transitions,
@@ -26,6 +25,7 @@ from torchrl_dadp.data import (
     write_d4rl_hdf5,
 )
 from torchrl_dadp.data.generation.locomotion import save_actor_checkpoint, write_index
+from torchrl_dadp.loggers import make_stage_logger
 
 
 @hydra.main(config_path="", config_name="config", version_base="1.3")
@@ -34,7 +34,7 @@ def main(cfg):
 
     torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.env.seed)
-    logger = get_logger(cfg.logger.backend, logger_name="logs", experiment_name=cfg.logger.exp_name)
+    logger = make_stage_logger(cfg.logger.backend, cfg.logger.exp_name)
 
     eval_env = utils.make_environment(cfg, seed_offset=10_000)
     actor, qvalue = utils.make_sac_agent(cfg, eval_env)

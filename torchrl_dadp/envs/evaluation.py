@@ -339,8 +339,15 @@ def _save(fig, path: str | os.PathLike) -> Path:
     return path
 
 
-def plot_maze_plans(rollout: TensorDictBase, spec, layout, path, *, title: str = "") -> Path:
-    """Planned vs executed paths on the maze map (Fig. 3a), saved as an image."""
+def plot_maze_plans(
+    rollout: TensorDictBase, spec, layout, path, *, title: str = "", max_plans: int = 8
+) -> Path:
+    """Planned vs executed paths on the maze map (Fig. 3a), saved as an image.
+
+    At most ``max_plans`` plans are drawn, evenly spaced over the episode and coloured from
+    early (light) to late (dark), so the figure stays readable when the planner replans often;
+    the legend says how many of the episode's plans are shown.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -352,20 +359,28 @@ def plot_maze_plans(rollout: TensorDictBase, spec, layout, path, *, title: str =
         x, y = spec.cell_centre((r, c))
         ax.add_patch(plt.Rectangle((x - 0.5, y - 0.5), 1, 1, color="0.3"))
     executed = rollout["observation"][..., :2].reshape(-1, 2).numpy()
-    ax.plot(executed[:, 0], executed[:, 1], "-", color="tab:blue", lw=2, label="executed")
+    ax.plot(executed[:, 0], executed[:, 1], "-", color="tab:blue", lw=2, label="executed", zorder=3)
     steps = rollout["planner", "step"].reshape(-1)
     plans = rollout["planner", "trajectory"].reshape(
         -1, *rollout["planner", "trajectory"].shape[-2:]
     )
-    for i in torch.nonzero(steps == 0).reshape(-1).tolist()[:20]:
+    starts = torch.nonzero(steps == 0).reshape(-1).tolist()
+    if len(starts) > max_plans:
+        chosen = np.unique(np.linspace(0, len(starts) - 1, max_plans).round().astype(int))
+        starts = [starts[k] for k in chosen]
+        shown = f"planned ({len(starts)} of {int((steps == 0).sum())})"
+    else:
+        shown = "planned"
+    colours = plt.cm.Oranges(np.linspace(0.45, 1.0, max(len(starts), 1)))
+    for k, i in enumerate(starts):
         plan_obs, _ = layout.unpack(plans[i])
         ax.plot(
             plan_obs[:, 0].numpy(),
             plan_obs[:, 1].numpy(),
             "--",
-            color="tab:orange",
+            color=colours[k],
             lw=1,
-            label="planned" if i == 0 else None,
+            label=shown if k == 0 else None,
         )
     goal = rollout.get("desired_goal", None)
     if goal is not None:

@@ -245,9 +245,28 @@ def maze_spec(maze: str) -> MazeSpec:
     return MAZES[maze]
 
 
+def import_gymnasium_robotics():
+    """``import gymnasium_robotics`` (it registers PointMaze) without its import-time notice about
+    the unrelated AdroitHand reward change (printed to stderr by some versions); anything else it
+    prints is passed on."""
+    import contextlib
+    import io
+    import sys
+
+    if "gymnasium_robotics" in sys.modules:
+        return sys.modules["gymnasium_robotics"]
+    captured = io.StringIO()
+    with contextlib.redirect_stderr(captured):
+        import gymnasium_robotics
+    for line in captured.getvalue().splitlines():
+        if "AdroitHand" not in line:
+            print(line, file=sys.stderr)
+    return gymnasium_robotics
+
+
 def _make_point_maze(spec: MazeSpec, **kwargs) -> gym.Env:
     """``gym.make`` PointMaze on ``spec``'s layout, deleting the XML file it leaves in /tmp."""
-    import gymnasium_robotics  # noqa: F401  (registers PointMaze)
+    import_gymnasium_robotics()  # registers PointMaze
 
     env = gym.make(
         spec.env_id,
