@@ -111,3 +111,26 @@ def test_the_library_imports_without_hydra_or_matplotlib():
         "assert not bad, bad"
     )
     subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT)
+
+
+def test_readme_bring_your_own_data_block_runs(tmp_path, monkeypatch):
+    """The "Bring your own data" block on a file in D4RL's frame under D4RL's upstream name."""
+    from test_loaders import TestD4RLMaze2DFrame
+
+    from torchrl_dadp.data import write_d4rl_hdf5
+    from torchrl_dadp.data.generation.maze2d import generate_maze2d
+    from torchrl_dadp.envs import MAZES
+
+    arrays, _ = generate_maze2d("umaze", steps=3000, seed=0, progress=False)
+    arrays = {k: v for k, v in arrays.items() if not k.startswith("infos/")}
+    d4rl = TestD4RLMaze2DFrame._to_d4rl_frame(arrays, MAZES["umaze"])
+    write_d4rl_hdf5(tmp_path / "maze2d-umaze-sparse-v1.hdf5", d4rl)
+    monkeypatch.setenv("D4RL_DATASET_DIR", str(tmp_path))
+    text = (ROOT / "README.md").read_text()
+    section = text.split("## Bring your own data", 1)[1].split("\n## ", 1)[0]
+    code = re.search(r"```python\n(.*?)```", section, re.S).group(1)
+    namespace: dict = {}
+    exec(compile(code, "README.md", "exec"), namespace)
+    rb = namespace["rb"]
+    assert rb.metadata["maze2d_frame"] == "d4rl (row, col) converted to pointmaze (detected)"
+    assert rb.sample(4 * 128).shape == (4, 128)  # the batch counts steps, as TorchRL's
