@@ -222,6 +222,16 @@ def _check_loaded_planner(run, record):
             assert summary["return_mean"] == pytest.approx(want, rel=1e-4, abs=1e-4), variant
     finally:
         torch.set_num_threads(threads)
+    # another horizon than the training one warns; unknown settings and folders are errors
+    with pytest.warns(
+        UserWarning,
+        match=f"planning horizon 32 differs from the training horizon {cfg.data.horizon}",
+    ):
+        assert load_planner(run, "dadp-i", horizon=32).horizon == 32
+    with pytest.raises(ValueError, match=r"unknown entries \['depth'\]"):
+        load_planner(run, "dadp-f", depth=3)
+    with pytest.raises(FileNotFoundError, match="no planner.json there or in its checkpoints/"):
+        load_planner(run / "logs", "dadp-f")
 
 
 DADP_TASKS = sorted(p.stem for p in (ROOT / "examples" / "dadp" / "task").glob("*.yaml"))

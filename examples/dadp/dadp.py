@@ -197,9 +197,12 @@ def run(cfg):
     rows, series, checks = [], {}, {}
     simulator = make_simulator(cfg.env.kind, cfg.env.name)
     energies = {k: DynamicsEnergy(v, layout) for k, v in vaes.items()}
+    probe = task.make_env(None)
+    action_spec = probe.action_spec  # the planner clamps its actions to the env's bounds
+    probe.close()
     for variant in cfg.eval.variants:
         planner = utils.make_planner(
-            cfg, variant, model, normalizers, return_predictor=J, vaes=vaes
+            cfg, variant, model, normalizers, return_predictor=J, vaes=vaes, action_spec=action_spec
         )
         # common random numbers: every variant draws the same sampling noise, whatever ran before
         torch.manual_seed(cfg.eval.seed)

@@ -553,8 +553,16 @@ def make_planner_spec(cfg) -> PlannerSpec:
     )
 
 
-def make_planner(cfg, variant, model, normalizers, *, return_predictor=None, vaes=None):
-    """``variant``'s planner as :func:`torchrl_dadp.load_planner` rebuilds it from the run folder."""
+def make_planner(
+    cfg, variant, model, normalizers, *, return_predictor=None, vaes=None, action_spec=None
+):
+    """``variant``'s planner as :func:`torchrl_dadp.load_planner` rebuilds it from the run folder
+    (``action_spec``: the env's, whose bounds clamp the actions)."""
     return make_planner_spec(cfg).build(
-        variant, model, normalizers, return_predictor=return_predictor, vaes=vaes
+        variant,
+        model,
+        normalizers,
+        return_predictor=return_predictor,
+        vaes=vaes,
+        action_spec=action_spec,
     )
