@@ -121,7 +121,7 @@ def check_trainer_state(
     differ = []
     if settings is not None:
         want, old = _flat(settings), have.get("settings", {})
-        for key in sorted(want.keys() | old.keys()):
+        for key in sorted(want):  # the settings given (a caller may check a part of them)
             if key not in _UNCHECKED and want.get(key) != old.get(key):
                 differ.append(f"{key}={old.get(key)!r} there, {want.get(key)!r} now")
     if shapes is not None:
