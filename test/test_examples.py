@@ -334,8 +334,15 @@ def test_offline_baselines_share_the_dadp_data(tmp_path, algo):
     assert f"| {algo} |" in out
     record = json.loads((tmp_path / "run" / "results.json").read_text())
     assert record["episodes"] == 2 and record["score_name"] == "maze2d-umaze-pointmaze"
-    # a sparse-reward maze episode of 10 steps from the far arm never reaches the goal: score < 0
-    assert record["score_mean"] < 0
+    # the score is the episode return normalized by our env's references, D4RL's constants beside it
+    from torchrl_dadp.data import normalized_score
+
+    assert record["score_mean"] == pytest.approx(
+        normalized_score(record["score_name"], record["return_mean"])
+    )
+    assert record["d4rl_score"] == pytest.approx(
+        normalized_score("maze2d-umaze-v1", record["return_mean"])
+    )
     # the very file the DADP example generates and reads (same generator, size, seed)
     assert [p.name for p in cache.iterdir()] == ["maze2d-umaze-5000-seed0.hdf5"]
 

@@ -70,6 +70,30 @@ def test_guided_mean_is_mu_plus_alpha_sigma_g():
     torch.testing.assert_close(guide(mu, var, t), mu + 2.0 * var * guide.gradient(mu, t))
 
 
+def test_a_guide_with_zero_gradient_equals_unguided_sampling():
+    """Through the gradient path (the guide is active: λ > 0), a J whose gradient is zero leaves every
+    step's mean as it is: the guided chain is the unguided one, bit for bit."""
+
+    class FlatJ(torch.nn.Module):
+        def forward(self, x, t):
+            return (x * 0.0).sum((-2, -1))
+
+    model = _model()
+    fwd, _ = _energies()
+    s0 = torch.randn(4, 4)
+    guide = DADPGuide(return_predictor=FlatJ(), forward_energy=fwd, lam=1.0, beta_f=0.0)
+    calls = []
+    gradient = guide.gradient
+    guide.gradient = lambda mu, t: calls.append(t) or gradient(mu, t)
+    assert guide.active
+    plain = model.sample(horizon=8, observation=s0, generator=torch.Generator().manual_seed(7))
+    guided = model.sample(
+        horizon=8, observation=s0, guide=guide, generator=torch.Generator().manual_seed(7)
+    )
+    assert len(calls) == model.process.num_steps  # g was computed at every step
+    assert torch.equal(plain.trajectory, guided.trajectory)
+
+
 def test_zero_weights_equal_unguided_sampling():
     model = _model()
     fwd, inv = _energies()

@@ -151,12 +151,16 @@ class TestDiffusionProcess:
         # Why locomotion (N = 20, cosine, no clipping) predicts τ^0 as Diffuser does: at the first
         # reverse step (i = 19, β clipped to 0.999) an error δ in a predicted ε moves the mean by
         # −β / (√α · √(1 − ᾱ)) δ ≈ −31.6 δ, the same error in a predicted τ^0 by √ᾱ_18 β / (1 − ᾱ) δ ≈ 0.078 δ.
-        xt, delta = torch.randn(2, 8, 3), 1e-2 * torch.randn(2, 8, 3)
+        # seeded, and in float64 (the step is linear in the output: the finite difference is exact
+        # up to rounding), so the check does not depend on the RNG state or float32 cancellation
+        g = torch.Generator().manual_seed(0)
+        xt = torch.randn(2, 8, 3, generator=g, dtype=torch.float64)
+        delta = 1e-2 * torch.randn(2, 8, 3, generator=g, dtype=torch.float64)
         t = torch.full((2,), 19)
         gains = {}
         for kind in ("epsilon", "sample"):
             p = DiffusionProcess(num_steps=20, prediction_type=kind)
-            out = torch.randn_like(xt)
+            out = torch.randn(xt.shape, generator=g, dtype=torch.float64)
             moved = DDPMSampler(p).step(out + delta, xt, t, 18).mean
             gains[kind] = (moved - DDPMSampler(p).step(out, xt, t, 18).mean) / delta
         b, ab, ab_prev = 0.999, float(p.alphas_cumprod[19]), float(p.alphas_cumprod[18])
@@ -165,31 +169,18 @@ class TestDiffusionProcess:
         assert eps_gain == pytest.approx(31.6, abs=0.05) and x0_gain == pytest.approx(
             0.078, abs=1e-3
         )
+        # the buffers are float32: their rounding (and the β clip's) is the only slack left
         torch.testing.assert_close(
-            gains["epsilon"], torch.full_like(xt, -eps_gain), rtol=2e-3, atol=0
+            gains["epsilon"], torch.full_like(xt, -eps_gain), rtol=1e-4, atol=0
         )
-        torch.testing.assert_close(gains["sample"], torch.full_like(xt, x0_gain), rtol=2e-3, atol=0)
+        torch.testing.assert_close(gains["sample"], torch.full_like(xt, x0_gain), rtol=1e-4, atol=0)
 
-    def test_ddim_subsequence_and_determinism(self):
+    def test_ddim_subsequence(self):
+        # the DDIM step itself (mean, η, variance) is checked against the closed form in
+        # test_sampling_gaussian_data_matches_the_closed_form
         model = _tiny_model(num_steps=20)
         sampler = DDIMSampler(model.process, num_steps=5)
-        assert [s for s, _ in sampler.steps()] == [19, 14, 10, 5, 0]
-        s0 = torch.randn(2, 4)
-        a = model.sample(
-            horizon=8,
-            observation=s0,
-            sampler="ddim",
-            num_sample_steps=5,
-            generator=torch.Generator().manual_seed(1),
-        )
-        b = model.sample(
-            horizon=8,
-            observation=s0,
-            sampler="ddim",
-            num_sample_steps=5,
-            generator=torch.Generator().manual_seed(1),
-        )
-        torch.testing.assert_close(a.trajectory, b.trajectory)
+        assert sampler.steps() == [(19, 14), (14, 10), (10, 5), (5, 0), (0, -1)]
         with pytest.raises(ValueError, match="DDIM num_steps must be in"):
             DDIMSampler(model.process, num_steps=50)
 
@@ -210,18 +201,63 @@ class TestDiffusionProcess:
             assert torch.equal(x[:, 0, obs_slice], s0)
             assert torch.equal(x[:, -1, obs_slice.start : obs_slice.start + 2], goal)
 
-    def test_unconditional_sampling_fits_a_gaussian_target(self):
-        # with the true denoiser of N(m, 0.1²) data (x0 prediction = m), samples concentrate on m
+    @pytest.mark.parametrize(
+        "sampler,steps,eta",
+        [("ddpm", None, 0.0), ("ddim", 7, 0.0), ("ddim", 7, 0.5), ("ddim", 20, 1.0)],
+    )
+    def test_sampling_gaussian_data_matches_the_closed_form(self, sampler, steps, eta):
+        """For N(m, s²) data the exact τ^0 predictor is linear in τ^i, so each reverse step is a linear
+        Gaussian map and the law of the sample follows in closed form (written here from the schedule,
+        in float64): mean and variance of 20k samples must match it. A wrong posterior coefficient,
+        variance, DDIM jump or η would move them (the variance by far more than the tolerance)."""
         p = DiffusionProcess(num_steps=20, prediction_type="sample")
-        m = torch.tensor([1.0, -2.0])
+        m, s2 = torch.tensor([1.0, -2.0]), 0.3**2
+        ab_all = torch.cumprod(1 - p.betas.double(), 0)
 
-        def denoiser(x, t):
-            return m.expand_as(x)
+        def denoiser(x, t):  # E[τ^0 | τ^i] under N(m, s²)
+            ab = ab_all[t].to(x.dtype).view(-1, *([1] * (x.dim() - 1)))
+            k = ab.sqrt() * s2 / (ab * s2 + 1 - ab)
+            return m + k * (x - ab.sqrt() * m)
 
+        kind = DDPMSampler(p) if sampler == "ddpm" else DDIMSampler(p, num_steps=steps, eta=eta)
         out = sample_loop(
-            denoiser, DDPMSampler(p), (500, 4, 2), generator=torch.Generator().manual_seed(0)
+            denoiser, kind, (20_000, 1, 2), generator=torch.Generator().manual_seed(0)
         )
-        torch.testing.assert_close(out.trajectory.mean((0, 1)), m, atol=1e-3, rtol=0)
+        # closed form: x ~ N(mu, v) per dimension, from N(0, 1) at the first step
+        mu, v = torch.zeros(2, dtype=torch.float64), 1.0
+        md = m.double()
+        for t, t_prev in kind.steps():
+            ab = ab_all[t]
+            k = ab.sqrt() * s2 / (ab * s2 + 1 - ab)
+            a0 = md - k * ab.sqrt() * md  # x̂0 = a0 + k x
+            if sampler == "ddpm":
+                beta, ab_prev = (
+                    1 - ab / (ab_all[t - 1] if t > 0 else 1.0),
+                    (ab_all[t - 1] if t > 0 else 1.0),
+                )
+                c1 = beta * math.sqrt(ab_prev) / (1 - ab)
+                c2 = (1 - ab_prev) * math.sqrt(1 - beta) / (1 - ab)
+                var = beta * (1 - ab_prev) / (1 - ab) if t_prev >= 0 else 0.0
+                A, B = c1 * k + c2, c1 * a0
+            else:
+                ab_prev = ab_all[t_prev] if t_prev >= 0 else torch.tensor(1.0, dtype=torch.float64)
+                var = eta**2 * (1 - ab_prev) / (1 - ab) * (1 - ab / ab_prev)
+                c_eps = (1 - ab_prev - var).clamp_min(0).sqrt()
+                # ε̂ = (x − √ab x̂0) / √(1 − ab)
+                e_x, e_0 = (1 - ab.sqrt() * k) / (1 - ab).sqrt(), -ab.sqrt() * a0 / (1 - ab).sqrt()
+                A = ab_prev.sqrt() * k + c_eps * e_x
+                B = ab_prev.sqrt() * a0 + c_eps * e_0
+            mu, v = A * mu + B, A**2 * v + float(var)
+        x = out.trajectory.reshape(-1, 2).double()
+        n = x.shape[0]
+        torch.testing.assert_close(x.mean(0), mu, atol=5 * math.sqrt(float(v) / n) + 1e-4, rtol=0)
+        torch.testing.assert_close(
+            x.var(0),
+            torch.full((2,), float(v), dtype=torch.float64),
+            rtol=5 * math.sqrt(2 / n) + 1e-3,
+            atol=1e-7,
+        )
+        assert float(v) > 1e-3  # the test sees a real spread, not a point mass
 
 
 def _overfit(loss, batch, steps=150, lr=3e-3, key=None):

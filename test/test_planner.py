@@ -403,7 +403,13 @@ def test_evaluation_sharded_over_evaluator_processes():
         make_env, _tiny_planner, num_workers=2, num_episodes=3, score_name="maze2d-umaze-pointmaze"
     )
     assert out["episodes"] == 3 and out["workers"] == 2
-    assert out["return_mean"] > 0 and out["score_se"] > 0  # dense exp(-d): differs per start
+    assert out["score_se"] > 0  # dense exp(-d): the three starts differ
+    # the pooled score is the normalized pooled return (our env's references)
+    from torchrl_dadp.data import normalized_score
+
+    assert out["score_mean"] == pytest.approx(
+        normalized_score("maze2d-umaze-pointmaze", out["return_mean"])
+    )
     with pytest.raises(ValueError, match="num_workers <= num_episodes"):
         evaluate_policy_sharded(
             make_env, _tiny_planner, num_workers=3, num_episodes=2, score_name="x"
@@ -458,3 +464,30 @@ def test_primer_specs_and_state_keys_are_private():
     assert td["planner", "_step"].item() == -1 and td["planner", "_plan"].shape == (8, 6)
     assert all(k[-1].startswith("_") for k in planner.state_keys.values())
     env.close()
+
+
+def test_best_of_k_keeps_the_candidate_j_ranks_highest():
+    """The plan executed is the argmax of J over the K candidates of its own env, not the first."""
+    model, _, _ = _parts(11, 3)
+    samples = []
+    sample = model.sample
+    model.sample = lambda **kw: samples.append(sample(**kw)) or samples[-1]
+
+    class SecondActionJ(torch.nn.Module):  # J(τ) = the first planned action's second entry
+        def forward(self, x, t):
+            return x[..., 0, 1]
+
+    planner = DADPPlanner(model, horizon=8, return_predictor=SecondActionJ(), num_candidates=5)
+    td = planner(TensorDict({"observation": torch.randn(3, 11)}, [3]))
+    candidates = samples[0].trajectory.reshape(3, 5, 8, 14)  # env-major, as repeat_interleave
+    best = candidates[..., 0, 1].argmax(-1)
+    assert best.unique().numel() > 1 or best[0] != 0  # the draw is not trivially the first
+    chosen = candidates[torch.arange(3), best]
+    torch.testing.assert_close(td["planner", "trajectory"], chosen)
+    torch.testing.assert_close(td["action"], chosen[:, 0, :3].clamp(-1, 1))
+    # without J the first of each env's K candidates is kept
+    plain = DADPPlanner(model, horizon=8, num_candidates=5)
+    samples.clear()
+    out = plain(TensorDict({"observation": torch.randn(3, 11)}, [3]))
+    first = samples[0].trajectory.reshape(3, 5, 8, 14)[:, 0]
+    torch.testing.assert_close(out["planner", "trajectory"], first)

@@ -1,0 +1,233 @@
+"""Plant deliberate bugs in the core math, one at a time, and show that the default suite catches each.
+
+    python test/mutation_check.py                 # every mutation, in a temporary copy of the tree
+    python test/mutation_check.py --only ddpm-variance ranking
+    python test/mutation_check.py --list
+
+Each mutation replaces one exact piece of source text (the script refuses a mutation whose text is
+not found, so it cannot silently test nothing) in a copy of the working tree, then runs the default
+suite there (``pytest -x -q``, the core test modules first so that a caught bug fails fast, then the
+rest). A mutation is *caught* when the suite fails. The report is one line per mutation and a summary;
+the exit status is 1 when any mutation survives. The tree itself is never modified.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+CORE_FIRST = [
+    "test/test_models.py",
+    "test/test_guidance.py",
+    "test/test_planner.py",
+    "test/test_normalization.py",
+    "test/test_windows.py",
+    "test/test_loaders.py",
+]
+
+
+@dataclass(frozen=True)
+class Mutation:
+    name: str
+    what: str
+    path: str
+    old: str
+    new: str
+
+
+MUTATIONS = [
+    Mutation(
+        "ranking",
+        "best-of-K keeps the candidate J ranks lowest",
+        "torchrl_dadp/modules/planner.py",
+        "best = values.argmax(-1)",
+        "best = values.argmin(-1)",
+    ),
+    Mutation(
+        "ddpm-mean",
+        "DDPM posterior mean: √α_t dropped from the τ^i coefficient",
+        "torchrl_dadp/modules/diffusion/process.py",
+        '"posterior_mean_coef2": (1.0 - ac_prev) * alphas.sqrt() / (1.0 - ac),',
+        '"posterior_mean_coef2": (1.0 - ac_prev) * alphas / (1.0 - ac),',
+    ),
+    Mutation(
+        "ddpm-variance",
+        "DDPM reverse variance 1.5 x the posterior variance",
+        "torchrl_dadp/modules/diffusion/process.py",
+        "variance = log_var.exp() if t_prev >= 0 else torch.zeros_like(log_var)",
+        "variance = 1.5 * log_var.exp() if t_prev >= 0 else torch.zeros_like(log_var)",
+    ),
+    Mutation(
+        "ddim-mean",
+        "DDIM jump uses ᾱ of the current step for τ̂^0",
+        "torchrl_dadp/modules/diffusion/process.py",
+        "mean = ab_prev.sqrt() * x0 + (1 - ab_prev - variance).clamp_min(0).sqrt() * eps",
+        "mean = ab.sqrt() * x0 + (1 - ab_prev - variance).clamp_min(0).sqrt() * eps",
+    ),
+    Mutation(
+        "ddim-eta",
+        "DDIM noise scaled by η instead of η²",
+        "torchrl_dadp/modules/diffusion/process.py",
+        "variance = self.eta**2 * full",
+        "variance = self.eta * full",
+    ),
+    Mutation(
+        "schedule",
+        "cosine schedule offset s ignored in the numerator",
+        "torchrl_dadp/modules/diffusion/schedules.py",
+        "alphas_cumprod = torch.cos(((x / num_steps) + s) / (1 + s) * math.pi * 0.5) ** 2",
+        "alphas_cumprod = torch.cos(((x / num_steps)) / (1 + s) * math.pi * 0.5) ** 2",
+    ),
+    Mutation(
+        "guidance-sign",
+        "the guided mean descends λJ − βE instead of ascending it",
+        "torchrl_dadp/modules/guidance.py",
+        "return mean + self.alpha * variance * self.gradient(mean, t)",
+        "return mean - self.alpha * variance * self.gradient(mean, t)",
+    ),
+    Mutation(
+        "energy",
+        "dynamics energy with absolute instead of squared residuals",
+        "torchrl_dadp/modules/guidance.py",
+        "return self.vae.energy_residual(s, a, s_next).pow(2).sum(-1)",
+        "return self.vae.energy_residual(s, a, s_next).abs().sum(-1)",
+    ),
+    Mutation(
+        "conditioning",
+        "inpainting writes the sample over the conditioned values",
+        "torchrl_dadp/modules/diffusion/process.py",
+        "return torch.where(self.mask, self.values.to(x.dtype), x)",
+        "return torch.where(self.mask, x, self.values.to(x.dtype))",
+    ),
+    Mutation(
+        "return-targets",
+        "discounted returns: the discount is not compounded across doubling steps",
+        "torchrl_dadp/data/returns.py",
+        "        b[:-step] = b[:-step] * b[step:]\n",
+        "        b[:-step] = b[:-step]\n",
+    ),
+    Mutation(
+        "normalizer",
+        "limits normalizer scale is the full range instead of half of it",
+        "torchrl_dadp/data/normalization.py",
+        "return (high + low) / 2, (high - low) / 2",
+        "return (high + low) / 2, (high - low)",
+    ),
+]
+
+
+def _copy_tree(dest: Path) -> None:
+    ignore = shutil.ignore_patterns(
+        ".git", "__pycache__", "*.egg-info", "outputs", "datasets", ".ruff_cache"
+    )
+    for entry in ("torchrl_dadp", "test", "examples", "benchmarks", "sota-check", "docs"):
+        shutil.copytree(ROOT / entry, dest / entry, ignore=ignore)
+    for entry in ("README.md", "setup.py", "pyproject.toml"):
+        shutil.copy2(ROOT / entry, dest / entry)
+    if (ROOT / ".ci").exists():
+        shutil.copytree(ROOT / ".ci", dest / ".ci")
+
+
+def run(mutation: Mutation, timeout: int) -> tuple[bool, str, float]:
+    """``(caught, first failing test or reason, seconds)`` for one mutation."""
+    with tempfile.TemporaryDirectory(prefix=f"mutation-{mutation.name}-") as tmp:
+        tree = Path(tmp)
+        _copy_tree(tree)
+        target = tree / mutation.path
+        source = target.read_text()
+        if source.count(mutation.old) != 1:
+            raise SystemExit(
+                f"mutation {mutation.name!r}: {mutation.path} holds its text "
+                f"{source.count(mutation.old)} times (expected once); update the mutation"
+            )
+        target.write_text(source.replace(mutation.old, mutation.new))
+        rest = sorted(str(p.relative_to(tree)) for p in (tree / "test").glob("test_*.py"))
+        order = CORE_FIRST + [p for p in rest if p not in CORE_FIRST]
+        env = {
+            **os.environ,
+            "PYTHONPATH": str(tree),
+            "MPLBACKEND": "Agg",
+            "PYTHONDONTWRITEBYTECODE": "1",
+        }
+        where = subprocess.run(
+            [sys.executable, "-c", "import torchrl_dadp; print(torchrl_dadp.__file__)"],
+            cwd=tree,
+            env=env,
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.strip()
+        if not Path(where).is_relative_to(tree):
+            raise SystemExit(f"the copy imports torchrl_dadp from {where}, not from {tree}")
+        start = time.perf_counter()
+        try:
+            out = subprocess.run(
+                [
+                    sys.executable,
+                    "-m",
+                    "pytest",
+                    "-x",
+                    "-q",
+                    "-p",
+                    "no:cacheprovider",
+                    *order,
+                    "torchrl_dadp",
+                    "--doctest-modules",
+                ],
+                cwd=tree,
+                env=env,
+                capture_output=True,
+                text=True,
+                timeout=timeout,
+            )
+        except subprocess.TimeoutExpired:
+            return False, f"suite did not finish within {timeout} s", time.perf_counter() - start
+        seconds = time.perf_counter() - start
+        failed = [line for line in out.stdout.splitlines() if line.startswith(("FAILED", "ERROR"))]
+        if out.returncode == 0:
+            return False, "the suite passed", seconds
+        return True, (failed[0] if failed else out.stdout.strip().splitlines()[-1]), seconds
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--only", nargs="*", help="mutation names to run (default: all)")
+    parser.add_argument("--list", action="store_true", help="list the mutations and exit")
+    parser.add_argument("--timeout", type=int, default=1500, help="seconds per suite run")
+    args = parser.parse_args(argv)
+    if args.list:
+        for m in MUTATIONS:
+            print(f"{m.name:16s} {m.path}: {m.what}")
+        return 0
+    chosen = [m for m in MUTATIONS if not args.only or m.name in args.only]
+    unknown = set(args.only or []) - {m.name for m in MUTATIONS}
+    if unknown:
+        parser.error(f"unknown mutation(s) {sorted(unknown)}; --list shows them")
+    survived = []
+    for m in chosen:
+        caught, detail, seconds = run(m, args.timeout)
+        print(
+            f"{'caught  ' if caught else 'SURVIVED'} {m.name:16s} ({seconds:5.0f} s) {detail}",
+            flush=True,
+        )
+        if not caught:
+            survived.append(m.name)
+    print(
+        f"{len(chosen) - len(survived)} of {len(chosen)} planted bugs caught"
+        + (f"; survived: {survived}" if survived else "")
+    )
+    return 1 if survived else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
