@@ -181,3 +181,18 @@ def pointmaze_files(tmp_path_factory, pointmaze_episodes):
         algorithm_name="random",
     )
     return {"d4rl": d4rl, "minari_root": root / "minari", "minari_id": "test/pointmaze/random-v0"}
+
+
+@pytest.fixture(scope="session")
+def _umaze_20k_cache():
+    from torchrl_dadp.data.generation.maze2d import generate_maze2d
+
+    return generate_maze2d("umaze", steps=20_000, seed=0, progress=False)
+
+
+@pytest.fixture
+def umaze_20k(_umaze_20k_cache):
+    """The 20k-step generated U-Maze dataset ``(arrays, metadata)``, generated once per session;
+    every test gets its own copies of the arrays."""
+    arrays, metadata = _umaze_20k_cache
+    return {k: np.array(v, copy=True) for k, v in arrays.items()}, dict(metadata)

@@ -27,9 +27,9 @@ from torchrl_dadp.envs import MAZES, make_maze2d_env, make_maze2d_gym
 from torchrl_dadp.envs.maze2d import _make_point_maze
 
 
-@pytest.fixture(scope="module")
-def umaze():
-    return generate_maze2d("umaze", steps=20_000, seed=0, progress=False)
+@pytest.fixture
+def umaze(umaze_20k):  # the session's shared 20k-step U-Maze dataset (conftest)
+    return umaze_20k
 
 
 class TestMaze2D:

@@ -7,7 +7,6 @@ import torch
 
 from torchrl_dadp.data import GaussianNormalizer, LimitsNormalizer, load_offline_dataset
 from torchrl_dadp.data.generation.locomotion import rollout_episodes
-from torchrl_dadp.data.generation.maze2d import generate_maze2d
 from torchrl_dadp.envs import MAZES, make_locomotion_env, make_maze2d_env, plan_inconsistency
 from torchrl_dadp.modules import (
     DADPPlanner,
@@ -42,9 +41,9 @@ def _normalized_windows(rb, obs_norm, act_norm):
 
 
 @pytest.fixture(scope="module")
-def maze_components():
+def maze_components(_umaze_20k_cache):
     torch.manual_seed(0)
-    arrays, _ = generate_maze2d("umaze", steps=20_000, seed=0, progress=False)
+    arrays, _ = _umaze_20k_cache  # the session's shared dataset (conftest), read only
     rb = load_offline_dataset(
         arrays, horizon=32, batch_size=32, maze2d_goal=MAZES["umaze"].eval_goal
     )

@@ -532,12 +532,11 @@ class TestCheckpoints:
 
 
 @pytest.fixture(scope="module")
-def umaze_vaes():
+def umaze_vaes(_umaze_20k_cache):
     """Forward and inverse VAEs trained briefly on generated U-Maze data, with a held-out split."""
     from torchrl_dadp.data import load_offline_dataset
-    from torchrl_dadp.data.generation.maze2d import generate_maze2d
 
-    arrays, _ = generate_maze2d("umaze", steps=20_000, seed=0, progress=False)
+    arrays, _ = _umaze_20k_cache  # the session's shared dataset (conftest), read only
     data = load_offline_dataset(arrays).transitions
     n = data.shape[0]
     train, test = data[: int(0.9 * n)], data[int(0.9 * n) :]
