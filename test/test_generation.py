@@ -113,10 +113,15 @@ class TestMaze2D:
 
 
 class TestEvalEnvs:
-    def test_single_task_goal_horizon_success(self):
-        before = set(glob.glob("/tmp/ant_maze*.xml"))
+    def test_single_task_goal_horizon_success(self, tmp_path, monkeypatch):
+        import tempfile
+
+        # gymnasium-robotics writes <temp dir>/ant_maze.xml, a name shared by every process on the
+        # machine: point this process's temp dir elsewhere, so another run cannot race the check
+        monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
         env = make_maze2d_env("umaze", seed=0)
-        assert set(glob.glob("/tmp/ant_maze*.xml")) <= before  # no XML left behind
+        assert not glob.glob(str(tmp_path / "ant_maze*.xml"))  # no XML left behind
+        monkeypatch.undo()
         td = env.rollout(1000, break_when_any_done=True)
         assert td.shape[0] == 300  # D4RL umaze horizon
         goal = torch.as_tensor(MAZES["umaze"].eval_goal, dtype=torch.float32)
