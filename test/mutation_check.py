@@ -29,6 +29,7 @@ CORE_FIRST = [
     "test/test_guidance.py",
     "test/test_planner.py",
     "test/test_normalization.py",
+    "test/test_returns_scores.py",
     "test/test_windows.py",
     "test/test_loaders.py",
 ]
