@@ -96,3 +96,36 @@ def test_register_reference_score():
         register_reference_score("my-maze-v0", 0.0, 2.0, source="test")
     with pytest.raises(ValueError, match="ref_max > ref_min"):
         register_reference_score("bad-v0", 2.0, 1.0, source="test")
+
+
+def test_bootstrap_interval_matches_the_normal_interval_of_a_large_sample():
+    """For n = 400 draws the percentile bootstrap of the mean approaches mean ± 1.96 s / √n."""
+    import numpy as np
+
+    from torchrl_dadp.envs import bootstrap_interval
+
+    values = np.random.default_rng(3).normal(10.0, 2.0, size=400)
+    lo, hi = bootstrap_interval(values, samples=4000, seed=0)
+    half = 1.96 * values.std(ddof=1) / np.sqrt(len(values))
+    assert lo == pytest.approx(values.mean() - half, abs=0.04)
+    assert hi == pytest.approx(values.mean() + half, abs=0.04)
+    assert bootstrap_interval([5.0] * 10) == (5.0, 5.0)  # no spread, no interval
+    wide = bootstrap_interval(values, confidence=0.99, samples=4000, seed=0)
+    assert wide[0] < lo and wide[1] > hi
+
+
+def test_linear_beta_schedule_is_ddpms():
+    import torch
+
+    from torchrl_dadp.modules.diffusion.schedules import linear_beta_schedule
+
+    betas = linear_beta_schedule(1000)
+    assert betas.dtype == torch.float64 and betas.shape == (1000,)
+    assert betas[0].item() == pytest.approx(1e-4) and betas[-1].item() == pytest.approx(2e-2)
+    torch.testing.assert_close(
+        betas.diff(), torch.full((999,), (2e-2 - 1e-4) / 999, dtype=torch.float64)
+    )
+    # DDPM's ᾱ_T at T = 1000 is about 4.0e-5 (Ho et al., 2020)
+    assert torch.cumprod(1 - betas, 0)[-1].item() == pytest.approx(4.04e-5, rel=0.02)
+    with pytest.raises(ValueError, match="num_steps must be positive"):
+        linear_beta_schedule(0)
