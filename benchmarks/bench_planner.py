@@ -125,7 +125,6 @@ def main() -> None:
         times = {key: [] for key in planners}
         for repeat in range(args.repeats + 1):
             for key, planner in planners.items():
-                planner.reset()
                 t0 = time.perf_counter()
                 planner._plan(obs, None)
                 if repeat:  # the first round warms up

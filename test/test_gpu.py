@@ -58,53 +58,44 @@ def test_deterministic_plans_repeat_on_cuda():
     assert torch.equal(a, b) and torch.isfinite(a).all()
 
 
-def test_app_smoke_on_cuda_and_load_planner(tmp_path):
-    from torchrl_dadp import load_planner
-
-    run = tmp_path / "run"
-    env = {**os.environ, "MPLBACKEND": "Agg"}
+def _app(tmp_path, script, *overrides) -> str:
+    """Run an example app on CUDA in ``tmp_path``; its stdout (it must succeed)."""
     out = subprocess.run(
         [
             sys.executable,
-            str(ROOT / "examples" / "dadp" / "dadp.py"),
-            "preset=smoke",
+            str(ROOT / "examples" / script),
             "device=cuda",
+            *overrides,
             f"data.cache={tmp_path / 'cache'}",
-            f"hydra.run.dir={run}",
+            f"hydra.run.dir={tmp_path / 'run'}",
         ],
         cwd=tmp_path,
-        env=env,
+        env={**os.environ, "MPLBACKEND": "Agg"},
         capture_output=True,
         text=True,
         timeout=600,
     )
     assert out.returncode == 0, out.stderr[-3000:]
-    assert "| dadp-f |" in out.stdout
-    planner = load_planner(run, "dadp-f", device="cuda")
+    return out.stdout
+
+
+def test_app_smoke_on_cuda_and_load_planner(tmp_path):
+    from torchrl_dadp import load_planner
+
+    assert "| dadp-f |" in _app(tmp_path, "dadp/dadp.py", "preset=smoke")
+    planner = load_planner(tmp_path / "run", "dadp-f", device="cuda")
     assert next(planner.parameters()).device.type == "cuda"
     assert planner.guide.forward_energy is not None
 
 
 def test_baseline_trains_on_cuda(tmp_path):
-    env = {**os.environ, "MPLBACKEND": "Agg"}
-    out = subprocess.run(
-        [
-            sys.executable,
-            str(ROOT / "examples" / "baselines" / "offline.py"),
-            "algo=td3bc",
-            "device=cuda",
-            "data.steps=5000",
-            f"data.cache={tmp_path / 'cache'}",
-            "optim.steps=20",
-            "eval.episodes=1",
-            "env.max_episode_steps=10",
-            f"hydra.run.dir={tmp_path / 'run'}",
-        ],
-        cwd=tmp_path,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=600,
+    out = _app(
+        tmp_path,
+        "baselines/offline.py",
+        "algo=td3bc",
+        "data.steps=5000",
+        "optim.steps=20",
+        "eval.episodes=1",
+        "env.max_episode_steps=10",
     )
-    assert out.returncode == 0, out.stderr[-3000:]
-    assert "| td3bc |" in out.stdout
+    assert "| td3bc |" in out

@@ -223,9 +223,6 @@ class DADPPlanner(TensorDictModuleBase):
             expand_specs=True,
         )
 
-    def reset(self) -> None:
-        """Nothing to forget: the plans live in the TensorDict (kept for older callers)."""
-
     # ------------------------------------------------------------------
 
     def _warn_once(self, what: str, message: str) -> None:
