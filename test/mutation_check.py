@@ -122,6 +122,34 @@ MUTATIONS = [
         "return (high + low) / 2, (high - low) / 2",
         "return (high + low) / 2, (high - low)",
     ),
+    Mutation(
+        "clip-denoised",
+        "clip_denoised clamps nothing: the predicted τ^0 is used as it is",
+        "torchrl_dadp/modules/diffusion/process.py",
+        "x0 = x0.clamp(-self.clip_range, self.clip_range)",
+        "x0 = x0",
+    ),
+    Mutation(
+        "pre-guide",
+        "Diffuser's value guide scales its gradient by the posterior std, not the variance",
+        "torchrl_dadp/modules/guidance.py",
+        "grad = extract(self.process.posterior_variance, t, x.shape) * grad",
+        "grad = extract(self.process.posterior_variance, t, x.shape).sqrt() * grad",
+    ),
+    Mutation(
+        "variance-weights",
+        "variance-weighted γ_t proportional to the variance instead of its inverse",
+        "torchrl_dadp/modules/guidance.py",
+        "inv = 1.0 / self.vae.decoded_variance(inputs).mean(-1)",
+        "inv = self.vae.decoded_variance(inputs).mean(-1)",
+    ),
+    Mutation(
+        "plan-inconsistency",
+        "E_eval compares the executed step with the plan's current state, not its next one",
+        "torchrl_dadp/envs/evaluation.py",
+        "nxt = (steps + 1).clamp_max(horizon - 1)",
+        "nxt = steps.clamp_max(horizon - 1)",
+    ),
 ]
 
 

@@ -140,10 +140,37 @@ class TestEvalEnvs:
         assert not MAZES["umaze"].in_wall(goals.numpy()).any()
         env.close()
 
-    def test_reference_scores_shipped(self):
-        for maze in ("umaze", "medium", "large"):
-            assert normalized_score(f"maze2d-{maze}-pointmaze", 0.0) < 0
-            assert normalized_score(f"multi2d-{maze}-pointmaze", 1e4) > 100
+    @staticmethod
+    def _shipped_references():
+        import json
+
+        from torchrl_dadp.data.generate import ASSETS
+
+        return json.loads((ASSETS / "maze2d_reference_scores.json").read_text())
+
+    def test_shipped_reference_scores_are_what_the_recipe_measures(self):
+        """The shipped U-Maze references are recomputed (100 random and 100 controller episodes,
+        seed 0) to the last digit, and ``normalized_score`` is ``100 (R − min) / (max − min)`` on them."""
+        from torchrl_dadp.envs.reference_scores import compute_reference_scores
+
+        shipped = self._shipped_references()
+        assert shipped["maze2d-umaze-pointmaze"] == compute_reference_scores("umaze", episodes=100, seed=0)
+        for name, ref in shipped.items():
+            lo, hi = ref["ref_min"], ref["ref_max"]
+            assert normalized_score(name, lo) == pytest.approx(0.0, abs=1e-9)
+            assert normalized_score(name, hi) == pytest.approx(100.0)
+            assert normalized_score(name, 0.25 * lo + 0.75 * hi) == pytest.approx(75.0)
+
+    @pytest.mark.slow
+    @pytest.mark.parametrize(
+        "maze,multi_goal",
+        [("umaze", True), ("medium", False), ("medium", True), ("large", False), ("large", True)],
+    )
+    def test_shipped_reference_scores_recomputed(self, maze, multi_goal):
+        from torchrl_dadp.envs.reference_scores import compute_reference_scores, reference_name
+
+        got = compute_reference_scores(maze, multi_goal=multi_goal, episodes=100, seed=0)
+        assert self._shipped_references()[reference_name(maze, multi_goal)] == got
 
     def test_unknown_maze(self):
         with pytest.raises(ValueError, match="unknown maze 'tiny'"):

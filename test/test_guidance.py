@@ -367,3 +367,63 @@ def test_energy_in_another_dtype_follows_the_vae(kind):
     assert list(hi.state_dict()) == list(base.state_dict())  # the copy is not a submodule
     with pytest.raises(ValueError, match="dtype"):
         DynamicsEnergy(base.vae, LAYOUT, dtype=torch.int32)
+
+
+def test_diffuser_value_guide_runs_before_each_denoiser_call_in_sample_loop():
+    """``pre_guide`` in the chain: at every step the denoiser sees ``project(τ^i + n·scale·Σ^i·∇J)``
+    (zero below ``t_stopgrad``), where τ^i is the chain's sample, and the guided input is what the
+    step continues from. A linear J has the constant gradient ``w``, so the shift is in closed form."""
+    from torchrl_dadp.modules import DiffuserValueGuide, sample_loop
+
+    model = _model(num_steps=6)
+    w = torch.randn(6)
+
+    class LinearJ(torch.nn.Module):
+        def forward(self, x, t):
+            return (x * w).sum((-2, -1))
+
+    pre = DiffuserValueGuide(LinearJ(), model.process, scale=0.3, n_guide_steps=2, t_stopgrad=2)
+    s0 = torch.randn(2, 4)
+    cond = LAYOUT.inpainting(8, observation=s0)
+    seen = []
+
+    def denoiser(x, t):
+        seen.append((x.clone(), int(t[0])))
+        return model.denoiser(x, t)
+
+    with torch.no_grad():
+        out = sample_loop(
+            denoiser, model.sampler(), (2, 8, 6), conditioning=cond, pre_guide=pre,
+            generator=torch.Generator().manual_seed(0), return_chain=True,
+        )
+        plain = sample_loop(
+            model.denoiser, model.sampler(), (2, 8, 6), conditioning=cond,
+            generator=torch.Generator().manual_seed(0),
+        )
+    assert [i for _, i in seen] == [5, 4, 3, 2, 1, 0]
+    var = model.process.posterior_variance
+    for (x_in, i), before in zip(seen, out.chain[:-1]):
+        shift = 2 * 0.3 * var[i] * w if i >= 2 else torch.zeros(6)
+        torch.testing.assert_close(x_in, cond.apply(before + shift))
+    assert not torch.allclose(out.trajectory, plain.trajectory)  # the guided chain went elsewhere
+    torch.testing.assert_close(LAYOUT.unpack(out.trajectory)[0][:, 0], s0)  # s_0 still imposed
+
+
+def test_variance_weights_are_the_normalized_inverse_predictive_variance():
+    """γ_t = (1 / mean_j Var_t,j) / mean_t(1 / mean_j Var_t,j); E = Σ_t γ_t e_t, and γ is not
+    differentiated (∇E = Σ_t γ_t ∇e_t)."""
+    fwd, _ = _energies()
+    weighted = DynamicsEnergy(fwd.vae, LAYOUT, weighting="variance")
+    x = torch.randn(3, 8, 6)
+    obs, act = LAYOUT.unpack(x)
+    inputs, _ = fwd.vae.inputs_targets(obs[:, :-1], act[:, :-1], obs[:, 1:])
+    inv = 1.0 / fwd.vae.decoded_variance(inputs).mean(-1)
+    gamma = inv / inv.mean(-1, keepdim=True)
+    assert gamma.std() > 1e-3  # the VAE's variance differs between steps: a real weighting
+    torch.testing.assert_close(weighted.weights(x), gamma)
+    torch.testing.assert_close(weighted(x), (gamma * fwd.per_step(x)).sum(-1))
+    xg = x.clone().requires_grad_(True)
+    (got,) = torch.autograd.grad(weighted(xg).sum(), xg)
+    xg2 = x.clone().requires_grad_(True)
+    (want,) = torch.autograd.grad((gamma.detach() * fwd.per_step(xg2)).sum(), xg2)
+    torch.testing.assert_close(got, want)

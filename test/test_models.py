@@ -147,6 +147,35 @@ class TestDiffusionProcess:
         torch.testing.assert_close(out.mean, mean, atol=1e-4, rtol=1e-4)
         torch.testing.assert_close(out.variance, log_var.exp())
 
+    @pytest.mark.parametrize("prediction_type", ["epsilon", "sample"])
+    def test_clip_denoised_clamps_the_predicted_start_in_every_step(self, prediction_type):
+        """``clip_denoised``: τ̂^0 is clamped to ±clip_range before the posterior mean (Diffuser's
+        Maze2D setting), at every step of the chain; entries inside the range are left as they are."""
+        kw = dict(num_steps=10, prediction_type=prediction_type, clip_range=0.5)
+        clipped, free = DiffusionProcess(clip_denoised=True, **kw), DiffusionProcess(**kw)
+        x0 = torch.linspace(-2, 2, 24).reshape(3, 4, 2)  # half of it outside ±0.5
+        noise = torch.randn_like(x0)
+        t = torch.full((3,), 7)
+        xt = free.q_sample(x0, t, noise)
+        output = noise if prediction_type == "epsilon" else x0
+        torch.testing.assert_close(free.predict_start(xt, t, output), x0, atol=1e-4, rtol=1e-4)
+        torch.testing.assert_close(
+            clipped.predict_start(xt, t, output), x0.clamp(-0.5, 0.5), atol=1e-4, rtol=1e-4
+        )
+        out = DDPMSampler(clipped).step(output, xt, t, 6)
+        mean, _, _ = clipped.q_posterior(x0.clamp(-0.5, 0.5), xt, t)
+        torch.testing.assert_close(out.mean, mean, atol=1e-4, rtol=1e-4)
+        ddim = DDIMSampler(clipped, num_steps=5, eta=0.0).step(output, xt, t, 5)
+        torch.testing.assert_close(ddim.x0, x0.clamp(-0.5, 0.5), atol=1e-4, rtol=1e-4)
+        # a chain whose network always predicts τ^0 = 3 ends at the clip bound, not at 3
+        if prediction_type == "sample":
+            from torchrl_dadp.modules import sample_loop
+
+            final = sample_loop(lambda x, t: torch.full_like(x, 3.0), DDPMSampler(clipped), (2, 4, 2))
+            torch.testing.assert_close(final.trajectory, torch.full((2, 4, 2), 0.5))
+            final = sample_loop(lambda x, t: torch.full_like(x, 3.0), DDPMSampler(free), (2, 4, 2))
+            torch.testing.assert_close(final.trajectory, torch.full((2, 4, 2), 3.0))
+
     def test_top_step_gain_of_a_prediction_error(self):
         # Why locomotion (N = 20, cosine, no clipping) predicts τ^0 as Diffuser does: at the first
         # reverse step (i = 19, β clipped to 0.999) an error δ in a predicted ε moves the mean by

@@ -491,3 +491,64 @@ def test_best_of_k_keeps_the_candidate_j_ranks_highest():
     out = plain(TensorDict({"observation": torch.randn(3, 11)}, [3]))
     first = samples[0].trajectory.reshape(3, 5, 8, 14)[:, 0]
     torch.testing.assert_close(out["planner", "trajectory"], first)
+
+
+def test_diffuser_value_variant_plans_with_its_pre_guide():
+    """``make_guide("diffuser-value")`` in the planner: the plan is the chain sampled with the
+    pre-guide (same seeded noise), not the unguided one, and the pre-guide ran once per step."""
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    model, J, _ = _parts(11, 3)
+    guide, pre = make_guide("diffuser-value", return_predictor=J, process=model.process)
+    assert guide is None and pre is not None
+    pre.scale, pre.t_stopgrad = 5.0, 0  # a visible shift at all 4 steps
+    calls = []
+    pre.register_forward_hook(lambda m, args, out: calls.append(int(args[1][0])))
+    planner = DADPPlanner(model, horizon=8, pre_guide=pre, num_candidates=1, seed=7)
+    obs = torch.randn(2, 11)
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        td = planner(TensorDict({"observation": obs}, [2]))
+    assert calls == [3, 2, 1, 0]
+    with torch.no_grad():
+        want = model.sample(
+            horizon=8, observation=obs, pre_guide=pre, generator=torch.Generator().manual_seed(7)
+        ).trajectory
+        plain = model.sample(
+            horizon=8, observation=obs, generator=torch.Generator().manual_seed(7)
+        ).trajectory
+    torch.testing.assert_close(td["planner", "trajectory"], want)
+    assert (want - plain).abs().max() > 1e-2
+
+
+def test_plan_inconsistency_compares_each_step_with_its_planned_next_state():
+    """E_eval per step (Eq. 9) beyond the first: at step k the plan made at the last replanning,
+    advanced by ``step_k`` executed steps, predicts ``s_{step_k + 1}`` (the plan's last state once
+    it runs out); batched ``[B, T]`` rollouts index each row on its own."""
+    from torchrl_dadp.envs import plan_inconsistency
+
+    layout = TransitionLayout(2, 1)
+    B, T, H = 2, 7, 4
+    torch.manual_seed(0)
+    plans = torch.randn(B, T, H, 3)
+    steps = torch.tensor([[0, 1, 2, 3, 0, 1, 2], [0, 1, 0, 1, 2, 3, 3]])  # 3, 3: past the plan's end
+    next_obs = torch.randn(B, T, 2)
+    td = TensorDict(
+        {
+            ("planner", "trajectory"): plans,
+            ("planner", "step"): steps.unsqueeze(-1),
+            ("next", "observation"): next_obs,
+        },
+        [B, T],
+    )
+    err = plan_inconsistency(td, layout)
+    obs_plan, _ = layout.unpack(plans)
+    want = torch.stack(
+        [
+            torch.stack(
+                [(obs_plan[b, k, min(int(steps[b, k]) + 1, H - 1)] - next_obs[b, k]).norm() for k in range(T)]
+            )
+            for b in range(B)
+        ]
+    )
+    torch.testing.assert_close(err, want)
+    torch.testing.assert_close(td["planner", "inconsistency"].squeeze(-1), want)

@@ -32,6 +32,17 @@ def _fails(args, cwd):
     return errors[0]
 
 
+def _dadp_config(*overrides):
+    """The DADP app's composed config (Hydra's compose API: what the app receives, in process)."""
+    from hydra import compose, initialize_config_dir
+
+    with initialize_config_dir(str(ROOT / "examples" / "dadp"), version_base="1.3"):
+        return compose(
+            "config",
+            overrides=["preset=smoke", "data.horizon=16", "diffusion.dim_mults=[1,2,4,8]", *overrides],
+        )
+
+
 @pytest.mark.parametrize(
     "override,expected",
     [
@@ -39,43 +50,47 @@ def _fails(args, cwd):
         ("guidance.energy_dtype=int8", "guidance.energy_dtype='int8': expected one of"),
         ("eval.variants=[diffuser,dadp-x]", "eval.variants: unknown ['dadp-x']"),
         ("guidance.beta=-0.5", "guidance.beta=-0.5: expected a finite non-negative number"),
+        ("guidance.alpha=nan", "guidance.alpha=nan: expected a finite non-negative number"),
         ("data.horizon=12", "data.horizon=12: expected a positive multiple of 8"),
         ("diffusion.batch_size=0", "diffusion.batch_size=0: expected a positive integer"),
-        ("data.source=/nonexistent/hopper.hdf5", "/nonexistent/hopper.hdf5"),
+        ("dynamics.steps=-1", "dynamics.steps=-1: expected a positive integer"),
+        ("logger.backend=mlflowx", "mlflowx"),
     ],
 )
-def test_dadp_app_bad_settings_fail_in_one_line_before_training(tmp_path, override, expected):
+def test_dadp_app_rejects_bad_settings_before_training(override, expected):
+    """The app's first call (``check_config``), in process on the composed config."""
+    utils = example_utils("dadp")
+    utils.check_config(_dadp_config())  # the defaults pass
+    with pytest.raises(ValueError) as err:
+        utils.check_config(_dadp_config(override))
+    assert expected in str(err.value)
+
+
+def test_dadp_app_bad_input_ends_in_one_line_and_writes_nothing(tmp_path):
+    """The app's exit path, once as a process: one ``error:`` line, exit status 2, no traceback,
+    nothing trained or cached."""
     run = tmp_path / "run"
     message = _fails(
         [
             str(ROOT / "examples" / "dadp" / "dadp.py"),
             "preset=smoke",
-            "data.horizon=16",
-            "diffusion.dim_mults=[1,2,4,8]",
-            override,
+            "data.source=/nonexistent/hopper.hdf5",
             f"data.cache={tmp_path / 'cache'}",
             f"hydra.run.dir={run}",
         ],
         tmp_path,
     )
-    assert expected in message
-    assert not (run / "checkpoints" / "diffusion.pt").exists()  # nothing trained, nothing written
+    assert "/nonexistent/hopper.hdf5" in message
+    assert not (run / "checkpoints" / "diffusion.pt").exists()
     assert not (tmp_path / "cache").exists()
 
 
-def test_dadp_app_walker_without_sac_actors(tmp_path):
-    message = _fails(
-        [
-            str(ROOT / "examples" / "dadp" / "dadp.py"),
-            "task=walker2d-medium",
-            "preset=smoke",
-            "data.level=medium",
-            f"data.cache={tmp_path / 'cache'}",
-            f"hydra.run.dir={tmp_path / 'run'}",
-        ],
-        tmp_path,
-    )
-    assert "no SAC actors shipped for 'Walker2d-v5'" in message
+def test_a_level_without_shipped_sac_actors_fails_naming_the_env(tmp_path):
+    """A level whose behaviour policy is not shipped fails in the dataset step, naming the env."""
+    with pytest.raises((DatasetError, FileNotFoundError), match="no SAC actors shipped for 'Ant-v5'"):
+        cached_dataset(
+            "locomotion", "Ant-v5", cache=tmp_path / "cache", steps=1000, seed=0, level="medium"
+        )
     assert not list(tmp_path.rglob("*.hdf5"))  # nothing half-written
 
 
