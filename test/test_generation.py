@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import glob
+import json
 
 import gymnasium
 import numpy as np
@@ -245,8 +246,72 @@ class TestLocomotion:
             for f, r in [(10, 300.0), (20, 1000.0), (30, 1200.0), (40, 2500.0)]
         ]
         chosen = select_checkpoints(index, "Hopper-v5")
-        assert chosen["medium"]["frames"] == 20  # nearest 3234.3 / 3 = 1078.1
+        # D4RL's hopper-medium level, 44.3 normalized: -20.27 + 0.443 (3234.3 + 20.27) = 1421.5
+        assert chosen["target_return"] == pytest.approx(-20.272305 + 0.443 * (3234.3 + 20.272305))
+        assert chosen["medium"]["frames"] == 30
         assert chosen["expert"]["frames"] == 40
+        # a ≥ 50-episode evaluation overrides the run's 5-episode one, for both choices
+        index[1]["selection_return"] = 1400.0
+        index[2]["selection_return"] = 900.0
+        index[3]["selection_return"] = 1300.0
+        chosen = select_checkpoints(index, "Hopper-v5")
+        assert (chosen["medium"]["frames"], chosen["expert"]["frames"]) == (20, 20)
+
+    def test_episode_returns_equal_one_env_stepped_by_hand(self):
+        """The batched evaluation is the sequential one: with one env, episode k reset with seed
+        + k and every action ``tanh(loc + scale·ε)`` from one generator give the same returns."""
+        from torchrl_dadp.data.generation.locomotion import _sample_actions, episode_returns
+
+        torch.manual_seed(0)
+        actor = make_sac_actor(11, 3, hidden_sizes=(16, 16))
+        got = episode_returns("Hopper-v5", actor, episodes=4, seed=7, num_envs=1)
+        env = gymnasium.make("Hopper-v5")
+        generator = torch.Generator().manual_seed(7)
+        want = []
+        for k in range(4):
+            obs, _ = env.reset(seed=7 + k)
+            total, done = 0.0, False
+            while not done:
+                with torch.no_grad():
+                    action = _sample_actions(actor[0].module, obs[None], generator)[0]
+                obs, reward, terminated, truncated, _ = env.step(action)
+                total += reward
+                done = terminated or truncated
+            want.append(total)
+        env.close()
+        np.testing.assert_allclose(got, want, rtol=1e-12)
+        batched = episode_returns("Hopper-v5", actor, episodes=5, seed=7, num_envs=3)
+        assert len(batched) == 5
+        np.testing.assert_array_equal(
+            batched, episode_returns("Hopper-v5", actor, episodes=5, seed=7, num_envs=3)
+        )
+
+    def test_evaluate_checkpoints_records_the_selection_means(self, tmp_path):
+        from torchrl_dadp.data.generation import evaluate_checkpoints, episode_returns
+        from torchrl_dadp.data.generation.locomotion import write_index
+
+        index = []
+        for k, frames in enumerate((1000, 2000)):
+            torch.manual_seed(k)
+            path = f"checkpoints/actor_{frames:07d}.pt"
+            (tmp_path / "checkpoints").mkdir(exist_ok=True)
+            save_actor_checkpoint(
+                tmp_path / path, make_sac_actor(11, 3, hidden_sizes=(16, 16)), env_name="Hopper-v5",
+                frames=frames, eval_return=0.0, observation_dim=11, action_dim=3, hidden_sizes=[16, 16],
+            )
+            index.append({"frames": frames, "eval_return": 0.0, "path": path})
+        write_index(tmp_path / "index.json", index)
+        out = evaluate_checkpoints(tmp_path, "Hopper-v5", episodes=3, seed=5, progress=False)
+        stored = json.loads((tmp_path / "index.json").read_text())
+        assert stored == out
+        for entry in stored:
+            actor, _ = load_actor_checkpoint(tmp_path / entry["path"])
+            returns = episode_returns("Hopper-v5", actor, episodes=3, seed=5)
+            assert entry["selection_return"] == pytest.approx(returns.mean())
+            assert entry["selection_se"] == pytest.approx(returns.std(ddof=1) / np.sqrt(3))
+            assert (entry["selection_episodes"], entry["selection_seed"]) == (3, 5)
+        with pytest.raises(FileNotFoundError, match="index.json not found"):
+            evaluate_checkpoints(tmp_path / "nowhere", "Hopper-v5")
 
     def test_bad_checkpoint(self, tmp_path):
         bad = tmp_path / "bad.pt"

@@ -1,7 +1,10 @@
 """Dataset generators: Maze2D with the D4RL recipe, MuJoCo locomotion with the D4RL protocol."""
 
 from torchrl_dadp.data.generation.locomotion import (
+    D4RL_MEDIUM_LEVEL,
     LEVELS,
+    episode_returns,
+    evaluate_checkpoints,
     load_actor_checkpoint,
     make_sac_actor,
     rollout_episodes,
@@ -10,7 +13,10 @@ from torchrl_dadp.data.generation.locomotion import (
 )
 
 __all__ = [
+    "D4RL_MEDIUM_LEVEL",
     "LEVELS",
+    "episode_returns",
+    "evaluate_checkpoints",
     "load_actor_checkpoint",
     "make_sac_actor",
     "rollout_episodes",

@@ -5,8 +5,12 @@ Behaviour policies are SAC actors trained with TorchRL's own pieces
 256, as rlkit's. Levels, as D4RL builds them:
 
 * ``random``: uniform actions.
-* ``medium``: stochastic rollouts of the checkpoint whose evaluation return is
-  nearest one third of the D4RL expert reference (Hopper: 3234.3 / 3).
+* ``medium``: stochastic rollouts of the checkpoint whose mean return over
+  ≥ 50 stochastic episodes (:func:`evaluate_checkpoints`) is nearest the level
+  of D4RL's own ``*-medium-v2`` data for that env (:data:`D4RL_MEDIUM_LEVEL`).
+  D4RL's paper describes its medium policy as about a third of the expert; its
+  files land at 40–62 normalized depending on the env, and matching the data
+  (not the description) keeps our scores comparable.
 * ``medium-replay``: the SAC run's replay buffer up to that checkpoint.
 * ``medium-expert``: ``medium`` followed by rollouts of the best checkpoint.
 
@@ -43,6 +47,9 @@ __all__ = [
     "save_actor_checkpoint",
     "load_actor_checkpoint",
     "select_checkpoints",
+    "evaluate_checkpoints",
+    "episode_returns",
+    "D4RL_MEDIUM_LEVEL",
     "rollout_episodes",
     "export_actors",
 ]
@@ -54,6 +61,12 @@ MAX_EPISODE_STEPS = 1000
 #: observations as the env's last observation (an aliased NumPy row): only ``next_observations``,
 #: actions, rewards and ``infos/qpos``/``qvel`` were right.
 GENERATOR_VERSION = 2
+#: D4RL-normalized mean episode return of D4RL's ``<env>-medium-v2`` files (commonly reported
+#: dataset statistics: hopper 1422, halfcheetah 4770, walker2d 2852; not re-checked against the
+#: files, which cannot be downloaded here): the level a ``medium`` checkpoint is chosen to match.
+D4RL_MEDIUM_LEVEL = {"Hopper-v5": 44.3, "HalfCheetah-v5": 40.7, "Walker2d-v5": 62.1}
+#: episodes per checkpoint when a run's checkpoints are evaluated for the selection
+SELECTION_EPISODES = 50
 
 
 def make_sac_actor(
@@ -119,19 +132,121 @@ def load_actor_checkpoint(path: str | os.PathLike) -> tuple[ProbabilisticActor, 
     return actor, meta
 
 
+def medium_target(env_name: str) -> float:
+    """The return a ``medium`` checkpoint should reach: D4RL's medium level for the env
+    (:data:`D4RL_MEDIUM_LEVEL`), else a third of the expert reference."""
+    ref = reference_score(env_name)
+    if env_name in D4RL_MEDIUM_LEVEL:
+        return ref.min + D4RL_MEDIUM_LEVEL[env_name] / 100 * (ref.max - ref.min)
+    return ref.max / 3
+
+
 def select_checkpoints(index: Sequence[dict], env_name: str) -> dict:
-    """Pick D4RL's medium (return nearest 1/3 of the expert reference) and best checkpoints.
+    """Pick the medium checkpoint (mean return nearest :func:`medium_target`) and the best one.
 
     Args:
-        index: entries with ``frames`` and ``eval_return`` (the run's ``index.json``).
+        index: entries with ``frames`` and ``eval_return`` (the run's ``index.json``); an entry
+            that also has ``selection_return`` (the ≥ 50-episode mean of
+            :func:`evaluate_checkpoints`) is judged on that instead.
         env_name: e.g. ``"Hopper-v5"``; its D4RL reference gives the target.
+
+    Examples:
+        >>> index = [{"frames": 10, "eval_return": 900.0}, {"frames": 20, "eval_return": 1500.0},
+        ...          {"frames": 30, "eval_return": 2000.0, "selection_return": 1400.0}]
+        >>> chosen = select_checkpoints(index, "Hopper-v5")
+        >>> chosen["medium"]["frames"], chosen["expert"]["frames"], round(chosen["target_return"])
+        (30, 20, 1422)
     """
     if not index:
         raise ValueError("no checkpoints to choose from")
-    target = reference_score(env_name).max / 3
-    medium = min(index, key=lambda e: (abs(e["eval_return"] - target), e["frames"]))
-    expert = max(index, key=lambda e: e["eval_return"])
+
+    def score(e):
+        return e.get("selection_return", e["eval_return"])
+
+    target = medium_target(env_name)
+    medium = min(index, key=lambda e: (abs(score(e) - target), e["frames"]))
+    expert = max(index, key=score)
     return {"medium": medium, "expert": expert, "target_return": target}
+
+
+@torch.no_grad()
+def episode_returns(
+    env_name: str,
+    actor: nn.Module,
+    *,
+    episodes: int,
+    seed: int,
+    num_envs: int = 16,
+    max_episode_steps: int = MAX_EPISODE_STEPS,
+) -> np.ndarray:
+    """Returns of ``episodes`` complete stochastic-policy episodes (the data-collection mode),
+    ``num_envs`` envs side by side with one batched forward; episode ``k`` is reset with seed
+    ``seed + k``. Deterministic for a given seed."""
+    if episodes < 1 or num_envs < 1:
+        raise ValueError(f"episodes and num_envs must be positive, got {episodes}, {num_envs}")
+    num_envs = min(num_envs, episodes)
+    envs = [gym.make(env_name, max_episode_steps=max_episode_steps) for _ in range(num_envs)]
+    generator = torch.Generator().manual_seed(seed)
+    net = actor[0].module
+    obs = np.stack([env.reset(seed=seed + i)[0] for i, env in enumerate(envs)])
+    running = np.zeros(num_envs)
+    active = np.ones(num_envs, dtype=bool)
+    started, returns = num_envs, []
+    while active.any():
+        actions = _sample_actions(net, obs, generator)
+        for i, env in enumerate(envs):
+            if not active[i]:
+                continue
+            obs[i], reward, terminated, truncated, _ = env.step(actions[i])
+            running[i] += reward
+            if terminated or truncated:
+                returns.append(running[i])
+                running[i] = 0.0
+                if started < episodes:
+                    obs[i] = env.reset(seed=seed + started)[0]
+                    started += 1
+                else:
+                    active[i] = False
+    for env in envs:
+        env.close()
+    return np.asarray(returns)
+
+
+def evaluate_checkpoints(
+    run: str | os.PathLike,
+    env_name: str,
+    *,
+    episodes: int = SELECTION_EPISODES,
+    seed: int = 20_000,
+    progress: bool = True,
+) -> list[dict]:
+    """Evaluate every actor checkpoint of a SAC run on ``episodes`` stochastic episodes.
+
+    Adds ``selection_return`` (mean), ``selection_se`` (standard error), ``selection_episodes``
+    and ``selection_seed`` to each entry of the run's ``index.json`` and rewrites it (entries
+    already evaluated with the same episodes and seed are kept); :func:`select_checkpoints` then
+    chooses on these means instead of the run's 5-episode training evaluations.
+    """
+    from tqdm.auto import tqdm
+
+    run = Path(run)
+    index_path = run / "index.json"
+    if not index_path.is_file():
+        raise FileNotFoundError(f"{index_path} not found: expected a SAC run folder (examples/sac)")
+    index = json.loads(index_path.read_text())
+    for entry in tqdm(index, desc=f"{env_name} checkpoints ({episodes} episodes)", disable=not progress):
+        if (entry.get("selection_episodes"), entry.get("selection_seed")) == (episodes, seed):
+            continue
+        actor, _ = load_actor_checkpoint(run / entry["path"])
+        returns = episode_returns(env_name, actor, episodes=episodes, seed=seed)
+        entry.update(
+            selection_return=float(returns.mean()),
+            selection_se=float(returns.std(ddof=1) / np.sqrt(len(returns))) if len(returns) > 1 else 0.0,
+            selection_episodes=episodes,
+            selection_seed=seed,
+        )
+        write_index(index_path, index)
+    return index
 
 
 @torch.no_grad()
@@ -248,10 +363,8 @@ def export_actors(run: str | os.PathLike, env_name: str, out_dir: str | os.PathL
         shutil.copy2(run / selection[key]["path"], out_dir / f"{key}.pt")
         selection[key] = {**selection[key], "file": f"{key}.pt"}
     selection["env_name"] = env_name
-    selection["history"] = [
-        {"frames": e["frames"], "eval_return": e["eval_return"], "wall_s": e.get("wall_s")}
-        for e in index
-    ]
+    keep = ("frames", "eval_return", "wall_s", "selection_return", "selection_se", "selection_episodes")
+    selection["history"] = [{k: e[k] for k in keep if k in e} for e in index]
     with atomic_path(out_dir / "selection.json", overwrite=True) as tmp:
         tmp.write_text(json.dumps(selection, indent=1) + "\n")
     return selection
