@@ -40,20 +40,24 @@ def test_dataset_summary(tmp_path):
     assert (tmp_path / "hopper-v5-random.hdf5").exists()
 
 
-def test_sac_checkpoints_and_replay(tmp_path):
-    run = tmp_path / "sac"
+def _sac(run, cwd, frames=1200):
     _run(
         [
             str(ROOT / "examples" / "sac" / "sac.py"),
-            "collector.total_frames=1200",
+            f"collector.total_frames={frames}",
             "collector.init_random_frames=400",
             "collector.frames_per_batch=300",
-            "checkpoint.every_frames=600",
+            f"checkpoint.every_frames={frames // 2}",
             "checkpoint.eval_episodes=1",
             f"hydra.run.dir={run}",
         ],
-        tmp_path,
+        cwd,
     )
+
+
+def test_sac_checkpoints_and_replay(tmp_path):
+    run = tmp_path / "sac"
+    _sac(run, tmp_path)
     index = json.loads((run / "index.json").read_text())
     assert [e["frames"] for e in index] == [600, 1200]
     from torchrl_dadp.data import load_offline_dataset
@@ -97,6 +101,60 @@ def test_sac_checkpoints_and_replay(tmp_path):
         == 0
     )
 
+
+
+def test_sac_run_is_reproducible_and_medium_replay_is_checked(tmp_path, monkeypatch, capsys):
+    """Two SAC runs with the same settings write the same buffer and actors, bit for bit (what makes
+    medium-replay reproducible from the committed actors' selection); the generator checks a re-run's
+    buffer against the digest the shipped selection records."""
+    import torch
+
+    import torchrl_dadp.data.generate as generate_module
+    from torchrl_dadp.data import read_d4rl_hdf5
+    from torchrl_dadp.data.generation.locomotion import export_actors, replay_digest
+
+    a, b = tmp_path / "a", tmp_path / "b"
+    _sac(a, tmp_path, frames=800)
+    _sac(b, tmp_path, frames=800)
+    ra, rb = read_d4rl_hdf5(a / "replay.hdf5"), read_d4rl_hdf5(b / "replay.hdf5")
+    for key in ("observations", "actions", "rewards", "next_observations", "terminals", "timeouts"):
+        assert (ra[key] == rb[key]).all(), key
+    for name in ("actor_0000600.pt", "actor_0000900.pt"):
+        wa = torch.load(a / "checkpoints" / name, weights_only=False)["state_dict"]
+        wb = torch.load(b / "checkpoints" / name, weights_only=False)["state_dict"]
+        assert all(torch.equal(wa[k], wb[k]) for k in wa)
+
+    shipped = tmp_path / "assets"
+    selection = export_actors(a, "Hopper-v5", shipped)
+    frames = selection["medium_replay"]["frames"]
+    assert selection["medium_replay"]["digest"] == replay_digest(
+        {k: v[:frames] for k, v in ra.items() if k != "timeouts"} | {"timeouts": _closed(ra, frames)}
+    )
+    monkeypatch.setattr(generate_module, "sac_assets_dir", lambda env: shipped)
+    out = tmp_path / "mr.hdf5"
+    args = ["locomotion", "--level", "medium-replay", "--run", str(b), "--out", str(out)]
+    assert generate_module.main([*args, "--medium-frames", str(frames)]) == 0
+    assert "reproduces the shipped one" in capsys.readouterr().out
+    import h5py
+
+    with h5py.File(out) as f:
+        assert bool(f["metadata/reproduces_shipped"][()]) and len(f["actions"]) == frames
+        assert f["metadata/replay_digest"][()].decode() == selection["medium_replay"]["digest"]
+    # a buffer that differs from the shipped one is named
+    (shipped / "selection.json").write_text(
+        (shipped / "selection.json").read_text().replace(selection["medium_replay"]["digest"], "0" * 64)
+    )
+    with pytest.warns(UserWarning, match="differ from the shipped ones"):
+        generate_module.main([*args, "--medium-frames", str(frames), "--overwrite"])
+    capsys.readouterr()
+    assert generate_module.main([*args, "--medium-frames", "5000", "--overwrite"]) == 2
+    assert "holds 900 transitions, fewer than the 5,000 asked for" in capsys.readouterr().err
+
+
+def _closed(arrays, frames):
+    timeouts = arrays["timeouts"][:frames].copy()
+    timeouts[-1] |= not arrays["terminals"][frames - 1]
+    return timeouts
 
 def test_train_dynamics(tmp_path):
     run = tmp_path / "dyn"

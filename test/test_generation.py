@@ -287,7 +287,7 @@ class TestLocomotion:
         )
 
     def test_evaluate_checkpoints_records_the_selection_means(self, tmp_path):
-        from torchrl_dadp.data.generation import evaluate_checkpoints, episode_returns
+        from torchrl_dadp.data.generation import episode_returns, evaluate_checkpoints
         from torchrl_dadp.data.generation.locomotion import write_index
 
         index = []

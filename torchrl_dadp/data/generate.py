@@ -163,6 +163,43 @@ def _load_selection(env_name: str, run: str | None) -> tuple[dict, Path]:
     return json.loads(path.read_text()), assets
 
 
+def _medium_replay(args, medium: dict, metadata: dict) -> dict:
+    """The run's buffer up to ``--medium-frames`` (default: the run's medium checkpoint), checked
+    against the digest shipped for the env when the frames are the shipped ones."""
+    from torchrl_dadp.data.generation.locomotion import medium_replay_arrays, replay_digest
+    from torchrl_dadp.data.offline import read_d4rl_hdf5
+
+    path = Path(args.run) / "replay.hdf5"
+    if not path.is_file():
+        raise FileNotFoundError(f"{path} not found: --run must be a SAC run folder (examples/sac)")
+    replay = read_d4rl_hdf5(path)
+    if args.medium_frames is None:
+        frames = min(int(medium["frames"]), len(replay["actions"]))
+    else:
+        frames = args.medium_frames
+    try:
+        arrays = medium_replay_arrays(replay, frames)
+    except ValueError as err:
+        raise ValueError(f"{path}: {err} (--medium-frames)") from err
+    digest = replay_digest(arrays)
+    metadata.update(medium_frames=frames, replay_digest=digest)
+    shipped_path = sac_assets_dir(args.env) / "selection.json"
+    shipped = json.loads(shipped_path.read_text()).get("medium_replay") if shipped_path.is_file() else None
+    if shipped is not None and shipped["frames"] == frames:
+        same = shipped["digest"] == digest
+        metadata["reproduces_shipped"] = same
+        if same:
+            print(f"{args.env} medium-replay: the buffer reproduces the shipped one (SHA-256 {digest[:12]})")
+        else:
+            warnings.warn(
+                f"{args.env} medium-replay: this run's first {frames:,} transitions differ from the "
+                f"shipped ones (SHA-256 {digest[:12]} vs {shipped['digest'][:12]}): another seed, "
+                "settings or library version",
+                stacklevel=2,
+            )
+    return arrays
+
+
 def _locomotion(args) -> Path:
     from torchrl_dadp.data.generation.locomotion import (
         GENERATOR_VERSION,
@@ -170,7 +207,6 @@ def _locomotion(args) -> Path:
         load_actor_checkpoint,
         rollout_episodes,
     )
-    from torchrl_dadp.data.offline import read_d4rl_hdf5
 
     if args.level not in LEVELS:
         raise ValueError(f"unknown level {args.level!r}; expected one of {list(LEVELS)}")
@@ -199,16 +235,7 @@ def _locomotion(args) -> Path:
         medium = selection["medium"]
         metadata.update(medium_frames=medium["frames"], medium_eval_return=medium["eval_return"])
         if args.level == "medium-replay":
-            replay = read_d4rl_hdf5(Path(args.run) / "replay.hdf5")
-            cut = min(int(medium["frames"]), len(replay["actions"]))
-            arrays = {
-                k: v[:cut]
-                for k, v in replay.items()
-                if np.ndim(v) and len(v) == len(replay["actions"])
-            }
-            arrays["timeouts"] = arrays["timeouts"].copy()
-            if not (arrays["terminals"][-1] or arrays["timeouts"][-1]):
-                arrays["timeouts"][-1] = True
+            arrays = _medium_replay(args, medium, metadata)
         else:
             actor, _ = load_actor_checkpoint(root / medium["file"])
             arrays = rollout_episodes(args.env, actor, **rollout)
@@ -262,6 +289,12 @@ def _parser() -> argparse.ArgumentParser:
     )
     loco.add_argument(
         "--run", default=None, help="SAC run folder (examples/sac) instead of shipped actors"
+    )
+    loco.add_argument(
+        "--medium-frames",
+        type=int,
+        default=None,
+        help="medium-replay: transitions of the run's buffer to keep (default: up to its medium checkpoint)",
     )
     loco.add_argument("--num-envs", type=int, default=16)
     common(loco)

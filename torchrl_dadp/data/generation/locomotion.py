@@ -52,6 +52,7 @@ __all__ = [
     "D4RL_MEDIUM_LEVEL",
     "rollout_episodes",
     "export_actors",
+    "replay_digest",
 ]
 
 LEVELS = ("random", "medium", "medium-replay", "medium-expert")
@@ -344,6 +345,39 @@ def _sample_actions(net: nn.Module, obs: np.ndarray, generator: torch.Generator)
     return torch.tanh(loc + scale * noise).numpy().astype(np.float32)
 
 
+#: the arrays a medium-replay digest covers, in this order
+DIGEST_KEYS = ("observations", "actions", "rewards", "next_observations", "terminals", "timeouts")
+
+
+def replay_digest(arrays: dict) -> str:
+    """SHA-256 of a D4RL-format buffer's transitions (:data:`DIGEST_KEYS`, as stored):
+    two runs of ``examples/sac/sac.py`` with the same settings give the same digest, so a
+    shipped digest says whether a re-run reproduced the shipped ``medium-replay`` bit for bit."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for key in DIGEST_KEYS:
+        value = np.ascontiguousarray(arrays[key])
+        h.update(f"{key}:{value.dtype.str}:{value.shape}".encode())
+        h.update(value.tobytes())
+    return h.hexdigest()
+
+
+def medium_replay_arrays(replay: dict, frames: int) -> dict:
+    """The first ``frames`` transitions of a SAC run's buffer (D4RL's ``convert_buffer.py``: the
+    replay up to the medium checkpoint), the cut closing the last episode with a timeout."""
+    if frames > len(replay["actions"]):
+        raise ValueError(
+            f"the buffer holds {len(replay['actions']):,} transitions, fewer than the {frames:,} asked for"
+        )
+    n = len(replay["actions"])
+    arrays = {k: v[:frames] for k, v in replay.items() if np.ndim(v) and len(v) == n}
+    arrays["timeouts"] = arrays["timeouts"].copy()
+    if not (arrays["terminals"][-1] or arrays["timeouts"][-1]):
+        arrays["timeouts"][-1] = True
+    return arrays
+
+
 def export_actors(run: str | os.PathLike, env_name: str, out_dir: str | os.PathLike) -> dict:
     """Copy a SAC run's medium and expert actors to ``out_dir`` with ``selection.json``.
 
@@ -363,6 +397,13 @@ def export_actors(run: str | os.PathLike, env_name: str, out_dir: str | os.PathL
         shutil.copy2(run / selection[key]["path"], out_dir / f"{key}.pt")
         selection[key] = {**selection[key], "file": f"{key}.pt"}
     selection["env_name"] = env_name
+    replay_path = run / "replay.hdf5"
+    if replay_path.is_file():
+        from torchrl_dadp.data.offline import read_d4rl_hdf5
+
+        frames = int(selection["medium"]["frames"])
+        replay = medium_replay_arrays(read_d4rl_hdf5(replay_path), frames)
+        selection["medium_replay"] = {"frames": frames, "digest": replay_digest(replay)}
     keep = ("frames", "eval_return", "wall_s", "selection_return", "selection_se", "selection_episodes")
     selection["history"] = [{k: e[k] for k in keep if k in e} for e in index]
     with atomic_path(out_dir / "selection.json", overwrite=True) as tmp:
