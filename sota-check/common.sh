@@ -25,6 +25,7 @@ data_steps() {
 dadp() {
   local task=$1 seed=$2
   shift 2
+  set -- $(replay_run "$task") "$@"
   python examples/dadp/dadp.py preset="$PRESET" task="$task" seed="$seed" \
     eval.seed=$((1000 * seed)) data.steps="$(data_steps "$task")" \
     hydra.run.dir="$RUNS/$task/seed$seed" "$@"
@@ -35,7 +36,32 @@ dadp() {
 baseline() {
   local task=$1 algo=$2 seed=$3
   shift 3
+  set -- $(replay_run "$task") "$@"
   python examples/baselines/offline.py task="$task" algo="$algo" seed="$seed" \
     eval.seed=$((1000 * seed)) data.steps="$(data_steps "$task")" \
     hydra.run.dir="$RUNS/$task/$algo/seed$seed" "$@"
+}
+
+# sac_run ENV_ID: a SAC run folder holding ENV_ID's medium-replay buffer. $SAC_RUN_<Env> when set;
+# else the shipped SAC run re-run (examples/sac/sac.py, seed 0) up to the shipped medium frames,
+# once, under $RUNS/sac/ENV_ID (bit-for-bit the shipped buffer: the generator checks its digest).
+sac_run() {
+  local env_id=$1 var="SAC_RUN_${1%%-*}"
+  if [ -n "${!var:-}" ]; then echo "${!var}"; return; fi
+  local dir="$RUNS/sac/$env_id" frames
+  frames=$(python -c "import json, sys; from torchrl_dadp.data.generate import sac_assets_dir; \
+print(json.loads((sac_assets_dir(sys.argv[1]) / 'selection.json').read_text())['medium_replay']['frames'])" "$env_id")
+  if [ ! -f "$dir/index.json" ] || [ "$(python -c "import json, sys; print(json.load(open(sys.argv[1]))[-1]['frames'])" "$dir/index.json")" -lt "$frames" ]; then
+    python examples/sac/sac.py env.name="$env_id" collector.total_frames="$frames" hydra.run.dir="$dir" >&2
+  fi
+  echo "$dir"
+}
+
+# replay_run TASK: "data.run=<folder>" for a locomotion medium-replay task (nothing otherwise)
+replay_run() {
+  declare -A ids=([hopper]=Hopper-v5 [walker2d]=Walker2d-v5 [halfcheetah]=HalfCheetah-v5)
+  case "$1" in
+    hopper-medium-replay|walker2d-medium-replay|halfcheetah-medium-replay)
+      echo "data.run=$(sac_run "${ids[${1%%-*}]}")" ;;
+  esac
 }

@@ -133,7 +133,7 @@ def test_sac_run_is_reproducible_and_medium_replay_is_checked(tmp_path, monkeypa
     monkeypatch.setattr(generate_module, "sac_assets_dir", lambda env: shipped)
     out = tmp_path / "mr.hdf5"
     args = ["locomotion", "--level", "medium-replay", "--run", str(b), "--out", str(out)]
-    assert generate_module.main([*args, "--medium-frames", str(frames)]) == 0
+    assert generate_module.main(args) == 0  # the re-run is recognised: the shipped frames
     assert "reproduces the shipped one" in capsys.readouterr().out
     import h5py
 

@@ -164,8 +164,12 @@ def _load_selection(env_name: str, run: str | None) -> tuple[dict, Path]:
 
 
 def _medium_replay(args, medium: dict, metadata: dict) -> dict:
-    """The run's buffer up to ``--medium-frames`` (default: the run's medium checkpoint), checked
-    against the digest shipped for the env when the frames are the shipped ones."""
+    """A SAC run's buffer up to its medium checkpoint (D4RL's ``convert_buffer.py``).
+
+    The frames kept: ``--medium-frames`` when given; else the shipped selection's when the run's
+    buffer starts with the shipped medium-replay (a re-run of the shipped SAC run, recognised by
+    its digest); else the run's own medium checkpoint. When the frames are the shipped ones the
+    digest is compared and the result recorded (``metadata/reproduces_shipped``)."""
     from torchrl_dadp.data.generation.locomotion import medium_replay_arrays, replay_digest
     from torchrl_dadp.data.offline import read_d4rl_hdf5
 
@@ -173,18 +177,29 @@ def _medium_replay(args, medium: dict, metadata: dict) -> dict:
     if not path.is_file():
         raise FileNotFoundError(f"{path} not found: --run must be a SAC run folder (examples/sac)")
     replay = read_d4rl_hdf5(path)
-    if args.medium_frames is None:
-        frames = min(int(medium["frames"]), len(replay["actions"]))
-    else:
-        frames = args.medium_frames
-    try:
-        arrays = medium_replay_arrays(replay, frames)
-    except ValueError as err:
-        raise ValueError(f"{path}: {err} (--medium-frames)") from err
-    digest = replay_digest(arrays)
-    metadata.update(medium_frames=frames, replay_digest=digest)
+    held = len(replay["actions"])
     shipped_path = sac_assets_dir(args.env) / "selection.json"
     shipped = json.loads(shipped_path.read_text()).get("medium_replay") if shipped_path.is_file() else None
+
+    def cut(frames):
+        try:
+            return medium_replay_arrays(replay, frames)
+        except ValueError as err:
+            raise ValueError(f"{path}: {err} (--medium-frames)") from err
+
+    if args.medium_frames is not None:
+        frames = args.medium_frames
+    elif (
+        shipped is not None
+        and held >= shipped["frames"]
+        and replay_digest(cut(shipped["frames"])) == shipped["digest"]
+    ):
+        frames = shipped["frames"]
+    else:
+        frames = min(int(medium["frames"]), held)
+    arrays = cut(frames)
+    digest = replay_digest(arrays)
+    metadata.update(medium_frames=frames, replay_digest=digest)
     if shipped is not None and shipped["frames"] == frames:
         same = shipped["digest"] == digest
         metadata["reproduces_shipped"] = same
