@@ -324,6 +324,7 @@ def test_sampling_reports_non_finite_guidance_once_per_chain():
     assert not guide._deferred and guide._pending is None
 
 
+@pytest.mark.slow
 def test_compiled_guide_gradient_equals_eager():
     """compile=True: g from torch.compile(torch.func.grad(objective)) equals autograd's."""
     fwd, inv = _energies()
