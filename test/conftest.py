@@ -196,3 +196,28 @@ def umaze_20k(_umaze_20k_cache):
     every test gets its own copies of the arrays."""
     arrays, metadata = _umaze_20k_cache
     return {k: np.array(v, copy=True) for k, v in arrays.items()}, dict(metadata)
+
+
+def _process_state() -> dict:
+    """Process-wide settings a test could leave changed for the tests after it (the suite must
+    pass in any order: ``pytest -p random_order --random-order-bucket=global``)."""
+    from tensordict.nn import interaction_type
+
+    return {
+        "exploration/interaction type": interaction_type(),
+        "torch threads": torch.get_num_threads(),
+        "default dtype": torch.get_default_dtype(),
+        "grad mode": torch.is_grad_enabled(),
+        "deterministic algorithms": torch.are_deterministic_algorithms_enabled(),
+        "working directory": os.getcwd(),
+    }
+
+
+@pytest.fixture(autouse=True)
+def _no_leaked_process_state():
+    """Fails the test that leaves a process-wide setting changed (an order-dependence source)."""
+    before = _process_state()
+    yield
+    after = _process_state()
+    changed = {k: (before[k], after[k]) for k in before if before[k] != after[k]}
+    assert not changed, f"the test changed process-wide state (before, after): {changed}"

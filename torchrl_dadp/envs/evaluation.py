@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 from collections.abc import Mapping, Sequence
@@ -10,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import torch
 from tensordict import TensorDictBase
+from tensordict.nn import interaction_type, set_interaction_type
 
 from torchrl_dadp.data.scores import normalized_score
 
@@ -102,6 +104,16 @@ def with_policy_state(env, policy):
     return TransformedEnv(env, primer, auto_unwrap=False)
 
 
+@contextlib.contextmanager
+def _caller_interaction_type():
+    """Give the caller back its interaction type: TorchRL's ``Evaluator`` evaluates under
+    ``ExplorationType.DETERMINISTIC`` and, with ``backend="process"``, its persistent collector
+    iterator keeps that setting for the whole process after ``shutdown()`` (a planner run after it
+    would then plan with seeded noise)."""
+    with set_interaction_type(interaction_type()):
+        yield
+
+
 def evaluate_policy(
     env,
     policy,
@@ -148,10 +160,11 @@ def evaluate_policy(
         backend=backend,
         dump_video=False,
     )
-    try:
-        episodes = evaluator.evaluate_episodes(seed=seed)
-    finally:
-        evaluator.shutdown()
+    with _caller_interaction_type():
+        try:
+            episodes = evaluator.evaluate_episodes(seed=seed)
+        finally:
+            evaluator.shutdown()
         if close and not env.is_closed:
             env.close()
     return score_summary(episodes["episode_reward"].reshape(-1).tolist(), score_name), episodes
@@ -274,13 +287,14 @@ def evaluate_policy_sharded(
         )
         for k, n in enumerate(shares)
     ]
-    try:
-        for evaluator in evaluators:
-            evaluator.trigger_eval()
-        results = [evaluator.wait() for evaluator in evaluators]
-    finally:
-        for evaluator in evaluators:
-            evaluator.shutdown()
+    with _caller_interaction_type():
+        try:
+            for evaluator in evaluators:
+                evaluator.trigger_eval()
+            results = [evaluator.wait() for evaluator in evaluators]
+        finally:
+            for evaluator in evaluators:
+                evaluator.shutdown()
     means, stds, counts = [], [], []
     for r in results:
         key = next(k for k in r if k.endswith("reward") and not k.endswith("std"))
