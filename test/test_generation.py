@@ -253,8 +253,7 @@ class TestLocomotion:
         # a ≥ 50-episode evaluation overrides the run's 5-episode one, for both choices
         index[1]["selection_return"] = 1400.0
         index[2]["selection_return"] = 900.0
-        index[3]["selection_return"] = 1300.0
-        chosen = select_checkpoints(index, "Hopper-v5")
+        chosen = select_checkpoints(index, "Hopper-v5")  # only the evaluated two are candidates
         assert (chosen["medium"]["frames"], chosen["expert"]["frames"]) == (20, 20)
 
     def test_episode_returns_equal_one_env_stepped_by_hand(self):
@@ -312,6 +311,8 @@ class TestLocomotion:
             assert (entry["selection_episodes"], entry["selection_seed"]) == (3, 5)
         with pytest.raises(FileNotFoundError, match="index.json not found"):
             evaluate_checkpoints(tmp_path / "nowhere", "Hopper-v5")
+        with pytest.raises(ValueError, match=r"no checkpoints at frames \[3000\]"):
+            evaluate_checkpoints(tmp_path, "Hopper-v5", frames=[1000, 3000])
 
     def test_bad_checkpoint(self, tmp_path):
         bad = tmp_path / "bad.pt"

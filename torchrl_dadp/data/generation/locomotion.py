@@ -146,13 +146,14 @@ def select_checkpoints(index: Sequence[dict], env_name: str) -> dict:
     """Pick the medium checkpoint (mean return nearest :func:`medium_target`) and the best one.
 
     Args:
-        index: entries with ``frames`` and ``eval_return`` (the run's ``index.json``); an entry
-            that also has ``selection_return`` (the ≥ 50-episode mean of
-            :func:`evaluate_checkpoints`) is judged on that instead.
+        index: entries with ``frames`` and ``eval_return`` (the run's ``index.json``). When some
+            entries have a ``selection_return`` (the ≥ 50-episode mean of
+            :func:`evaluate_checkpoints`), only those are candidates, judged on it.
         env_name: e.g. ``"Hopper-v5"``; its D4RL reference gives the target.
 
     Examples:
-        >>> index = [{"frames": 10, "eval_return": 900.0}, {"frames": 20, "eval_return": 1500.0},
+        >>> index = [{"frames": 10, "eval_return": 1420.0},
+        ...          {"frames": 20, "eval_return": 1500.0, "selection_return": 1550.0},
         ...          {"frames": 30, "eval_return": 2000.0, "selection_return": 1400.0}]
         >>> chosen = select_checkpoints(index, "Hopper-v5")
         >>> chosen["medium"]["frames"], chosen["expert"]["frames"], round(chosen["target_return"])
@@ -160,6 +161,9 @@ def select_checkpoints(index: Sequence[dict], env_name: str) -> dict:
     """
     if not index:
         raise ValueError("no checkpoints to choose from")
+    evaluated = [e for e in index if "selection_return" in e]
+    if evaluated:  # judged only among the checkpoints evaluated for the selection
+        index = evaluated
 
     def score(e):
         return e.get("selection_return", e["eval_return"])
@@ -219,9 +223,11 @@ def evaluate_checkpoints(
     *,
     episodes: int = SELECTION_EPISODES,
     seed: int = 20_000,
+    frames: Sequence[int] | None = None,
     progress: bool = True,
 ) -> list[dict]:
-    """Evaluate every actor checkpoint of a SAC run on ``episodes`` stochastic episodes.
+    """Evaluate the actor checkpoints of a SAC run (all, or those at ``frames``) on ``episodes``
+    stochastic episodes.
 
     Adds ``selection_return`` (mean), ``selection_se`` (standard error), ``selection_episodes``
     and ``selection_seed`` to each entry of the run's ``index.json`` and rewrites it (entries
@@ -235,7 +241,12 @@ def evaluate_checkpoints(
     if not index_path.is_file():
         raise FileNotFoundError(f"{index_path} not found: expected a SAC run folder (examples/sac)")
     index = json.loads(index_path.read_text())
-    for entry in tqdm(index, desc=f"{env_name} checkpoints ({episodes} episodes)", disable=not progress):
+    if frames is not None:
+        missing = sorted(set(frames) - {e["frames"] for e in index})
+        if missing:
+            raise ValueError(f"{index_path}: no checkpoints at frames {missing}")
+    todo = [e for e in index if frames is None or e["frames"] in frames]
+    for entry in tqdm(todo, desc=f"{env_name} checkpoints ({episodes} episodes)", disable=not progress):
         if (entry.get("selection_episodes"), entry.get("selection_seed")) == (episodes, seed):
             continue
         actor, _ = load_actor_checkpoint(run / entry["path"])
