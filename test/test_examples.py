@@ -65,6 +65,19 @@ def test_sac_checkpoints_and_replay(tmp_path):
 
     actor, meta = load_actor_checkpoint(run / index[-1]["path"])
     assert meta["env_name"] == "Hopper-v5" and meta["observation_dim"] == 11
+    # the export script: evaluated checkpoints, the chosen actors and their selection record
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("export_actors", ROOT / "examples" / "sac" / "export_actors.py")
+    export = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(export)
+    shipped = tmp_path / "assets"
+    assert export.main(["--run", str(run), "--env", "Hopper-v5", "--out", str(shipped), "--episodes", "2", "--all"]) == 0
+    selection = json.loads((shipped / "selection.json").read_text())
+    assert {p.name for p in shipped.iterdir()} == {"medium.pt", "expert.pt", "selection.json"}
+    assert all(e["selection_episodes"] == 2 for e in selection["history"])
+    assert selection["expert"]["selection_return"] == max(e["selection_return"] for e in selection["history"])
+    assert selection["medium_replay"]["frames"] == selection["medium"]["frames"]
     replay = load_offline_dataset(run / "replay.hdf5")
     assert replay.metadata["steps"] == 1200
     # the medium-replay generator reads the run folder

@@ -47,6 +47,7 @@ __all__ = [
     "save_actor_checkpoint",
     "load_actor_checkpoint",
     "select_checkpoints",
+    "medium_target",
     "evaluate_checkpoints",
     "episode_returns",
     "D4RL_MEDIUM_LEVEL",
