@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import glob
 import json
+from pathlib import Path
 
 import gymnasium
 import numpy as np
@@ -440,34 +441,40 @@ class TestCLI:
             os.chmod(locked, 0o700)
 
 
+SHIPPED_ACTOR_ENVS = sorted(
+    p.parent.name for p in (Path(__file__).resolve().parents[1] / "torchrl_dadp" / "assets" / "sac").glob("*/selection.json")
+)
+
+
 class TestShippedActors:
-    def test_hopper_actors_regenerate_medium_data(self, tmp_path):
-        import json
-
+    @pytest.mark.parametrize("env_name", SHIPPED_ACTOR_ENVS)
+    def test_shipped_actors_regenerate_data_at_their_recorded_level(self, env_name, tmp_path):
+        """Each shipped medium actor was chosen on a ≥ 50-episode evaluation near D4RL's medium level,
+        the expert is the best evaluated checkpoint, and a few regenerated episodes return what the
+        record says (within 4 of its standard errors, plus the spread of 3 episodes)."""
         from torchrl_dadp.data.generate import sac_assets_dir
+        from torchrl_dadp.data.generation.locomotion import (
+            SELECTION_EPISODES,
+            episode_returns,
+            medium_target,
+        )
 
-        assets = sac_assets_dir("Hopper-v5")
+        assets = sac_assets_dir(env_name)
         selection = json.loads((assets / "selection.json").read_text())
-        assert (
-            abs(selection["medium"]["eval_return"] - 3234.3 / 3) < 100
-        )  # D4RL's medium: 1/3 of expert
-        assert selection["expert"]["eval_return"] >= selection["medium"]["eval_return"]
-        out = tmp_path / "hopper-medium.hdf5"
-        argv = [
-            "locomotion",
-            "--env",
-            "Hopper-v5",
-            "--level",
-            "medium",
-            "--steps",
-            "3000",
-            "--out",
-            str(out),
-        ]
+        medium, expert = selection["medium"], selection["expert"]
+        assert medium["selection_episodes"] >= SELECTION_EPISODES
+        assert selection["target_return"] == pytest.approx(medium_target(env_name))
+        evaluated = [e for e in selection["history"] if "selection_return" in e]
+        assert min(evaluated, key=lambda e: abs(e["selection_return"] - selection["target_return"]))[
+            "frames"
+        ] == medium["frames"]
+        assert expert["selection_return"] == max(e["selection_return"] for e in evaluated)
+        assert selection["medium_replay"]["frames"] == medium["frames"]
+        actor, _ = load_actor_checkpoint(assets / "medium.pt")
+        got = episode_returns(env_name, actor, episodes=3, seed=medium["selection_seed"])
+        recorded_sd = medium["selection_se"] * np.sqrt(medium["selection_episodes"])
+        assert abs(got.mean() - medium["selection_return"]) < 4 * medium["selection_se"] + 2 * recorded_sd
+        out = tmp_path / "medium.hdf5"
+        argv = ["locomotion", "--env", env_name, "--level", "medium", "--steps", "2000", "--out", str(out)]
         assert generate_main(argv) == 0
-        arrays = read_d4rl_hdf5(out)
-        ends = np.flatnonzero(arrays["terminals"] | arrays["timeouts"])
-        starts = np.r_[0, ends[:-1] + 1]
-        returns = np.add.reduceat(arrays["rewards"].astype(np.float64), starts)
-        # random Hopper episodes return about 18; the medium actor hops
-        assert returns[:-1].mean() > 300
+        assert read_d4rl_hdf5(out)["actions"].shape[0] == 2000
