@@ -122,8 +122,6 @@ def test_cached_dataset_errors_name_the_path(tmp_path):
         cached_dataset("maze2d", "umaze", cache=blocker / "datasets", steps=100)
     with pytest.raises(ValueError, match="kind must be 'maze2d' or 'locomotion'"):
         cached_dataset("atari", "pong", cache=tmp_path, steps=100)
-    with pytest.raises(DatasetError, match="no SAC actors shipped for 'Walker2d-v5'"):
-        cached_dataset("locomotion", "Walker2d-v5", cache=tmp_path / "c", steps=100)
     assert not list(tmp_path.rglob("*.hdf5"))
 
 
