@@ -441,12 +441,21 @@ class TestCLI:
             os.chmod(locked, 0o700)
 
 
-SHIPPED_ACTOR_ENVS = sorted(
-    p.parent.name for p in (Path(__file__).resolve().parents[1] / "torchrl_dadp" / "assets" / "sac").glob("*/selection.json")
-)
+_SELECTIONS = {
+    p.parent.name: json.loads(p.read_text())
+    for p in (Path(__file__).resolve().parents[1] / "torchrl_dadp" / "assets" / "sac").glob("*/selection.json")
+}
+SHIPPED_ACTOR_ENVS = sorted(e for e, s in _SELECTIONS.items() if "selection_episodes" in s["medium"])
 
 
 class TestShippedActors:
+    def test_only_hopper_keeps_its_five_episode_selection(self):
+        """Hopper's actors (session 3) were chosen on 5-episode evaluations and its run folder is gone:
+        the one documented exception until its SAC run is redone (docs/data.md); any other env ships a
+        ≥ 50-episode selection record."""
+        assert sorted(set(_SELECTIONS) - set(SHIPPED_ACTOR_ENVS)) == ["Hopper-v5"]
+        assert "HalfCheetah-v5" in SHIPPED_ACTOR_ENVS
+
     @pytest.mark.parametrize("env_name", SHIPPED_ACTOR_ENVS)
     def test_shipped_actors_regenerate_data_at_their_recorded_level(self, env_name, tmp_path):
         """Each shipped medium actor was chosen on a ≥ 50-episode evaluation near D4RL's medium level,
