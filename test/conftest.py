@@ -25,6 +25,16 @@ def example_utils(example: str):
     return module
 
 
+def example_config(example: str, overrides=()):
+    """``examples/<example>/config.yaml`` composed with ``overrides`` (Hydra's compose API: the config
+    the app receives, in process)."""
+    from hydra import compose, initialize_config_dir
+
+    path = Path(__file__).resolve().parents[1] / "examples" / example
+    with initialize_config_dir(str(path), version_base="1.3"):
+        return compose("config", overrides=list(overrides))
+
+
 def _hopper_episodes(num_episodes: int, seed: int, max_steps: int = 60) -> list[dict]:
     """Random-action Hopper-v5 episodes: real dynamics, terminations and timeouts."""
     env = gym.make("Hopper-v5")

@@ -9,7 +9,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from conftest import example_utils
+from conftest import example_config, example_utils
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -309,10 +309,7 @@ DADP_TASKS = sorted(p.stem for p in (ROOT / "examples" / "dadp" / "task").glob("
 
 
 def _compose(overrides):
-    from hydra import compose, initialize_config_dir
-
-    with initialize_config_dir(str(ROOT / "examples" / "dadp"), version_base="1.3"):
-        return compose("config", overrides=overrides)
+    return example_config("dadp", overrides)
 
 
 def test_dadp_task_group_is_complete():

@@ -12,7 +12,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from conftest import example_utils
+from conftest import example_config, example_utils
 
 from torchrl_dadp.data import DatasetError
 from torchrl_dadp.data.generate import cached_dataset
@@ -33,14 +33,10 @@ def _fails(args, cwd):
 
 
 def _dadp_config(*overrides):
-    """The DADP app's composed config (Hydra's compose API: what the app receives, in process)."""
-    from hydra import compose, initialize_config_dir
-
-    with initialize_config_dir(str(ROOT / "examples" / "dadp"), version_base="1.3"):
-        return compose(
-            "config",
-            overrides=["preset=smoke", "data.horizon=16", "diffusion.dim_mults=[1,2,4,8]", *overrides],
-        )
+    """The DADP app's composed config on the smoke preset."""
+    return example_config(
+        "dadp", ["preset=smoke", "data.horizon=16", "diffusion.dim_mults=[1,2,4,8]", *overrides]
+    )
 
 
 @pytest.mark.parametrize(

@@ -187,18 +187,19 @@ def _medium_replay(args, medium: dict, metadata: dict) -> dict:
         except ValueError as err:
             raise ValueError(f"{path}: {err} (--medium-frames)") from err
 
+    arrays = digest = None
     if args.medium_frames is not None:
         frames = args.medium_frames
-    elif (
-        shipped is not None
-        and held >= shipped["frames"]
-        and replay_digest(cut(shipped["frames"])) == shipped["digest"]
-    ):
-        frames = shipped["frames"]
     else:
         frames = min(int(medium["frames"]), held)
-    arrays = cut(frames)
-    digest = replay_digest(arrays)
+        if shipped is not None and held >= shipped["frames"]:
+            # a re-run of the shipped run starts with the shipped buffer: keep the shipped frames
+            shipped_cut = cut(shipped["frames"])
+            if replay_digest(shipped_cut) == shipped["digest"]:
+                frames, arrays, digest = shipped["frames"], shipped_cut, shipped["digest"]
+    if arrays is None:
+        arrays = cut(frames)
+        digest = replay_digest(arrays)
     metadata.update(medium_frames=frames, replay_digest=digest)
     if shipped is not None and shipped["frames"] == frames:
         same = shipped["digest"] == digest

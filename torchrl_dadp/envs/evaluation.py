@@ -165,8 +165,8 @@ def evaluate_policy(
             episodes = evaluator.evaluate_episodes(seed=seed)
         finally:
             evaluator.shutdown()
-        if close and not env.is_closed:
-            env.close()
+            if close and not env.is_closed:
+                env.close()
     return score_summary(episodes["episode_reward"].reshape(-1).tolist(), score_name), episodes
 
 

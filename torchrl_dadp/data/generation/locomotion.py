@@ -378,11 +378,9 @@ def replay_digest(arrays: dict) -> str:
 def medium_replay_arrays(replay: dict, frames: int) -> dict:
     """The first ``frames`` transitions of a SAC run's buffer (D4RL's ``convert_buffer.py``: the
     replay up to the medium checkpoint), the cut closing the last episode with a timeout."""
-    if frames > len(replay["actions"]):
-        raise ValueError(
-            f"the buffer holds {len(replay['actions']):,} transitions, fewer than the {frames:,} asked for"
-        )
     n = len(replay["actions"])
+    if frames > n:
+        raise ValueError(f"the buffer holds {n:,} transitions, fewer than the {frames:,} asked for")
     arrays = {k: v[:frames] for k, v in replay.items() if np.ndim(v) and len(v) == n}
     arrays["timeouts"] = arrays["timeouts"].copy()
     if not (arrays["terminals"][-1] or arrays["timeouts"][-1]):
