@@ -10,7 +10,9 @@ mkdir -p "$RUNS" "$RESULTS"
 export MPLBACKEND=Agg
 
 # D4RL dataset sizes (the paper's data); the cpu preset uses 200k steps everywhere.
+# DATA_STEPS (when set) overrides both.
 data_steps() {
+  if [ -n "${DATA_STEPS:-}" ]; then echo "$DATA_STEPS"; return; fi
   if [ "$PRESET" = cpu ]; then echo 200000; return; fi
   case "$1" in
     *-umaze) echo 1000000 ;;

@@ -1,0 +1,34 @@
+#!/usr/bin/env bash
+# CPU mini version of Table 3 (the ablation) on MuJoCo locomotion, <= 90 min on 2 cores: DADP w/o
+# alignment (`diffuser`), DADP-F and DADP-I on hopper-medium (TASK) at full length (1000-step episodes),
+# for SEEDS (three training seeds), and IQL, TD3+BC and BC for the same seeds on the same data and the
+# same episodes (evaluation seed 1000 * seed, EPISODES each).
+# Data: the full 1M-step hopper-medium file generated from the shipped SAC actors (DATA_STEPS).
+# Recipe: the cpu preset with STEPS diffusion updates, 2000 return-model updates, 5000 updates per VAE;
+# the planner replans at every step with 3-step DDIM over 4 J-ranked candidates (chosen against
+# closed-loop DDPM on validation episodes: docs/locomotion.md).
+#   bash sota-check/table3_mini.sh   -> sota-check/results/mini_loco_table3.md, mini_loco_table2.md
+#   TASK=halfcheetah-medium SEEDS=0 STEPS=4000 bash sota-check/table3_mini.sh   (the second env)
+PRESET=cpu
+SEEDS=${SEEDS:-"0 1 2"}
+TASK=${TASK:-hopper-medium}
+RUNS=${RUNS:-sota-check/runs/mini_loco}
+STEPS=${STEPS:-8000}
+EPISODES=${EPISODES:-10}
+DATA_STEPS=${DATA_STEPS:-1000000}
+source "$(dirname "$0")/common.sh"
+PLANNER=(planner.sampler=ddim planner.num_sample_steps=3 planner.replan_every=1)
+for seed in $SEEDS; do
+  dadp "$TASK" "$seed" diffusion.steps="$STEPS" return_model.steps=2000 dynamics.steps=5000 \
+    eval.episodes="$EPISODES" "${PLANNER[@]}"
+done
+for seed in $SEEDS; do
+  for algo in ${ALGOS:-iql td3bc bc}; do
+    case "$algo" in
+      bc) baseline "$TASK" bc "$seed" optim.steps=5000 eval.episodes="$EPISODES" ;;
+      *) baseline "$TASK" "$algo" "$seed" optim.steps=8000 eval.episodes="$EPISODES" ;;
+    esac
+  done
+done
+python sota-check/collect.py table3 "$RUNS" "$RESULTS/mini_loco_table3.md"
+python sota-check/collect.py table2 "$RUNS" "$RESULTS/mini_loco_table2.md"
