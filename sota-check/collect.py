@@ -5,6 +5,7 @@
     python sota-check/collect.py table3 RUNS_DIR OUT.md      # ablation (Table 3)
     python sota-check/collect.py sweep RUNS_DIR OUT.md       # Fig. 5 / Fig. 6 (tagged results, + PNG)
     python sota-check/collect.py curve RUNS_DIR OUT.md       # score vs diffusion updates (+ PNG)
+    python sota-check/collect.py seeds RUNS_DIR OUT.md       # the ablation seed by seed, paired
 
 RUNS_DIR holds ``<task>/seed<k>/results*.json`` written by ``examples/dadp/dadp.py`` and
 ``<task>/<algo>/seed<k>/results.json`` written by ``examples/baselines/offline.py``. Seeds are pooled:
@@ -268,6 +269,43 @@ def table3(runs: Path) -> str:
     return "\n".join(lines)
 
 
+def seeds(runs: Path) -> str:
+    """The ablation seed by seed: each variant's score, episode length, paired difference to the
+    unaligned planner (same episodes and noise) and the simulator check of its plans; then per task
+    the paired difference pooled over seeds (mean of the seeds' mean differences ± s.e. over seeds)."""
+    head = (
+        "| task | seed | variant | score | episode length | Δ vs diffuser (paired) "
+        "| sim E norm. | E_F (VAE) | E_I (VAE) |"
+    )
+    lines = [head, "|---|---|---|---|---|---|---|---|---|"]
+    pooled = ["", "| task | variant | Δ vs diffuser, pooled over seeds | seeds |", "|---|---|---|---|"]
+    for task_dir in sorted(p for p in runs.iterdir() if p.is_dir()):
+        deltas: dict[str, list[float]] = {}
+        for f in sorted(task_dir.glob("seed*/results.json")):
+            for variant, v in _load(f)["variants"].items():
+                pair = v.get("paired_vs_diffuser")
+                check = v.get("plan_check", {})
+                cells = [
+                    task_dir.name,
+                    f.parent.name[len("seed") :],
+                    variant,
+                    f"{v['score_mean']:.1f} ± {v['score_se']:.1f} ({v['episodes']})",
+                    f"{v['episode_length_mean']:.0f}",
+                    "–" if pair is None else f"{pair['mean']:+.1f} ± {pair['se']:.1f}",
+                ] + [
+                    format(check[k], ".4g") if k in check else "–"
+                    for k in ("sim_e_normalized", "vae_e_forward", "vae_e_inverse")
+                ]
+                lines.append("| " + " | ".join(cells) + " |")
+                if pair is not None:
+                    deltas.setdefault(variant, []).append(pair["mean"])
+        for variant, d in deltas.items():
+            pooled.append(
+                f"| {task_dir.name} | {variant} | {_pool(d, [float('nan')] * len(d))} | {len(d)} |"
+            )
+    return "\n".join(lines + pooled)
+
+
 def sweep(runs: Path, out_png: Path) -> str:
     """Every tagged result (``results_<param>_<value>.json``) of every task: Fig. 5 (λ, β), Fig. 6 (k)."""
     lines = ["| task | tag | variant | score | seconds per env step |", "|---|---|---|---|---|"]
@@ -305,7 +343,7 @@ def sweep(runs: Path, out_png: Path) -> str:
 
 
 def main(argv: list[str]) -> int:
-    if len(argv) != 3 or argv[0] not in ("table1", "table2", "table3", "sweep", "curve"):
+    if len(argv) != 3 or argv[0] not in ("table1", "table2", "table3", "sweep", "curve", "seeds"):
         print(__doc__, file=sys.stderr)
         return 2
     kind, runs, out = argv[0], Path(argv[1]), Path(argv[2])
@@ -315,7 +353,7 @@ def main(argv: list[str]) -> int:
     if kind in ("sweep", "curve"):
         text = {"sweep": sweep, "curve": curve}[kind](runs, out.with_suffix(".png"))
     else:
-        text = {"table1": table1, "table2": table2, "table3": table3}[kind](runs)
+        text = {"table1": table1, "table2": table2, "table3": table3, "seeds": seeds}[kind](runs)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_suffix(".tmp")
     tmp.write_text(text + "\n")

@@ -33,15 +33,28 @@ dadp() {
     hydra.run.dir="$RUNS/$task/seed$seed" "$@"
 }
 
+# dadp_episodes TASK: how many episodes `dadp TASK` evaluates (its composed config)
+dadp_episodes() {
+  python - "$PRESET" "$1" <<'EOF'
+import sys
+from pathlib import Path
+
+from hydra import compose, initialize_config_dir
+
+with initialize_config_dir(str(Path("examples/dadp").resolve()), version_base="1.3"):
+    print(compose("config", overrides=[f"preset={sys.argv[1]}", f"task={sys.argv[2]}"]).eval.episodes)
+EOF
+}
+
 # baseline TASK ALGO SEED [overrides...]: a TorchRL offline baseline on the same data and the same
-# episodes as `dadp TASK SEED` (training seed SEED, evaluation seed 1000 * SEED)
+# episodes as `dadp TASK SEED` (training seed SEED, evaluation seed 1000 * SEED, as many episodes)
 baseline() {
   local task=$1 algo=$2 seed=$3
   shift 3
   set -- $(replay_run "$task") "$@"
   python examples/baselines/offline.py task="$task" algo="$algo" seed="$seed" \
-    eval.seed=$((1000 * seed)) data.steps="$(data_steps "$task")" \
-    hydra.run.dir="$RUNS/$task/$algo/seed$seed" "$@"
+    eval.seed=$((1000 * seed)) eval.episodes="$(dadp_episodes "$task")" \
+    data.steps="$(data_steps "$task")" hydra.run.dir="$RUNS/$task/$algo/seed$seed" "$@"
 }
 
 # sac_run ENV_ID: a SAC run folder holding ENV_ID's medium-replay buffer. $SAC_RUN_<Env> when set;

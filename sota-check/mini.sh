@@ -17,9 +17,9 @@ done
 for seed in $SEEDS; do
   for algo in ${ALGOS:-td3bc iql bc mppi cql}; do
     case "$algo" in
-      cql) baseline maze2d-umaze cql "$seed" optim.steps=2000 ;;  # a CQL step costs ~4 IQL steps
-      bc) baseline maze2d-umaze bc "$seed" optim.steps=5000 ;;
-      *) baseline maze2d-umaze "$algo" "$seed" optim.steps=8000 ;;
+      cql) baseline maze2d-umaze cql "$seed" optim.steps=2000 eval.episodes=20 ;;  # a CQL step costs ~4 IQL steps
+      bc) baseline maze2d-umaze bc "$seed" optim.steps=5000 eval.episodes=20 ;;
+      *) baseline maze2d-umaze "$algo" "$seed" optim.steps=8000 eval.episodes=20 ;;
     esac
   done
 done

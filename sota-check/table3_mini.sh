@@ -7,7 +7,7 @@
 # Recipe: the cpu preset with STEPS diffusion updates, 2000 return-model updates, 5000 updates per VAE;
 # the planner replans at every step with 3-step DDIM over 4 J-ranked candidates (chosen against
 # closed-loop DDPM on validation episodes: docs/locomotion.md).
-#   bash sota-check/table3_mini.sh   -> sota-check/results/mini_loco_table3.md, mini_loco_table2.md
+#   bash sota-check/table3_mini.sh   -> sota-check/results/mini_loco_table3.md, mini_loco_table2.md, mini_loco_seeds.md
 #   TASK=halfcheetah-medium SEEDS=0 STEPS=4000 bash sota-check/table3_mini.sh   (the second env)
 PRESET=cpu
 SEEDS=${SEEDS:-"0 1 2"}
@@ -32,3 +32,4 @@ for seed in $SEEDS; do
 done
 python sota-check/collect.py table3 "$RUNS" "$RESULTS/mini_loco_table3.md"
 python sota-check/collect.py table2 "$RUNS" "$RESULTS/mini_loco_table2.md"
+python sota-check/collect.py seeds "$RUNS" "$RESULTS/mini_loco_seeds.md"

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -303,6 +304,13 @@ def _check_loaded_planner(run, record):
         load_planner(run, "dadp-f", depth=3)
     with pytest.raises(FileNotFoundError, match="no planner.json there or in its checkpoints/"):
         load_planner(run / "logs", "dadp-f")
+    # a run evaluated only under a tag (eval.tag=...) loads by that tag
+    tagged = run.parent / "tagged"
+    shutil.copytree(run / "checkpoints", tagged / "checkpoints")
+    (tagged / "checkpoints" / "planner.json").rename(tagged / "checkpoints" / "planner_fast.json")
+    assert load_planner(tagged, "dadp-f", tag="fast").horizon == cfg.data.horizon
+    with pytest.raises(FileNotFoundError, match="no planner_slow.json there"):
+        load_planner(tagged, "dadp-f", tag="slow")
 
 
 DADP_TASKS = sorted(p.stem for p in (ROOT / "examples" / "dadp" / "task").glob("*.yaml"))

@@ -237,22 +237,26 @@ def test_evaluate_batched_scores_each_envs_first_episode():
     policy = Constant()
     task = EvalTask("locomotion", "Hopper-v5")
     make_env = functools.partial(task.make_env, None)
-    summary, rollout = evaluate_batched(
-        make_env, policy, num_episodes=3, max_steps=80, score_name=task.score_name, seed=5
-    )
-    mask = rollout["collector", "mask"]
-    returns, lengths, seed = [], [], 5
-    for _ in range(3):
-        env = make_env()
-        next_seed = env.set_seed(seed)
-        alone = env.rollout(80, policy=policy)  # stops at the first done
-        env.close()
-        returns.append(float(alone["next", "reward"].sum()))
-        lengths.append(alone.shape[0])
-        seed = next_seed
-    assert mask.sum(-1).tolist() == lengths
-    assert summary["return_mean"] == pytest.approx(float(np.mean(returns)), rel=1e-5)
-    assert min(lengths) < 80  # an episode ended inside the window, so the mask mattered
+    for max_steps in (80, 1000):
+        summary, rollout = evaluate_batched(
+            make_env, policy, num_episodes=3, max_steps=max_steps, score_name=task.score_name, seed=5
+        )
+        mask = rollout["collector", "mask"]
+        returns, lengths, seed = [], [], 5
+        for _ in range(3):
+            env = make_env()
+            next_seed = env.set_seed(seed)
+            alone = env.rollout(max_steps, policy=policy)  # stops at the first done
+            env.close()
+            returns.append(float(alone["next", "reward"].sum()))
+            lengths.append(alone.shape[0])
+            seed = next_seed
+        assert mask.sum(-1).tolist() == lengths
+        assert summary["return_mean"] == pytest.approx(float(np.mean(returns)), rel=1e-5)
+        assert min(lengths) < 80  # an episode ended inside the window, so the mask mattered
+        # the rollout ends with the last episode, not at max_steps
+        assert rollout.shape[-1] == (max(lengths) if max(lengths) < max_steps else max_steps)
+    assert max(lengths) < 1000
     again, _ = evaluate_batched(
         make_env, policy, num_episodes=3, max_steps=80, score_name=task.score_name, seed=5
     )

@@ -282,13 +282,13 @@ def save_planner_spec(
     return path
 
 
-def _planner_folder(source) -> Path:
+def _planner_folder(source, name: str = PLANNER_FILE) -> Path:
     source = Path(source).expanduser()
     for folder in (source / "checkpoints", source):
-        if (folder / PLANNER_FILE).is_file():
+        if (folder / name).is_file():
             return folder
     raise FileNotFoundError(
-        f"{source.resolve()}: no {PLANNER_FILE} there or in its checkpoints/ folder; expected the run "
+        f"{source.resolve()}: no {name} there or in its checkpoints/ folder; expected the run "
         "folder of examples/dadp/dadp.py after its evaluation stage (or that folder's checkpoints/)"
     )
 
@@ -327,8 +327,8 @@ def load_planner(
     import json
     import warnings
 
-    folder = _planner_folder(source)
     name = f"planner_{tag}.json" if tag else PLANNER_FILE
+    folder = _planner_folder(source, name)
     path = folder / name
     try:
         payload = json.loads(path.read_text())

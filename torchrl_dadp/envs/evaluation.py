@@ -187,11 +187,14 @@ def evaluate_batched(
     :func:`evaluate_policy`). Episodes are seeded by ``SerialEnv.set_seed(seed)`` (env k
     gets TorchRL's k-th derived seed), so two policies evaluated alike start from the
     same states. Each env contributes its first episode: steps after its first ``done``
-    (an env reset by the rollout) are masked out.
+    (an env reset by the rollout) are masked out. The rollout stops once every env has ended
+    its first episode (TorchRL's partial steps: an env that is done is no longer stepped and
+    its entries repeat), so ``max_steps`` bounds it instead of fixing its length; the episodes
+    are the ones a full-length rollout gives.
 
     Returns:
         ``(summary, rollout)``: :func:`score_summary` of the first-episode returns (plus
-        ``episode_length`` statistics) and the ``[num_episodes, max_steps]`` rollout with
+        ``episode_length`` statistics) and the ``[num_episodes, T]`` rollout (``T <= max_steps``) with
         ``("collector", "mask")`` marking each env's first episode.
     """
     from torchrl.envs import SerialEnv
@@ -203,7 +206,11 @@ def evaluate_batched(
         if seed is not None:
             env.set_seed(seed)
         rollout = env.rollout(
-            max_steps, policy=policy, break_when_any_done=False, auto_cast_to_device=True
+            max_steps,
+            policy=policy,
+            break_when_any_done=False,
+            break_when_all_done=True,
+            auto_cast_to_device=True,
         )
     finally:
         if not env.is_closed:

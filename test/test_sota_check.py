@@ -1,0 +1,183 @@
+"""The sota-check scripts, dry: a ``python`` on PATH records the app calls instead of running them; every
+call must compose into a valid config of its app, and every baseline must be evaluated on the data and
+the episodes of the DADP run it sits beside."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from conftest import example_config, example_utils
+
+ROOT = Path(__file__).resolve().parents[1]
+SHIM = f"""#!{sys.executable}
+import json, os, sys
+args = sys.argv[1:]
+if args and (args[0].startswith("examples/") or args[0] == "sota-check/collect.py"):
+    with open(os.environ["SHIM_CALLS"], "a") as f:
+        f.write(json.dumps(args) + "\\n")
+    sys.exit(0)
+os.execv(sys.executable, [sys.executable, *args])
+"""
+APPS = {
+    "examples/dadp/dadp.py": "dadp",
+    "examples/baselines/offline.py": "baselines",
+    "examples/sac/sac.py": "sac",
+}
+# what makes "the same data and episodes" (the composed configs, not the command lines)
+SHARED = ("env.name", "env.max_episode_steps", "data.level", "data.steps", "data.seed", "seed")
+SHARED_EVAL = ("eval.seed", "eval.episodes")
+
+
+def dry_run(script: str, tmp_path: Path, **env) -> list[list[str]]:
+    """The app calls ``sota-check/<script>`` makes, in order (nothing is trained)."""
+    shim_dir = tmp_path / "bin"
+    shim_dir.mkdir(exist_ok=True)
+    (shim_dir / "python").write_text(SHIM)
+    (shim_dir / "python").chmod(0o755)
+    calls = tmp_path / f"{script}.calls"
+    calls.unlink(missing_ok=True)
+    run_env = {
+        **os.environ,
+        "PATH": f"{shim_dir}{os.pathsep}{os.environ['PATH']}",
+        "SHIM_CALLS": str(calls),
+        "RUNS": str(tmp_path / "runs"),
+        "RESULTS": str(tmp_path / "results"),
+        **env,
+    }
+    out = subprocess.run(
+        ["bash", str(ROOT / "sota-check" / script)],
+        env=run_env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert out.returncode == 0, out.stderr
+    return [json.loads(line) for line in calls.read_text().splitlines()]
+
+
+def compose(call: list[str]):
+    app = APPS[call[0]]
+    overrides = [a for a in call[1:] if not a.startswith("hydra.")]
+    cfg = example_config(app, overrides)
+    if app == "dadp":
+        example_utils("dadp").check_config(cfg)
+    return app, cfg
+
+
+def select(cfg, key):
+    from omegaconf import OmegaConf
+
+    return OmegaConf.select(cfg, key)
+
+
+SCRIPTS = {
+    "table2.sh": {},
+    "table2_mini.sh": {},
+    "table3.sh": {"PRESET": "cpu"},
+    "table3_mini.sh": {},
+    "mini.sh": {},
+    "table1.sh": {},
+    "fig5.sh": {},
+    "fig6.sh": {},
+}
+
+
+@pytest.mark.parametrize("script", list(SCRIPTS))
+def test_sota_scripts_compose_and_pair_baselines_with_dadp(script, tmp_path):
+    # medium-replay tasks need a SAC run folder: a recorded one, so no SAC re-run is planned
+    sac = {f"SAC_RUN_{e}": str(tmp_path / e) for e in ("Hopper", "Walker2d", "HalfCheetah")}
+    calls = dry_run(script, tmp_path, SEEDS="1", **SCRIPTS[script], **sac)
+    composed = [compose(c) for c in calls if c[0] in APPS]
+    dadp = {}
+    for app, cfg in composed:
+        if app == "dadp":
+            dadp.setdefault((cfg.env.name, cfg.data.level, cfg.seed), cfg)
+    assert dadp, f"{script} runs no DADP"
+    for app, cfg in composed:
+        if app != "baselines":
+            continue
+        key = (cfg.env.name, cfg.data.level, cfg.seed)
+        assert key in dadp, f"{script}: baseline {cfg.algo.name} on {key} has no DADP run beside it"
+        for k in SHARED + SHARED_EVAL:
+            assert select(cfg, k) == select(dadp[key], k), (script, cfg.algo.name, key, k)
+
+
+def test_locomotion_minis_run_the_protocol_of_docs_locomotion(tmp_path):
+    """table3_mini.sh: hopper-medium at 1M steps, three seeds, evaluation seed 1000·s, full-length
+    episodes, 3-step DDIM replanning every step; table2_mini.sh skips envs without SAC actors."""
+    calls = dry_run("table3_mini.sh", tmp_path)
+    runs = [compose(c)[1] for c in calls if c[0] == "examples/dadp/dadp.py"]
+    assert [(c.seed, c.eval.seed) for c in runs] == [(0, 0), (1, 1000), (2, 2000)]
+    for c in runs:
+        assert (c.env.name, c.data.level, c.data.steps) == ("Hopper-v5", "medium", 1_000_000)
+        assert c.env.max_episode_steps is None  # Hopper-v5's own 1000-step limit
+        assert (c.planner.sampler, c.planner.num_sample_steps, c.planner.replan_every) == (
+            "ddim",
+            3,
+            1,
+        )
+        assert (c.diffusion.steps, c.eval.episodes, c.eval.variants) == (
+            8000,
+            10,
+            ["diffuser", "dadp-f", "dadp-i"],
+        )
+    algos = sorted(compose(c)[1].algo.name for c in calls if c[0] == "examples/baselines/offline.py")
+    assert algos == ["bc"] * 3 + ["iql"] * 3 + ["td3bc"] * 3
+    assert [c[1] for c in calls if c[0] == "sota-check/collect.py"] == ["table3", "table2", "seeds"]
+
+    out = subprocess.run(
+        ["bash", str(ROOT / "sota-check" / "table2_mini.sh")],
+        env={
+            **os.environ,
+            "PATH": f"{tmp_path / 'bin'}{os.pathsep}{os.environ['PATH']}",
+            "SHIM_CALLS": str(tmp_path / "t2.calls"),
+            "RUNS": str(tmp_path / "runs2"),
+            "RESULTS": str(tmp_path / "results"),
+        },
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert out.returncode == 0, out.stderr
+    shipped = {p.name for p in (ROOT / "torchrl_dadp" / "assets" / "sac").iterdir()}
+    envs = {
+        compose(json.loads(line))[1].env.name
+        for line in (tmp_path / "t2.calls").read_text().splitlines()
+        if json.loads(line)[0] == "examples/dadp/dadp.py"
+    }
+    assert envs == shipped & {"Hopper-v5", "Walker2d-v5", "HalfCheetah-v5"}
+    if "Walker2d-v5" not in shipped:
+        assert "skipping walker2d: no SAC actors ship for Walker2d-v5" in out.stderr
+    assert "skipping hopper-medium-replay: set SAC_RUN_Hopper" in out.stderr
+
+
+def test_collect_seeds_pairs_each_seed_and_pools_the_differences(tmp_path):
+    runs = tmp_path / "runs"
+    for seed, delta in ((0, 2.0), (1, 4.0)):
+        folder = runs / "hopper-medium" / f"seed{seed}"
+        folder.mkdir(parents=True)
+        base = {"score_mean": 30.0, "score_se": 1.0, "episodes": 10, "episode_length_mean": 310.4}
+        aligned = {
+            **base,
+            "score_mean": 30.0 + delta,
+            "paired_vs_diffuser": {"mean": delta, "se": 0.5},
+            "plan_check": {"sim_e_normalized": 1.25, "vae_e_forward": 1.5, "vae_e_inverse": 7.0},
+        }
+        record = {"variants": {"diffuser": base, "dadp-f": aligned}}
+        (folder / "results.json").write_text(json.dumps(record))
+    (runs / "hopper-medium" / "iql" / "seed0").mkdir(parents=True)  # baselines are not seeds
+    out = tmp_path / "seeds.md"
+    subprocess.run(
+        [sys.executable, str(ROOT / "sota-check" / "collect.py"), "seeds", str(runs), str(out)],
+        check=True,
+        capture_output=True,
+    )
+    text = out.read_text()
+    assert "| hopper-medium | 0 | diffuser | 30.0 ± 1.0 (10) | 310 | – | – | – | – |" in text
+    assert "| hopper-medium | 1 | dadp-f | 34.0 ± 1.0 (10) | 310 | +4.0 ± 0.5 | 1.25 | 1.5 | 7 |" in text
+    assert "| hopper-medium | dadp-f | 3.0 ± 1.0 (2 seeds) | 2 |" in text
