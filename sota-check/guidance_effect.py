@@ -1,0 +1,132 @@
+"""How much does the alignment term change a trained planner's plans and actions?
+
+    python sota-check/guidance_effect.py RUN_DIR --data DATASET.hdf5 [--states 64] \
+        [--betas 0.1 1 10] [--set sampler=ddim num_sample_steps=3] [--out OUT.md]
+
+Plans ``--states`` states drawn from the dataset (``--seed``) with the run's trained planner as
+``diffuser`` (β = 0) and as DADP-F and DADP-I at each β, every setting with the same sampling noise
+(common random numbers), and prints per setting: the simulator's inconsistency of the plans (sim E,
+normalized units: ``torchrl_dadp.envs.check_plans``), E^F and E^I of the same plans under the run's VAEs
+(Eqs. 16–17), and how far the executed action a_0 and the whole plan moved from the unaligned plan
+of the same state and noise (RMS over entries, normalized units). Locomotion runs (the MuJoCo envs).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+import h5py
+import torch
+from tensordict import TensorDict
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+from torchrl_dadp import load_planner
+from torchrl_dadp.checkpoints import load_dynamics_checkpoint
+from torchrl_dadp.envs import LocomotionSimulator, check_plans
+from torchrl_dadp.modules import DynamicsEnergy
+
+
+def _value(text: str):
+    for cast in (int, float):
+        try:
+            return cast(text)
+        except ValueError:
+            pass
+    return {"none": None, "null": None}.get(text.lower(), text)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("run", type=Path, help="an examples/dadp/dadp.py run folder")
+    parser.add_argument("--data", type=Path, required=True, help="the run's dataset (D4RL HDF5)")
+    parser.add_argument("--states", type=int, default=64)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--betas", type=float, nargs="+", default=[0.1, 1.0, 10.0])
+    parser.add_argument("--set", nargs="*", default=[], help="planner settings, e.g. sampler=ddim")
+    parser.add_argument("--out", type=Path)
+    args = parser.parse_args(argv)
+
+    record = json.loads((args.run / "results.json").read_text())
+    env_id = record["config"]["env"]["name"]
+    overrides = dict(item.split("=", 1) for item in args.set)
+    overrides = {k: _value(v) for k, v in overrides.items()}
+    with h5py.File(args.data, "r") as f:
+        observations = torch.as_tensor(f["observations"][:], dtype=torch.float32)
+    g = torch.Generator().manual_seed(args.seed)
+    starts = observations[torch.randint(len(observations), (args.states,), generator=g)]
+
+    folder = args.run / "checkpoints"
+    energies = {}
+    for kind in ("forward", "inverse"):
+        vae, _, _ = load_dynamics_checkpoint(folder / f"{kind}.pt", kind=kind)
+        energies[kind] = vae.eval()
+    settings = [("diffuser", 0.0)] + [(v, b) for v in ("dadp-f", "dadp-i") for b in args.betas]
+    rows, reference = [], None
+    simulator = LocomotionSimulator(env_id)
+    for variant, beta in settings:
+        extra = {}
+        if variant == "dadp-f":
+            extra["beta_forward"] = beta
+        elif variant == "dadp-i":
+            extra["beta_inverse"] = beta
+        planner = load_planner(args.run, variant, **overrides, **extra)
+        layout = planner.layout
+        vae_energies = {k: DynamicsEnergy(v, layout) for k, v in energies.items()}
+        torch.manual_seed(args.seed)  # the same sampling noise for every setting
+        with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+            out = planner(TensorDict({"observation": starts.clone()}, batch_size=[args.states]))
+        plans = out["planner", "trajectory"]
+        check = check_plans(
+            plans,
+            simulator,
+            layout,
+            observation_normalizer=planner.observation_normalizer,
+            action_normalizer=planner.action_normalizer,
+            energies=vae_energies,
+        )
+        obs, act = layout.unpack(plans)
+        normalized = torch.cat(
+            [planner.observation_normalizer.normalize(obs), planner.action_normalizer.normalize(act)],
+            -1,
+        )
+        if reference is None:
+            reference = normalized
+        shift = (normalized - reference).pow(2)
+        a = layout.observation_dim
+        rows.append(
+            (
+                variant,
+                beta,
+                check["sim_e_normalized"],
+                check["vae_e_forward"],
+                check["vae_e_inverse"],
+                float(shift[:, 0, a:].mean().sqrt()),
+                float(shift.mean().sqrt()),
+            )
+        )
+    simulator.close()
+    lines = [
+        f"{args.run}: {args.states} dataset states (seed {args.seed}), planner {overrides or 'as run'}",
+        "",
+        "| variant | β | sim E norm. | E_F (VAE) | E_I (VAE) | RMS Δa_0 vs β = 0 | RMS Δplan vs β = 0 |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for variant, beta, sim_e, ef, ei, da, dp in rows:
+        lines.append(
+            f"| {variant} | {beta:g} | {sim_e:.4g} | {ef:.4g} | {ei:.4g} | {da:.3g} | {dp:.3g} |"
+        )
+    text = "\n".join(lines)
+    print(text)
+    if args.out is not None:
+        tmp = args.out.with_suffix(".tmp")
+        tmp.write_text(text + "\n")
+        os.replace(tmp, args.out)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
