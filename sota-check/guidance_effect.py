@@ -80,27 +80,36 @@ def main(argv=None) -> int:
         with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
             out = planner(TensorDict({"observation": starts.clone()}, batch_size=[args.states]))
         plans = out["planner", "trajectory"]
-        check = check_plans(
-            plans,
-            simulator,
-            layout,
-            observation_normalizer=planner.observation_normalizer,
-            action_normalizer=planner.action_normalizer,
-            energies=vae_energies,
-        )
+        diverged = int((~torch.isfinite(plans).flatten(1).all(-1)).sum())
+        if diverged == len(plans):  # the guided chain left the floats: nothing to check
+            nan = float("nan")
+            check = {"sim_e_normalized": nan, "vae_e_forward": nan, "vae_e_inverse": nan}
+        else:
+            check = check_plans(
+                plans,
+                simulator,
+                layout,
+                observation_normalizer=planner.observation_normalizer,
+                action_normalizer=planner.action_normalizer,
+                energies=vae_energies,
+            )
         obs, act = layout.unpack(plans)
         normalized = torch.cat(
-            [planner.observation_normalizer.normalize(obs), planner.action_normalizer.normalize(act)],
+            [
+                planner.observation_normalizer.normalize(obs),
+                planner.action_normalizer.normalize(act),
+            ],
             -1,
         )
         if reference is None:
             reference = normalized
-        shift = (normalized - reference).pow(2)
+        shift = (normalized - reference).pow(2)  # non-finite plans make it nan
         a = layout.observation_dim
         rows.append(
             (
                 variant,
                 beta,
+                diverged,
                 check["sim_e_normalized"],
                 check["vae_e_forward"],
                 check["vae_e_inverse"],
@@ -112,12 +121,14 @@ def main(argv=None) -> int:
     lines = [
         f"{args.run}: {args.states} dataset states (seed {args.seed}), planner {overrides or 'as run'}",
         "",
-        "| variant | β | sim E norm. | E_F (VAE) | E_I (VAE) | RMS Δa_0 vs β = 0 | RMS Δplan vs β = 0 |",
-        "|---|---|---|---|---|---|---|",
+        "| variant | β | sim E norm. | E_F (VAE) | E_I (VAE) | RMS Δa_0 vs β = 0 | RMS Δplan vs β = 0 "
+        "| non-finite plans |",
+        "|---|---|---|---|---|---|---|---|",
     ]
-    for variant, beta, sim_e, ef, ei, da, dp in rows:
+    for variant, beta, diverged, sim_e, ef, ei, da, dp in rows:
         lines.append(
-            f"| {variant} | {beta:g} | {sim_e:.4g} | {ef:.4g} | {ei:.4g} | {da:.3g} | {dp:.3g} |"
+            f"| {variant} | {beta:g} | {sim_e:.4g} | {ef:.4g} | {ei:.4g} | {da:.3g} | {dp:.3g} "
+            f"| {diverged} of {args.states} |"
         )
     text = "\n".join(lines)
     print(text)

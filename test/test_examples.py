@@ -259,6 +259,39 @@ def test_dadp_pipeline_stages_and_skip(tmp_path, task):
         assert report["baseline"] == ("copy the state" if kind == "forward" else "mean action")
     # load_planner gives back the planner the app evaluated: the same episodes score the same
     _check_loaded_planner(run, record)
+    if task == "hopper-medium":
+        _check_guidance_effect(run, tmp_path)
+
+
+def _check_guidance_effect(run, tmp_path):
+    """sota-check/guidance_effect.py on the run: β = 0 is its own reference, a large β moves the plans."""
+    (data,) = (tmp_path / "cache").glob("Hopper-v5-*.hdf5")  # the smoke preset: random-level data
+    out = _run(
+        [
+            str(ROOT / "sota-check" / "guidance_effect.py"),
+            str(run),
+            f"--data={data}",
+            "--states=4",
+            "--betas",
+            "1000",
+            f"--out={tmp_path / 'effect.md'}",
+        ],
+        tmp_path,
+    )
+    rows = {
+        line.split("|")[1].strip(): [c.strip() for c in line.split("|")[2:-1]]
+        for line in out.splitlines()
+        if line.startswith("| dadp") or line.startswith("| diffuser")
+    }
+    assert sorted(rows) == ["dadp-f", "dadp-i", "diffuser"]
+    # columns: β, sim E, E_F, E_I, Δa_0, Δplan, non-finite plans
+    assert rows["diffuser"][0] == "0" and rows["diffuser"][-3:] == ["0", "0", "0 of 4"]
+    for variant in ("dadp-f", "dadp-i"):
+        beta, *values, diverged = rows[variant]
+        assert beta == "1000" and diverged.endswith("of 4"), rows[variant]
+        if diverged == "0 of 4":
+            assert float(values[-1]) > 0 and all(float(c) >= 0 for c in values[:3]), rows[variant]
+    assert "| dadp-f | 1000 |" in (tmp_path / "effect.md").read_text()
 
 
 def _check_loaded_planner(run, record):

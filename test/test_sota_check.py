@@ -126,7 +126,9 @@ def test_locomotion_minis_run_the_protocol_of_docs_locomotion(tmp_path):
             10,
             ["diffuser", "dadp-f", "dadp-i"],
         )
-    algos = sorted(compose(c)[1].algo.name for c in calls if c[0] == "examples/baselines/offline.py")
+    algos = sorted(
+        compose(c)[1].algo.name for c in calls if c[0] == "examples/baselines/offline.py"
+    )
     assert algos == ["bc"] * 3 + ["iql"] * 3 + ["td3bc"] * 3
     assert [c[1] for c in calls if c[0] == "sota-check/collect.py"] == ["table3", "table2", "seeds"]
 
@@ -179,5 +181,8 @@ def test_collect_seeds_pairs_each_seed_and_pools_the_differences(tmp_path):
     )
     text = out.read_text()
     assert "| hopper-medium | 0 | diffuser | 30.0 ± 1.0 (10) | 310 | – | – | – | – |" in text
-    assert "| hopper-medium | 1 | dadp-f | 34.0 ± 1.0 (10) | 310 | +4.0 ± 0.5 | 1.25 | 1.5 | 7 |" in text
+    assert (
+        "| hopper-medium | 1 | dadp-f | 34.0 ± 1.0 (10) | 310 | +4.0 ± 0.5 | 1.25 | 1.5 | 7 |"
+        in text
+    )
     assert "| hopper-medium | dadp-f | 3.0 ± 1.0 (2 seeds) | 2 |" in text
