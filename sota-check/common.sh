@@ -18,7 +18,7 @@ data_steps() {
     *-umaze) echo 1000000 ;;
     *-medium) case "$1" in maze2d-*|multi2d-*) echo 2000000 ;; *) echo 1000000 ;; esac ;;
     *-large) echo 4000000 ;;
-    *-medium-expert) echo 2000000 ;;
+    *-medium-expert) echo 1000000 ;;  # per half (medium, then expert): 2M transitions, as D4RL's
     *) echo 1000000 ;;
   esac
 }

@@ -98,6 +98,10 @@ def test_sota_scripts_compose_and_pair_baselines_with_dadp(script, tmp_path):
         if app == "dadp":
             dadp.setdefault((cfg.env.name, cfg.data.level, cfg.seed), cfg)
     assert dadp, f"{script} runs no DADP"
+    for (_, level, _), cfg in dadp.items():
+        if level == "medium-expert" and script == "table2.sh":
+            # the generator's --steps is per half (medium, then expert): D4RL's 2M in all
+            assert cfg.data.steps == 1_000_000, script
     for app, cfg in composed:
         if app != "baselines":
             continue
