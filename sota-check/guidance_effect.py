@@ -60,12 +60,12 @@ def main(argv=None) -> int:
     starts = observations[torch.randint(len(observations), (args.states,), generator=g)]
 
     folder = args.run / "checkpoints"
-    energies = {}
-    for kind in ("forward", "inverse"):
-        vae, _, _ = load_dynamics_checkpoint(folder / f"{kind}.pt", kind=kind)
-        energies[kind] = vae.eval()
+    vaes = {
+        kind: load_dynamics_checkpoint(folder / f"{kind}.pt", kind=kind)[0].eval()
+        for kind in ("forward", "inverse")
+    }
     settings = [("diffuser", 0.0)] + [(v, b) for v in ("dadp-f", "dadp-i") for b in args.betas]
-    rows, reference = [], None
+    rows, reference, energies = [], None, None
     simulator = LocomotionSimulator(env_id)
     for variant, beta in settings:
         extra = {}
@@ -75,7 +75,8 @@ def main(argv=None) -> int:
             extra["beta_inverse"] = beta
         planner = load_planner(args.run, variant, **overrides, **extra)
         layout = planner.layout
-        vae_energies = {k: DynamicsEnergy(v, layout) for k, v in energies.items()}
+        if energies is None:  # E^F and E^I of every setting's plans under the run's VAEs
+            energies = {k: DynamicsEnergy(v, layout) for k, v in vaes.items()}
         torch.manual_seed(args.seed)  # the same sampling noise for every setting
         with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
             out = planner(TensorDict({"observation": starts.clone()}, batch_size=[args.states]))
@@ -91,7 +92,7 @@ def main(argv=None) -> int:
                 layout,
                 observation_normalizer=planner.observation_normalizer,
                 action_normalizer=planner.action_normalizer,
-                energies=vae_energies,
+                energies=energies,
             )
         obs, act = layout.unpack(plans)
         normalized = torch.cat(

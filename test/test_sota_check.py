@@ -33,8 +33,8 @@ SHARED = ("env.name", "env.max_episode_steps", "data.level", "data.steps", "data
 SHARED_EVAL = ("eval.seed", "eval.episodes")
 
 
-def dry_run(script: str, tmp_path: Path, **env) -> list[list[str]]:
-    """The app calls ``sota-check/<script>`` makes, in order (nothing is trained)."""
+def dry_run(script: str, tmp_path: Path, **env) -> tuple[list[list[str]], str]:
+    """The app calls ``sota-check/<script>`` makes, in order (nothing is trained), and its stderr."""
     shim_dir = tmp_path / "bin"
     shim_dir.mkdir(exist_ok=True)
     (shim_dir / "python").write_text(SHIM)
@@ -57,7 +57,7 @@ def dry_run(script: str, tmp_path: Path, **env) -> list[list[str]]:
         timeout=120,
     )
     assert out.returncode == 0, out.stderr
-    return [json.loads(line) for line in calls.read_text().splitlines()]
+    return [json.loads(line) for line in calls.read_text().splitlines()], out.stderr
 
 
 def compose(call: list[str]):
@@ -91,7 +91,7 @@ SCRIPTS = {
 def test_sota_scripts_compose_and_pair_baselines_with_dadp(script, tmp_path):
     # medium-replay tasks need a SAC run folder: a recorded one, so no SAC re-run is planned
     sac = {f"SAC_RUN_{e}": str(tmp_path / e) for e in ("Hopper", "Walker2d", "HalfCheetah")}
-    calls = dry_run(script, tmp_path, SEEDS="1", **SCRIPTS[script], **sac)
+    calls, _ = dry_run(script, tmp_path, SEEDS="1", **SCRIPTS[script], **sac)
     composed = [compose(c) for c in calls if c[0] in APPS]
     dadp = {}
     for app, cfg in composed:
@@ -114,7 +114,7 @@ def test_sota_scripts_compose_and_pair_baselines_with_dadp(script, tmp_path):
 def test_locomotion_minis_run_the_protocol_of_docs_locomotion(tmp_path):
     """table3_mini.sh: hopper-medium at 1M steps, three seeds, evaluation seed 1000·s, full-length
     episodes, 3-step DDIM replanning every step; table2_mini.sh skips envs without SAC actors."""
-    calls = dry_run("table3_mini.sh", tmp_path)
+    calls, _ = dry_run("table3_mini.sh", tmp_path)
     runs = [compose(c)[1] for c in calls if c[0] == "examples/dadp/dadp.py"]
     assert [(c.seed, c.eval.seed) for c in runs] == [(0, 0), (1, 1000), (2, 2000)]
     for c in runs:
@@ -136,30 +136,13 @@ def test_locomotion_minis_run_the_protocol_of_docs_locomotion(tmp_path):
     assert algos == ["bc"] * 3 + ["iql"] * 3 + ["td3bc"] * 3
     assert [c[1] for c in calls if c[0] == "sota-check/collect.py"] == ["table3", "table2", "seeds"]
 
-    out = subprocess.run(
-        ["bash", str(ROOT / "sota-check" / "table2_mini.sh")],
-        env={
-            **os.environ,
-            "PATH": f"{tmp_path / 'bin'}{os.pathsep}{os.environ['PATH']}",
-            "SHIM_CALLS": str(tmp_path / "t2.calls"),
-            "RUNS": str(tmp_path / "runs2"),
-            "RESULTS": str(tmp_path / "results"),
-        },
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
-    assert out.returncode == 0, out.stderr
+    table2_calls, stderr = dry_run("table2_mini.sh", tmp_path, RUNS=str(tmp_path / "runs2"))
     shipped = {p.name for p in (ROOT / "torchrl_dadp" / "assets" / "sac").iterdir()}
-    envs = {
-        compose(json.loads(line))[1].env.name
-        for line in (tmp_path / "t2.calls").read_text().splitlines()
-        if json.loads(line)[0] == "examples/dadp/dadp.py"
-    }
+    envs = {compose(c)[1].env.name for c in table2_calls if c[0] == "examples/dadp/dadp.py"}
     assert envs == shipped & {"Hopper-v5", "Walker2d-v5", "HalfCheetah-v5"}
     if "Walker2d-v5" not in shipped:
-        assert "skipping walker2d: no SAC actors ship for Walker2d-v5" in out.stderr
-    assert "skipping hopper-medium-replay: set SAC_RUN_Hopper" in out.stderr
+        assert "skipping walker2d: no SAC actors ship for Walker2d-v5" in stderr
+    assert "skipping hopper-medium-replay: set SAC_RUN_Hopper" in stderr
 
 
 def test_collect_seeds_pairs_each_seed_and_pools_the_differences(tmp_path):
