@@ -165,6 +165,72 @@ def test_sac_run_is_reproducible_and_medium_replay_is_checked(tmp_path, monkeypa
     assert "holds 900 transitions, fewer than the 5,000 asked for" in capsys.readouterr().err
 
 
+def test_sac_resumes_from_its_state(tmp_path):
+    """The same command in the same folder continues from ``state.pt``: the index goes on, the replay
+    keeps every transition (the resumed episodes are new ids), and a finished run does nothing."""
+    from torchrl_dadp.data import load_offline_dataset
+
+    run = tmp_path / "sac"
+    _sac(run, tmp_path, frames=1200)
+    first = json.loads((run / "index.json").read_text())
+    _sac(run, tmp_path, frames=1800)
+    index = json.loads((run / "index.json").read_text())
+    assert index[:2] == first and index[2]["frames"] == 1800 and index[2]["resumed_at"] == 1200
+    assert index[2]["wall_s"] > first[-1]["wall_s"]
+    replay = load_offline_dataset(run / "replay.hdf5")
+    assert replay.metadata["steps"] == 1800
+    # the episode cut at the resume point ends there; the resumed run's first episode starts anew
+    episode = replay.transitions["episode"]
+    assert episode[1199] != episode[1200]
+    before = (run / "replay.hdf5").read_bytes()
+    _sac(run, tmp_path, frames=1800)  # nothing left to collect
+    assert (run / "replay.hdf5").read_bytes() == before
+
+
+def test_sac_state_round_trip_and_mismatch(tmp_path):
+    """``save_state`` / ``load_state`` restore the networks, target networks, temperature and Adam's
+    moments exactly; a folder of another env is one clear error."""
+    import torch
+
+    utils = example_utils("sac")
+    cfg = example_config("sac", ["collector.total_frames=1000"])
+    env = utils.make_environment(cfg)
+
+    def build():
+        actor, qvalue = utils.make_sac_agent(cfg, env)
+        loss, _ = utils.make_loss(cfg, actor, qvalue, env.action_spec)
+        return loss, utils.make_optimizer(cfg, loss)
+
+    torch.manual_seed(0)
+    loss, optimizer = build()
+    buffer = utils.make_replay_buffer(cfg)
+    buffer.extend(env.rollout(300, break_when_any_done=False))
+    for _ in range(3):
+        out = loss(buffer.sample())
+        optimizer.zero_grad()
+        (out["loss_actor"] + out["loss_qvalue"] + out["loss_alpha"]).backward()
+        optimizer.step()
+    history = env.rollout(5)
+    path = tmp_path / "state.pt"
+    utils.save_state(
+        path, loss=loss, optimizer=optimizer, history=history, frames=300, next_ckpt=600,
+        index=[], wall_s=1.0, env_name=cfg.env.name, hidden_sizes=list(cfg.network.hidden_sizes),
+    )
+    torch.manual_seed(1)
+    fresh, fresh_opt = build()
+    assert not all(torch.equal(a, b) for a, b in zip(fresh.state_dict().values(), loss.state_dict().values()))
+    state = utils.load_state(path, cfg, fresh, fresh_opt)
+    assert state["frames"] == 300 and (state["history"] == history).all()
+    for key, value in loss.state_dict().items():
+        assert torch.equal(fresh.state_dict()[key], value), key
+    moments = [s["exp_avg"] for s in optimizer.state_dict()["state"].values()]
+    restored = [s["exp_avg"] for s in fresh_opt.state_dict()["state"].values()]
+    assert len(moments) > 0 and all(torch.equal(a, b) for a, b in zip(moments, restored))
+    other = example_config("sac", ["env.name=HalfCheetah-v5"])
+    with pytest.raises(ValueError, match="holds a Hopper-v5 run .* not HalfCheetah-v5"):
+        utils.load_state(path, other, fresh, fresh_opt)
+
+
 def _closed(arrays, frames):
     timeouts = arrays["timeouts"][:frames].copy()
     timeouts[-1] |= not arrays["terminals"][frames - 1]

@@ -24,6 +24,7 @@ network:
 
 checkpoint:
   every_frames: 10_000
+  resume: true  # continue from state.pt when the run folder has one
   eval_episodes: 5
 
 logger:

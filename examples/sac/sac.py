@@ -7,10 +7,19 @@ saves ``checkpoints/actor_<frames>.pt`` and ``index.json`` (frames, returns),
 and rewrites ``replay.hdf5`` (D4RL format: every transition collected so far,
 in order): the inputs of the ``medium`` / ``medium-replay`` / ``medium-expert``
 generators (``python -m torchrl_dadp.data.generate locomotion ...``).
+
+It also writes ``state.pt`` there (networks, target networks, temperature,
+optimizer, RNG, every transition so far): running the same command again in
+the same folder resumes from the last checkpoint (``checkpoint.resume=false``
+starts over). A resumed run starts new episodes at the resume point (the
+collector's envs are not saved) and reseeds them with ``env.seed + frames``,
+so it is not bit-identical to an uninterrupted run; ``index.json`` records
+every resume (``resumed_at``).
 """
 
 from __future__ import annotations
 
+import logging
 import time
 from pathlib import Path
 
@@ -27,6 +36,8 @@ from torchrl_dadp.data import (
 from torchrl_dadp.data.generation.locomotion import save_actor_checkpoint, write_index
 from torchrl_dadp.loggers import make_stage_logger
 
+STATE = "state.pt"
+
 
 @hydra.main(config_path="", config_name="config", version_base="1.3")
 def main(cfg):
@@ -40,7 +51,6 @@ def main(cfg):
     actor, qvalue = utils.make_sac_agent(cfg, eval_env)
     loss, target_update = utils.make_loss(cfg, actor, qvalue, eval_env.action_spec)
     optimizer = utils.make_optimizer(cfg, loss)
-    collector = utils.make_collector(cfg, actor)
     buffer = utils.make_replay_buffer(cfg)
 
     ckpt_dir = Path("checkpoints")
@@ -52,10 +62,32 @@ def main(cfg):
 
     frames = 0
     next_ckpt = cfg.checkpoint.every_frames
-    start = time.perf_counter()
-    bar = tqdm.tqdm(total=cfg.collector.total_frames, desc="SAC", unit="frame")
+    wall_offset = 0.0
+    traj_offset = 0
+    resumed = {}
+    if cfg.checkpoint.resume and Path(STATE).exists():
+        state = utils.load_state(STATE, cfg, loss, optimizer)
+        frames, next_ckpt, index, wall_offset = (
+            state["frames"], state["next_ckpt"], state["index"], state["wall_s"]
+        )
+        history = [state["history"]]
+        buffer.extend(state["history"])
+        traj_offset = int(state["history"]["collector", "traj_ids"].max()) + 1
+        resumed = {"resumed_at": frames}
+    if frames >= cfg.collector.total_frames:
+        logging.getLogger(__name__).warning(
+            "%s already holds %d frames (collector.total_frames=%d): nothing to do",
+            Path(STATE).resolve(), frames, cfg.collector.total_frames,
+        )
+        return
+    collector = utils.make_collector(cfg, actor, done_frames=frames)
+
+    start = time.perf_counter() - wall_offset
+    bar = tqdm.tqdm(total=cfg.collector.total_frames, initial=frames, desc="SAC", unit="frame")
     for batch in collector:
         batch = batch.reshape(-1)
+        if traj_offset:
+            batch["collector", "traj_ids"] = batch["collector", "traj_ids"] + traj_offset
         frames += batch.numel()
         bar.update(batch.numel())
         buffer.extend(batch)
@@ -90,7 +122,9 @@ def main(cfg):
                 "normalized": normalized_score(cfg.env.name, mean),
                 "wall_s": time.perf_counter() - start,
                 "path": f"checkpoints/actor_{frames:07d}.pt",
+                **resumed,
             }
+            resumed = {}
             save_actor_checkpoint(
                 entry["path"],
                 actor,
@@ -103,12 +137,25 @@ def main(cfg):
             )
             index.append(entry)
             write_index("index.json", index)
-            replay = load_offline_dataset(torch.cat(history)).transitions
+            history = [torch.cat(history)]
+            replay = load_offline_dataset(history[0]).transitions
             write_d4rl_hdf5(
                 "replay.hdf5",
                 d4rl_arrays_from_transitions(replay),
                 metadata={"env": cfg.env.name, "frames": frames, "algorithm": "SAC (torchrl)"},
                 overwrite=True,
+            )
+            utils.save_state(
+                STATE,
+                loss=loss,
+                optimizer=optimizer,
+                frames=frames,
+                next_ckpt=next_ckpt,
+                index=index,
+                wall_s=entry["wall_s"],
+                history=history[0],
+                env_name=cfg.env.name,
+                hidden_sizes=list(cfg.network.hidden_sizes),
             )
             metrics.update({"eval/return": mean, "eval/normalized": entry["normalized"]})
             bar.set_postfix(eval=f"{mean:.0f}")

@@ -64,13 +64,15 @@ def make_optimizer(cfg, loss):
     return torch.optim.Adam(loss.parameters(), lr=cfg.optim.lr)
 
 
-def make_collector(cfg, actor):
+def make_collector(cfg, actor, done_frames: int = 0):
+    """The training collector; ``done_frames`` > 0 continues a resumed run (fresh episodes, seeded
+    ``env.seed + done_frames``, the remaining random and total frames)."""
     return Collector(
-        lambda: make_environment(cfg),
+        lambda: make_environment(cfg, seed_offset=done_frames),
         actor,
         frames_per_batch=cfg.collector.frames_per_batch,
-        total_frames=cfg.collector.total_frames,
-        init_random_frames=cfg.collector.init_random_frames,
+        total_frames=cfg.collector.total_frames - done_frames,
+        init_random_frames=max(0, cfg.collector.init_random_frames - done_frames),
     )
 
 
@@ -79,6 +81,42 @@ def make_replay_buffer(cfg):
         storage=LazyTensorStorage(cfg.collector.total_frames),
         batch_size=cfg.replay_buffer.batch_size,
     )
+
+
+# ====================================================================
+# Resume
+# ----------------------------------------------------------------------
+
+
+def save_state(path, *, loss, optimizer, history, **progress) -> None:
+    """Everything a resumed run needs, written atomically (a stop mid-write leaves the last state)."""
+    from torchrl_dadp.data.formats import atomic_path
+
+    state = {
+        "loss": loss.state_dict(),
+        "optimizer": optimizer.state_dict(),
+        "rng": torch.get_rng_state(),
+        "history": history,
+        **progress,
+    }
+    with atomic_path(path, overwrite=True) as tmp:
+        torch.save(state, tmp)
+
+
+def load_state(path, cfg, loss, optimizer) -> dict:
+    """Restore :func:`save_state`'s networks, optimizer and RNG into ``loss`` / ``optimizer``."""
+    state = torch.load(path, weights_only=False)
+    saved = (state["env_name"], list(state["hidden_sizes"]))
+    asked = (cfg.env.name, list(cfg.network.hidden_sizes))
+    if saved != asked:
+        raise ValueError(
+            f"{path} holds a {saved[0]} run with hidden sizes {saved[1]}, not {asked[0]} with "
+            f"{asked[1]}: use another run folder, or checkpoint.resume=false to start over"
+        )
+    loss.load_state_dict(state["loss"])
+    optimizer.load_state_dict(state["optimizer"])
+    torch.set_rng_state(state["rng"])
+    return state
 
 
 # ====================================================================
