@@ -67,7 +67,8 @@ sac_run() {
   frames=$(python -c "import json, sys; from torchrl_dadp.data.generate import sac_assets_dir; \
 print(json.loads((sac_assets_dir(sys.argv[1]) / 'selection.json').read_text())['medium_replay']['frames'])" "$env_id")
   if [ ! -f "$dir/index.json" ] || [ "$(python -c "import json, sys; print(json.load(open(sys.argv[1]))[-1]['frames'])" "$dir/index.json")" -lt "$frames" ]; then
-    python examples/sac/sac.py env.name="$env_id" collector.total_frames="$frames" hydra.run.dir="$dir" >&2
+    python examples/sac/sac.py env.name="$env_id" collector.total_frames="$frames" checkpoint.resume=false \
+      hydra.run.dir="$dir" >&2
   fi
   echo "$dir"
 }
