@@ -98,26 +98,38 @@ def save_checkpoint(
     return path
 
 
-def load_checkpoint(path: str | os.PathLike, *, component: str | None = None) -> dict:
-    """Read a checkpoint; ``component`` checks its kind."""
+def read_checkpoint_payload(path: str | os.PathLike) -> dict:
+    """The raw payload of a checkpoint file (``torch.load`` with ``weights_only``), or one clear error."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"checkpoint not found: {path}")
     try:
-        payload = torch.load(path, map_location="cpu", weights_only=True)
+        return torch.load(path, map_location="cpu", weights_only=True)
     except Exception as err:  # torch raises several types for truncated or foreign files
         raise CheckpointError(
             f"{path}: not a readable checkpoint ({type(err).__name__}: {err})"
         ) from err
+
+
+def checked_payload(payload, origin, *, component: str | None = None) -> dict:
+    """Validate a component payload read from ``origin`` (a file, or a part of a pretrained bundle)
+    and rebuild its normalizers."""
     if not isinstance(payload, dict) or "component" not in payload:
-        raise CheckpointError(f"{path}: not a torchrl_dadp checkpoint (no 'component' entry)")
+        raise CheckpointError(f"{origin}: not a torchrl_dadp checkpoint (no 'component' entry)")
     if component is not None and payload["component"] != component:
         raise CheckpointError(
-            f"{path}: holds a {payload['component']!r} checkpoint, expected {component!r}"
+            f"{origin}: holds a {payload['component']!r} checkpoint, expected {component!r}"
         )
+    payload = dict(payload)
     payload["normalizers"] = _normalizers_from_state(payload.get("normalizers", {}))
-    payload["path"] = path
+    payload["path"] = origin
     return payload
+
+
+def load_checkpoint(path: str | os.PathLike, *, component: str | None = None) -> dict:
+    """Read a checkpoint; ``component`` checks its kind."""
+    path = Path(path)
+    return checked_payload(read_checkpoint_payload(path), path, component=component)
 
 
 def _check_dims(path, hparams, observation_dim, action_dim):
@@ -164,7 +176,16 @@ def save_diffusion_checkpoint(
 
 def load_diffusion_checkpoint(path, *, use_ema: bool = True, observation_dim=None, action_dim=None):
     """Rebuild ``(model, normalizers, checkpoint)``; EMA weights are loaded when present and ``use_ema``."""
-    ckpt = load_checkpoint(path, component="diffusion")
+    return diffusion_from_payload(
+        load_checkpoint(path, component="diffusion"),
+        use_ema=use_ema,
+        observation_dim=observation_dim,
+        action_dim=action_dim,
+    )
+
+
+def diffusion_from_payload(ckpt, *, use_ema=True, observation_dim=None, action_dim=None):
+    """:func:`load_diffusion_checkpoint` of a payload already read (:func:`checked_payload`)."""
     hp = ckpt["hparams"]
     _check_dims(ckpt["path"], hp["layout"], observation_dim, action_dim)
     layout = TransitionLayout(**hp["layout"])
@@ -209,7 +230,13 @@ def save_return_checkpoint(
 
 def load_return_checkpoint(path, *, transition_dim=None, horizon=None):
     """Rebuild ``(predictor, (target_loc, target_scale), normalizers, checkpoint)``."""
-    ckpt = load_checkpoint(path, component="return")
+    return return_from_payload(
+        load_checkpoint(path, component="return"), transition_dim=transition_dim, horizon=horizon
+    )
+
+
+def return_from_payload(ckpt, *, transition_dim=None, horizon=None):
+    """:func:`load_return_checkpoint` of a payload already read (:func:`checked_payload`)."""
     hp = dict(ckpt["hparams"])
     for name, expected in (("transition_dim", transition_dim), ("horizon", horizon)):
         if expected is not None and hp[name] != expected:
@@ -238,7 +265,16 @@ def load_dynamics_checkpoint(
     path, *, kind: str | None = None, observation_dim=None, action_dim=None
 ):
     """Rebuild ``(vae, normalizers, checkpoint)``; ``kind`` (``"forward"``/``"inverse"``) is checked."""
-    ckpt = load_checkpoint(path, component="dynamics")
+    return dynamics_from_payload(
+        load_checkpoint(path, component="dynamics"),
+        kind=kind,
+        observation_dim=observation_dim,
+        action_dim=action_dim,
+    )
+
+
+def dynamics_from_payload(ckpt, *, kind=None, observation_dim=None, action_dim=None):
+    """:func:`load_dynamics_checkpoint` of a payload already read (:func:`checked_payload`)."""
     hp = dict(ckpt["hparams"])
     if kind is not None and hp["kind"] != kind:
         raise CheckpointError(f"{ckpt['path']}: holds a {hp['kind']} dynamics VAE, expected {kind}")
@@ -308,13 +344,17 @@ def load_planner(
     Args:
         source: the app's run folder (``hydra.run.dir``) or its ``checkpoints/`` folder: the
             diffusion model (EMA weights), J when trained, both dynamics VAEs, the normalizers
-            and ``planner.json`` (the planner and guidance settings).
+            and ``planner.json`` (the planner and guidance settings); or a pretrained planner,
+            ``"pretrained:<name>"`` (one that ships with the package,
+            :func:`torchrl_dadp.pretrained.available_pretrained`) or the path of a bundle file
+            written by :func:`torchrl_dadp.pretrained.export_pretrained`.
         variant (str): ``"diffuser"`` (w/o alignment), ``"dadp-f"``, ``"dadp-i"``, ``"dadp-fi"``.
 
     Keyword Args:
         device: where the planner runs (its plans, guidance and normalizers). Defaults to the CPU.
         action_spec: the env's action spec, whose bounds clamp the actions (default: ``[-1, 1]``).
-        use_ema (bool): the EMA weights of the diffusion model (the ones the app evaluates).
+        use_ema (bool): the EMA weights of the diffusion model (the ones the app evaluates;
+            a pretrained bundle holds only those).
         tag (str): the settings of an ``eval.tag=...`` evaluation (``planner_<tag>.json``).
         **overrides: :class:`~torchrl_dadp.modules.PlannerSpec` fields to change (``horizon``,
             ``replan_every``, ``sampler``, ``beta_forward``, ...). A horizon other than the
@@ -324,40 +364,43 @@ def load_planner(
         A :class:`~torchrl_dadp.modules.DADPPlanner` in eval mode; use it in an env with
         ``InitTracker`` and ``env.append_transform(planner.make_tensordict_primer())``.
     """
-    import json
     import warnings
 
-    name = f"planner_{tag}.json" if tag else PLANNER_FILE
-    folder = _planner_folder(source, name)
-    path = folder / name
+    from torchrl_dadp import pretrained
+
+    if pretrained.is_bundle_source(source):
+        if not use_ema:
+            raise ValueError(f"{source}: a pretrained bundle holds the EMA weights only (use_ema=True)")
+        bundle = pretrained.read_pretrained(source)
+        origin, payload = bundle.origin, bundle.planner_payload(tag)
+        build = bundle.build_components
+    else:
+        name = f"planner_{tag}.json" if tag else PLANNER_FILE
+        folder = _planner_folder(source, name)
+        origin = folder.resolve()
+        payload = _read_planner_payload(folder / name, tag)
+        payloads = {
+            part: load_checkpoint(folder / f"{part}.pt")
+            for part in ("diffusion", "return", "forward", "inverse")
+            if (folder / f"{part}.pt").is_file()
+        }
+
+        def build():
+            return build_components(payloads, use_ema=use_ema)
+
     try:
-        payload = json.loads(path.read_text())
-        spec = PlannerSpec.from_dict(payload["planner"])
+        spec = PlannerSpec.from_dict(payload["planner"]).replace(**overrides)
         training_horizon = int(payload["training_horizon"])
-    except FileNotFoundError as err:
-        raise FileNotFoundError(f"{path.resolve()}: not found (eval.tag={tag!r})") from err
-    except (ValueError, KeyError, TypeError) as err:
-        raise CheckpointError(f"{path.resolve()}: not a planner settings file ({err})") from err
-    spec = spec.replace(**overrides)
+    except KeyError as err:
+        raise CheckpointError(f"{origin}: planner settings without {err}") from err
     if spec.horizon != training_horizon:
         warnings.warn(
             f"load_planner: planning horizon {spec.horizon} differs from the training horizon "
-            f"{training_horizon} of {folder.resolve()} (the model saw windows of {training_horizon} steps)",
+            f"{training_horizon} of {origin} (the model saw windows of {training_horizon} steps)",
             UserWarning,
             stacklevel=2,
         )
-    model, normalizers, _ = load_diffusion_checkpoint(folder / "diffusion.pt", use_ema=use_ema)
-    layout = model.layout
-    dims = {"observation_dim": layout.observation_dim, "action_dim": layout.action_dim}
-    return_predictor = None
-    if (folder / "return.pt").is_file():
-        return_predictor, _, _, _ = load_return_checkpoint(
-            folder / "return.pt", transition_dim=layout.transition_dim
-        )
-    vaes = {}
-    for kind in ("forward", "inverse"):
-        if (folder / f"{kind}.pt").is_file():
-            vaes[kind], _, _ = load_dynamics_checkpoint(folder / f"{kind}.pt", kind=kind, **dims)
+    model, normalizers, return_predictor, vaes = build()
     planner = spec.build(
         variant,
         model.eval(),
@@ -367,3 +410,36 @@ def load_planner(
         action_spec=action_spec,
     )
     return planner.to(torch.device("cpu") if device is None else device).eval()
+
+
+def _read_planner_payload(path: Path, tag: str) -> dict:
+    import json
+
+    try:
+        payload = json.loads(path.read_text())
+        PlannerSpec.from_dict(payload["planner"])
+        int(payload["training_horizon"])
+    except FileNotFoundError as err:
+        raise FileNotFoundError(f"{path.resolve()}: not found (eval.tag={tag!r})") from err
+    except (ValueError, KeyError, TypeError) as err:
+        raise CheckpointError(f"{path.resolve()}: not a planner settings file ({err})") from err
+    return payload
+
+
+def build_components(payloads: Mapping[str, dict], *, use_ema: bool = True):
+    """``(diffusion model, normalizers, J or None, {kind: VAE})`` from checked component payloads
+    (``"diffusion"``, and ``"return"``, ``"forward"``, ``"inverse"`` when present)."""
+    model, normalizers, _ = diffusion_from_payload(payloads["diffusion"], use_ema=use_ema)
+    layout = model.layout
+    dims = {"observation_dim": layout.observation_dim, "action_dim": layout.action_dim}
+    return_predictor = None
+    if "return" in payloads:
+        return_predictor, _, _, _ = return_from_payload(
+            payloads["return"], transition_dim=layout.transition_dim
+        )
+    vaes = {
+        kind: dynamics_from_payload(payloads[kind], kind=kind, **dims)[0]
+        for kind in ("forward", "inverse")
+        if kind in payloads
+    }
+    return model, normalizers, return_predictor, vaes

@@ -1,0 +1,153 @@
+"""Pretrained planner bundles: export, storage precision, loading, and the errors of a mismatch."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from tensordict import TensorDict
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+from torchrl_dadp import load_planner
+from torchrl_dadp.checkpoints import (
+    CheckpointError,
+    save_diffusion_checkpoint,
+    save_dynamics_checkpoint,
+    save_planner_spec,
+    save_return_checkpoint,
+)
+from torchrl_dadp.data import GaussianNormalizer
+from torchrl_dadp.modules import (
+    ForwardDynamicsVAE,
+    InverseDynamicsVAE,
+    ReturnPredictor,
+    TemporalUnet,
+    TrajectoryDiffusion,
+    TransitionLayout,
+)
+from torchrl_dadp.modules.planner import PlannerSpec
+from torchrl_dadp.pretrained import (
+    available_pretrained,
+    dequantize,
+    export_pretrained,
+    quantize_int8,
+    read_pretrained,
+)
+
+OBS, ACT, H = 4, 2, 8
+
+
+def _run_folder(root):
+    """A DADP run's ``checkpoints/`` as the app writes it (untrained weights: this is about storage)."""
+    torch.manual_seed(0)
+    ckpt = root / "checkpoints"
+    layout = TransitionLayout(OBS, ACT)
+    model = TrajectoryDiffusion(
+        TemporalUnet(layout.transition_dim, dim=16, dim_mults=(1, 2)), layout, num_steps=5,
+        prediction_type="sample",
+    )
+    params = dict(model.named_parameters())
+    ema = {k: v + 0.01 * torch.randn_like(v) if k in params else v for k, v in model.state_dict().items()}
+    norms = {
+        "observation": GaussianNormalizer.fit(torch.randn(200, OBS) * 3 + 1),
+        "action": GaussianNormalizer.fit(torch.randn(200, ACT) * 0.5),
+    }
+    save_diffusion_checkpoint(ckpt / "diffusion.pt", model, ema_state=ema, normalizers=norms)
+    J = ReturnPredictor(layout.transition_dim, H, dim=8, dim_mults=(1, 4))
+    save_return_checkpoint(ckpt / "return.pt", J, target_loc=1.0, target_scale=2.0, normalizers=norms)
+    for cls in (ForwardDynamicsVAE, InverseDynamicsVAE):
+        save_dynamics_checkpoint(ckpt / f"{cls.kind}.pt", cls(OBS, ACT, hidden_dim=32, latent_dim=4))
+    spec = PlannerSpec(horizon=H, num_candidates=3, replan_every=1, beta=0.5)
+    save_planner_spec(ckpt / "planner.json", spec, training_horizon=H, variants=["dadp-f"])
+    save_planner_spec(
+        ckpt / "planner_fast.json", spec.replace(sampler="ddim", num_sample_steps=2), training_horizon=H
+    )
+    return root
+
+
+def _actions(planner, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    td = TensorDict(
+        {"observation": torch.randn(5, OBS, generator=g), "is_init": torch.ones(5, 1, dtype=torch.bool)},
+        [5],
+    )
+    with set_exploration_type(ExplorationType.DETERMINISTIC), torch.no_grad():
+        return planner(td)["action"]
+
+
+@pytest.fixture
+def run(tmp_path):
+    return _run_folder(tmp_path / "run")
+
+
+def test_float32_bundle_plans_exactly_as_the_run_folder(run, tmp_path):
+    path = export_pretrained(run, tmp_path / "b.pt", dtype="float32", card={"task": "toy"})
+    for variant in ("diffuser", "dadp-f", "dadp-i"):
+        assert torch.equal(_actions(load_planner(path, variant)), _actions(load_planner(run, variant)))
+    fast = load_planner(path, "dadp-f", tag="fast")
+    assert fast.sample_kwargs["sampler"] == "ddim" and fast.sample_kwargs["num_sample_steps"] == 2
+    bundle = read_pretrained(path)
+    assert bundle.card == {"task": "toy"} and sorted(bundle.planners) == ["", "fast"]
+    assert bundle.code_version == __import__("torchrl_dadp").__version__
+    assert set(bundle.architecture) == {"diffusion", "return", "forward", "inverse"}
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["b.pt", "run"]  # no temporary left
+
+
+def test_half_precision_bundle_holds_the_ema_weights_rounded(run, tmp_path):
+    from torchrl_dadp.checkpoints import load_diffusion_checkpoint
+
+    path = export_pretrained(run, tmp_path / "b16.pt")
+    full = export_pretrained(run, tmp_path / "b32.pt", dtype="float32")
+    assert path.stat().st_size < 0.6 * full.stat().st_size
+    ema, norms, _ = load_diffusion_checkpoint(run / "checkpoints" / "diffusion.pt")
+    model, norms16, _, _ = read_pretrained(path).build_components()
+    for key, value in ema.state_dict().items():
+        assert torch.equal(model.state_dict()[key], value.half().float()), key
+    # the normalizers are kept in float32
+    assert torch.equal(norms16["observation"].loc, norms["observation"].loc)
+    a16, a32 = _actions(load_planner(path, "dadp-f")), _actions(load_planner(run, "dadp-f"))
+    assert (a16 - a32).abs().max() < 0.05 and not torch.equal(a16, a32)
+
+
+def test_int8_storage_is_within_half_a_step_per_channel(run, tmp_path):
+    w = torch.randn(16, 8, 5) * torch.linspace(0.1, 4, 16)[:, None, None]
+    q = quantize_int8(w)
+    err = (dequantize(q) - w).abs().amax(dim=(1, 2))
+    assert (err <= q["scale"].flatten() / 2 + 1e-7).all()
+    assert torch.equal(q["int8"].abs().amax(dim=(1, 2)), torch.full((16,), 127, dtype=torch.int8))
+    small = export_pretrained(run, tmp_path / "q.pt", int8=["diffusion", "return"])
+    half = export_pretrained(run, tmp_path / "h.pt")
+    assert small.stat().st_size < 0.75 * half.stat().st_size
+    assert read_pretrained(small).storage == {"dtype": "float16", "int8": ["diffusion", "return"]}
+    load_planner(small, "dadp-f")  # rebuilds
+    with pytest.raises(ValueError, match=r"int8=\['vae'\]: expected names from"):
+        export_pretrained(run, tmp_path / "x.pt", int8=["vae"])
+
+
+def test_a_bundle_the_code_builds_differently_is_one_clear_error(run, tmp_path):
+    path = export_pretrained(run, tmp_path / "b.pt")
+    raw = torch.load(path, weights_only=True)
+    # a later code version whose U-Net has another width: the recorded shapes differ
+    raw["components"]["diffusion"]["hparams"]["denoiser"]["dim"] = 8
+    raw["code_version"] = "0.0.9"
+    torch.save(raw, tmp_path / "changed.pt")
+    with pytest.raises(CheckpointError, match=r"made with torchrl_dadp 0\.0\.9 .* builds it differently"):
+        load_planner(tmp_path / "changed.pt", "dadp-f")
+    # a constructor argument this code does not know
+    raw = torch.load(path, weights_only=True)
+    raw["components"]["forward"]["hparams"]["num_flows"] = 2
+    torch.save(raw, tmp_path / "unknown.pt")
+    with pytest.raises(CheckpointError, match=r"builds it differently: TypeError"):
+        load_planner(tmp_path / "unknown.pt", "dadp-f")
+    raw["format_version"] = 99
+    torch.save(raw, tmp_path / "newer.pt")
+    with pytest.raises(CheckpointError, match="bundle format 99 .* is newer than"):
+        load_planner(tmp_path / "newer.pt")
+    with pytest.raises(CheckpointError, match="not a pretrained planner bundle"):
+        load_planner(run / "checkpoints" / "diffusion.pt")
+    with pytest.raises(FileNotFoundError, match=r"'pretrained:nowhere': no pretrained planner .* available"):
+        load_planner("pretrained:nowhere")
+    with pytest.raises(KeyError, match="no planner settings tagged 'slow'"):
+        load_planner(path, tag="slow")
+    with pytest.raises(ValueError, match="holds the EMA weights only"):
+        load_planner(path, use_ema=False)
+    assert isinstance(available_pretrained(), list)

@@ -1,0 +1,306 @@
+"""Pretrained planners: a trained DADP run in one file, with the code version that made it.
+
+A bundle holds what :func:`torchrl_dadp.load_planner` needs and nothing else: the
+diffusion model's EMA weights, J (when the run trained one), both dynamics VAEs, the
+normalizers, the planner settings of every evaluation of the run (``planner.json`` and
+``planner_<tag>.json``), the architecture (every parameter's name and shape) and the
+versions of the code and the bundle format. Weights are stored in half precision (or
+8-bit per output channel for the tensors named in ``int8``), and widened to float32 on
+loading. A bundle that the installed code would build differently fails with one
+:class:`~torchrl_dadp.checkpoints.CheckpointError` that names both code versions.
+
+Bundles that ship with the package live in ``torchrl_dadp/assets/pretrained/<name>.pt``;
+their cards (data, training command, protocol, scores) are in ``docs/pretrained/``.
+
+Examples:
+    >>> from torchrl_dadp.pretrained import quantize_int8, dequantize
+    >>> import torch
+    >>> w = torch.tensor([[0.5, -1.0, 0.25], [2.0, 0.0, -2.0]])
+    >>> q = quantize_int8(w)
+    >>> q["int8"].dtype, q["scale"].flatten().tolist()
+    (torch.int8, [0.007874015718698502, 0.015748031437397003])
+    >>> bool((dequantize(q) - w).abs().max() <= q["scale"].max() / 2)
+    True
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+
+from torchrl_dadp.checkpoints import (
+    PLANNER_FILE,
+    CheckpointError,
+    build_components,
+    checked_payload,
+    read_checkpoint_payload,
+)
+
+__all__ = [
+    "PRETRAINED_DIR",
+    "PretrainedBundle",
+    "available_pretrained",
+    "export_pretrained",
+    "read_pretrained",
+    "is_bundle_source",
+    "quantize_int8",
+    "dequantize",
+]
+
+PRETRAINED_DIR = Path(__file__).resolve().parent / "assets" / "pretrained"
+BUNDLE_FORMAT = "torchrl_dadp.pretrained"
+BUNDLE_VERSION = 1
+PREFIX = "pretrained:"
+PARTS = ("diffusion", "return", "forward", "inverse")
+DTYPES = ("float16", "bfloat16", "float32")
+
+
+def available_pretrained() -> list[str]:
+    """Names of the bundles that ship with the package (``load_planner("pretrained:<name>")``)."""
+    return sorted(p.stem for p in PRETRAINED_DIR.glob("*.pt"))
+
+
+def is_bundle_source(source) -> bool:
+    """Whether ``load_planner(source)`` means a bundle: ``"pretrained:<name>"`` or a bundle file."""
+    if isinstance(source, str) and source.startswith(PREFIX):
+        return True
+    path = Path(source).expanduser()
+    return path.is_file() and path.suffix == ".pt"
+
+
+def _resolve(source) -> Path:
+    if isinstance(source, str) and source.startswith(PREFIX):
+        name = source[len(PREFIX) :]
+        path = PRETRAINED_DIR / f"{name}.pt"
+        if not path.is_file():
+            raise FileNotFoundError(
+                f"{source!r}: no pretrained planner of that name; available: "
+                f"{available_pretrained() or 'none'} (in {PRETRAINED_DIR})"
+            )
+        return path
+    return Path(source).expanduser()
+
+
+# ---------------------------------------------------------------------------
+# Storage of the weights
+
+
+def quantize_int8(tensor: torch.Tensor) -> dict:
+    """Symmetric 8-bit quantization per output channel (dim 0): ``{"int8", "scale"}``, with
+    ``|dequantize(q) − w| ≤ scale / 2`` element-wise."""
+    flat = tensor.detach().float().reshape(tensor.shape[0], -1)
+    scale = flat.abs().amax(dim=1, keepdim=True).clamp_min(1e-12) / 127.0
+    q = torch.round(flat / scale).clamp(-127, 127).to(torch.int8)
+    return {"int8": q.reshape(tensor.shape), "scale": scale.reshape(-1, *[1] * (tensor.dim() - 1))}
+
+
+def dequantize(entry) -> torch.Tensor:
+    """The float32 tensor of a stored entry (a tensor of any float dtype, or :func:`quantize_int8`'s)."""
+    if isinstance(entry, dict):
+        return entry["int8"].float() * entry["scale"]
+    return entry.float() if entry.is_floating_point() else entry
+
+
+def _encode_state(state: Mapping[str, torch.Tensor], dtype: torch.dtype, int8: bool) -> dict:
+    out = {}
+    for key, value in state.items():
+        value = value.detach().cpu()
+        if not value.is_floating_point():
+            out[key] = value
+        elif int8 and value.dim() >= 2 and value.numel() >= 1024:
+            out[key] = quantize_int8(value)
+        else:
+            out[key] = value.to(dtype)
+    return out
+
+
+# ---------------------------------------------------------------------------
+# Export
+
+
+def export_pretrained(
+    run,
+    path: str | os.PathLike,
+    *,
+    dtype: str = "float16",
+    int8: Iterable[str] = (),
+    card: Mapping | None = None,
+    overwrite: bool = False,
+) -> Path:
+    """Write the trained planner of a DADP run folder as one bundle file (atomically).
+
+    Args:
+        run: the app's run folder (or its ``checkpoints/``), after its evaluation stage.
+        path: the bundle to write (``torchrl_dadp/assets/pretrained/<name>.pt`` to ship it).
+
+    Keyword Args:
+        dtype (str): storage of the weights, ``"float16"`` (default), ``"bfloat16"`` or
+            ``"float32"``; normalizers stay float32.
+        int8: the parts (``"diffusion"``, ``"return"``, ``"forward"``, ``"inverse"``) whose
+            weight matrices are stored 8-bit per output channel (:func:`quantize_int8`).
+        card (Mapping): what the bundle's card reports (task, data, scores, commands): stored
+            as JSON-compatible metadata, returned by :func:`read_pretrained`.
+        overwrite (bool): replace an existing file.
+    """
+    from torchrl_dadp._version import __version__
+    from torchrl_dadp.checkpoints import _planner_folder
+    from torchrl_dadp.data.formats import atomic_path
+
+    if dtype not in DTYPES:
+        raise ValueError(f"dtype={dtype!r}: expected one of {DTYPES}")
+    int8 = set(int8)
+    if int8 - set(PARTS):
+        raise ValueError(f"int8={sorted(int8)}: expected names from {PARTS}")
+    folder = _planner_folder(run, PLANNER_FILE) if _has_planner(run) else _any_planner_folder(run)
+    planners = {}
+    for file in sorted(folder.glob("planner*.json")):
+        tag = "" if file.name == PLANNER_FILE else file.stem[len("planner_") :]
+        planners[tag] = json.loads(file.read_text())
+    components, architecture = {}, {}
+    for part in PARTS:
+        file = folder / f"{part}.pt"
+        if not file.is_file():
+            continue
+        payload = read_checkpoint_payload(file)
+        checked_payload(payload, file)  # a foreign file fails here, naming it
+        state = payload["state"]
+        weights = state.get("ema", state["model"]) if part == "diffusion" else state["model"]
+        key = "ema" if part == "diffusion" else "model"
+        architecture[part] = {k: list(v.shape) for k, v in weights.items()}
+        components[part] = {
+            **{k: v for k, v in payload.items() if k != "state"},
+            "state": {key: _encode_state(weights, getattr(torch, dtype), part in int8)},
+        }
+    if "diffusion" not in components:
+        raise FileNotFoundError(f"{folder}: no diffusion.pt; expected a DADP run's checkpoints/")
+    bundle = {
+        "format": BUNDLE_FORMAT,
+        "format_version": BUNDLE_VERSION,
+        "code_version": __version__,
+        "torch_version": torch.__version__.split("+")[0],
+        "storage": {"dtype": dtype, "int8": sorted(int8)},
+        "components": components,
+        "architecture": architecture,
+        "planners": planners,
+        "card": json.loads(json.dumps(dict(card or {}))),  # JSON-compatible, checked here
+    }
+    path = Path(path)
+    with atomic_path(path, overwrite=overwrite) as tmp:
+        torch.save(bundle, tmp)
+    return path
+
+
+def _has_planner(run) -> bool:
+    run = Path(run)
+    return any((f / PLANNER_FILE).is_file() for f in (run / "checkpoints", run))
+
+
+def _any_planner_folder(run) -> Path:
+    run = Path(run).expanduser()
+    for folder in (run / "checkpoints", run):
+        if any(folder.glob("planner_*.json")):
+            return folder
+    raise FileNotFoundError(
+        f"{run.resolve()}: no planner.json or planner_<tag>.json there or in its checkpoints/; "
+        "expected the run folder of examples/dadp/dadp.py after its evaluation stage"
+    )
+
+
+# ---------------------------------------------------------------------------
+# Read
+
+
+@dataclass
+class PretrainedBundle:
+    """A bundle read back: its component payloads (weights widened to float32), planner settings
+    per evaluation tag, card metadata and the versions it was made with."""
+
+    origin: str
+    code_version: str
+    format_version: int
+    storage: dict
+    components: dict
+    architecture: dict
+    planners: dict
+    card: dict
+
+    def planner_payload(self, tag: str = "") -> dict:
+        if tag not in self.planners:
+            raise KeyError(
+                f"{self.origin}: no planner settings tagged {tag!r}; it holds {sorted(self.planners)}"
+            )
+        return self.planners[tag]
+
+    def build_components(self):
+        """``(diffusion model, normalizers, J or None, VAEs)`` rebuilt by the installed code; an
+        architecture it builds differently is one :class:`CheckpointError` naming both versions."""
+        from torchrl_dadp._version import __version__
+
+        def mismatch(detail):
+            return CheckpointError(
+                f"{self.origin}: made with torchrl_dadp {self.code_version} (bundle format "
+                f"{self.format_version}); the installed torchrl_dadp {__version__} builds it "
+                f"differently: {detail}. Install torchrl_dadp=={self.code_version}, or re-export "
+                "the bundle from its run folder with this version (export_pretrained)"
+            )
+
+        payloads = {
+            part: checked_payload(payload, f"{self.origin} [{part}]", component=_component(part))
+            for part, payload in self.components.items()
+        }
+        try:
+            model, normalizers, return_predictor, vaes = build_components(payloads)
+        except (CheckpointError, TypeError, KeyError, ValueError) as err:
+            raise mismatch(f"{type(err).__name__}: {err}") from err
+        built = {"diffusion": model, "return": return_predictor, **vaes}
+        for part, shapes in self.architecture.items():
+            have = {k: list(v.shape) for k, v in built[part].state_dict().items()}
+            if have != shapes:
+                diff = sorted(set(have) ^ set(shapes)) or [k for k in shapes if have[k] != shapes[k]]
+                raise mismatch(f"{part}: parameters {diff[:3]} differ from the recorded architecture")
+        return model, normalizers, return_predictor, vaes
+
+
+def _component(part: str) -> str:
+    return "dynamics" if part in ("forward", "inverse") else part
+
+
+def read_pretrained(source) -> PretrainedBundle:
+    """Read a bundle: ``"pretrained:<name>"`` (shipped) or a bundle file's path."""
+    path = _resolve(source)
+    origin = f"{source} ({path})" if str(source).startswith(PREFIX) else str(path)
+    raw = read_checkpoint_payload(path)
+    if not isinstance(raw, dict) or raw.get("format") != BUNDLE_FORMAT:
+        raise CheckpointError(
+            f"{origin}: not a pretrained planner bundle (a component checkpoint loads with "
+            "load_checkpoint; a run folder with load_planner(folder))"
+        )
+    if int(raw["format_version"]) > BUNDLE_VERSION:
+        from torchrl_dadp._version import __version__
+
+        raise CheckpointError(
+            f"{origin}: bundle format {raw['format_version']} (torchrl_dadp {raw['code_version']}) "
+            f"is newer than this torchrl_dadp {__version__} reads (format {BUNDLE_VERSION}); upgrade"
+        )
+    components = {}
+    for part, payload in raw["components"].items():
+        state = {
+            key: {k: dequantize(v) for k, v in weights.items()}
+            for key, weights in payload["state"].items()
+        }
+        components[part] = {**payload, "state": state}
+    return PretrainedBundle(
+        origin=origin,
+        code_version=raw["code_version"],
+        format_version=int(raw["format_version"]),
+        storage=raw["storage"],
+        components=components,
+        architecture=raw["architecture"],
+        planners=raw["planners"],
+        card=raw["card"],
+    )
