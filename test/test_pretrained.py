@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import pytest
 import torch
 from tensordict import TensorDict
@@ -28,6 +30,7 @@ from torchrl_dadp.modules.planner import PlannerSpec
 from torchrl_dadp.pretrained import (
     available_pretrained,
     dequantize,
+    evaluate_pretrained,
     export_pretrained,
     quantize_int8,
     read_pretrained,
@@ -42,32 +45,67 @@ def _run_folder(root):
     ckpt = root / "checkpoints"
     layout = TransitionLayout(OBS, ACT)
     model = TrajectoryDiffusion(
-        TemporalUnet(layout.transition_dim, dim=16, dim_mults=(1, 2)), layout, num_steps=5,
+        TemporalUnet(layout.transition_dim, dim=16, dim_mults=(1, 2)),
+        layout,
+        num_steps=5,
         prediction_type="sample",
     )
     params = dict(model.named_parameters())
-    ema = {k: v + 0.01 * torch.randn_like(v) if k in params else v for k, v in model.state_dict().items()}
+    ema = {
+        k: v + 0.01 * torch.randn_like(v) if k in params else v
+        for k, v in model.state_dict().items()
+    }
     norms = {
         "observation": GaussianNormalizer.fit(torch.randn(200, OBS) * 3 + 1),
         "action": GaussianNormalizer.fit(torch.randn(200, ACT) * 0.5),
     }
     save_diffusion_checkpoint(ckpt / "diffusion.pt", model, ema_state=ema, normalizers=norms)
     J = ReturnPredictor(layout.transition_dim, H, dim=8, dim_mults=(1, 4))
-    save_return_checkpoint(ckpt / "return.pt", J, target_loc=1.0, target_scale=2.0, normalizers=norms)
+    save_return_checkpoint(
+        ckpt / "return.pt", J, target_loc=1.0, target_scale=2.0, normalizers=norms
+    )
     for cls in (ForwardDynamicsVAE, InverseDynamicsVAE):
-        save_dynamics_checkpoint(ckpt / f"{cls.kind}.pt", cls(OBS, ACT, hidden_dim=32, latent_dim=4))
+        save_dynamics_checkpoint(
+            ckpt / f"{cls.kind}.pt", cls(OBS, ACT, hidden_dim=32, latent_dim=4)
+        )
     spec = PlannerSpec(horizon=H, num_candidates=3, replan_every=1, beta=0.5)
     save_planner_spec(ckpt / "planner.json", spec, training_horizon=H, variants=["dadp-f"])
     save_planner_spec(
-        ckpt / "planner_fast.json", spec.replace(sampler="ddim", num_sample_steps=2), training_horizon=H
+        ckpt / "planner_fast.json",
+        spec.replace(sampler="ddim", num_sample_steps=2),
+        training_horizon=H,
     )
+    # the app's results.json (what the card records): a 20-step U-Maze evaluation, obs (x, y, vx, vy)
+    record = {
+        "task": "maze2d-umaze",
+        "preset": "smoke",
+        "score_name": "maze2d-umaze-pointmaze",
+        "variants": {
+            "dadp-f": {"episodes": 2, "score_mean": 1.5, "score_se": 0.5, "scores": [1, 2]}
+        },
+        "config": {
+            "env": {
+                "kind": "maze2d",
+                "name": "umaze",
+                "multi_goal": False,
+                "max_episode_steps": 20,
+            },
+            "data": {"level": "medium"},
+            "eval": {"seed": 3, "episodes": 2},
+            "threads": 1,
+        },
+    }
+    (root / "results.json").write_text(json.dumps(record))
     return root
 
 
 def _actions(planner, seed=0):
     g = torch.Generator().manual_seed(seed)
     td = TensorDict(
-        {"observation": torch.randn(5, OBS, generator=g), "is_init": torch.ones(5, 1, dtype=torch.bool)},
+        {
+            "observation": torch.randn(5, OBS, generator=g),
+            "is_init": torch.ones(5, 1, dtype=torch.bool),
+        },
         [5],
     )
     with set_exploration_type(ExplorationType.DETERMINISTIC), torch.no_grad():
@@ -80,13 +118,15 @@ def run(tmp_path):
 
 
 def test_float32_bundle_plans_exactly_as_the_run_folder(run, tmp_path):
-    path = export_pretrained(run, tmp_path / "b.pt", dtype="float32", card={"task": "toy"})
+    path = export_pretrained(run, tmp_path / "b.pt", dtype="float32", card={"data": "toy"})
     for variant in ("diffuser", "dadp-f", "dadp-i"):
-        assert torch.equal(_actions(load_planner(path, variant)), _actions(load_planner(run, variant)))
+        assert torch.equal(
+            _actions(load_planner(path, variant)), _actions(load_planner(run, variant))
+        )
     fast = load_planner(path, "dadp-f", tag="fast")
     assert fast.sample_kwargs["sampler"] == "ddim" and fast.sample_kwargs["num_sample_steps"] == 2
     bundle = read_pretrained(path)
-    assert bundle.card == {"task": "toy"} and sorted(bundle.planners) == ["", "fast"]
+    assert bundle.card["data"] == "toy" and sorted(bundle.planners) == ["", "fast"]
     assert bundle.code_version == __import__("torchrl_dadp").__version__
     assert set(bundle.architecture) == {"diffusion", "return", "forward", "inverse"}
     assert sorted(p.name for p in tmp_path.iterdir()) == ["b.pt", "run"]  # no temporary left
@@ -130,7 +170,9 @@ def test_a_bundle_the_code_builds_differently_is_one_clear_error(run, tmp_path):
     raw["components"]["diffusion"]["hparams"]["denoiser"]["dim"] = 8
     raw["code_version"] = "0.0.9"
     torch.save(raw, tmp_path / "changed.pt")
-    with pytest.raises(CheckpointError, match=r"made with torchrl_dadp 0\.0\.9 .* builds it differently"):
+    with pytest.raises(
+        CheckpointError, match=r"made with torchrl_dadp 0\.0\.9 .* builds it differently"
+    ):
         load_planner(tmp_path / "changed.pt", "dadp-f")
     # a constructor argument this code does not know
     raw = torch.load(path, weights_only=True)
@@ -144,10 +186,49 @@ def test_a_bundle_the_code_builds_differently_is_one_clear_error(run, tmp_path):
         load_planner(tmp_path / "newer.pt")
     with pytest.raises(CheckpointError, match="not a pretrained planner bundle"):
         load_planner(run / "checkpoints" / "diffusion.pt")
-    with pytest.raises(FileNotFoundError, match=r"'pretrained:nowhere': no pretrained planner .* available"):
+    with pytest.raises(
+        FileNotFoundError, match=r"'pretrained:nowhere': no pretrained planner .* available"
+    ):
         load_planner("pretrained:nowhere")
     with pytest.raises(KeyError, match="no planner settings tagged 'slow'"):
         load_planner(path, tag="slow")
     with pytest.raises(ValueError, match="holds the EMA weights only"):
         load_planner(path, use_ema=False)
     assert isinstance(available_pretrained(), list)
+
+
+def test_the_card_records_the_task_and_scores_and_evaluation_repeats_them(run, tmp_path, capsys):
+    from torchrl_dadp.pretrained import main
+
+    extra = tmp_path / "card.json"
+    extra.write_text(json.dumps({"data": "generated U-Maze"}))
+    path = tmp_path / "b.pt"
+    assert main(["export", str(run), str(path), "--dtype", "float32", "--card", str(extra)]) == 0
+    assert "MB" in capsys.readouterr().out
+    card = read_pretrained(path).card
+    assert card["task"] == {
+        "kind": "maze2d",
+        "name": "umaze",
+        "multi_goal": False,
+        "level": "medium",
+        "max_episode_steps": 20,
+    }
+    assert card["data"] == "generated U-Maze" and card["task_name"] == "maze2d-umaze"
+    assert card["results"][""]["eval"] == {"seed": 3, "episodes": 2, "threads": 1}
+    assert card["results"][""]["dadp-f"]["scores"] == [1, 2]
+    # the card's episodes by default; the app's common random numbers make it repeatable
+    first = evaluate_pretrained(path, "dadp-f")
+    assert first["episodes"] == 2 and first["episode_length_mean"] == 20
+    assert evaluate_pretrained(path, "dadp-f")["scores"] == first["scores"]
+    assert evaluate_pretrained(path, "dadp-f", episodes=1, seed=4)["episodes"] == 1
+    assert (
+        main(["evaluate", str(path), "--variants", "dadp-f", "--json", str(tmp_path / "s.json")])
+        == 0
+    )
+    out = capsys.readouterr().out
+    assert (
+        f"| dadp-f | {first['score_mean']:.1f} ± {first['score_se']:.1f} | 2 | 1.5 ± 0.5 |" in out
+    )
+    assert json.loads((tmp_path / "s.json").read_text())["dadp-f"]["scores"] == first["scores"]
+    assert main(["evaluate", "pretrained:nowhere"]) == 2
+    assert "no pretrained planner of that name" in capsys.readouterr().err

@@ -12,6 +12,12 @@ loading. A bundle that the installed code would build differently fails with one
 Bundles that ship with the package live in ``torchrl_dadp/assets/pretrained/<name>.pt``;
 their cards (data, training command, protocol, scores) are in ``docs/pretrained/``.
 
+Command line::
+
+    python -m torchrl_dadp.pretrained export RUN_FOLDER out.pt [--int8 diffusion] [--card extra.json]
+    python -m torchrl_dadp.pretrained evaluate pretrained:hopper-medium [--variants diffuser dadp-f]
+        [--episodes 10] [--seed 0] [--json scores.json]
+
 Examples:
     >>> from torchrl_dadp.pretrained import quantize_int8, dequantize
     >>> import torch
@@ -47,6 +53,7 @@ __all__ = [
     "available_pretrained",
     "export_pretrained",
     "read_pretrained",
+    "evaluate_pretrained",
     "is_bundle_source",
     "quantize_int8",
     "dequantize",
@@ -143,8 +150,12 @@ def export_pretrained(
             ``"float32"``; normalizers stay float32.
         int8: the parts (``"diffusion"``, ``"return"``, ``"forward"``, ``"inverse"``) whose
             weight matrices are stored 8-bit per output channel (:func:`quantize_int8`).
-        card (Mapping): what the bundle's card reports (task, data, scores, commands): stored
-            as JSON-compatible metadata, returned by :func:`read_pretrained`.
+        card (Mapping): what the bundle's card reports besides what the run folder says
+            (data, commands, wall clock): JSON-compatible, returned by :func:`read_pretrained`.
+            From the run's ``results.json`` / ``results_<tag>.json`` the bundle records the
+            task (``card["task"]``: :class:`~torchrl_dadp.envs.EvalTask`'s fields), the
+            app's task name and preset, and per settings tag the evaluation (seed, episodes) and
+            each variant's scores (``card["results"][tag][variant]``).
         overwrite (bool): replace an existing file.
     """
     from torchrl_dadp._version import __version__
@@ -178,6 +189,7 @@ def export_pretrained(
         }
     if "diffusion" not in components:
         raise FileNotFoundError(f"{folder}: no diffusion.pt; expected a DADP run's checkpoints/")
+    card = {**_card_from_results(folder, planners), **dict(card or {})}
     bundle = {
         "format": BUNDLE_FORMAT,
         "format_version": BUNDLE_VERSION,
@@ -187,12 +199,60 @@ def export_pretrained(
         "components": components,
         "architecture": architecture,
         "planners": planners,
-        "card": json.loads(json.dumps(dict(card or {}))),  # JSON-compatible, checked here
+        "card": json.loads(json.dumps(card)),  # JSON-compatible, checked here
     }
     path = Path(path)
     with atomic_path(path, overwrite=overwrite) as tmp:
         torch.save(bundle, tmp)
     return path
+
+
+RESULT_FIELDS = (
+    "episodes",
+    "score_mean",
+    "score_se",
+    "scores",
+    "return_mean",
+    "d4rl_score",
+    "episode_length_mean",
+)
+
+
+def _card_from_results(folder: Path, planners: Mapping[str, dict]) -> dict:
+    """The task and every evaluation's scores, from the app's ``results[_<tag>].json`` beside
+    ``checkpoints/`` (nothing when the run folder has none)."""
+    card: dict = {"results": {}}
+    for tag in planners:
+        file = folder.parent / (f"results_{tag}.json" if tag else "results.json")
+        if not file.is_file():
+            continue
+        record = json.loads(file.read_text())
+        cfg = record["config"]
+        card.setdefault("task_name", record["task"])
+        card.setdefault("preset", record.get("preset"))
+        card.setdefault(
+            "task",
+            {
+                "kind": cfg["env"]["kind"],
+                "name": cfg["env"]["name"],
+                "multi_goal": bool(cfg["env"].get("multi_goal", False)),
+                "level": cfg["data"]["level"],
+                "max_episode_steps": cfg["env"].get("max_episode_steps"),
+            },
+        )
+        card["results"][tag] = {
+            "eval": {
+                "seed": cfg["eval"]["seed"],
+                "episodes": cfg["eval"]["episodes"],
+                "threads": cfg.get("threads"),
+            },
+            "score_name": record["score_name"],
+            **{
+                variant: {k: summary[k] for k in RESULT_FIELDS if k in summary}
+                for variant, summary in record["variants"].items()
+            },
+        }
+    return card if card["results"] else {}
 
 
 def _has_planner(run) -> bool:
@@ -261,8 +321,12 @@ class PretrainedBundle:
         for part, shapes in self.architecture.items():
             have = {k: list(v.shape) for k, v in built[part].state_dict().items()}
             if have != shapes:
-                diff = sorted(set(have) ^ set(shapes)) or [k for k in shapes if have[k] != shapes[k]]
-                raise mismatch(f"{part}: parameters {diff[:3]} differ from the recorded architecture")
+                diff = sorted(set(have) ^ set(shapes)) or [
+                    k for k in shapes if have[k] != shapes[k]
+                ]
+                raise mismatch(
+                    f"{part}: parameters {diff[:3]} differ from the recorded architecture"
+                )
         return model, normalizers, return_predictor, vaes
 
 
@@ -304,3 +368,143 @@ def read_pretrained(source) -> PretrainedBundle:
         planners=raw["planners"],
         card=raw["card"],
     )
+
+
+# ---------------------------------------------------------------------------
+# Evaluate
+
+
+def evaluate_pretrained(
+    source,
+    variant: str = "dadp-f",
+    *,
+    episodes: int | None = None,
+    seed: int | None = None,
+    tag: str = "",
+    device=None,
+) -> dict:
+    """Evaluate a bundle as the DADP app evaluated its run: the card's task, all episodes at once
+    (:func:`~torchrl_dadp.envs.evaluate_batched`), ``torch.manual_seed(seed)`` before them (the
+    app's common random numbers). ``episodes`` / ``seed`` default to the card's evaluation of
+    settings ``tag``; with the card's values (and its thread count) the scores are the card's.
+
+    Returns:
+        :func:`~torchrl_dadp.envs.evaluate_batched`'s summary (``score_mean``, ``score_se``,
+        ``scores``, ...).
+    """
+    import functools
+
+    from torchrl_dadp.checkpoints import load_planner
+    from torchrl_dadp.envs import EvalTask, evaluate_batched
+
+    bundle = read_pretrained(source)
+    if "task" not in bundle.card:
+        raise CheckpointError(
+            f"{bundle.origin}: its card names no task (export it from a run folder "
+            "that holds results.json)"
+        )
+    task = EvalTask(**bundle.card["task"])
+    reference = bundle.card.get("results", {}).get(tag, {}).get("eval", {})
+    episodes = int(reference.get("episodes", 10) if episodes is None else episodes)
+    seed = int(reference.get("seed", 0) if seed is None else seed)
+    probe = task.make_env(None)
+    action_spec = probe.action_spec  # the planner clamps its actions to the env's bounds
+    probe.close()
+    planner = load_planner(source, variant, tag=tag, action_spec=action_spec, device=device)
+    torch.manual_seed(seed)
+    summary, _ = evaluate_batched(
+        functools.partial(task.make_env, None),
+        planner,
+        num_episodes=episodes,
+        max_steps=task.max_steps,
+        score_name=task.score_name,
+        seed=seed,
+    )
+    return summary
+
+
+# ---------------------------------------------------------------------------
+# Command line
+
+
+def _parser():
+    import argparse
+
+    parser = argparse.ArgumentParser(
+        prog="python -m torchrl_dadp.pretrained", description=__doc__.split("\n")[0]
+    )
+    sub = parser.add_subparsers(dest="command", required=True)
+    export = sub.add_parser("export", help="write a DADP run folder's planner as one bundle")
+    export.add_argument("run")
+    export.add_argument("out")
+    export.add_argument("--dtype", default="float16", choices=DTYPES)
+    export.add_argument("--int8", nargs="*", default=[], choices=PARTS)
+    export.add_argument(
+        "--card", help="a JSON file of card entries to record (data, commands, ...)"
+    )
+    export.add_argument("--overwrite", action="store_true")
+    evaluate = sub.add_parser("evaluate", help="score a bundle's variants on its card's episodes")
+    evaluate.add_argument("source", help="pretrained:<name> or a bundle file")
+    evaluate.add_argument("--variants", nargs="*", default=None)
+    evaluate.add_argument("--episodes", type=int, default=None)
+    evaluate.add_argument("--seed", type=int, default=None)
+    evaluate.add_argument("--tag", default="")
+    evaluate.add_argument("--threads", type=int, default=None)
+    evaluate.add_argument("--device", default=None)
+    evaluate.add_argument("--json", help="also write the summaries here")
+    return parser
+
+
+def main(argv=None) -> int:
+    import sys
+
+    args = _parser().parse_args(argv)
+    try:
+        if args.command == "export":
+            card = json.loads(Path(args.card).read_text()) if args.card else None
+            path = export_pretrained(
+                args.run,
+                args.out,
+                dtype=args.dtype,
+                int8=args.int8,
+                card=card,
+                overwrite=args.overwrite,
+            )
+            print(f"{path}: {path.stat().st_size / 1e6:.2f} MB")
+            return 0
+        bundle = read_pretrained(args.source)
+        if args.threads is not None:
+            torch.set_num_threads(args.threads)
+        variants = args.variants or bundle.planner_payload(args.tag).get("variants") or ["dadp-f"]
+        reference = bundle.card.get("results", {}).get(args.tag, {})
+        print("| variant | score | episodes | card |\n|---|---|---|---|")
+        out = {}
+        for variant in variants:
+            out[variant] = summary = evaluate_pretrained(
+                args.source,
+                variant,
+                episodes=args.episodes,
+                seed=args.seed,
+                tag=args.tag,
+                device=args.device,
+            )
+            card = reference.get(variant)
+            ref = f"{card['score_mean']:.1f} ± {card['score_se']:.1f}" if card else "—"
+            print(
+                f"| {variant} | {summary['score_mean']:.1f} ± {summary['score_se']:.1f} | "
+                f"{summary['episodes']} | {ref} |",
+                flush=True,
+            )
+        if args.json:
+            from torchrl_dadp.data.formats import atomic_path
+
+            with atomic_path(args.json, overwrite=True) as tmp:
+                tmp.write_text(json.dumps(out, indent=1, default=float))
+        return 0
+    except (ValueError, OSError, KeyError) as err:  # CheckpointError is a ValueError
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
