@@ -17,7 +17,11 @@ ROOT = Path(__file__).resolve().parents[1]
 SHIM = f"""#!{sys.executable}
 import json, os, sys
 args = sys.argv[1:]
-if args and (args[0].startswith("examples/") or args[0] == "sota-check/collect.py"):
+if args and (
+    args[0].startswith("examples/")
+    or args[0] == "sota-check/collect.py"
+    or args[:2] == ["-m", "torchrl_dadp.pretrained"]
+):
     with open(os.environ["SHIM_CALLS"], "a") as f:
         f.write(json.dumps(args) + "\\n")
     sys.exit(0)
@@ -33,8 +37,9 @@ SHARED = ("env.name", "env.max_episode_steps", "data.level", "data.steps", "data
 SHARED_EVAL = ("eval.seed", "eval.episodes")
 
 
-def dry_run(script: str, tmp_path: Path, **env) -> tuple[list[list[str]], str]:
-    """The app calls ``sota-check/<script>`` makes, in order (nothing is trained), and its stderr."""
+def dry_run(script: str, tmp_path: Path, *args: str, **env) -> tuple[list[list[str]], str]:
+    """The app calls ``sota-check/<script> args...`` makes, in order (nothing is trained), and its
+    stderr."""
     shim_dir = tmp_path / "bin"
     shim_dir.mkdir(exist_ok=True)
     (shim_dir / "python").write_text(SHIM)
@@ -50,7 +55,7 @@ def dry_run(script: str, tmp_path: Path, **env) -> tuple[list[list[str]], str]:
         **env,
     }
     out = subprocess.run(
-        ["bash", str(ROOT / "sota-check" / script)],
+        ["bash", str(ROOT / "sota-check" / script), *args],
         env=run_env,
         capture_output=True,
         text=True,
@@ -173,3 +178,27 @@ def test_collect_seeds_pairs_each_seed_and_pools_the_differences(tmp_path):
         in text
     )
     assert "| hopper-medium | dadp-f | 3.0 ± 1.0 (2 seeds) | 2 |" in text
+
+
+def test_pretrained_recipes_are_the_runs_of_their_tables(tmp_path):
+    """pretrained.sh trains exactly table3_mini.sh's seed 0 (hopper-medium) and the README main job
+    (maze2d-umaze), then exports and evaluates the bundle with its card's entries."""
+    calls, _ = dry_run("table3_mini.sh", tmp_path, SEEDS="0", ALGOS="")
+    (table3_seed0,) = [compose(c)[1] for c in calls if c[0] == "examples/dadp/dadp.py"]
+    main_job = example_config("dadp", [])
+    for name, reference in (("hopper-medium", table3_seed0), ("maze2d-umaze", main_job)):
+        calls, _ = dry_run("pretrained.sh", tmp_path, name, RUNS=str(tmp_path / "pre"))
+        (train,) = [compose(c)[1] for c in calls if c[0] == "examples/dadp/dadp.py"]
+        assert train == reference, name
+        export, evaluate = [c for c in calls if c[0] == "-m"]
+        assert export[2:4] == ["export", str(tmp_path / "pre" / name / "seed0")]
+        card = export[export.index("--card") + 1]
+        assert json.loads((ROOT / card).read_text())["name"] == name
+        assert ("--int8" in export) == (name == "hopper-medium")
+        assert evaluate[2:4] == ["evaluate", export[4]]
+    out = subprocess.run(
+        ["bash", str(ROOT / "sota-check" / "pretrained.sh"), "walker2d-medium"],
+        capture_output=True,
+        text=True,
+    )
+    assert out.returncode == 2 and "no pretrained recipe named walker2d-medium" in out.stderr

@@ -1,0 +1,27 @@
+#!/usr/bin/env bash
+# A shipped pretrained planner from scratch: its data, its training run, the bundle and the scores of
+# its card (docs/pretrained/NAME.md).
+#   bash sota-check/pretrained.sh hopper-medium   -> $RUNS/hopper-medium/seed0, $OUT and its scores
+#   OUT=torchrl_dadp/assets/pretrained/hopper-medium.pt bash sota-check/pretrained.sh hopper-medium
+# hopper-medium: training seed 0 of table3_mini.sh (the recipe of docs/locomotion.md), evaluated on
+# its 10 reported episodes; the diffusion model is stored 8-bit per channel, the rest half precision.
+# maze2d-umaze: the README main job's recipe (docs/alignment.md) at UMAZE_STEPS diffusion updates.
+NAME=${1:?usage: bash sota-check/pretrained.sh NAME   (hopper-medium | maze2d-umaze)}
+PRESET=cpu
+RUNS=${RUNS:-sota-check/runs/pretrained}
+source "$(dirname "$0")/common.sh"
+OUT=${OUT:-$RESULTS/pretrained/$NAME.pt}
+case "$NAME" in
+  hopper-medium)
+    DATA_STEPS=1000000
+    dadp hopper-medium 0 diffusion.steps=8000 return_model.steps=2000 dynamics.steps=5000 \
+      eval.episodes=10 planner.sampler=ddim planner.num_sample_steps=3 planner.replan_every=1
+    INT8=(--int8 diffusion) ;;
+  maze2d-umaze)
+    dadp maze2d-umaze 0 diffusion.steps="${UMAZE_STEPS:-8000}"
+    INT8=() ;;
+  *) echo "error: no pretrained recipe named $NAME (hopper-medium, maze2d-umaze)" >&2; exit 2 ;;
+esac
+python -m torchrl_dadp.pretrained export "$RUNS/$NAME/seed0" "$OUT" "${INT8[@]}" \
+  --card "sota-check/pretrained/$NAME.json" --overwrite
+python -m torchrl_dadp.pretrained evaluate "$OUT" --threads 2 --json "${OUT%.pt}.scores.json"
