@@ -232,3 +232,58 @@ def test_the_card_records_the_task_and_scores_and_evaluation_repeats_them(run, t
     assert json.loads((tmp_path / "s.json").read_text())["dadp-f"]["scores"] == first["scores"]
     assert main(["evaluate", "pretrained:nowhere"]) == 2
     assert "no pretrained planner of that name" in capsys.readouterr().err
+
+
+# ---------------------------------------------------------------------------
+# The bundles that ship with the package
+
+ROOT = __import__("pathlib").Path(__file__).resolve().parents[1]
+SHIPPED = ["hopper-medium"]
+
+
+def _card_block(name):
+    import re
+
+    text = (ROOT / "docs" / "pretrained" / f"{name}.md").read_text()
+    return json.loads(re.search(r"```json\n(.*?)```", text, re.S).group(1))
+
+
+def test_every_shipped_bundle_is_listed_here():
+    assert available_pretrained() == sorted(SHIPPED)
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_shipped_bundle_plans_in_a_fresh_env_and_matches_its_card(name):
+    from torchrl_dadp.envs import EvalTask
+    from torchrl_dadp.pretrained import PRETRAINED_DIR, card_summary
+
+    assert (PRETRAINED_DIR / f"{name}.pt").stat().st_size <= 10_000_000
+    summary = card_summary(f"pretrained:{name}")
+    assert _card_block(name) == json.loads(json.dumps(summary)), f"docs/pretrained/{name}.md"
+    task = EvalTask(**summary["task"])
+    for variant in summary["scores"]:
+        env = task.make_env(0)
+        planner = load_planner(f"pretrained:{name}", variant, action_spec=env.action_spec)
+        env.append_transform(planner.make_tensordict_primer())
+        rollout = env.rollout(5, policy=planner, break_when_any_done=False)
+        assert rollout["action"].isfinite().all() and rollout["action"].abs().max() <= 1, variant
+        assert rollout["planner", "step"].reshape(-1).tolist() == [0] * 5  # replans every step
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", SHIPPED)
+def test_shipped_bundle_rescored_lands_within_its_card(name):
+    """Three of the card's episodes with the shipped (reduced-precision) weights: their mean lies
+    within two standard errors (of a three-episode mean) of the card's full-precision score."""
+    from torchrl_dadp.pretrained import card_summary
+
+    summary = card_summary(f"pretrained:{name}")
+    threads = torch.get_num_threads()
+    torch.set_num_threads(summary["eval"]["threads"])
+    try:
+        ref = summary["scores"]["dadp-f"]
+        got = evaluate_pretrained(f"pretrained:{name}", "dadp-f", episodes=3)
+    finally:
+        torch.set_num_threads(threads)
+    half_width = 2 * ref["score_se"] * (ref["episodes"] / 3) ** 0.5
+    assert abs(got["score_mean"] - ref["score_mean"]) <= half_width, (got["scores"], ref)

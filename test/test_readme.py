@@ -76,6 +76,19 @@ def test_readme_plan_with_a_trained_planner_runs(tmp_path, monkeypatch):
     assert steps[:10] == [0, 1, 2, 3, 4, 5, 6, 7, 0, 1]  # a plan executed over 8 steps
 
 
+def test_readme_plan_with_a_pretrained_planner_runs():
+    """The README's "Plan with a pretrained DADP" block runs as written on the shipped bundle."""
+    text = (ROOT / "README.md").read_text()
+    section = text.split("## Plan with a pretrained DADP", 1)[1].split("\n## ", 1)[0]
+    code = re.search(r"```python\n(.*?)```", section, re.S).group(1)
+    namespace: dict = {}
+    exec(compile(code, "README.md", "exec"), namespace)
+    planner, rollout = namespace["planner"], namespace["rollout"]
+    assert planner.horizon == 32 and planner.replan_every == 1 and planner.guide.beta_f > 0
+    assert rollout["action"].abs().max() <= 1 and rollout["action"].isfinite().all()
+    assert rollout.shape[-1] >= 20  # the hopper stands for a while under the pretrained planner
+
+
 def test_core_dependencies_are_torchrls_and_the_rest_are_extras(monkeypatch):
     import setuptools
 

@@ -54,6 +54,7 @@ __all__ = [
     "export_pretrained",
     "read_pretrained",
     "evaluate_pretrained",
+    "card_summary",
     "is_bundle_source",
     "quantize_int8",
     "dequantize",
@@ -370,6 +371,36 @@ def read_pretrained(source) -> PretrainedBundle:
     )
 
 
+def card_summary(source) -> dict:
+    """What a bundle's card must state about it (the JSON block of ``docs/pretrained/<name>.md``,
+    checked by the tests): size, versions, storage, task, planner settings, evaluation, scores."""
+    path = _resolve(source)
+    bundle = read_pretrained(source)
+    main = bundle.planner_payload("" if "" in bundle.planners else sorted(bundle.planners)[0])
+    results = bundle.card.get("results", {}).get("", {})
+    return {
+        "size_mb": round(path.stat().st_size / 1e6, 1),
+        "code_version": bundle.code_version,
+        "format_version": bundle.format_version,
+        "storage": bundle.storage,
+        "parts": sorted(bundle.components),
+        "task": bundle.card.get("task"),
+        "planner": main["planner"],
+        "training_horizon": main["training_horizon"],
+        "eval": results.get("eval"),
+        "scores": {
+            variant: {
+                k: round(v, 2) if isinstance(v, float) else v
+                for k, v in entry.items()
+                if k in ("score_mean", "score_se", "episodes")
+            }
+            for variant, entry in results.items()
+            if isinstance(entry, dict) and "score_mean" in entry
+        },
+        "settings_tags": sorted(bundle.planners),
+    }
+
+
 # ---------------------------------------------------------------------------
 # Evaluate
 
@@ -472,9 +503,9 @@ def main(argv=None) -> int:
             )
             print(f"{path}: {path.stat().st_size / 1e6:.2f} MB")
             return 0
-        bundle = read_pretrained(args.source)
-        if args.threads is not None:
+        if args.threads is not None:  # before any parallel region (a later call leaves workers)
             torch.set_num_threads(args.threads)
+        bundle = read_pretrained(args.source)
         variants = args.variants or bundle.planner_payload(args.tag).get("variants") or ["dadp-f"]
         reference = bundle.card.get("results", {}).get(args.tag, {})
         print("| variant | score | episodes | card |\n|---|---|---|---|")
