@@ -59,7 +59,7 @@ def dry_run(script: str, tmp_path: Path, *args: str, **env) -> tuple[list[list[s
         env=run_env,
         capture_output=True,
         text=True,
-        timeout=120,
+        timeout=900,  # a hang guard: table2.sh starts ~80 Pythons, minutes on a loaded machine
     )
     assert out.returncode == 0, out.stderr
     return [json.loads(line) for line in calls.read_text().splitlines()], out.stderr
