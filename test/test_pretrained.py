@@ -273,8 +273,10 @@ def test_shipped_bundle_plans_in_a_fresh_env_and_matches_its_card(name):
 @pytest.mark.slow
 @pytest.mark.parametrize("name", SHIPPED)
 def test_shipped_bundle_rescored_lands_within_its_card(name):
-    """Three of the card's episodes with the shipped (reduced-precision) weights: their mean lies
-    within two standard errors (of a three-episode mean) of the card's full-precision score."""
+    """The card's DADP-F episodes re-scored with the shipped (reduced-precision) weights: the mean
+    lies within two standard errors of the card's full-precision score. All of the card's episodes:
+    a batch of fewer draws other sampling noise, and one Hopper fall (a 5-point episode, measured
+    with three) puts a three-episode mean outside any normal interval."""
     from torchrl_dadp.pretrained import card_summary
 
     summary = card_summary(f"pretrained:{name}")
@@ -282,8 +284,8 @@ def test_shipped_bundle_rescored_lands_within_its_card(name):
     torch.set_num_threads(summary["eval"]["threads"])
     try:
         ref = summary["scores"]["dadp-f"]
-        got = evaluate_pretrained(f"pretrained:{name}", "dadp-f", episodes=3)
+        got = evaluate_pretrained(f"pretrained:{name}", "dadp-f")
     finally:
         torch.set_num_threads(threads)
-    half_width = 2 * ref["score_se"] * (ref["episodes"] / 3) ** 0.5
-    assert abs(got["score_mean"] - ref["score_mean"]) <= half_width, (got["scores"], ref)
+    assert got["episodes"] == ref["episodes"]
+    assert abs(got["score_mean"] - ref["score_mean"]) <= 2 * ref["score_se"], (got["scores"], ref)
