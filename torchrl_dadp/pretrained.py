@@ -74,7 +74,10 @@ def available_pretrained() -> list[str]:
 
 
 def is_bundle_source(source) -> bool:
-    """Whether ``load_planner(source)`` means a bundle: ``"pretrained:<name>"`` or a bundle file."""
+    """Whether ``load_planner(source)`` means a bundle: ``"pretrained:<name>"``, a bundle file or a
+    :class:`PretrainedBundle` already read."""
+    if isinstance(source, PretrainedBundle):
+        return True
     if isinstance(source, str) and source.startswith(PREFIX):
         return True
     path = Path(source).expanduser()
@@ -336,7 +339,10 @@ def _component(part: str) -> str:
 
 
 def read_pretrained(source) -> PretrainedBundle:
-    """Read a bundle: ``"pretrained:<name>"`` (shipped) or a bundle file's path."""
+    """Read a bundle: ``"pretrained:<name>"`` (shipped) or a bundle file's path (a bundle already
+    read is returned as it is)."""
+    if isinstance(source, PretrainedBundle):
+        return source
     path = _resolve(source)
     origin = f"{source} ({path})" if str(source).startswith(PREFIX) else str(path)
     raw = read_checkpoint_payload(path)
@@ -441,7 +447,7 @@ def evaluate_pretrained(
     probe = task.make_env(None)
     action_spec = probe.action_spec  # the planner clamps its actions to the env's bounds
     probe.close()
-    planner = load_planner(source, variant, tag=tag, action_spec=action_spec, device=device)
+    planner = load_planner(bundle, variant, tag=tag, action_spec=action_spec, device=device)
     torch.manual_seed(seed)
     summary, _ = evaluate_batched(
         functools.partial(task.make_env, None),
@@ -512,7 +518,7 @@ def main(argv=None) -> int:
         out = {}
         for variant in variants:
             out[variant] = summary = evaluate_pretrained(
-                args.source,
+                bundle,
                 variant,
                 episodes=args.episodes,
                 seed=args.seed,
