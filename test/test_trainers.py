@@ -231,6 +231,65 @@ def test_planner_evaluation_hook_logs_scores(maze_buffer):
         )
 
 
+def test_planner_evaluation_hook_leaves_training_unchanged(maze_buffer):
+    """An evaluation along training runs on its own seeded stream: the trained weights are bitwise
+    those of a run without it, and two evaluations of one model draw the same noise."""
+    rb, normalizers = maze_buffer
+    env = make_maze2d_env("umaze", max_episode_steps=4, seed=0)
+    draws = []
+
+    def make_policy(trainer):
+        draws.append(torch.rand(()).item())  # the evaluation's stream, drawn where it starts
+        return DADPPlanner(
+            trainer.loss_module.diffusion_model,
+            horizon=8,
+            num_candidates=1,
+            replan_every=None,
+            action_mode="plan",
+            observation_normalizer=normalizers["observation"],
+            action_normalizer=normalizers["action"],
+            goal_key="desired_goal",
+        )
+
+    def train(with_hook):
+        torch.manual_seed(0)
+        loss = _diffusion_loss()
+        hooks = [
+            PlannerEvaluationHook(
+                make_policy,
+                env,
+                interval=2,
+                num_episodes=1,
+                max_steps=4,
+                score_name="maze2d-umaze-pointmaze",
+                name=n,
+            )
+            for n in ("a", "b")
+        ]
+        trainer = make_offline_trainer(
+            loss,
+            rb,
+            batch_size=4,
+            horizon=8,
+            steps=4,
+            lr=1e-3,
+            normalizers=normalizers,
+            evaluation=hooks if with_hook else None,
+            progress_bar=False,
+        )
+        trainer.train()
+        return loss, hooks
+
+    plain, _ = train(False)
+    evaluated, (a, b) = train(True)
+    for k, v in plain.state_dict().items():
+        torch.testing.assert_close(evaluated.state_dict()[k], v, rtol=0, atol=0, msg=k)
+    assert [s for s, _ in a.history] == [2, 4]
+    # every evaluation (two planners, two rounds) starts from the same seeded stream
+    assert len(draws) == 4 and len(set(draws)) == 1
+    env.close()
+
+
 def _train_diffusion(rb, normalizers, steps, save_file=None):
     torch.manual_seed(0)
     loss = _diffusion_loss()

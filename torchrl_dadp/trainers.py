@@ -334,7 +334,10 @@ class PlannerEvaluationHook(TrainerHookBase):
             ``"evaluation"``; hooks evaluating several planners need distinct names.
 
     The summaries are kept in :attr:`history` (``[(round, summary)]``) and logged at the
-    trainer's round count.
+    trainer's round count. Each evaluation runs on its own random stream: inside
+    :func:`torch.random.fork_rng`, seeded with ``seed`` (so every evaluation, of any planner at any
+    round, draws the same sampling noise, as the app's final evaluation does), which leaves the
+    training's generator untouched: a run trains the same weights with or without this hook.
     """
 
     def __init__(
@@ -370,14 +373,17 @@ class PlannerEvaluationHook(TrainerHookBase):
         if step % self.interval:
             return
         evaluate = evaluate_policy if hasattr(self.env, "rollout") else evaluate_batched
-        summary, _ = evaluate(
-            self.env,
-            self.make_policy(trainer),
-            num_episodes=self.num_episodes,
-            max_steps=self.max_steps,
-            score_name=self.score_name,
-            seed=self.seed,
-        )
+        cuda = {p.device for p in trainer.loss_module.parameters() if p.device.type == "cuda"}
+        with torch.random.fork_rng(devices=sorted(cuda, key=str)):
+            torch.manual_seed(self.seed)
+            summary, _ = evaluate(
+                self.env,
+                self.make_policy(trainer),
+                num_episodes=self.num_episodes,
+                max_steps=self.max_steps,
+                score_name=self.score_name,
+                seed=self.seed,
+            )
         self.history.append((step, summary))
         if trainer.logger is not None:
             trainer.logger.log_scalar(f"{self.name}/score", summary["score_mean"], step=step)
