@@ -182,13 +182,18 @@ def test_collect_seeds_pairs_each_seed_and_pools_the_differences(tmp_path):
 
 def test_pretrained_recipes_are_the_runs_of_their_tables(tmp_path):
     """pretrained.sh trains exactly table3_mini.sh's seed 0 (hopper-medium) and the README main job
-    (maze2d-umaze), then exports and evaluates the bundle with its card's entries."""
+    at 16000 updates (maze2d-umaze: validated on eval.seed=100, reported on the main job's episodes),
+    then exports and evaluates the bundle with its card's entries."""
     calls, _ = dry_run("table3_mini.sh", tmp_path, SEEDS="0", ALGOS="")
     (table3_seed0,) = [compose(c)[1] for c in calls if c[0] == "examples/dadp/dadp.py"]
-    main_job = example_config("dadp", [])
-    for name, reference in (("hopper-medium", table3_seed0), ("maze2d-umaze", main_job)):
+    umaze = ["diffusion.steps=16000", "eval.every=8000", "eval.every_episodes=20", "threads=1"]
+    umaze_runs = [
+        example_config("dadp", [*umaze, "eval.seed=100", "eval.episodes=20"]),
+        example_config("dadp", [*umaze, "eval.tag=reported"]),  # the main job's 50 episodes
+    ]
+    for name, reference in (("hopper-medium", [table3_seed0]), ("maze2d-umaze", umaze_runs)):
         calls, _ = dry_run("pretrained.sh", tmp_path, name, RUNS=str(tmp_path / "pre"))
-        (train,) = [compose(c)[1] for c in calls if c[0] == "examples/dadp/dadp.py"]
+        train = [compose(c)[1] for c in calls if c[0] == "examples/dadp/dadp.py"]
         assert train == reference, name
         export, evaluate = [c for c in calls if c[0] == "-m"]
         assert export[2:4] == ["export", str(tmp_path / "pre" / name / "seed0")]
