@@ -7,7 +7,7 @@
 # its 10 reported episodes; the diffusion model is stored 8-bit per channel, the rest half precision.
 # maze2d-umaze: the README main job's recipe (docs/alignment.md) at UMAZE_STEPS diffusion updates (one
 # thread), the EMA model scored on the validation episodes at 8000 and 16000 updates (how the budget was
-# chosen, docs/pretrained/maze2d-umaze.md), then on the main job's 50 episodes (eval.tag=reported).
+# chosen, docs/pretrained/maze2d-umaze.md; eval.tag=validation), then on the main job's 50 episodes.
 NAME=${1:?usage: bash sota-check/pretrained.sh NAME   (hopper-medium | maze2d-umaze)}
 PRESET=cpu
 RUNS=${RUNS:-sota-check/runs/pretrained}
@@ -21,8 +21,8 @@ case "$NAME" in
     INT8=(--int8 diffusion) ;;
   maze2d-umaze)
     UMAZE=(diffusion.steps="${UMAZE_STEPS:-16000}" eval.every=8000 eval.every_episodes=20 threads=1)
-    OMP_NUM_THREADS=1 dadp maze2d-umaze 0 "${UMAZE[@]}" eval.seed=100 eval.episodes=20
-    OMP_NUM_THREADS=1 dadp maze2d-umaze 0 "${UMAZE[@]}" eval.tag=reported
+    OMP_NUM_THREADS=1 dadp maze2d-umaze 0 "${UMAZE[@]}" eval.seed=100 eval.episodes=20 eval.tag=validation
+    OMP_NUM_THREADS=1 dadp maze2d-umaze 0 "${UMAZE[@]}"
     INT8=() ;;
   *) echo "error: no pretrained recipe named $NAME (hopper-medium, maze2d-umaze)" >&2; exit 2 ;;
 esac

@@ -188,8 +188,8 @@ def test_pretrained_recipes_are_the_runs_of_their_tables(tmp_path):
     (table3_seed0,) = [compose(c)[1] for c in calls if c[0] == "examples/dadp/dadp.py"]
     umaze = ["diffusion.steps=16000", "eval.every=8000", "eval.every_episodes=20", "threads=1"]
     umaze_runs = [
-        example_config("dadp", [*umaze, "eval.seed=100", "eval.episodes=20"]),
-        example_config("dadp", [*umaze, "eval.tag=reported"]),  # the main job's 50 episodes
+        example_config("dadp", [*umaze, "eval.seed=100", "eval.episodes=20", "eval.tag=validation"]),
+        example_config("dadp", umaze),  # the main job's 50 episodes
     ]
     for name, reference in (("hopper-medium", [table3_seed0]), ("maze2d-umaze", umaze_runs)):
         calls, _ = dry_run("pretrained.sh", tmp_path, name, RUNS=str(tmp_path / "pre"))
