@@ -61,19 +61,24 @@ baseline() {
 # else the shipped SAC run re-run (examples/sac/sac.py, seed 0) up to the shipped medium frames,
 # once, under $RUNS/sac/ENV_ID (bit-for-bit the shipped buffer: the generator checks its digest).
 sac_run() {
+  # the shipped SAC run re-run to its medium frames: bit for bit, so its buffer is the shipped
+  # medium-replay (the generator checks the digest); a run that was resumed is re-run in the same
+  # segments (selection.json's medium_replay.resumed_at), each continuing from the last one's state
   local env_id=$1 var="SAC_RUN_${1%%-*}"
   if [ -n "${!var:-}" ]; then echo "${!var}"; return; fi
-  local dir="$RUNS/sac/$env_id" frames
-  frames=$(python -c "import json, sys; from torchrl_dadp.data.generate import sac_assets_dir; \
-print(json.loads((sac_assets_dir(sys.argv[1]) / 'selection.json').read_text())['medium_replay']['frames'])" "$env_id")
-  if [ ! -f "$dir/index.json" ] || [ "$(python -c "import json, sys; print(json.load(open(sys.argv[1]))[-1]['frames'])" "$dir/index.json")" -lt "$frames" ]; then
-    python examples/sac/sac.py env.name="$env_id" collector.total_frames="$frames" checkpoint.resume=false \
-      hydra.run.dir="$dir" >&2
+  local dir="$RUNS/sac/$env_id" segments stop resume=false
+  segments=$(python -c "import json, sys; from torchrl_dadp.data.generate import sac_assets_dir; \
+r = json.loads((sac_assets_dir(sys.argv[1]) / 'selection.json').read_text())['medium_replay']; \
+print(*r.get('resumed_at', []), r['frames'])" "$env_id")
+  if [ ! -f "$dir/index.json" ] || [ "$(python -c "import json, sys; print(json.load(open(sys.argv[1]))[-1]['frames'])" "$dir/index.json")" -lt "${segments##* }" ]; then
+    for stop in $segments; do
+      python examples/sac/sac.py env.name="$env_id" collector.total_frames="$stop" \
+        checkpoint.resume="$resume" hydra.run.dir="$dir" >&2
+      resume=true
+    done
   fi
   echo "$dir"
 }
-
-# replay_run TASK: "data.run=<folder>" for a locomotion medium-replay task (nothing otherwise)
 replay_run() {
   declare -A ids=([hopper]=Hopper-v5 [walker2d]=Walker2d-v5 [halfcheetah]=HalfCheetah-v5)
   case "$1" in

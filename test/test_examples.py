@@ -185,6 +185,16 @@ def test_sac_resumes_from_its_state(tmp_path):
     before = (run / "replay.hdf5").read_bytes()
     _sac(run, tmp_path, frames=1800)  # nothing left to collect
     assert (run / "replay.hdf5").read_bytes() == before
+    # the shipped selection says where the run resumed: sota-check's sac_run re-runs it in the
+    # same segments, the only way to the same buffer (a resumed run starts new episodes there)
+    from torchrl_dadp.data.generation.locomotion import export_actors, medium_target
+
+    index[2]["selection_return"] = medium_target("Hopper-v5")  # the 1800-frame actor is medium
+    (run / "index.json").write_text(json.dumps(index))
+    selection = export_actors(run, "Hopper-v5", tmp_path / "assets")
+    assert selection["medium"]["frames"] == 1800
+    assert selection["medium_replay"]["resumed_at"] == [1200]
+    assert [e.get("resumed_at") for e in selection["history"]] == [None, None, 1200]
 
 
 def test_sac_state_round_trip_and_mismatch(tmp_path):

@@ -413,8 +413,23 @@ def export_actors(run: str | os.PathLike, env_name: str, out_dir: str | os.PathL
 
         frames = int(selection["medium"]["frames"])
         replay = medium_replay_arrays(read_d4rl_hdf5(replay_path), frames)
-        selection["medium_replay"] = {"frames": frames, "digest": replay_digest(replay)}
-    keep = ("frames", "eval_return", "wall_s", "selection_return", "selection_se", "selection_episodes")
+        # a resumed run starts new episodes where it resumed: re-running it to the same buffer
+        # resumes at the same frames (sota-check's sac_run)
+        resumed = sorted({e["resumed_at"] for e in index if e.get("resumed_at", frames) < frames})
+        selection["medium_replay"] = {
+            "frames": frames,
+            "digest": replay_digest(replay),
+            "resumed_at": resumed,
+        }
+    keep = (
+        "frames",
+        "eval_return",
+        "wall_s",
+        "selection_return",
+        "selection_se",
+        "selection_episodes",
+        "resumed_at",
+    )
     selection["history"] = [{k: e[k] for k in keep if k in e} for e in index]
     with atomic_path(out_dir / "selection.json", overwrite=True) as tmp:
         tmp.write_text(json.dumps(selection, indent=1) + "\n")
