@@ -6,8 +6,10 @@
 # hopper-medium: training seed 0 of table3_mini.sh (the recipe of docs/locomotion.md), evaluated on
 # its 10 reported episodes; the diffusion model is stored 8-bit per channel, the rest half precision.
 # maze2d-umaze: the README main job's recipe (docs/alignment.md) at UMAZE_STEPS diffusion updates (one
-# thread), the EMA model scored on the validation episodes at 8000 and 16000 updates (how the budget was
-# chosen, docs/pretrained/maze2d-umaze.md; eval.tag=validation), then on the main job's 50 episodes.
+# thread; 8000, chosen over 16000 on the validation episodes: docs/pretrained/maze2d-umaze.md, whose
+# comparison UMAZE_STEPS=16000 reproduces), the EMA model scored on the validation episodes every 8000
+# updates and at the end (eval.tag=validation), then on the main job's 50 episodes. The bundle is
+# re-scored with the run's thread count.
 NAME=${1:?usage: bash sota-check/pretrained.sh NAME   (hopper-medium | maze2d-umaze)}
 PRESET=cpu
 RUNS=${RUNS:-sota-check/runs/pretrained}
@@ -16,11 +18,13 @@ OUT=${OUT:-$RESULTS/pretrained/$NAME.pt}
 case "$NAME" in
   hopper-medium)
     DATA_STEPS=1000000
+    THREADS=2
     dadp hopper-medium 0 diffusion.steps=8000 return_model.steps=2000 dynamics.steps=5000 \
       eval.episodes=10 planner.sampler=ddim planner.num_sample_steps=3 planner.replan_every=1
     INT8=(--int8 diffusion) ;;
   maze2d-umaze)
-    UMAZE=(diffusion.steps="${UMAZE_STEPS:-16000}" eval.every=8000 eval.every_episodes=20 threads=1)
+    THREADS=1
+    UMAZE=(diffusion.steps="${UMAZE_STEPS:-8000}" eval.every=8000 eval.every_episodes=20 threads=1)
     OMP_NUM_THREADS=1 dadp maze2d-umaze 0 "${UMAZE[@]}" eval.seed=100 eval.episodes=20 eval.tag=validation
     OMP_NUM_THREADS=1 dadp maze2d-umaze 0 "${UMAZE[@]}"
     INT8=() ;;
@@ -28,4 +32,4 @@ case "$NAME" in
 esac
 python -m torchrl_dadp.pretrained export "$RUNS/$NAME/seed0" "$OUT" "${INT8[@]}" \
   --card "sota-check/pretrained/$NAME.json" --overwrite
-python -m torchrl_dadp.pretrained evaluate "$OUT" --threads 2 --json "${OUT%.pt}.scores.json"
+OMP_NUM_THREADS=$THREADS python -m torchrl_dadp.pretrained evaluate "$OUT" --threads "$THREADS" --json "${OUT%.pt}.scores.json"

@@ -7,10 +7,15 @@ import importlib.util
 import os
 from pathlib import Path
 
-import gymnasium as gym
-import numpy as np
-import pytest
-import torch
+# One OpenMP thread per process, set before torch loads its runtime and inherited by every app the
+# tests start: torch.set_num_threads(1) alone still left 2-thread OpenMP regions (docs/performance.md),
+# and the suite's processes share 2 cores.
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import gymnasium as gym  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+import torch  # noqa: E402
 
 torch.set_num_threads(1)  # tiny models gain nothing from threads; avoids oversubscription
 

@@ -267,7 +267,8 @@ def test_shipped_bundle_plans_in_a_fresh_env_and_matches_its_card(name):
         env.append_transform(planner.make_tensordict_primer())
         rollout = env.rollout(5, policy=planner, break_when_any_done=False)
         assert rollout["action"].isfinite().all() and rollout["action"].abs().max() <= 1, variant
-        assert rollout["planner", "step"].reshape(-1).tolist() == [0] * 5  # replans every step
+        every = summary["planner"]["replan_every"]  # the card's replanning (1: every step)
+        assert rollout["planner", "step"].reshape(-1).tolist() == [t % every for t in range(5)]
 
 
 @pytest.mark.slow

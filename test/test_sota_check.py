@@ -182,11 +182,11 @@ def test_collect_seeds_pairs_each_seed_and_pools_the_differences(tmp_path):
 
 def test_pretrained_recipes_are_the_runs_of_their_tables(tmp_path):
     """pretrained.sh trains exactly table3_mini.sh's seed 0 (hopper-medium) and the README main job
-    at 16000 updates (maze2d-umaze: validated on eval.seed=100, reported on the main job's episodes),
+    at one thread (maze2d-umaze: validated on eval.seed=100, reported on the main job's episodes),
     then exports and evaluates the bundle with its card's entries."""
     calls, _ = dry_run("table3_mini.sh", tmp_path, SEEDS="0", ALGOS="")
     (table3_seed0,) = [compose(c)[1] for c in calls if c[0] == "examples/dadp/dadp.py"]
-    umaze = ["diffusion.steps=16000", "eval.every=8000", "eval.every_episodes=20", "threads=1"]
+    umaze = ["diffusion.steps=8000", "eval.every=8000", "eval.every_episodes=20", "threads=1"]
     umaze_runs = [
         example_config("dadp", [*umaze, "eval.seed=100", "eval.episodes=20", "eval.tag=validation"]),
         example_config("dadp", umaze),  # the main job's 50 episodes
@@ -201,6 +201,8 @@ def test_pretrained_recipes_are_the_runs_of_their_tables(tmp_path):
         assert json.loads((ROOT / card).read_text())["name"] == name
         assert ("--int8" in export) == (name == "hopper-medium")
         assert evaluate[2:4] == ["evaluate", export[4]]
+        threads = evaluate[evaluate.index("--threads") + 1]  # the training run's
+        assert threads == str(select(train[0], "threads")), name
     out = subprocess.run(
         ["bash", str(ROOT / "sota-check" / "pretrained.sh"), "walker2d-medium"],
         capture_output=True,
