@@ -87,6 +87,9 @@ def test_readme_plan_with_a_pretrained_planner_runs():
     assert planner.horizon == 32 and planner.replan_every == 1 and planner.guide.beta_f > 0
     assert rollout["action"].abs().max() <= 1 and rollout["action"].isfinite().all()
     assert rollout.shape[-1] >= 20  # the hopper stands for a while under the pretrained planner
+    maze_planner, path = namespace["maze_planner"], namespace["path"]
+    assert maze_planner.horizon == 128 and maze_planner.replan_every == 32
+    assert path.shape[-1] == 300 and path["next", "success"].any()  # it reaches the goal
 
 
 def test_core_dependencies_are_torchrls_and_the_rest_are_extras(monkeypatch):
