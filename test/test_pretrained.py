@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import json
+import os
+import subprocess
+import sys
 
 import pytest
 import torch
@@ -230,6 +233,16 @@ def test_the_card_records_the_task_and_scores_and_evaluation_repeats_them(run, t
         f"| dadp-f | {first['score_mean']:.1f} ± {first['score_se']:.1f} | 2 | 1.5 ± 0.5 |" in out
     )
     assert json.loads((tmp_path / "s.json").read_text())["dadp-f"]["scores"] == first["scores"]
+    # the command line (python -m: the module is __main__ there), as sota-check/pretrained.sh runs it
+    cli = subprocess.run(
+        [sys.executable, "-m", "torchrl_dadp.pretrained", "evaluate", str(path), "--variants",
+         "dadp-f", "--threads", "1"],
+        capture_output=True,
+        text=True,
+        env={**os.environ, "MPLBACKEND": "Agg"},
+    )
+    assert cli.returncode == 0, cli.stderr
+    assert f"| dadp-f | {first['score_mean']:.1f} ± {first['score_se']:.1f} | 2 |" in cli.stdout
     assert main(["evaluate", "pretrained:nowhere"]) == 2
     assert "no pretrained planner of that name" in capsys.readouterr().err
 

@@ -544,4 +544,8 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    # run as the package's module, not as __main__: a second copy of this file would define a
+    # second PretrainedBundle class, which load_planner (importing the package's) would not know
+    from torchrl_dadp.pretrained import main as _main
+
+    raise SystemExit(_main())
