@@ -235,8 +235,17 @@ def test_the_card_records_the_task_and_scores_and_evaluation_repeats_them(run, t
     assert json.loads((tmp_path / "s.json").read_text())["dadp-f"]["scores"] == first["scores"]
     # the command line (python -m: the module is __main__ there), as sota-check/pretrained.sh runs it
     cli = subprocess.run(
-        [sys.executable, "-m", "torchrl_dadp.pretrained", "evaluate", str(path), "--variants",
-         "dadp-f", "--threads", "1"],
+        [
+            sys.executable,
+            "-m",
+            "torchrl_dadp.pretrained",
+            "evaluate",
+            str(path),
+            "--variants",
+            "dadp-f",
+            "--threads",
+            "1",
+        ],
         capture_output=True,
         text=True,
         env={**os.environ, "MPLBACKEND": "Agg"},
