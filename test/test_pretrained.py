@@ -260,7 +260,7 @@ def test_the_card_records_the_task_and_scores_and_evaluation_repeats_them(run, t
 # The bundles that ship with the package
 
 ROOT = __import__("pathlib").Path(__file__).resolve().parents[1]
-SHIPPED = ["hopper-medium"]
+SHIPPED = ["hopper-medium", "maze2d-umaze"]
 
 
 def _card_block(name):
