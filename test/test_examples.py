@@ -115,8 +115,7 @@ def test_sac_checkpoints_and_replay(tmp_path):
         == 0
     )
 
-
-
+@pytest.mark.slow  # two SAC runs (~40 s); the resume test below runs SAC in the default suite
 def test_sac_run_is_reproducible_and_medium_replay_is_checked(tmp_path, monkeypatch, capsys):
     """Two SAC runs with the same settings write the same buffer and actors, bit for bit (what makes
     medium-replay reproducible from the committed actors' selection); the generator checks a re-run's
@@ -607,6 +606,7 @@ def test_sota_collect_pools_seeds_beside_the_paper(tmp_path):
     )
 
 
+@pytest.mark.slow  # ~50 s; test_trainers' bitwise resume tests cover the trainer state in seconds
 def test_dadp_resumes_after_sigkill_with_identical_results(tmp_path):
     """SIGKILL mid-stage, same command again: resumes from the trainer checkpoint and ends with the
     checkpoints and evaluation returns of an uninterrupted run (same seed: deterministic on CPU)."""
