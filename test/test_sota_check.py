@@ -188,7 +188,9 @@ def test_pretrained_recipes_are_the_runs_of_their_tables(tmp_path):
     (table3_seed0,) = [compose(c)[1] for c in calls if c[0] == "examples/dadp/dadp.py"]
     umaze = ["diffusion.steps=8000", "eval.every=8000", "eval.every_episodes=20", "threads=1"]
     umaze_runs = [
-        example_config("dadp", [*umaze, "eval.seed=100", "eval.episodes=20", "eval.tag=validation"]),
+        example_config(
+            "dadp", [*umaze, "eval.seed=100", "eval.episodes=20", "eval.tag=validation"]
+        ),
         example_config("dadp", umaze),  # the main job's 50 episodes
     ]
     for name, reference in (("hopper-medium", [table3_seed0]), ("maze2d-umaze", umaze_runs)):
@@ -209,3 +211,39 @@ def test_pretrained_recipes_are_the_runs_of_their_tables(tmp_path):
         text=True,
     )
     assert out.returncode == 2 and "no pretrained recipe named walker2d-medium" in out.stderr
+
+
+def test_sac_run_replays_a_resumed_run_in_its_segments(tmp_path):
+    """common.sh's sac_run re-runs the shipped SAC run to its medium frames; a run that was resumed
+    (selection.json's medium_replay.resumed_at) is re-run in the same segments, the first from
+    scratch and each later one resuming, so its buffer is the shipped one."""
+    bin_dir = tmp_path / "bin"
+    bin_dir.mkdir()
+    calls = tmp_path / "calls"
+    stub = bin_dir / "python"  # medium_replay of a selection resumed at 100k and 230k; SAC recorded
+    stub.write_text(
+        "#!/usr/bin/env bash\n"
+        f'if [ "$1" = -c ]; then echo "100000 230000 340000"; exit 0; fi\n'
+        f'echo "$*" >> {calls}\n'
+    )
+    stub.chmod(0o755)
+    script = f"source {ROOT / 'sota-check' / 'common.sh'}; sac_run Walker2d-v5"
+    out = subprocess.run(
+        ["bash", "-c", script],
+        env={
+            **os.environ,
+            "PATH": f"{bin_dir}{os.pathsep}{os.environ['PATH']}",
+            "RUNS": str(tmp_path),
+        },
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == f"{tmp_path}/sac/Walker2d-v5"
+    run = f"hydra.run.dir={tmp_path}/sac/Walker2d-v5"
+    assert calls.read_text().splitlines() == [
+        f"examples/sac/sac.py env.name=Walker2d-v5 collector.total_frames={frames} "
+        f"checkpoint.resume={resume} {run}"
+        for frames, resume in ((100000, "false"), (230000, "true"), (340000, "true"))
+    ]
