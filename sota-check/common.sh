@@ -60,10 +60,9 @@ baseline() {
 # sac_run ENV_ID: a SAC run folder holding ENV_ID's medium-replay buffer. $SAC_RUN_<Env> when set;
 # else the shipped SAC run re-run (examples/sac/sac.py, seed 0) up to the shipped medium frames,
 # once, under $RUNS/sac/ENV_ID (bit-for-bit the shipped buffer: the generator checks its digest).
+# A shipped run that was resumed is re-run in the same segments (selection.json's
+# medium_replay.resumed_at), each continuing from the last one's state.
 sac_run() {
-  # the shipped SAC run re-run to its medium frames: bit for bit, so its buffer is the shipped
-  # medium-replay (the generator checks the digest); a run that was resumed is re-run in the same
-  # segments (selection.json's medium_replay.resumed_at), each continuing from the last one's state
   local env_id=$1 var="SAC_RUN_${1%%-*}"
   if [ -n "${!var:-}" ]; then echo "${!var}"; return; fi
   local dir="$RUNS/sac/$env_id" segments stop resume=false
@@ -79,6 +78,8 @@ print(*r.get('resumed_at', []), r['frames'])" "$env_id")
   fi
   echo "$dir"
 }
+
+# replay_run TASK: "data.run=<folder>" for a locomotion medium-replay task (nothing otherwise)
 replay_run() {
   declare -A ids=([hopper]=Hopper-v5 [walker2d]=Walker2d-v5 [halfcheetah]=HalfCheetah-v5)
   case "$1" in

@@ -24,9 +24,9 @@ case "$NAME" in
     INT8=(--int8 diffusion) ;;
   maze2d-umaze)
     THREADS=1
-    UMAZE=(diffusion.steps="${UMAZE_STEPS:-8000}" eval.every=8000 eval.every_episodes=20 threads=1)
-    OMP_NUM_THREADS=1 dadp maze2d-umaze 0 "${UMAZE[@]}" eval.seed=100 eval.episodes=20 eval.tag=validation
-    OMP_NUM_THREADS=1 dadp maze2d-umaze 0 "${UMAZE[@]}"
+    UMAZE=(diffusion.steps="${UMAZE_STEPS:-8000}" eval.every=8000 eval.every_episodes=20 threads=$THREADS)
+    OMP_NUM_THREADS=$THREADS dadp maze2d-umaze 0 "${UMAZE[@]}" eval.seed=100 eval.episodes=20 eval.tag=validation
+    OMP_NUM_THREADS=$THREADS dadp maze2d-umaze 0 "${UMAZE[@]}"
     INT8=() ;;
   *) echo "error: no pretrained recipe named $NAME (hopper-medium, maze2d-umaze)" >&2; exit 2 ;;
 esac

@@ -115,6 +115,7 @@ def test_sac_checkpoints_and_replay(tmp_path):
         == 0
     )
 
+
 @pytest.mark.slow  # two SAC runs (~40 s); the resume test below runs SAC in the default suite
 def test_sac_run_is_reproducible_and_medium_replay_is_checked(tmp_path, monkeypatch, capsys):
     """Two SAC runs with the same settings write the same buffer and actors, bit for bit (what makes

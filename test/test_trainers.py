@@ -185,22 +185,27 @@ def test_resuming_with_other_settings_names_each_difference(maze_buffer, tmp_pat
     assert resumed.collected_frames == 2
 
 
+def _maze_planner(trainer, normalizers, action_mode):
+    """A one-plan U-Maze planner around the trainer's diffusion model (the hooks' ``make_policy``)."""
+    return DADPPlanner(
+        trainer.loss_module.diffusion_model,
+        horizon=8,
+        num_candidates=1,
+        replan_every=None,
+        action_mode=action_mode,
+        observation_normalizer=normalizers["observation"],
+        action_normalizer=normalizers["action"],
+        goal_key="desired_goal",
+    )
+
+
 def test_planner_evaluation_hook_logs_scores(maze_buffer):
     rb, normalizers = maze_buffer
     loss = _diffusion_loss()
     env = make_maze2d_env("umaze", max_episode_steps=5, seed=0)
 
     def make_policy(trainer):
-        return DADPPlanner(
-            trainer.loss_module.diffusion_model,
-            horizon=8,
-            num_candidates=1,
-            replan_every=None,
-            action_mode="follow",
-            observation_normalizer=normalizers["observation"],
-            action_normalizer=normalizers["action"],
-            goal_key="desired_goal",
-        )
+        return _maze_planner(trainer, normalizers, "follow")
 
     hook = PlannerEvaluationHook(
         make_policy,
@@ -240,16 +245,7 @@ def test_planner_evaluation_hook_leaves_training_unchanged(maze_buffer):
 
     def make_policy(trainer):
         draws.append(torch.rand(()).item())  # the evaluation's stream, drawn where it starts
-        return DADPPlanner(
-            trainer.loss_module.diffusion_model,
-            horizon=8,
-            num_candidates=1,
-            replan_every=None,
-            action_mode="plan",
-            observation_normalizer=normalizers["observation"],
-            action_normalizer=normalizers["action"],
-            goal_key="desired_goal",
-        )
+        return _maze_planner(trainer, normalizers, "plan")
 
     def train(with_hook):
         torch.manual_seed(0)
