@@ -8,6 +8,13 @@ RUNS=${RUNS:-sota-check/runs/$PRESET}
 RESULTS=${RESULTS:-sota-check/results}
 mkdir -p "$RUNS" "$RESULTS"
 export MPLBACKEND=Agg
+# JOBS: how many task chains `spawn` runs at once (1: in order, in this shell). THREADS: the threads
+# of every DADP and baseline app (threads=, and OMP_NUM_THREADS, which torch reads at import); its
+# default is one per job when JOBS > 1, else each app's own.
+JOBS=${JOBS:-1}
+if [ "$JOBS" -gt 1 ]; then THREADS=${THREADS:-1}; fi
+THREADS=${THREADS:-}
+if [ -n "$THREADS" ]; then export OMP_NUM_THREADS=$THREADS; fi
 
 # D4RL dataset sizes (the paper's data); the cpu preset uses 200k steps everywhere.
 # DATA_STEPS (when set) overrides both.
@@ -29,9 +36,50 @@ dadp() {
   shift 2
   set -- $(replay_run "$task") "$@"
   python examples/dadp/dadp.py preset="$PRESET" task="$task" seed="$seed" \
-    eval.seed=$((1000 * seed)) data.steps="$(data_steps "$task")" \
+    eval.seed=$((1000 * seed)) data.steps="$(data_steps "$task")" $(threads_arg) \
     hydra.run.dir="$RUNS/$task/seed$seed" "$@"
 }
+
+# threads_arg: "threads=$THREADS" when THREADS is set (nothing otherwise)
+threads_arg() {
+  if [ -n "$THREADS" ]; then echo "threads=$THREADS"; fi
+}
+
+# spawn NAME CMD...: run CMD (a function or command) as one job. JOBS=1: now, in this shell. JOBS > 1:
+# in the background once fewer than JOBS run, its output in $RUNS/logs/NAME.log; `join` waits for
+# all. A failed job stops the script (its status) at the next spawn or join, and the other jobs with it.
+SPAWNED=()
+spawn() {
+  local name=$1
+  shift
+  if [ "$JOBS" -le 1 ]; then "$@"; return; fi
+  reap $((JOBS - 1))
+  mkdir -p "$RUNS/logs"
+  echo "spawn: $name (log: $RUNS/logs/$name.log)" >&2
+  "$@" > "$RUNS/logs/$name.log" 2>&1 &
+  SPAWNED+=($!)
+}
+join() { reap 0; }
+# reap N: wait until at most N spawned jobs run; `wait PID` returns a finished job's status (set -e)
+reap() {
+  local pid alive
+  while :; do
+    alive=()
+    for pid in "${SPAWNED[@]}"; do
+      if kill -0 "$pid" 2>/dev/null; then alive+=("$pid"); else wait "$pid"; fi
+    done
+    SPAWNED=("${alive[@]}")
+    if [ "${#SPAWNED[@]}" -le "$1" ]; then return; fi
+    sleep 0.1
+  done
+}
+# on exit (a failed job, Ctrl-C): the jobs still running, with the apps they started
+kill_tree() {
+  local child
+  for child in $(pgrep -P "$1" || true); do kill_tree "$child"; done
+  kill "$1" 2>/dev/null || true
+}
+trap 'for pid in "${SPAWNED[@]}"; do kill_tree "$pid"; done' EXIT
 
 # dadp_episodes TASK: how many episodes `dadp TASK` evaluates (its composed config)
 dadp_episodes() {
@@ -54,7 +102,7 @@ baseline() {
   set -- $(replay_run "$task") "$@"
   python examples/baselines/offline.py task="$task" algo="$algo" seed="$seed" \
     eval.seed=$((1000 * seed)) eval.episodes="$(dadp_episodes "$task")" \
-    data.steps="$(data_steps "$task")" hydra.run.dir="$RUNS/$task/$algo/seed$seed" "$@"
+    data.steps="$(data_steps "$task")" $(threads_arg) hydra.run.dir="$RUNS/$task/$algo/seed$seed" "$@"
 }
 
 # sac_run ENV_ID: a SAC run folder holding ENV_ID's medium-replay buffer. $SAC_RUN_<Env> when set;

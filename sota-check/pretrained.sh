@@ -3,7 +3,8 @@
 # its card (docs/pretrained/NAME.md).
 #   bash sota-check/pretrained.sh hopper-medium   -> $RUNS/hopper-medium/seed0, $OUT and its scores
 #   OUT=torchrl_dadp/assets/pretrained/hopper-medium.pt bash sota-check/pretrained.sh hopper-medium
-# hopper-medium: training seed 0 of table3_mini.sh (the recipe of docs/locomotion.md), evaluated on
+# THREADS (common.sh) sets each recipe's thread count: dadp passes it to the app.
+# hopper-medium: training seed 0 of `JOBS=1 table3_mini.sh` (docs/locomotion.md's runs), evaluated on
 # its 10 reported episodes; the diffusion model is stored 8-bit per channel, the rest half precision.
 # maze2d-umaze: the README main job's recipe (docs/alignment.md) at UMAZE_STEPS diffusion updates (one
 # thread; 8000, chosen over 16000 on the validation episodes: docs/pretrained/maze2d-umaze.md, whose
@@ -24,7 +25,7 @@ case "$NAME" in
     INT8=(--int8 diffusion) ;;
   maze2d-umaze)
     THREADS=1
-    UMAZE=(diffusion.steps="${UMAZE_STEPS:-8000}" eval.every=8000 eval.every_episodes=20 threads=$THREADS)
+    UMAZE=(diffusion.steps="${UMAZE_STEPS:-8000}" eval.every=8000 eval.every_episodes=20)
     OMP_NUM_THREADS=$THREADS dadp maze2d-umaze 0 "${UMAZE[@]}" eval.seed=100 eval.episodes=20 eval.tag=validation
     OMP_NUM_THREADS=$THREADS dadp maze2d-umaze 0 "${UMAZE[@]}"
     INT8=() ;;

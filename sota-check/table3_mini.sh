@@ -7,6 +7,8 @@
 # Recipe: the cpu preset with STEPS diffusion updates, 2000 return-model updates, 5000 updates per VAE;
 # the planner replans at every step with 3-step DDIM over 4 J-ranked candidates (chosen against
 # closed-loop DDPM on validation episodes: docs/locomotion.md).
+# JOBS=2 runs two seeds (then the baselines) side by side at one thread each, the way the script fits
+# 90 min on 2 cores; JOBS=1 runs everything in order at the apps' 2 threads (the reported table's runs).
 #   bash sota-check/table3_mini.sh   -> sota-check/results/mini_loco_table3.md, mini_loco_table2.md, mini_loco_seeds.md
 #   TASK=halfcheetah-medium SEEDS=0 STEPS=4000 bash sota-check/table3_mini.sh   (the second env)
 PRESET=cpu
@@ -14,22 +16,29 @@ SEEDS=${SEEDS:-"0 1 2"}
 TASK=${TASK:-hopper-medium}
 RUNS=${RUNS:-sota-check/runs/mini_loco}
 STEPS=${STEPS:-8000}
+JOBS=${JOBS:-2}
 EPISODES=${EPISODES:-10}
 DATA_STEPS=${DATA_STEPS:-1000000}
 source "$(dirname "$0")/common.sh"
 PLANNER=(planner.sampler=ddim planner.num_sample_steps=3 planner.replan_every=1)
-for seed in $SEEDS; do
-  dadp "$TASK" "$seed" diffusion.steps="$STEPS" return_model.steps=2000 dynamics.steps=5000 \
+train_and_evaluate() {
+  dadp "$TASK" "$1" diffusion.steps="$STEPS" return_model.steps=2000 dynamics.steps=5000 \
     eval.episodes="$EPISODES" "${PLANNER[@]}"
-done
-for seed in $SEEDS; do
-  for algo in ${ALGOS:-iql td3bc bc}; do
-    case "$algo" in
-      bc) baseline "$TASK" bc "$seed" optim.steps=5000 eval.episodes="$EPISODES" ;;
-      *) baseline "$TASK" "$algo" "$seed" optim.steps=8000 eval.episodes="$EPISODES" ;;
-    esac
+}
+baselines() {
+  local seed algo
+  for seed in $SEEDS; do
+    for algo in ${ALGOS:-iql td3bc bc}; do
+      case "$algo" in
+        bc) baseline "$TASK" bc "$seed" optim.steps=5000 eval.episodes="$EPISODES" ;;
+        *) baseline "$TASK" "$algo" "$seed" optim.steps=8000 eval.episodes="$EPISODES" ;;
+      esac
+    done
   done
-done
+}
+for seed in $SEEDS; do spawn "$TASK-seed$seed" train_and_evaluate "$seed"; done
+spawn "$TASK-baselines" baselines
+join
 python sota-check/collect.py table3 "$RUNS" "$RESULTS/mini_loco_table3.md"
 python sota-check/collect.py table2 "$RUNS" "$RESULTS/mini_loco_table2.md"
 python sota-check/collect.py seeds "$RUNS" "$RESULTS/mini_loco_seeds.md"

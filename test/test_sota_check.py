@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -65,6 +66,10 @@ def dry_run(script: str, tmp_path: Path, *args: str, **env) -> tuple[list[list[s
     return [json.loads(line) for line in calls.read_text().splitlines()], out.stderr
 
 
+def seed_of(cfg):
+    return cfg.seed
+
+
 def compose(call: list[str]):
     app = APPS[call[0]]
     overrides = [a for a in call[1:] if not a.startswith("hydra.")]
@@ -119,9 +124,14 @@ def test_sota_scripts_compose_and_pair_baselines_with_dadp(script, tmp_path):
 def test_locomotion_minis_run_the_protocol_of_docs_locomotion(tmp_path):
     """table3_mini.sh: hopper-medium at 1M steps, three seeds, evaluation seed 1000·s, full-length
     episodes, 3-step DDIM replanning every step; table2_mini.sh skips envs without SAC actors."""
-    calls, _ = dry_run("table3_mini.sh", tmp_path)
-    runs = [compose(c)[1] for c in calls if c[0] == "examples/dadp/dadp.py"]
+    calls, stderr = dry_run("table3_mini.sh", tmp_path)
+    runs = sorted((compose(c)[1] for c in calls if c[0] == "examples/dadp/dadp.py"), key=seed_of)
     assert [(c.seed, c.eval.seed) for c in runs] == [(0, 0), (1, 1000), (2, 2000)]
+    # two jobs at once (JOBS=2, the default), each app at one thread; every job has its log
+    assert {c.threads for c in runs} == {1}
+    for job in ("seed0", "seed1", "seed2", "baselines"):
+        assert f"spawn: hopper-medium-{job}" in stderr
+        assert (tmp_path / "runs" / "logs" / f"hopper-medium-{job}.log").is_file()
     for c in runs:
         assert (c.env.name, c.data.level, c.data.steps) == ("Hopper-v5", "medium", 1_000_000)
         assert c.env.max_episode_steps is None  # Hopper-v5's own 1000-step limit
@@ -135,10 +145,14 @@ def test_locomotion_minis_run_the_protocol_of_docs_locomotion(tmp_path):
             10,
             ["diffuser", "dadp-f", "dadp-i"],
         )
-    algos = sorted(
-        compose(c)[1].algo.name for c in calls if c[0] == "examples/baselines/offline.py"
-    )
-    assert algos == ["bc"] * 3 + ["iql"] * 3 + ["td3bc"] * 3
+    baselines = [compose(c)[1] for c in calls if c[0] == "examples/baselines/offline.py"]
+    assert sorted(c.algo.name for c in baselines) == ["bc"] * 3 + ["iql"] * 3 + ["td3bc"] * 3
+    assert {c.threads for c in baselines} == {1}
+    # JOBS=1: in order, in the foreground, at the apps' own thread count (the reported table's runs)
+    calls, stderr = dry_run("table3_mini.sh", tmp_path, JOBS="1", RUNS=str(tmp_path / "runs1"))
+    in_order = [compose(c)[1] for c in calls if c[0] in APPS]
+    assert [c.seed for c in in_order] == [0, 1, 2] + [0] * 3 + [1] * 3 + [2] * 3
+    assert {c.threads for c in in_order} == {2} and "spawn:" not in stderr
     assert [c[1] for c in calls if c[0] == "sota-check/collect.py"] == ["table3", "table2", "seeds"]
 
     table2_calls, stderr = dry_run("table2_mini.sh", tmp_path, RUNS=str(tmp_path / "runs2"))
@@ -184,7 +198,7 @@ def test_pretrained_recipes_are_the_runs_of_their_tables(tmp_path):
     """pretrained.sh trains exactly table3_mini.sh's seed 0 (hopper-medium) and the README main job
     at one thread (maze2d-umaze: validated on eval.seed=100, reported on the main job's episodes),
     then exports and evaluates the bundle with its card's entries."""
-    calls, _ = dry_run("table3_mini.sh", tmp_path, SEEDS="0", ALGOS="")
+    calls, _ = dry_run("table3_mini.sh", tmp_path, SEEDS="0", ALGOS="", JOBS="1")
     (table3_seed0,) = [compose(c)[1] for c in calls if c[0] == "examples/dadp/dadp.py"]
     umaze = ["diffusion.steps=8000", "eval.every=8000", "eval.every_episodes=20", "threads=1"]
     umaze_runs = [
@@ -247,3 +261,44 @@ def test_sac_run_replays_a_resumed_run_in_its_segments(tmp_path):
         f"checkpoint.resume={resume} {run}"
         for frames, resume in ((100000, "false"), (230000, "true"), (340000, "true"))
     ]
+
+
+def test_spawn_runs_jobs_side_by_side_and_stops_on_a_failed_one(tmp_path):
+    """common.sh's spawn / join: at most JOBS jobs at once, each logged; a failed job fails the script
+    (its status) and stops the jobs still running; JOBS=1 runs in the foreground, in order."""
+
+    def script(jobs: int, fail: str) -> subprocess.CompletedProcess:
+        body = (
+            f"source {ROOT / 'sota-check' / 'common.sh'}\n"
+            "job() { echo \"start $1 $(date +%s.%N)\" >> " + str(tmp_path / "trace") + "; "
+            "sleep \"$2\"; if [ \"$1\" = \"$FAIL\" ]; then return 7; fi; echo \"done $1\"; }\n"
+            "spawn a job a 0.6\nspawn b job b 0.2\nspawn c job c 0.2\nspawn d job d 3\n"
+            "sleep 1\njoin\n"
+            "echo finished\n"
+        )
+        (tmp_path / "trace").unlink(missing_ok=True)
+        shutil.rmtree(tmp_path / "runs", ignore_errors=True)
+        return subprocess.run(
+            ["bash", "-c", body],
+            env={**os.environ, "JOBS": str(jobs), "FAIL": fail, "RUNS": str(tmp_path / "runs")},
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+
+    out = script(2, fail="none")
+    assert out.returncode == 0 and out.stdout.strip() == "finished", out.stderr
+    starts = dict(line.split()[1:] for line in (tmp_path / "trace").read_text().splitlines())
+    # b starts while a (0.6 s) runs; c waits for b (two at once), d for c
+    assert float(starts["b"]) - float(starts["a"]) < 0.5
+    assert float(starts["c"]) - float(starts["b"]) >= 0.2
+    assert (tmp_path / "runs" / "logs" / "a.log").read_text() == "done a\n"
+
+    out = script(2, fail="a")  # a fails while d runs: d (and its sleep) is stopped
+    assert out.returncode == 7 and "finished" not in out.stdout
+    assert "done d" not in (tmp_path / "runs" / "logs" / "d.log").read_text()
+    assert subprocess.run(["pgrep", "-f", "sleep 3"], capture_output=True).returncode == 1
+
+    out = script(1, fail="none")
+    assert out.returncode == 0
+    assert out.stdout.split() == ["done", "a", "done", "b", "done", "c", "done", "d", "finished"]
