@@ -270,8 +270,8 @@ def test_spawn_runs_jobs_side_by_side_and_stops_on_a_failed_one(tmp_path):
     def script(jobs: int, fail: str) -> subprocess.CompletedProcess:
         body = (
             f"source {ROOT / 'sota-check' / 'common.sh'}\n"
-            "job() { echo \"start $1 $(date +%s.%N)\" >> " + str(tmp_path / "trace") + "; "
-            "sleep \"$2\"; if [ \"$1\" = \"$FAIL\" ]; then return 7; fi; echo \"done $1\"; }\n"
+            'job() { echo "start $1 $(date +%s.%N)" >> ' + str(tmp_path / "trace") + "; "
+            'sleep "$2"; if [ "$1" = "$FAIL" ]; then return 7; fi; echo "done $1"; }\n'
             "spawn a job a 0.6\nspawn b job b 0.2\nspawn c job c 0.2\nspawn d job d 3\n"
             "sleep 1\njoin\n"
             "echo finished\n"
