@@ -41,14 +41,14 @@ def test_dataset_summary(tmp_path):
     assert (tmp_path / "hopper-v5-random.hdf5").exists()
 
 
-def _sac(run, cwd, frames=1200):
+def _sac(run, cwd, frames=1200, every=None):
     _run(
         [
             str(ROOT / "examples" / "sac" / "sac.py"),
             f"collector.total_frames={frames}",
             "collector.init_random_frames=400",
             "collector.frames_per_batch=300",
-            f"checkpoint.every_frames={frames // 2}",
+            f"checkpoint.every_frames={every or frames // 2}",
             "checkpoint.eval_episodes=1",
             f"hydra.run.dir={run}",
         ],
@@ -195,6 +195,32 @@ def test_sac_resumes_from_its_state(tmp_path):
     assert selection["medium"]["frames"] == 1800
     assert selection["medium_replay"]["resumed_at"] == [1200]
     assert [e.get("resumed_at") for e in selection["history"]] == [None, None, 1200]
+
+
+@pytest.mark.slow  # two SAC runs (~40 s alone, 2 min beside two SAC runs)
+def test_sac_run_does_not_depend_on_its_total_frames(tmp_path):
+    """A run to 1800 frames passes 1200 in the state a run to 1200 ends in: the same checkpoints,
+    evaluations and buffer. So a shipped run stopped after a checkpoint and resumed (its medium-replay)
+    is re-run by sota-check's sac_run as segments that stop exactly at the resume points."""
+    import torch
+
+    from torchrl_dadp.data import load_offline_dataset
+
+    short, long = tmp_path / "short", tmp_path / "long"
+    _sac(short, tmp_path, frames=1200, every=600)
+    _sac(long, tmp_path, frames=1800, every=600)
+    a = json.loads((short / "index.json").read_text())
+    b = json.loads((long / "index.json").read_text())
+    assert [e["frames"] for e in b] == [600, 1200, 1800]
+    for x, y in zip(a, b[:2]):
+        assert x["eval_returns"] == y["eval_returns"]
+        wa = torch.load(short / x["path"], weights_only=False)
+        wb = torch.load(long / y["path"], weights_only=False)
+        assert all(torch.equal(v, wb["state_dict"][k]) for k, v in wa["state_dict"].items())
+    ra = load_offline_dataset(short / "replay.hdf5").transitions
+    rb = load_offline_dataset(long / "replay.hdf5").transitions[:1200]
+    for key in ("observation", "action", ("next", "reward"), ("next", "observation")):
+        assert torch.equal(ra[key], rb[key]), key
 
 
 def test_sac_state_round_trip_and_mismatch(tmp_path):
