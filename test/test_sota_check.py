@@ -302,3 +302,25 @@ def test_spawn_runs_jobs_side_by_side_and_stops_on_a_failed_one(tmp_path):
     out = script(1, fail="none")
     assert out.returncode == 0
     assert out.stdout.split() == ["done", "a", "done", "b", "done", "c", "done", "d", "finished"]
+
+
+def test_walker2d_medium_replay_re_runs_the_shipped_sac_run_in_its_segments(tmp_path):
+    """Without SAC_RUN_Walker2d, walker2d-medium-replay is trained on the shipped Walker2d run re-run
+    by sac_run: from scratch to its resume point, then resumed to the medium frames (selection.json)."""
+    selection = json.loads(
+        (ROOT / "torchrl_dadp/assets/sac/Walker2d-v5/selection.json").read_text()
+    )
+    replay = selection["medium_replay"]
+    calls, _ = dry_run(
+        "table3.sh", tmp_path, PRESET="cpu", SEEDS="0", TASKS="walker2d-medium-replay"
+    )
+    sac = [c for c in calls if c[0] == "examples/sac/sac.py"]
+    run = str(tmp_path / "runs" / "sac" / "Walker2d-v5")
+    stops = [*replay["resumed_at"], replay["frames"]]
+    assert stops == [100_000, 420_000]
+    assert [(select(compose(c)[1], "collector.total_frames"), c[3]) for c in sac] == [
+        (stop, f"checkpoint.resume={'true' if i else 'false'}") for i, stop in enumerate(stops)
+    ]
+    assert all(c[-1] == f"hydra.run.dir={run}" for c in sac)
+    (dadp,) = [compose(c)[1] for c in calls if c[0] == "examples/dadp/dadp.py"]
+    assert (dadp.env.name, dadp.data.level, dadp.data.run) == ("Walker2d-v5", "medium-replay", run)
