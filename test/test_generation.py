@@ -156,7 +156,9 @@ class TestEvalEnvs:
         from torchrl_dadp.envs.reference_scores import compute_reference_scores
 
         shipped = self._shipped_references()
-        assert shipped["maze2d-umaze-pointmaze"] == compute_reference_scores("umaze", episodes=100, seed=0)
+        assert shipped["maze2d-umaze-pointmaze"] == compute_reference_scores(
+            "umaze", episodes=100, seed=0
+        )
         for name, ref in shipped.items():
             lo, hi = ref["ref_min"], ref["ref_max"]
             assert normalized_score(name, lo) == pytest.approx(0.0, abs=1e-9)
@@ -296,8 +298,14 @@ class TestLocomotion:
             path = f"checkpoints/actor_{frames:07d}.pt"
             (tmp_path / "checkpoints").mkdir(exist_ok=True)
             save_actor_checkpoint(
-                tmp_path / path, make_sac_actor(11, 3, hidden_sizes=(16, 16)), env_name="Hopper-v5",
-                frames=frames, eval_return=0.0, observation_dim=11, action_dim=3, hidden_sizes=[16, 16],
+                tmp_path / path,
+                make_sac_actor(11, 3, hidden_sizes=(16, 16)),
+                env_name="Hopper-v5",
+                frames=frames,
+                eval_return=0.0,
+                observation_dim=11,
+                action_dim=3,
+                hidden_sizes=[16, 16],
             )
             index.append({"frames": frames, "eval_return": 0.0, "path": path})
         write_index(tmp_path / "index.json", index)
@@ -405,6 +413,48 @@ class TestCLI:
             assert f["metadata/generator_version"][()] == GENERATOR_VERSION
             np.testing.assert_array_equal(f["observations"][:], good)  # same seed, same data
 
+    def test_cached_locomotion_file_of_other_actors_is_generated_again(self, tmp_path, monkeypatch):
+        """A cached medium / medium-expert file records the SHA-256 of the actors it was rolled out
+        with: reused while the shipped actors are the same, generated again (with a warning) when
+        they were replaced or the file does not say."""
+        import shutil
+
+        import h5py
+
+        import torchrl_dadp.data.generate as generate_module
+        from torchrl_dadp.data.generate import cached_dataset, sac_assets_dir
+
+        shipped = tmp_path / "assets"
+        shutil.copytree(sac_assets_dir("Hopper-v5"), shipped)
+        monkeypatch.setattr(generate_module, "sac_assets_dir", lambda env: shipped)
+
+        def make(level="medium"):
+            return cached_dataset(
+                "locomotion", "Hopper-v5", cache=tmp_path / "cache", steps=300, level=level
+            )
+
+        path = make()
+        with h5py.File(path, "r") as f:
+            recorded = f["metadata/actors_sha256"][()].decode()
+        stamp = path.stat().st_mtime_ns
+        assert make() == path and path.stat().st_mtime_ns == stamp  # the same actors: reused
+        expert = make("medium-expert")
+        with h5py.File(expert, "r") as f:
+            assert f["metadata/actors_sha256"][()].decode() != recorded  # medium and expert
+        shutil.copy(shipped / "expert.pt", shipped / "medium.pt")  # new medium actors ship
+        with pytest.warns(
+            UserWarning,
+            match=f"not rolled out with the shipped Hopper-v5 SAC actors \\(actors SHA-256 {recorded[:12]}",
+        ):
+            assert make() == path
+        with h5py.File(path, "r+") as f:
+            assert f["metadata/actors_sha256"][()].decode() != recorded
+            del f["metadata/actors_sha256"]  # a file from before the record
+        with pytest.warns(UserWarning, match="actors SHA-256 not recorded"):
+            make()
+        with pytest.warns(UserWarning, match="not rolled out with"):
+            make("medium-expert")  # its medium half changed too
+
     @pytest.mark.parametrize(
         "argv,message",
         [
@@ -443,9 +493,13 @@ class TestCLI:
 
 _SELECTIONS = {
     p.parent.name: json.loads(p.read_text())
-    for p in (Path(__file__).resolve().parents[1] / "torchrl_dadp" / "assets" / "sac").glob("*/selection.json")
+    for p in (Path(__file__).resolve().parents[1] / "torchrl_dadp" / "assets" / "sac").glob(
+        "*/selection.json"
+    )
 }
-SHIPPED_ACTOR_ENVS = sorted(e for e, s in _SELECTIONS.items() if "selection_episodes" in s["medium"])
+SHIPPED_ACTOR_ENVS = sorted(
+    e for e, s in _SELECTIONS.items() if "selection_episodes" in s["medium"]
+)
 
 
 class TestShippedActors:
@@ -474,16 +528,32 @@ class TestShippedActors:
         assert medium["selection_episodes"] >= SELECTION_EPISODES
         assert selection["target_return"] == pytest.approx(medium_target(env_name))
         evaluated = [e for e in selection["history"] if "selection_return" in e]
-        assert min(evaluated, key=lambda e: abs(e["selection_return"] - selection["target_return"]))[
-            "frames"
-        ] == medium["frames"]
+        assert (
+            min(evaluated, key=lambda e: abs(e["selection_return"] - selection["target_return"]))[
+                "frames"
+            ]
+            == medium["frames"]
+        )
         assert expert["selection_return"] == max(e["selection_return"] for e in evaluated)
         assert selection["medium_replay"]["frames"] == medium["frames"]
         actor, _ = load_actor_checkpoint(assets / "medium.pt")
         got = episode_returns(env_name, actor, episodes=3, seed=medium["selection_seed"])
         recorded_sd = medium["selection_se"] * np.sqrt(medium["selection_episodes"])
-        assert abs(got.mean() - medium["selection_return"]) < 4 * medium["selection_se"] + 2 * recorded_sd
+        assert (
+            abs(got.mean() - medium["selection_return"])
+            < 4 * medium["selection_se"] + 2 * recorded_sd
+        )
         out = tmp_path / "medium.hdf5"
-        argv = ["locomotion", "--env", env_name, "--level", "medium", "--steps", "2000", "--out", str(out)]
+        argv = [
+            "locomotion",
+            "--env",
+            env_name,
+            "--level",
+            "medium",
+            "--steps",
+            "2000",
+            "--out",
+            str(out),
+        ]
         assert generate_main(argv) == 0
         assert read_d4rl_hdf5(out)["actions"].shape[0] == 2000

@@ -163,6 +163,19 @@ def _load_selection(env_name: str, run: str | None) -> tuple[dict, Path]:
     return json.loads(path.read_text()), assets
 
 
+def _actors_sha256(selection: dict, root: Path, level: str) -> str:
+    """SHA-256 of the SAC actor files a ``level`` dataset is rolled out with (medium; medium-expert:
+    medium and expert; medium-replay: the run's medium checkpoint), recorded in the file's
+    ``metadata/actors_sha256`` so a cached file made from other actors is not reused."""
+    import hashlib
+
+    keys = ("medium", "expert") if level == "medium-expert" else ("medium",)
+    digest = hashlib.sha256()
+    for key in keys:
+        digest.update(hashlib.sha256((root / selection[key]["file"]).read_bytes()).digest())
+    return digest.hexdigest()
+
+
 def _medium_replay(args, medium: dict, metadata: dict) -> dict:
     """A SAC run's buffer up to its medium checkpoint (D4RL's ``convert_buffer.py``).
 
@@ -179,7 +192,11 @@ def _medium_replay(args, medium: dict, metadata: dict) -> dict:
     replay = read_d4rl_hdf5(path)
     held = len(replay["actions"])
     shipped_path = sac_assets_dir(args.env) / "selection.json"
-    shipped = json.loads(shipped_path.read_text()).get("medium_replay") if shipped_path.is_file() else None
+    shipped = (
+        json.loads(shipped_path.read_text()).get("medium_replay")
+        if shipped_path.is_file()
+        else None
+    )
 
     def cut(frames):
         try:
@@ -205,7 +222,9 @@ def _medium_replay(args, medium: dict, metadata: dict) -> dict:
         same = shipped["digest"] == digest
         metadata["reproduces_shipped"] = same
         if same:
-            print(f"{args.env} medium-replay: the buffer reproduces the shipped one (SHA-256 {digest[:12]})")
+            print(
+                f"{args.env} medium-replay: the buffer reproduces the shipped one (SHA-256 {digest[:12]})"
+            )
         else:
             warnings.warn(
                 f"{args.env} medium-replay: this run's first {frames:,} transitions differ from the "
@@ -249,7 +268,11 @@ def _locomotion(args) -> Path:
     else:
         selection, root = _load_selection(args.env, args.run)
         medium = selection["medium"]
-        metadata.update(medium_frames=medium["frames"], medium_eval_return=medium["eval_return"])
+        metadata.update(
+            medium_frames=medium["frames"],
+            medium_eval_return=medium["eval_return"],
+            actors_sha256=_actors_sha256(selection, root, args.level),
+        )
         if args.level == "medium-replay":
             arrays = _medium_replay(args, medium, metadata)
         else:
@@ -329,6 +352,39 @@ def _generator_version(path: Path) -> int | None:
         return None  # not HDF5: the loader names the problem
 
 
+def _recorded_actors(path: Path) -> str | None:
+    """``metadata/actors_sha256`` of a generated file (``None``: not recorded or unreadable)."""
+    import h5py
+
+    try:
+        with h5py.File(path, "r") as f:
+            entry = f.get("metadata/actors_sha256")
+            if entry is None:
+                return None
+            value = entry[()]
+            return value.decode() if isinstance(value, bytes) else str(value)
+    except (OSError, ValueError):
+        return None
+
+
+def _stale_actors(path: Path, env_name: str, level: str, run) -> str | None:
+    """Why a cached locomotion file was not rolled out with today's actors (``None``: it was, or
+    there are no actors to compare with)."""
+    try:
+        selection, root = _load_selection(env_name, None if run is None else str(run))
+        expected = _actors_sha256(selection, root, level)
+    except (OSError, KeyError, ValueError):
+        return None  # no actors here (the generation, if any, names the problem)
+    found = _recorded_actors(path)
+    if found == expected:
+        return None
+    where = f"the run {run}" if run is not None else f"the shipped {env_name} SAC actors"
+    return (
+        f"{path} was not rolled out with {where} (actors SHA-256 "
+        f"{found[:12] if found else 'not recorded'}, now {expected[:12]}); generating it again"
+    )
+
+
 def cached_dataset(
     kind: str,
     name: str,
@@ -347,7 +403,8 @@ def cached_dataset(
     is written atomically, so an interrupted generation leaves nothing to reuse. A
     locomotion file of an older generator (``metadata/generator_version`` below
     :data:`~torchrl_dadp.data.generation.locomotion.GENERATOR_VERSION`; medium-replay
-    excepted) is generated again, with a warning. Generation errors raise :class:`~torchrl_dadp.data.DatasetError`.
+    excepted), or one rolled out with other SAC actors than today's shipped ones (or
+    ``run``'s: ``metadata/actors_sha256``), is generated again, with a warning. Generation errors raise :class:`~torchrl_dadp.data.DatasetError`.
     """
     cache = Path(cache)
     if kind == "maze2d":
@@ -372,6 +429,11 @@ def cached_dataset(
                 f"are wrong; generating it again (version {GENERATOR_VERSION})",
                 stacklevel=2,
             )
+        elif found is not None and level != "random":
+            reason = _stale_actors(path, name, level, run)
+            if reason is not None:
+                stale = True
+                warnings.warn(reason, stacklevel=2)
     if path.exists() and not stale:
         return path
     args = _parser().parse_args(
