@@ -503,12 +503,12 @@ SHIPPED_ACTOR_ENVS = sorted(
 
 
 class TestShippedActors:
-    def test_only_hopper_keeps_its_five_episode_selection(self):
-        """Hopper's actors (session 3) were chosen on 5-episode evaluations and its run folder is gone:
-        the one documented exception until its SAC run is redone (docs/data.md); any other env ships a
-        ≥ 50-episode selection record."""
-        assert sorted(set(_SELECTIONS) - set(SHIPPED_ACTOR_ENVS)) == ["Hopper-v5"]
-        assert "HalfCheetah-v5" in SHIPPED_ACTOR_ENVS
+    def test_every_env_ships_a_fifty_episode_selection(self):
+        """Every shipped actor pair was chosen on ≥ 50-episode evaluations (Hopper's session-3 actors,
+        chosen on 5, were replaced in session 11), with a medium-replay digest to re-run it against."""
+        assert sorted(_SELECTIONS) == ["HalfCheetah-v5", "Hopper-v5", "Walker2d-v5"]
+        assert SHIPPED_ACTOR_ENVS == sorted(_SELECTIONS)
+        assert all("digest" in s["medium_replay"] for s in _SELECTIONS.values())
 
     @pytest.mark.parametrize("env_name", SHIPPED_ACTOR_ENVS)
     def test_shipped_actors_regenerate_data_at_their_recorded_level(self, env_name, tmp_path):

@@ -317,7 +317,7 @@ def test_walker2d_medium_replay_re_runs_the_shipped_sac_run_in_its_segments(tmp_
     sac = [c for c in calls if c[0] == "examples/sac/sac.py"]
     run = str(tmp_path / "runs" / "sac" / "Walker2d-v5")
     stops = [*replay["resumed_at"], replay["frames"]]
-    assert stops == [100_000, 420_000]
+    assert stops == [100_000, 420_000, 440_000]
     assert [(select(compose(c)[1], "collector.total_frames"), c[3]) for c in sac] == [
         (stop, f"checkpoint.resume={'true' if i else 'false'}") for i, stop in enumerate(stops)
     ]
