@@ -267,14 +267,12 @@ def test_spawn_runs_jobs_side_by_side_and_stops_on_a_failed_one(tmp_path):
     """common.sh's spawn / join: at most JOBS jobs at once, each logged; a failed job fails the script
     (its status) and stops the jobs still running; JOBS=1 runs in the foreground, in order."""
 
-    def script(jobs: int, fail: str) -> subprocess.CompletedProcess:
+    def script(jobs: int, fail: str, spawns: str) -> subprocess.CompletedProcess:
         body = (
             f"source {ROOT / 'sota-check' / 'common.sh'}\n"
             'job() { echo "start $1 $(date +%s.%N)" >> ' + str(tmp_path / "trace") + "; "
             'sleep "$2"; if [ "$1" = "$FAIL" ]; then return 7; fi; echo "done $1"; }\n'
-            "spawn a job a 0.6\nspawn b job b 0.2\nspawn c job c 0.2\nspawn d job d 3\n"
-            "sleep 1\njoin\n"
-            "echo finished\n"
+            f"{spawns}\njoin\necho finished\n"
         )
         (tmp_path / "trace").unlink(missing_ok=True)
         shutil.rmtree(tmp_path / "runs", ignore_errors=True)
@@ -286,20 +284,23 @@ def test_spawn_runs_jobs_side_by_side_and_stops_on_a_failed_one(tmp_path):
             timeout=60,
         )
 
-    out = script(2, fail="none")
+    four = "spawn a job a 0.6\nspawn b job b 0.2\nspawn c job c 0.2\nspawn d job d 0.2"
+    out = script(2, "none", four)
     assert out.returncode == 0 and out.stdout.strip() == "finished", out.stderr
     starts = dict(line.split()[1:] for line in (tmp_path / "trace").read_text().splitlines())
-    # b starts while a (0.6 s) runs; c waits for b (two at once), d for c
+    # b starts while a (0.6 s) runs; c waits for b (two at once), d for a slot too
     assert float(starts["b"]) - float(starts["a"]) < 0.5
     assert float(starts["c"]) - float(starts["b"]) >= 0.2
+    assert float(starts["d"]) - float(starts["b"]) >= 0.2
     assert (tmp_path / "runs" / "logs" / "a.log").read_text() == "done a\n"
 
-    out = script(2, fail="a")  # a fails while d runs: d (and its sleep) is stopped
+    # a fails while b still runs (both started at once): b and its sleep are stopped
+    out = script(2, "a", "spawn a job a 0.3\nspawn b job b 7\nsleep 1")
     assert out.returncode == 7 and "finished" not in out.stdout
-    assert "done d" not in (tmp_path / "runs" / "logs" / "d.log").read_text()
-    assert subprocess.run(["pgrep", "-f", "sleep 3"], capture_output=True).returncode == 1
+    assert "done b" not in (tmp_path / "runs" / "logs" / "b.log").read_text()
+    assert subprocess.run(["pgrep", "-f", "sleep 7"], capture_output=True).returncode == 1
 
-    out = script(1, fail="none")
+    out = script(1, "none", four)
     assert out.returncode == 0
     assert out.stdout.split() == ["done", "a", "done", "b", "done", "c", "done", "d", "finished"]
 
