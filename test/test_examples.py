@@ -165,6 +165,7 @@ def test_sac_run_is_reproducible_and_medium_replay_is_checked(tmp_path, monkeypa
     assert "holds 900 transitions, fewer than the 5,000 asked for" in capsys.readouterr().err
 
 
+@pytest.mark.slow  # two SAC runs and an export (25–55 s); test_sac_checkpoints_and_replay keeps SAC in the default suite
 def test_sac_resumes_from_its_state(tmp_path):
     """The same command in the same folder continues from ``state.pt``: the index goes on, the replay
     keeps every transition (the resumed episodes are new ids), and a finished run does nothing."""
