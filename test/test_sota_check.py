@@ -66,10 +66,6 @@ def dry_run(script: str, tmp_path: Path, *args: str, **env) -> tuple[list[list[s
     return [json.loads(line) for line in calls.read_text().splitlines()], out.stderr
 
 
-def seed_of(cfg):
-    return cfg.seed
-
-
 def compose(call: list[str]):
     app = APPS[call[0]]
     overrides = [a for a in call[1:] if not a.startswith("hydra.")]
@@ -125,7 +121,9 @@ def test_locomotion_minis_run_the_protocol_of_docs_locomotion(tmp_path):
     """table3_mini.sh: hopper-medium at 1M steps, three seeds, evaluation seed 1000·s, full-length
     episodes, 3-step DDIM replanning every step; table2_mini.sh skips envs without SAC actors."""
     calls, stderr = dry_run("table3_mini.sh", tmp_path)
-    runs = sorted((compose(c)[1] for c in calls if c[0] == "examples/dadp/dadp.py"), key=seed_of)
+    runs = sorted(
+        (compose(c)[1] for c in calls if c[0] == "examples/dadp/dadp.py"), key=lambda c: c.seed
+    )
     assert [(c.seed, c.eval.seed) for c in runs] == [(0, 0), (1, 1000), (2, 2000)]
     # two jobs at once (JOBS=2, the default), each app at one thread; every job has its log
     assert {c.threads for c in runs} == {1}

@@ -340,42 +340,32 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _generator_version(path: Path) -> int | None:
-    """``metadata/generator_version`` of a generated file: 1 when absent, ``None`` when unreadable."""
+def _recorded(path: Path) -> dict | None:
+    """What a generated file records of its making (``None``: not readable HDF5, the loader names
+    the problem): ``generator_version`` (1 when absent) and ``actors_sha256`` (``None`` when absent)."""
     import h5py
 
     try:
         with h5py.File(path, "r") as f:
-            entry = f.get("metadata/generator_version")
-            return 1 if entry is None else int(entry[()])
-    except (OSError, ValueError):
-        return None  # not HDF5: the loader names the problem
-
-
-def _recorded_actors(path: Path) -> str | None:
-    """``metadata/actors_sha256`` of a generated file (``None``: not recorded or unreadable)."""
-    import h5py
-
-    try:
-        with h5py.File(path, "r") as f:
-            entry = f.get("metadata/actors_sha256")
-            if entry is None:
-                return None
-            value = entry[()]
-            return value.decode() if isinstance(value, bytes) else str(value)
+            version = f.get("metadata/generator_version")
+            actors = f.get("metadata/actors_sha256")
+            actors = None if actors is None else actors[()]
+            return {
+                "generator_version": 1 if version is None else int(version[()]),
+                "actors_sha256": actors.decode() if isinstance(actors, bytes) else actors,
+            }
     except (OSError, ValueError):
         return None
 
 
-def _stale_actors(path: Path, env_name: str, level: str, run) -> str | None:
-    """Why a cached locomotion file was not rolled out with today's actors (``None``: it was, or
-    there are no actors to compare with)."""
+def _stale_actors(found: str | None, path: Path, env_name: str, level: str, run) -> str | None:
+    """Why a cached locomotion file (its recorded ``actors_sha256``: ``found``) was not rolled out
+    with today's actors (``None``: it was, or there are no actors to compare with)."""
     try:
         selection, root = _load_selection(env_name, None if run is None else str(run))
         expected = _actors_sha256(selection, root, level)
     except (OSError, KeyError, ValueError):
         return None  # no actors here (the generation, if any, names the problem)
-    found = _recorded_actors(path)
     if found == expected:
         return None
     where = f"the run {run}" if run is not None else f"the shipped {env_name} SAC actors"
@@ -420,7 +410,8 @@ def cached_dataset(
     if path.exists() and kind == "locomotion":
         from torchrl_dadp.data.generation.locomotion import GENERATOR_VERSION
 
-        found = _generator_version(path)
+        recorded = _recorded(path)
+        found = None if recorded is None else recorded["generator_version"]
         # medium-replay copies the SAC run's replay buffer, which the bug never touched
         stale = found is not None and found < GENERATOR_VERSION and level != "medium-replay"
         if stale:
@@ -429,8 +420,8 @@ def cached_dataset(
                 f"are wrong; generating it again (version {GENERATOR_VERSION})",
                 stacklevel=2,
             )
-        elif found is not None and level != "random":
-            reason = _stale_actors(path, name, level, run)
+        elif recorded is not None and level != "random":
+            reason = _stale_actors(recorded["actors_sha256"], path, name, level, run)
             if reason is not None:
                 stale = True
                 warnings.warn(reason, stacklevel=2)
