@@ -83,7 +83,9 @@ def test_dadp_app_bad_input_ends_in_one_line_and_writes_nothing(tmp_path):
 
 def test_a_level_without_shipped_sac_actors_fails_naming_the_env(tmp_path):
     """A level whose behaviour policy is not shipped fails in the dataset step, naming the env."""
-    with pytest.raises((DatasetError, FileNotFoundError), match="no SAC actors shipped for 'Ant-v5'"):
+    with pytest.raises(
+        (DatasetError, FileNotFoundError), match="no SAC actors shipped for 'Ant-v5'"
+    ):
         cached_dataset(
             "locomotion", "Ant-v5", cache=tmp_path / "cache", steps=1000, seed=0, level="medium"
         )
@@ -169,6 +171,74 @@ def test_check_reused_names_every_differing_setting():
         )
 
 
+def test_stages_trained_on_other_data_are_refused(tmp_path):
+    """A finished stage (or an interrupted one's trainer state) of an earlier file of the same name
+    is not reused: its saved statistics or the state's data digest must match today's data."""
+    import numpy as np
+
+    from torchrl_dadp.checkpoints import (
+        CheckpointError,
+        save_dynamics_checkpoint,
+        save_return_checkpoint,
+    )
+    from torchrl_dadp.data import load_offline_dataset
+    from torchrl_dadp.objectives import ReturnLoss
+    from torchrl_dadp.trainers import _write_record
+
+    utils = example_utils("dadp")
+    cfg = _dadp_config("return_model.enabled=true")
+    rng = np.random.default_rng(0)
+    n = 400
+    arrays = {
+        "observations": rng.normal(size=(n, 4)).astype(np.float32),
+        "actions": rng.uniform(-1, 1, size=(n, 2)).astype(np.float32),
+        "rewards": rng.normal(size=n).astype(np.float32),
+        "terminals": np.zeros(n, bool),
+        "timeouts": (np.arange(n) % 100 == 99),
+    }
+
+    def load(a):
+        rb = load_offline_dataset(a, horizon=16, discount=cfg.return_model.discount)
+        return rb, utils.make_normalizers(cfg, rb.transitions)
+
+    rb, norms = load(arrays)
+    layout = utils.make_layout(rb.transitions)
+    ckpt = tmp_path / "checkpoints"
+    ckpt.mkdir()
+    save_dynamics_checkpoint(
+        ckpt / "forward.pt", utils.make_vae(cfg, "forward", layout), normalizers=norms
+    )
+    loc, scale = ReturnLoss.fit_target(rb.transitions["return_to_go"])
+    J = utils.make_return_predictor(cfg, layout)
+    save_return_checkpoint(ckpt / "return.pt", J, target_loc=loc, target_scale=scale)
+    state = ckpt / "diffusion_trainer"
+    state.mkdir()
+    settings = utils.stage_settings(cfg, "diffusion", rb.digest())
+    _write_record(state, {"config": settings}, {})
+    utils.check_finished_stages(cfg, ckpt, layout, *load(dict(arrays)))  # same data: reused
+
+    other = {**arrays, "observations": arrays["observations"] + 0.5}  # other states
+    with pytest.raises(CheckpointError) as err:
+        utils.check_finished_stages(cfg, ckpt, layout, *load(other))
+    assert f"{ckpt / 'forward.pt'} was trained on other data than" in str(err.value)
+    assert "observation normalizer (limits) loc[0]" in str(err.value) and "delete it" in str(
+        err.value
+    )
+
+    (ckpt / "forward.pt").unlink()
+    other = {**arrays, "rewards": arrays["rewards"] * 2}  # same states and actions: J's target
+    with pytest.raises(CheckpointError, match=r"return\.pt was trained on other data .*J's return"):
+        utils.check_finished_stages(cfg, ckpt, layout, *load(other))
+
+    (ckpt / "return.pt").unlink()
+    with pytest.raises(
+        CheckpointError,
+        match=r"diffusion_trainer holds trainer state saved with "
+        r"other settings \(config\.data\.digest=",
+    ):
+        utils.check_finished_stages(cfg, ckpt, layout, *load(other))
+
+
 def test_leftover_trainer_state_is_checked_before_any_training(tmp_path):
     """An interrupted stage's trainer state from other settings: one error line naming the folder
     and the differing settings, before any stage trains; state without a record is refused too."""
@@ -183,11 +253,12 @@ def test_leftover_trainer_state_is_checked_before_any_training(tmp_path):
     run = tmp_path / "run"
     state = run / "checkpoints" / "diffusion_trainer"
     state.mkdir(parents=True)
-    _write_record(state, {"config": utils.stage_settings(cfg, "diffusion")}, {})
+    _write_record(state, {"config": utils.stage_settings(cfg, "diffusion", "0" * 64)}, {})
     app = [str(ROOT / "examples" / "dadp" / "dadp.py"), *overrides, f"hydra.run.dir={run}"]
     message = _fails(app, tmp_path)
     assert f"{state} holds trainer state saved with other settings" in message
     assert "config.dim=16 there, 8 now" in message and "delete it" in message
+    assert f"config.data.digest='{'0' * 64}' there" in message  # and the data it was trained on
     assert sorted(p.name for p in (run / "checkpoints").iterdir()) == [
         "diffusion_trainer",
         "diffusion_trainer.settings.json",
@@ -230,6 +301,14 @@ def test_a_finished_baseline_run_cannot_break_the_next(tmp_path):
     # the same settings again: the finished state is reused (evaluation only); more steps resume it
     assert "| iql |" in ok([])
     assert "| iql |" in ok(["optim.steps=12"])
+    # the cached file replaced by other data of the same name (other actors, say): refused
+    (cached,) = (tmp_path / "cache").glob("*.hdf5")
+    other = cached_dataset("maze2d", "umaze", cache=tmp_path / "other", steps=5000, seed=1)
+    os.replace(other, cached)
+    message = _fails(args, tmp_path)
+    assert (
+        "iql_trainer holds trainer state saved with other settings (config.data.digest=" in message
+    )
 
 
 def test_a_relative_data_source_is_resolved_against_the_start_directory(tmp_path):

@@ -75,7 +75,7 @@ def run(cfg):
             log_interval=cfg.logger.log_interval,
             save_file=Path(f"{cfg.algo.name}_trainer"),
             save_interval=cfg.checkpoint_interval,
-            settings=utils.trainer_settings(cfg),
+            settings=utils.trainer_settings(cfg, rb),
         )
         trainer.train()
 

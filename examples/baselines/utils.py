@@ -39,11 +39,13 @@ ALGOS = ("iql", "cql", "td3bc", "bc", "mppi")
 # ----------------------------------------------------------------------
 
 
-def trainer_settings(cfg) -> dict:
+def trainer_settings(cfg, rb) -> dict:
     """What a baseline's trainer state depends on (checked before resuming it): the optimizer
-    section (its ``steps`` may grow), the algorithm, the networks, the data and the task."""
+    section (its ``steps`` may grow), the algorithm, the networks, the data (its settings and the
+    transitions' digest: a finished run on an earlier file of the same name is refused) and the task."""
     data = OmegaConf.to_container(cfg.data, resolve=True)
     data.pop("cache", None)  # where the generated file lives, not what it holds
+    data["digest"] = rb.digest()
     return {
         **OmegaConf.to_container(cfg.optim, resolve=True),
         "algo": OmegaConf.to_container(cfg.algo, resolve=True),

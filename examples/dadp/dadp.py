@@ -105,7 +105,7 @@ def run(cfg):
     normalizers = utils.make_normalizers(cfg, data)
 
     # finished stages are skipped: refuse any built with other settings before training anything
-    utils.check_finished_stages(cfg, ckpt, layout)
+    utils.check_finished_stages(cfg, ckpt, layout, rb, normalizers)
 
     # ---- dynamics VAEs
     vaes, held_out = {}, {}
@@ -126,6 +126,7 @@ def run(cfg):
                 cfg.dynamics,
                 windows=False,
                 validation=validation,
+                dataset=rb.digest(),
             )
             validation.restore()  # the best-by-validation VAE (App. C.3)
             report = {
@@ -149,7 +150,9 @@ def run(cfg):
             loc, scale = ReturnLoss.fit_target(data["return_to_go"])
             process = utils.make_diffusion(cfg, layout).process  # the schedule J is trained on
             loss = ReturnLoss(J, process, layout, target_loc=loc, target_scale=scale)
-            utils.train_stage(cfg, "return", loss, rb, normalizers, cfg.return_model)
+            utils.train_stage(
+                cfg, "return", loss, rb, normalizers, cfg.return_model, dataset=rb.digest()
+            )
             save_return_checkpoint(ckpt / "return.pt", J, target_loc=loc, target_scale=scale)
             utils.finish_stage("return")
         J, _, _, _ = load_return_checkpoint(ckpt / "return.pt")
@@ -169,7 +172,15 @@ def run(cfg):
             cfg, loss, normalizers, return_predictor=J, vaes=vaes
         )
         utils.train_stage(
-            cfg, "diffusion", loss, rb, normalizers, cfg.diffusion, ema=ema, evaluation=evaluation
+            cfg,
+            "diffusion",
+            loss,
+            rb,
+            normalizers,
+            cfg.diffusion,
+            ema=ema,
+            evaluation=evaluation,
+            dataset=rb.digest(),
         )
         save_diffusion_checkpoint(
             ckpt / "diffusion.pt", model, ema_state=loss.ema_state_dict(), normalizers=normalizers

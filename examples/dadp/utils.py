@@ -214,39 +214,81 @@ def check_reused(path, loaded, wanted) -> None:
         )
 
 
-def check_finished_stages(cfg, ckpt: Path, layout) -> None:
-    """:func:`check_reused` for every finished stage in ``ckpt``, before any stage trains."""
+def data_statistics(normalizers, returns=None) -> dict:
+    """What a trained stage saved of its training data, by name: each normalizer's statistics
+    and, for J (``returns``: the data's returns-to-go), its target's mean and std."""
+    out = {}
+    for field, norm in normalizers.items():
+        out[f"{field} normalizer ({norm.kind}) loc"] = norm.loc.detach().cpu().reshape(-1)
+        out[f"{field} normalizer ({norm.kind}) scale"] = norm.scale.detach().cpu().reshape(-1)
+    if returns is not None:
+        out["J's return target (mean, std)"] = torch.tensor(returns, dtype=torch.float64)
+    return out
+
+
+def check_trained_on(path, saved: dict, fitted: dict, dataset) -> None:
+    """Refuse a finished stage trained on other data than ``dataset``.
+
+    A stage whose checkpoint exists is skipped, so without this check a stage trained on an
+    earlier file of the same name (other actors, another size) would be reused silently.
+    ``saved`` and ``fitted`` are :func:`data_statistics` of the checkpoint and of today's data.
+    """
+    for name, want in fitted.items():
+        have = saved.get(name)
+        if have is None or have.shape != want.shape:
+            detail = f"no {name} there" if have is None else f"{name} of shape {list(have.shape)}"
+        elif not torch.allclose(have.double(), want.double(), rtol=1e-5, atol=1e-7):
+            i = int((have.double() - want.double()).abs().argmax())
+            detail = f"{name}[{i}] {float(have[i]):.6g} there, {float(want[i]):.6g} now"
+        else:
+            continue
+        raise CheckpointError(
+            f"{Path(path).resolve()} was trained on other data than {dataset} ({detail}): delete "
+            "it to train this stage again, or use another run folder (hydra.run.dir=...)"
+        )
+
+
+def check_finished_stages(cfg, ckpt: Path, layout, rb, normalizers) -> None:
+    """Before any stage trains: every finished stage in ``ckpt`` must match the config
+    (:func:`check_reused`) and today's data ``rb`` (:func:`check_trained_on`), and every
+    interrupted stage's trainer state the config and the data's digest."""
     from torchrl_dadp.checkpoints import (
         load_diffusion_checkpoint,
         load_dynamics_checkpoint,
         load_return_checkpoint,
     )
+    from torchrl_dadp.objectives import ReturnLoss
 
-    stages = {
+    def vae(kind):
+        return lambda p: (lambda m, n, _: (m, data_statistics(n)))(
+            *load_dynamics_checkpoint(p, kind=kind)
+        )
+
+    fitted = data_statistics(normalizers)
+    stages = {  # name: (load -> (module, saved statistics), build the config's module, today's)
         "diffusion.pt": (
-            lambda p: load_diffusion_checkpoint(p)[0],
+            lambda p: (lambda m, n, _: (m, data_statistics(n)))(*load_diffusion_checkpoint(p)),
             lambda: make_diffusion(cfg, layout),
+            lambda: fitted,
         ),
-        "forward.pt": (
-            lambda p: load_dynamics_checkpoint(p, kind="forward")[0],
-            lambda: make_vae(cfg, "forward", layout),
-        ),
-        "inverse.pt": (
-            lambda p: load_dynamics_checkpoint(p, kind="inverse")[0],
-            lambda: make_vae(cfg, "inverse", layout),
-        ),
+        "forward.pt": (vae("forward"), lambda: make_vae(cfg, "forward", layout), lambda: fitted),
+        "inverse.pt": (vae("inverse"), lambda: make_vae(cfg, "inverse", layout), lambda: fitted),
     }
     if cfg.return_model.enabled:
         stages["return.pt"] = (
-            lambda p: load_return_checkpoint(p)[0],
+            lambda p: (lambda m, t, *_: (m, data_statistics({}, t)))(*load_return_checkpoint(p)),
             lambda: make_return_predictor(cfg, layout),
+            lambda: data_statistics({}, ReturnLoss.fit_target(rb.transitions["return_to_go"])),
         )
-    for name, (load, build) in stages.items():
+    for name, (load, build, today) in stages.items():
         if (ckpt / name).exists():
-            check_reused(ckpt / name, load(ckpt / name), build())
+            module, saved = load(ckpt / name)
+            check_reused(ckpt / name, module, build())
+            check_trained_on(ckpt / name, saved, today(), rb.metadata["source"])
     # and every interrupted stage's trainer state (resumed when its stage runs)
     for stage in ("forward", "inverse", "return", "diffusion"):
-        check_trainer_state(ckpt / f"{stage}_trainer", {"config": stage_settings(cfg, stage)})
+        settings = stage_settings(cfg, stage, rb.digest())
+        check_trainer_state(ckpt / f"{stage}_trainer", {"config": settings})
 
 
 STAGE_SECTIONS = {
@@ -257,11 +299,13 @@ STAGE_SECTIONS = {
 }
 
 
-def stage_settings(cfg, stage: str) -> dict:
-    """What a stage's trainer state depends on: its config section, the data and the task."""
+def stage_settings(cfg, stage: str, dataset: str) -> dict:
+    """What a stage's trainer state depends on: its config section, the data (its settings and
+    ``dataset``, the transitions' :meth:`~torchrl_dadp.data.OfflineReplayBuffer.digest`) and the task."""
     section = OmegaConf.to_container(cfg[STAGE_SECTIONS[stage]], resolve=True)
     data = OmegaConf.to_container(cfg.data, resolve=True)
     data.pop("cache", None)  # where the generated file lives, not what it holds
+    data["digest"] = dataset
     out = {**section, "data": data, "env": OmegaConf.to_container(cfg.env, resolve=True)}
     if stage == "return":  # J is trained on the diffusion process's noise levels
         out["diffusion_num_steps"] = cfg.diffusion.num_steps
@@ -416,12 +460,14 @@ def train_stage(
     windows=True,
     evaluation=None,
     validation=None,
+    dataset: str,
 ):
     """Train ``loss`` in a TorchRL Trainer; its state is saved every ``checkpoint_interval``
     updates under ``checkpoints/<stage>_trainer`` and resumed from there after an interruption.
     ``section`` is the stage's config (``batch_size``, ``steps``, ``lr``, optionally
     ``gradient_accumulate_every`` and ``autocast``); ``batch_size`` counts windows of
-    ``data.horizon`` steps, or transitions with ``windows=False``."""
+    ``data.horizon`` steps, or transitions with ``windows=False``. ``dataset`` is the training
+    data's digest, recorded with the state (:func:`stage_settings`)."""
     autocast = section.get("autocast")
     trainer = make_offline_trainer(
         loss,
@@ -442,7 +488,7 @@ def train_stage(
         autocast_dtype=None if autocast is None else getattr(torch, autocast),
         evaluation=evaluation,
         validation=validation,
-        settings=stage_settings(cfg, stage),
+        settings=stage_settings(cfg, stage, dataset),
         progress_desc=STAGE_NAMES[stage],
     )
     if trainer.collected_frames:

@@ -44,6 +44,7 @@ Decisions (documented where they matter):
 
 from __future__ import annotations
 
+import hashlib
 import os
 import re
 import warnings
@@ -89,11 +90,40 @@ class OfflineReplayBuffer(TensorDictReplayBuffer):
         super().__init__(storage=TensorStorage(transitions), **kwargs)
         self._transitions = transitions
         self.metadata = metadata
+        self._digest = None
 
     @property
     def transitions(self) -> TensorDictBase:
         """The stored transitions ``[N]``, untransformed."""
         return self._transitions
+
+    def digest(self) -> str:
+        """SHA-256 of the stored transitions (every entry in key order: name, dtype, shape, bytes).
+
+        Equal for two loads of the same data, whatever its file; the apps record it with a
+        trainer state so that one trained on other data is not resumed. Computed once.
+
+        Examples:
+            >>> import numpy as np
+            >>> from torchrl_dadp.data import load_offline_dataset
+            >>> arrays = {"observations": np.zeros((4, 2), np.float32),
+            ...           "actions": np.zeros((4, 1), np.float32),
+            ...           "rewards": np.ones(4, np.float32), "terminals": np.eye(4, dtype=bool)[3]}
+            >>> a = load_offline_dataset(arrays).digest()
+            >>> a == load_offline_dataset(dict(arrays)).digest(), len(a)
+            (True, 64)
+            >>> arrays["rewards"][0] = 2.0
+            >>> load_offline_dataset(arrays).digest() == a
+            False
+        """
+        if self._digest is None:
+            h = hashlib.sha256()
+            for key in sorted(self._transitions.keys(True, True), key=str):
+                value = self._transitions.get(key).detach().cpu().contiguous()
+                h.update(f"{key}:{value.dtype}:{tuple(value.shape)}".encode())
+                h.update(value.reshape(-1).view(torch.uint8).numpy())
+            self._digest = h.hexdigest()
+        return self._digest
 
     def episode_lengths(self) -> torch.Tensor:
         """Lengths of the stored episodes, in order."""
