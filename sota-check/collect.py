@@ -269,20 +269,50 @@ def table3(runs: Path) -> str:
     return "\n".join(lines)
 
 
+def _mean_se(values: list[float]) -> tuple[float, float]:
+    m = sum(values) / len(values)
+    if len(values) < 2:
+        return m, float("nan")
+    return m, math.sqrt(sum((x - m) ** 2 for x in values) / (len(values) - 1) / len(values))
+
+
+def _claim(seed_level: list[float], episodes: list[float]) -> str:
+    """docs/locomotion.md's claim rule: a difference counts only if the mean over seeds exceeds 2 s.e.
+    of the per-seed paired differences and the paired episodes' mean exceeds 2 of its s.e."""
+    if len(seed_level) < 2 or len(episodes) < 2:
+        return "–"
+    (m, se), (me, see) = _mean_se(seed_level), _mean_se(episodes)
+    if m > 2 * se and me > 2 * see:
+        return "better"
+    if m < -2 * se and me < -2 * see:
+        return "worse"
+    return "no difference"
+
+
 def seeds(runs: Path) -> str:
     """The ablation seed by seed: each variant's score, episode length, paired difference to the
     unaligned planner (same episodes and noise) and the simulator check of its plans; then per task
-    the paired difference pooled over seeds (mean of the seeds' mean differences ± s.e. over seeds)."""
+    the paired difference pooled over seeds (mean of the seeds' mean differences ± s.e. over seeds),
+    over all the paired episodes (± s.e. over episodes; how many were better / worse), and the
+    verdict of docs/locomotion.md's claim rule (both beyond 2 s.e.)."""
     head = (
         "| task | seed | variant | score | episode length | Δ vs diffuser (paired) "
         "| sim E norm. | E_F (VAE) | E_I (VAE) |"
     )
     lines = [head, "|---|---|---|---|---|---|---|---|---|"]
-    pooled = ["", "| task | variant | Δ vs diffuser, pooled over seeds | seeds |", "|---|---|---|---|"]
+    pooled = [
+        "",
+        "| task | variant | Δ vs diffuser, pooled over seeds | over the paired episodes "
+        "| episodes better / worse | claim rule | seeds |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for task_dir in sorted(p for p in runs.iterdir() if p.is_dir()):
         deltas: dict[str, list[float]] = {}
+        episodes: dict[str, list[float]] = {}
         for f in sorted(task_dir.glob("seed*/results.json")):
-            for variant, v in _load(f)["variants"].items():
+            record = _load(f)["variants"]
+            base = record.get("diffuser", {}).get("scores")
+            for variant, v in record.items():
                 pair = v.get("paired_vs_diffuser")
                 check = v.get("plan_check", {})
                 cells = [
@@ -299,9 +329,20 @@ def seeds(runs: Path) -> str:
                 lines.append("| " + " | ".join(cells) + " |")
                 if pair is not None:
                     deltas.setdefault(variant, []).append(pair["mean"])
+                    if base is not None and v.get("scores") is not None:
+                        diff = [a - b for a, b in zip(v["scores"], base, strict=True)]
+                        episodes.setdefault(variant, []).extend(diff)
         for variant, d in deltas.items():
+            e = episodes.get(variant, [])
+            if e:
+                m, se = _mean_se(e)
+                over = f"{m:+.1f} ± {se:.1f} ({len(e)})"
+                counts = f"{sum(x > 0 for x in e)} / {sum(x < 0 for x in e)}"
+            else:
+                over = counts = "–"
             pooled.append(
-                f"| {task_dir.name} | {variant} | {_pool(d, [float('nan')] * len(d))} | {len(d)} |"
+                f"| {task_dir.name} | {variant} | {_pool(d, [float('nan')] * len(d))} | {over} "
+                f"| {counts} | {_claim(d, e)} | {len(d)} |"
             )
     return "\n".join(lines + pooled)
 

@@ -164,17 +164,31 @@ def test_locomotion_minis_run_the_protocol_of_docs_locomotion(tmp_path):
 
 def test_collect_seeds_pairs_each_seed_and_pools_the_differences(tmp_path):
     runs = tmp_path / "runs"
+    # per-episode scores: dadp-f gains (1, 3) on seed 0 and (3, 5) on seed 1; dadp-i (+1, -1), (+2, -2)
+    episodes = {
+        0: ([30.0, 30.0], [31.0, 33.0], [31.0, 29.0]),
+        1: ([30.0, 30.0], [33.0, 35.0], [32.0, 28.0]),
+    }
     for seed, delta in ((0, 2.0), (1, 4.0)):
         folder = runs / "hopper-medium" / f"seed{seed}"
         folder.mkdir(parents=True)
         base = {"score_mean": 30.0, "score_se": 1.0, "episodes": 10, "episode_length_mean": 310.4}
+        base_scores, f_scores, i_scores = episodes[seed]
         aligned = {
             **base,
             "score_mean": 30.0 + delta,
+            "scores": f_scores,
             "paired_vs_diffuser": {"mean": delta, "se": 0.5},
             "plan_check": {"sim_e_normalized": 1.25, "vae_e_forward": 1.5, "vae_e_inverse": 7.0},
         }
-        record = {"variants": {"diffuser": base, "dadp-f": aligned}}
+        inverse = {**base, "scores": i_scores, "paired_vs_diffuser": {"mean": 0.0, "se": 1.0}}
+        record = {
+            "variants": {
+                "diffuser": {**base, "scores": base_scores},
+                "dadp-f": aligned,
+                "dadp-i": inverse,
+            }
+        }
         (folder / "results.json").write_text(json.dumps(record))
     (runs / "hopper-medium" / "iql" / "seed0").mkdir(parents=True)  # baselines are not seeds
     out = tmp_path / "seeds.md"
@@ -189,7 +203,16 @@ def test_collect_seeds_pairs_each_seed_and_pools_the_differences(tmp_path):
         "| hopper-medium | 1 | dadp-f | 34.0 ± 1.0 (10) | 310 | +4.0 ± 0.5 | 1.25 | 1.5 | 7 |"
         in text
     )
-    assert "| hopper-medium | dadp-f | 3.0 ± 1.0 (2 seeds) | 2 |" in text
+    # dadp-f: differences 1, 3, 3, 5 (s.e. sqrt(8/3/4) = 0.8) and 3.0 ± 1.0 over seeds: both beyond 2 s.e.;
+    # dadp-i: 1, -1, 2, -2 (s.e. sqrt(10/3/4) = 0.9)
+    assert (
+        "| hopper-medium | dadp-f | 3.0 ± 1.0 (2 seeds) | +3.0 ± 0.8 (4) | 4 / 0 | better | 2 |"
+        in text
+    )
+    assert (
+        "| hopper-medium | dadp-i | 0.0 ± 0.0 (2 seeds) | +0.0 ± 0.9 (4) | 2 / 2 | no difference | 2 |"
+        in text
+    )
 
 
 def test_pretrained_recipes_are_the_runs_of_their_tables(tmp_path):
