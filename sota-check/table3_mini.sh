@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# CPU mini version of Table 3 (the ablation) on MuJoCo locomotion, <= 90 min on 2 cores: DADP w/o
+# CPU mini version of Table 3 (the ablation) on MuJoCo locomotion (about 2 h on a 2-core CPU, over its
+# 90-min target: docs/locomotion.md, session 12): DADP w/o
 # alignment (`diffuser`), DADP-F and DADP-I on hopper-medium (TASK) at full length (1000-step episodes),
 # for SEEDS (three training seeds), and IQL, TD3+BC and BC for the same seeds on the same data and the
 # same episodes (evaluation seed 1000 * seed, EPISODES each).
@@ -7,8 +8,8 @@
 # Recipe: the cpu preset with STEPS diffusion updates, 2000 return-model updates, 5000 updates per VAE;
 # the planner replans at every step with 3-step DDIM over 4 J-ranked candidates (chosen against
 # closed-loop DDPM on validation episodes: docs/locomotion.md).
-# JOBS=2 runs two seeds (then the baselines) side by side at one thread each, the way the script fits
-# 90 min on 2 cores; JOBS=1 runs everything in order at the apps' 2 threads (the reported table's runs).
+# JOBS=2 runs two seeds (then the baselines) side by side at one thread each (the session-12 table's
+# condition); JOBS=1 runs everything in order at the apps' 2 threads (the 29.8-level table's runs).
 #   bash sota-check/table3_mini.sh   -> sota-check/results/mini_loco_table3.md, mini_loco_table2.md, mini_loco_seeds.md
 #   TASK=halfcheetah-medium SEEDS=0 STEPS=4000 bash sota-check/table3_mini.sh   (the second env)
 PRESET=cpu
