@@ -259,24 +259,30 @@ def check_finished_stages(cfg, ckpt: Path, layout, rb, normalizers) -> None:
     )
     from torchrl_dadp.objectives import ReturnLoss
 
+    def diffusion(path):
+        model, saved, _ = load_diffusion_checkpoint(path)
+        return model, data_statistics(saved)
+
     def vae(kind):
-        return lambda p: (lambda m, n, _: (m, data_statistics(n)))(
-            *load_dynamics_checkpoint(p, kind=kind)
-        )
+        def load(path):
+            model, saved, _ = load_dynamics_checkpoint(path, kind=kind)
+            return model, data_statistics(saved)
+
+        return load
+
+    def return_model(path):
+        model, target, *_ = load_return_checkpoint(path)
+        return model, data_statistics({}, target)
 
     fitted = data_statistics(normalizers)
-    stages = {  # name: (load -> (module, saved statistics), build the config's module, today's)
-        "diffusion.pt": (
-            lambda p: (lambda m, n, _: (m, data_statistics(n)))(*load_diffusion_checkpoint(p)),
-            lambda: make_diffusion(cfg, layout),
-            lambda: fitted,
-        ),
+    stages = {  # name: (load -> (module, saved statistics), the config's module, today's statistics)
+        "diffusion.pt": (diffusion, lambda: make_diffusion(cfg, layout), lambda: fitted),
         "forward.pt": (vae("forward"), lambda: make_vae(cfg, "forward", layout), lambda: fitted),
         "inverse.pt": (vae("inverse"), lambda: make_vae(cfg, "inverse", layout), lambda: fitted),
     }
     if cfg.return_model.enabled:
         stages["return.pt"] = (
-            lambda p: (lambda m, t, *_: (m, data_statistics({}, t)))(*load_return_checkpoint(p)),
+            return_model,
             lambda: make_return_predictor(cfg, layout),
             lambda: data_statistics({}, ReturnLoss.fit_target(rb.transitions["return_to_go"])),
         )
