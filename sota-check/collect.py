@@ -113,14 +113,18 @@ def _load(path: Path) -> dict:
     return json.loads(path.read_text())
 
 
+def _mean_se(values: list[float]) -> tuple[float, float]:
+    m = sum(values) / len(values)
+    if len(values) < 2:
+        return m, float("nan")
+    return m, math.sqrt(sum((x - m) ** 2 for x in values) / (len(values) - 1) / len(values))
+
+
 def _pool(means: list[float], ses: list[float]) -> str:
     if not means:
         return "—"
-    m = sum(means) / len(means)
-    if len(means) > 1:
-        var = sum((x - m) ** 2 for x in means) / (len(means) - 1)
-        se = math.sqrt(var / len(means))
-    else:
+    m, se = _mean_se(means)
+    if len(means) == 1:
         se = ses[0]
     if math.isnan(se):
         return f"{m:.1f}"
@@ -267,13 +271,6 @@ def table3(runs: Path) -> str:
         cells = [f"{ours[label]} / {paper.get(label, '—')}" for label in VARIANTS.values()]
         lines.append(f"| {task} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
-
-
-def _mean_se(values: list[float]) -> tuple[float, float]:
-    m = sum(values) / len(values)
-    if len(values) < 2:
-        return m, float("nan")
-    return m, math.sqrt(sum((x - m) ** 2 for x in values) / (len(values) - 1) / len(values))
 
 
 def _claim(seed_level: list[float], episodes: list[float]) -> str:
