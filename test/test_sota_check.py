@@ -118,16 +118,17 @@ def test_sota_scripts_compose_and_pair_baselines_with_dadp(script, tmp_path):
 
 
 def test_locomotion_minis_run_the_protocol_of_docs_locomotion(tmp_path):
-    """table3_mini.sh: hopper-medium at 1M steps, three seeds, evaluation seed 1000·s, full-length
-    episodes, 3-step DDIM replanning every step; table2_mini.sh skips envs without SAC actors."""
+    """table3_mini.sh: hopper-medium at 1M steps, training seeds 0 and 1 (SEEDS="0 1 2": the reported
+    table), evaluation seed 1000·s, full-length episodes, 3-step DDIM replanning every step, each seed's
+    baselines a job of its own; table2_mini.sh skips envs without SAC actors."""
     calls, stderr = dry_run("table3_mini.sh", tmp_path)
     runs = sorted(
         (compose(c)[1] for c in calls if c[0] == "examples/dadp/dadp.py"), key=lambda c: c.seed
     )
-    assert [(c.seed, c.eval.seed) for c in runs] == [(0, 0), (1, 1000), (2, 2000)]
+    assert [(c.seed, c.eval.seed) for c in runs] == [(0, 0), (1, 1000)]
     # two jobs at once (JOBS=2, the default), each app at one thread; every job has its log
     assert {c.threads for c in runs} == {1}
-    for job in ("seed0", "seed1", "seed2", "baselines"):
+    for job in ("seed0", "seed1", "baselines-seed0", "baselines-seed1"):
         assert f"spawn: hopper-medium-{job}" in stderr
         assert (tmp_path / "runs" / "logs" / f"hopper-medium-{job}.log").is_file()
     for c in runs:
@@ -144,14 +145,21 @@ def test_locomotion_minis_run_the_protocol_of_docs_locomotion(tmp_path):
             ["diffuser", "dadp-f", "dadp-i"],
         )
     baselines = [compose(c)[1] for c in calls if c[0] == "examples/baselines/offline.py"]
-    assert sorted(c.algo.name for c in baselines) == ["bc"] * 3 + ["iql"] * 3 + ["td3bc"] * 3
+    assert sorted((c.algo.name, c.seed) for c in baselines) == [
+        (algo, seed) for algo in ("bc", "iql", "td3bc") for seed in (0, 1)
+    ]
     assert {c.threads for c in baselines} == {1}
-    # JOBS=1: in order, in the foreground, at the apps' own thread count (the reported table's runs)
-    calls, stderr = dry_run("table3_mini.sh", tmp_path, JOBS="1", RUNS=str(tmp_path / "runs1"))
+    # the reported table: three seeds, JOBS=1: in order, in the foreground, at the apps' own threads
+    calls, stderr = dry_run(
+        "table3_mini.sh", tmp_path, SEEDS="0 1 2", JOBS="1", RUNS=str(tmp_path / "runs1")
+    )
     in_order = [compose(c)[1] for c in calls if c[0] in APPS]
     assert [c.seed for c in in_order] == [0, 1, 2] + [0] * 3 + [1] * 3 + [2] * 3
     assert {c.threads for c in in_order} == {2} and "spawn:" not in stderr
     assert [c[1] for c in calls if c[0] == "sota-check/collect.py"] == ["table3", "table2", "seeds"]
+    # ALGOS="": the planners only
+    calls, _ = dry_run("table3_mini.sh", tmp_path, ALGOS="", RUNS=str(tmp_path / "runs3"))
+    assert [c[0] for c in calls if c[0] in APPS] == ["examples/dadp/dadp.py"] * 2
 
     table2_calls, stderr = dry_run("table2_mini.sh", tmp_path, RUNS=str(tmp_path / "runs2"))
     shipped = {p.name for p in (ROOT / "torchrl_dadp" / "assets" / "sac").iterdir()}
