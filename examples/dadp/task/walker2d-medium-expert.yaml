@@ -3,7 +3,7 @@
 # a_0 loss weight 10, Gaussian normalization, padded episode ends, return predictor J
 # (discount 0.997, terminal penalty -100) ranking 64 candidates, replanning every step,
 # lambda 0.9, beta 0.1, 100 episodes. Generated data needs SAC actors for Walker2d-v5
-# (shipped: Hopper-v5, HalfCheetah-v5) and medium-replay a SAC run folder (data.run); or pass data.source.
+# (shipped: Hopper-v5, HalfCheetah-v5, Walker2d-v5) and medium-replay a SAC run folder (data.run); or pass data.source.
 # The U-Net predicts tau^0, as Diffuser's locomotion config (predict_epsilon=False): with epsilon and
 # N = 20 the first reverse step multiplies the epsilon error by 31.6 (README, "Models and losses").
 env: {kind: locomotion, name: Walker2d-v5}
