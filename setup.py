@@ -42,6 +42,7 @@ setup(
         "gymnasium>=1.2",
         "numpy",
         "h5py>=3.10",
+        "filelock",  # cached datasets: one process generates, the others wait
     ],
     extras_require={
         # MuJoCo locomotion and PointMaze envs, and the datasets generated from them

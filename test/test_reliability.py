@@ -123,6 +123,41 @@ def test_cached_dataset_errors_name_the_path(tmp_path):
     assert not list(tmp_path.rglob("*.hdf5"))
 
 
+RACER = """
+import sys, time
+from pathlib import Path
+from torchrl_dadp.data.generate import cached_dataset
+folder, me = Path(sys.argv[1]), sys.argv[2]
+(folder / f"ready{me}").touch()
+while len(list(folder.glob("ready*"))) < 2:  # both imported: start together
+    time.sleep(0.001)
+print("path:", cached_dataset("maze2d", "umaze", cache=folder / "cache", steps=20_000))
+"""
+
+
+def test_two_processes_asking_for_one_uncached_dataset_both_get_it(tmp_path):
+    # two seeds of one dataset side by side (sota-check's JOBS=2) on a fresh clone: both find no
+    # file and start generating; the second used to fail with "... exists" after its whole rollout
+    racers = [
+        subprocess.Popen(
+            [sys.executable, "-c", RACER, str(tmp_path), str(i)],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for i in range(2)
+    ]
+    outs = [r.communicate(timeout=300) for r in racers]
+    for racer, (out, err) in zip(racers, outs):
+        assert racer.returncode == 0, err
+        assert (
+            out.splitlines()[-1] == f"path: {tmp_path / 'cache' / 'maze2d-umaze-20000-seed0.hdf5'}"
+        )
+    assert [p.name for p in (tmp_path / "cache").glob("*.hdf5")] == [
+        "maze2d-umaze-20000-seed0.hdf5"
+    ]
+
+
 def test_dadp_app_refuses_a_stage_trained_with_other_settings(tmp_path):
     # a finished stage is skipped: its checkpoint must match the config, or a changed
     # prediction type (or architecture) would be ignored silently

@@ -165,6 +165,16 @@ def test_locomotion_minis_run_the_protocol_of_docs_locomotion(tmp_path):
     shipped = {p.name for p in (ROOT / "torchrl_dadp" / "assets" / "sac").iterdir()}
     envs = {compose(c)[1].env.name for c in table2_calls if c[0] == "examples/dadp/dadp.py"}
     assert envs == shipped & {"Hopper-v5", "Walker2d-v5", "HalfCheetah-v5"}
+    planners = [compose(c)[1] for c in table2_calls if c[0] == "examples/dadp/dadp.py"]
+    assert {c.data.level for c in planners} == {"medium"}  # LEVELS' default
+    assert {(c.diffusion.steps, c.eval.episodes, c.data.steps) for c in planners} == {
+        (4000, 10, 200_000)
+    }
+    both, _ = dry_run(
+        "table2_mini.sh", tmp_path, LEVELS="medium medium-expert", RUNS=str(tmp_path / "runs4")
+    )
+    levels = {compose(c)[1].data.level for c in both if c[0] == "examples/dadp/dadp.py"}
+    assert levels == {"medium", "medium-expert"}
     if "Walker2d-v5" not in shipped:
         assert "skipping walker2d: no SAC actors ship for Walker2d-v5" in stderr
     assert "skipping hopper-medium-replay: set SAC_RUN_Hopper" in stderr

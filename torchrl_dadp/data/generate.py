@@ -23,6 +23,7 @@ import warnings
 from pathlib import Path
 
 import numpy as np
+from filelock import FileLock
 
 from torchrl_dadp.data.errors import DatasetError
 
@@ -394,7 +395,10 @@ def cached_dataset(
     locomotion file of an older generator (``metadata/generator_version`` below
     :data:`~torchrl_dadp.data.generation.locomotion.GENERATOR_VERSION`; medium-replay
     excepted), or one rolled out with other SAC actors than today's shipped ones (or
-    ``run``'s: ``metadata/actors_sha256``), is generated again, with a warning. Generation errors raise :class:`~torchrl_dadp.data.DatasetError`.
+    ``run``'s: ``metadata/actors_sha256``), is generated again, with a warning. Processes that
+    ask for the same file at once (two seeds of one dataset side by side) take turns on a lock
+    file beside it (``.<file name>.lock``): one generates, the others then find its file.
+    Generation errors raise :class:`~torchrl_dadp.data.DatasetError`.
     """
     cache = Path(cache)
     if kind == "maze2d":
@@ -406,6 +410,16 @@ def cached_dataset(
         argv += [] if run is None else ["--run", str(run)]
     else:
         raise ValueError(f"kind must be 'maze2d' or 'locomotion', got {kind!r}")
+    try:
+        cache.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise DatasetError(f"generating {path}: {err}") from err
+    with FileLock(cache / f".{path.name}.lock"):
+        return _cached(path, argv, kind, name, level, run, steps, seed)
+
+
+def _cached(path: Path, argv: list, kind: str, name: str, level: str, run, steps: int, seed: int):
+    """:func:`cached_dataset`'s check-then-generate, run under the file's lock."""
     stale = False
     if path.exists() and kind == "locomotion":
         from torchrl_dadp.data.generation.locomotion import GENERATOR_VERSION
@@ -418,13 +432,13 @@ def cached_dataset(
             warnings.warn(
                 f"{path} was written by locomotion generator version {found}, whose observations "
                 f"are wrong; generating it again (version {GENERATOR_VERSION})",
-                stacklevel=2,
+                stacklevel=3,
             )
         elif recorded is not None and level != "random":
             reason = _stale_actors(recorded["actors_sha256"], path, name, level, run)
             if reason is not None:
                 stale = True
-                warnings.warn(reason, stacklevel=2)
+                warnings.warn(reason, stacklevel=3)
     if path.exists() and not stale:
         return path
     args = _parser().parse_args(
@@ -433,7 +447,6 @@ def cached_dataset(
         + (["--overwrite"] if stale else [])
     )
     try:
-        cache.mkdir(parents=True, exist_ok=True)
         (_maze2d if kind == "maze2d" else _locomotion)(args)
     except (ValueError, OSError) as err:
         raise DatasetError(f"generating {path}: {err}") from err
