@@ -102,7 +102,8 @@ def test_core_dependencies_are_torchrls_and_the_rest_are_extras(monkeypatch):
         {"__file__": str(ROOT / "setup.py")},
     )
     names = {re.split(r"[<>=\[]", r)[0] for r in captured["install_requires"]}
-    assert names == {"torch", "torchrl", "tensordict", "gymnasium", "numpy", "h5py"}
+    # filelock: the dataset cache's lock (a dependency of torch already)
+    assert names == {"torch", "torchrl", "tensordict", "gymnasium", "numpy", "h5py", "filelock"}
     extras = captured["extras_require"]
     test = {re.split(r"[<>=\[]", r)[0] for r in extras["test"]}
     # the README installs ".[test]": the apps' and the suite's needs are all there
