@@ -555,8 +555,12 @@ def test_offline_baselines_share_the_dadp_data(tmp_path, algo):
     assert record["d4rl_score"] == pytest.approx(
         normalized_score("maze2d-umaze-v1", record["return_mean"])
     )
-    # the very file the DADP example generates and reads (same generator, size, seed)
-    assert [p.name for p in cache.iterdir()] == ["maze2d-umaze-5000-seed0.hdf5"]
+    # the very file the DADP example generates and reads (same generator, size, seed), and the
+    # hidden lock file that lets two jobs share one cache (docs/reliability.md)
+    assert sorted(p.name for p in cache.iterdir()) == [
+        ".maze2d-umaze-5000-seed0.hdf5.lock",
+        "maze2d-umaze-5000-seed0.hdf5",
+    ]
 
 
 def test_baselines_refuse_multi2d_and_mppi_on_mujoco(tmp_path):
