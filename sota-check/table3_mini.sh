@@ -3,9 +3,9 @@
 # DADP-F and DADP-I on hopper-medium (TASK) at full length (1000-step episodes), for SEEDS, and IQL,
 # TD3+BC and BC for the same seeds on the same data and the same episodes (evaluation seed 1000 * seed,
 # EPISODES each).
-# The mini is training seeds 0 and 1 (about 80 min on a 2-core CPU from a fresh clone, data generation
-# included, computed from session 13's unfinished run: docs/locomotion.md); the reported table is the
-# same recipe for three seeds:
+# The mini is training seeds 0 and 1 (66 min 7 s on a 2-core CPU from a fresh clone, data generation
+# included, measured in session 14: docs/locomotion.md); the reported table is the same recipe for
+# three seeds:
 #   SEEDS="0 1 2" bash sota-check/table3_mini.sh   (about 2 h; docs/locomotion.md)
 # Data: the full 1M-step hopper-medium file generated from the shipped SAC actors (DATA_STEPS).
 # Recipe: the cpu preset with STEPS diffusion updates, 2000 return-model updates, 5000 updates per VAE;
