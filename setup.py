@@ -21,6 +21,7 @@ EXTRAS_ALL = [
     "matplotlib",
     "tqdm",
 ]
+TEST_TOOLS = ["pytest>=8", "pytest-random-order>=1.1", "pytest-xdist>=3"]
 
 setup(
     name="torchrl_dadp",
@@ -53,7 +54,7 @@ setup(
         "tensorboard": ["tensorboard"],  # logger.backend=tensorboard
         "all": EXTRAS_ALL,
         # the README's commands install ".[test]": everything the suite and the apps use
-        "test": [*EXTRAS_ALL, "pytest>=8", "pytest-random-order>=1.1", "pytest-xdist>=3"],
-        "dev": [*EXTRAS_ALL, "pytest>=8", "pytest-random-order>=1.1", "pytest-xdist>=3", "ruff"],
+        "test": [*EXTRAS_ALL, *TEST_TOOLS],
+        "dev": [*EXTRAS_ALL, *TEST_TOOLS, "ruff"],
     },
 )
