@@ -170,10 +170,10 @@ class _RecordingGuide(DADPGuide):
         super().__init__(**kwargs)
         self.seen, self.grads = [], []
 
-    def forward(self, mean, variance, t):
+    def forward(self, mean, variance, t, context=None):
         self.seen.append(mean.clone())
         self.grads.append(self.gradient(mean, t))
-        return super().forward(mean, variance, t)
+        return super().forward(mean, variance, t, context=context)
 
 
 @pytest.mark.parametrize("sampler", ["ddpm", "ddim"])

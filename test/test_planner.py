@@ -241,20 +241,22 @@ def test_follow_mode_pd_towards_the_point_ahead_on_the_path():
     planner = DADPPlanner(
         model, horizon=8, action_mode="follow", lookahead=0.25, follow_gains=(10.0, 1.0)
     )
-    path = torch.zeros(1, 8, 2)
-    path[0, :, 0] = torch.arange(8) * 0.1  # x = 0, 0.1, ..., 0.7 along y = 0
+    planned = torch.zeros(1, 8, 4)
+    planned[0, :, 0] = torch.arange(8) * 0.1  # x = 0, 0.1, ..., 0.7 along y = 0
+    plan = model.layout.pack(planned, torch.zeros(1, 8, 2))
+    rule, step = planner.action_rule, torch.zeros(1, dtype=torch.long)
     progress = torch.zeros(1, dtype=torch.long)
     obs = torch.tensor([[0.3, 0.0, 0.5, 0.0]])  # at x = 0.3 moving with vx = 0.5
     # nearest planned point is index 3; the first point >= 0.25 beyond it is x = 0.6 (index 6)
-    action, progress = planner._follow(obs, path, progress)
+    action, progress = rule(obs, plan, step, progress)
     assert torch.allclose(action, torch.tensor([[10.0 * (0.6 - 0.3) - 0.5, 0.0]]), atol=1e-5)
     assert int(progress) == 3
     # progress never goes back: pushed back to x = 0, it still heads to a point beyond index 3
-    action, progress = planner._follow(torch.tensor([[0.0, 0.0, 0.0, 0.0]]), path, progress)
+    action, progress = rule(torch.tensor([[0.0, 0.0, 0.0, 0.0]]), plan, step, progress)
     assert int(progress) == 3
     assert torch.allclose(action, torch.tensor([[10.0 * 0.4, 0.0]]), atol=1e-5)
     # at the end of the path: hold its last point
-    action, progress = planner._follow(torch.tensor([[0.7, 0.0, 0.0, 0.0]]), path, progress)
+    action, progress = rule(torch.tensor([[0.7, 0.0, 0.0, 0.0]]), plan, step, progress)
     assert int(progress) == 7 and torch.allclose(action, torch.zeros(1, 2), atol=1e-5)
 
 

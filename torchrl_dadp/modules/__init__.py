@@ -9,12 +9,27 @@ from torchrl_dadp.modules.diffusion import (
     cosine_beta_schedule,
     sample_loop,
 )
+from torchrl_dadp.modules.action_rules import (
+    ActionRule,
+    FollowPath,
+    InverseDynamicsActions,
+    PlannedActions,
+    TrackPlan,
+)
+from torchrl_dadp.modules.feasibility import (
+    ConsistencyProjection,
+    ModelRollout,
+    RolloutRanker,
+    model_rollout,
+)
 from torchrl_dadp.modules.guidance import (
     VARIANTS,
     DADPGuide,
     DiffuserValueGuide,
     DynamicsEnergy,
+    energy_curvature,
     make_guide,
+    stable_max_variance,
 )
 from torchrl_dadp.modules.layout import TransitionLayout
 from torchrl_dadp.modules.models import (
@@ -35,6 +50,17 @@ from torchrl_dadp.modules.world_model import (
 from torchrl_dadp.modules.wrappers import dynamics_module, trajectory_module
 
 __all__ = [
+    "ActionRule",
+    "ConsistencyProjection",
+    "FollowPath",
+    "InverseDynamicsActions",
+    "ModelRollout",
+    "PlannedActions",
+    "RolloutRanker",
+    "TrackPlan",
+    "energy_curvature",
+    "model_rollout",
+    "stable_max_variance",
     "DADPPlanner",
     "PlannerSpec",
     "VARIANTS",

@@ -13,6 +13,14 @@ holds ``T = H − 1`` transitions ``(s_t, a_t, s_{t+1})``.
   guided mean ``μ + αΣ^i g`` (Eq. 19). The gradient is taken with respect to
   the denoised mean μ (Algorithm 1, line 8), not through the denoiser: μ is
   detached first. ``β = 0`` and ``λ = 0`` leave μ untouched (plain Diffuser).
+  Options beside the paper's form (which stays the default, ``schedule="paper"``,
+  ``target="mean"``, one gradient step, no guidance of the final step): a gated or
+  bounded strength, guidance of the predicted clean plan τ̂^0 (with or without the
+  gradient through the denoiser), several inner steps, and the final step guided with the
+  clipped variance (docs/alignment.md measures each).
+* :func:`energy_curvature` / :func:`stable_max_variance`: the largest curvature of E at a
+  plan and the largest Σ for which a guided step on it stays stable (the ``"bounded"``
+  schedule's rule).
 """
 
 from __future__ import annotations
@@ -24,11 +32,25 @@ from typing import Literal
 import torch
 from torch import nn
 
+from torchrl_dadp.modules.diffusion.process import StepContext
 from torchrl_dadp.modules.layout import TransitionLayout
 from torchrl_dadp.modules.models.dynamics_vae import DynamicsVAE
 from torchrl_dadp.modules.models.temporal_unet import ReturnPredictor
 
-__all__ = ["DynamicsEnergy", "DADPGuide", "DiffuserValueGuide", "VARIANTS", "make_guide"]
+__all__ = [
+    "DynamicsEnergy",
+    "DADPGuide",
+    "DiffuserValueGuide",
+    "VARIANTS",
+    "SCHEDULES",
+    "TARGETS",
+    "make_guide",
+    "energy_curvature",
+    "stable_max_variance",
+]
+
+SCHEDULES = ("paper", "gated", "bounded")
+TARGETS = ("mean", "x0", "x0-denoiser")
 
 
 class DynamicsEnergy(nn.Module):
@@ -141,6 +163,22 @@ class DADPGuide(nn.Module):
             (a dict is passed to ``torch.compile`` as keyword arguments). Compiling costs seconds
             to minutes at the first call of each batch shape; on a 2-core CPU it pays off at batch 1
             only (``python benchmarks/bench_compile.py``). Defaults to ``False`` (eager autograd).
+        schedule (str): the strength of step i. ``"paper"`` (default): αΣ^i (Eq. 19).
+            ``"gated"``: αΣ^i at the last ``gate_steps`` diffusion steps (``i < gate_steps``), 0
+            before. ``"bounded"``: α·min(Σ^i, ``max_variance``), so that a strong β stays stable at
+            high noise (:func:`stable_max_variance` gives the bound for a β).
+        gate_steps (int): the ``"gated"`` schedule's number of guided steps.
+        max_variance (float): the ``"bounded"`` schedule's bound on Σ^i.
+        target (str): where the objective is evaluated. ``"mean"`` (default, Algorithm 1): at μ.
+            ``"x0"``: at the predicted clean plan τ̂^0 of the step (the space the VAEs and J were
+            trained on), the gradient applied to μ. ``"x0-denoiser"``: the gradient of the
+            objective of τ̂^0(τ^i) with respect to τ^i, through the denoiser (diffusion posterior
+            sampling, Chung et al. 2023); one backward pass through the denoiser per step.
+        n_guide_steps (int): gradient steps per denoising step, each at the moved mean with the
+            constraints re-imposed (jannerm/diffuser's ``n_guide_steps``). Defaults to ``1``.
+        final_step (str): ``"zero"`` (default): the last step's variance is 0, so the finished
+            plan is not guided. ``"clipped"``: the last step is guided with improved DDPM's clipped
+            variance (Σ of step 1; :func:`~torchrl_dadp.modules.diffusion.final_step_variance`).
 
     Examples:
         >>> from torchrl_dadp.modules import ForwardDynamicsVAE, TransitionLayout
@@ -163,8 +201,32 @@ class DADPGuide(nn.Module):
         beta_f: float = 0.0,
         beta_i: float = 0.0,
         compile: bool | dict = False,
+        schedule: Literal["paper", "gated", "bounded"] = "paper",
+        gate_steps: int | None = None,
+        max_variance: float | None = None,
+        target: Literal["mean", "x0", "x0-denoiser"] = "mean",
+        n_guide_steps: int = 1,
+        final_step: Literal["zero", "clipped"] = "zero",
     ):
         super().__init__()
+        if schedule not in SCHEDULES:
+            raise ValueError(f"schedule must be one of {list(SCHEDULES)}, got {schedule!r}")
+        if schedule == "gated" and not (isinstance(gate_steps, int) and gate_steps >= 1):
+            raise ValueError(f"schedule='gated' needs gate_steps >= 1, got {gate_steps!r}")
+        if schedule == "bounded" and not (
+            isinstance(max_variance, (int, float)) and 0 < max_variance < float("inf")
+        ):
+            raise ValueError(f"schedule='bounded' needs a positive max_variance, got {max_variance!r}")
+        if target not in TARGETS:
+            raise ValueError(f"target must be one of {list(TARGETS)}, got {target!r}")
+        if not (isinstance(n_guide_steps, int) and n_guide_steps >= 1):
+            raise ValueError(f"n_guide_steps must be an int >= 1, got {n_guide_steps!r}")
+        if final_step not in ("zero", "clipped"):
+            raise ValueError(f"final_step must be 'zero' or 'clipped', got {final_step!r}")
+        if target == "x0-denoiser" and compile:
+            raise ValueError("compile=True does not apply to target='x0-denoiser' (the denoiser is in the graph)")
+        self.schedule, self.gate_steps, self.max_variance = schedule, gate_steps, max_variance
+        self.target, self.n_guide_steps, self.final_step = target, n_guide_steps, final_step
         if not isinstance(compile, (bool, dict)):
             raise ValueError(
                 f"compile must be a bool or a dict of torch.compile options, got {compile!r}"
@@ -231,14 +293,20 @@ class DADPGuide(nn.Module):
     def active(self) -> bool:
         return self.alpha > 0 and (self.lam > 0 or self.beta_f > 0 or self.beta_i > 0)
 
+    uses_context = True  # sample_loop passes the step's StepContext
+
     def objective(
-        self, mu: torch.Tensor, t: torch.Tensor
+        self, mu: torch.Tensor, t: torch.Tensor, *, clean: bool = False
     ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-        """``λJ − β_F E^F − β_I E^I`` per trajectory ``[*batch]``, with its parts."""
+        """``λJ − β_F E^F − β_I E^I`` per trajectory ``[*batch]``, with its parts (Eq. 18).
+
+        J is read at the noise level of ``τ^{i−1}`` (step ``max(i − 1, 0)``), or at step 0 when
+        ``clean`` (the objective of a predicted clean plan τ̂^0)."""
         parts: dict[str, torch.Tensor] = {}
         total = torch.zeros(mu.shape[:-2], device=mu.device, dtype=mu.dtype)
         if self.lam > 0:
-            parts["return"] = self.return_predictor(mu, (t - 1).clamp_min(0))
+            level = torch.zeros_like(t) if clean else (t - 1).clamp_min(0)
+            parts["return"] = self.return_predictor(mu, level)
             total = total + self.lam * parts["return"]
         if self.beta_f > 0:
             parts["energy_forward"] = self.forward_energy(mu)
@@ -248,10 +316,10 @@ class DADPGuide(nn.Module):
             total = total - self.beta_i * parts["energy_inverse"]
         return total, parts
 
-    def _total(self, mu: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
-        return self.objective(mu, t)[0].sum()
+    def _total(self, mu: torch.Tensor, t: torch.Tensor, clean: bool = False) -> torch.Tensor:
+        return self.objective(mu, t, clean=clean)[0].sum()
 
-    def gradient(self, mu: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+    def gradient(self, mu: torch.Tensor, t: torch.Tensor, *, clean: bool = False) -> torch.Tensor:
         """``g = ∇_μ(λJ − βE)`` (Eq. 18); μ is detached, so nothing flows into the denoiser."""
         if self.compile_options is not None:
             if self._compiled_grad is None:
@@ -259,11 +327,22 @@ class DADPGuide(nn.Module):
                     torch.func.grad(self._total), **{"dynamic": False, **self.compile_options}
                 )
             with torch.enable_grad():
-                grad = self._compiled_grad(mu.detach(), t)
+                grad = self._compiled_grad(mu.detach(), t, clean)
         else:
             with torch.enable_grad():
                 mu = mu.detach().requires_grad_(True)
-                (grad,) = torch.autograd.grad(self._total(mu, t), mu)
+                (grad,) = torch.autograd.grad(self._total(mu, t, clean), mu)
+        return self._finite(grad)
+
+    def gradient_through_denoiser(self, x: torch.Tensor, t: torch.Tensor, predict_x0) -> torch.Tensor:
+        """``∇_{τ^i}(λJ − βE)(τ̂^0(τ^i))``: the objective of the predicted clean plan,
+        differentiated through the denoiser (diffusion posterior sampling)."""
+        with torch.enable_grad():
+            x = x.detach().requires_grad_(True)
+            (grad,) = torch.autograd.grad(self._total(predict_x0(x), t, True), x)
+        return self._finite(grad)
+
+    def _finite(self, grad: torch.Tensor) -> torch.Tensor:
         finite = torch.isfinite(grad).flatten(-2).all(-1)
         grad = torch.where(finite[..., None, None], grad, torch.zeros_like(grad))
         bad = (~finite).sum()
@@ -272,11 +351,50 @@ class DADPGuide(nn.Module):
             self.report()
         return grad
 
-    def forward(self, mean: torch.Tensor, variance: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
-        """The guided mean ``μ + αΣ^i g`` (Eq. 19); ``mean`` itself when the guide is inactive."""
+    def step_size(self, variance: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+        """The factor of g at step i: αΣ^i (``"paper"``, Eq. 19), gated or bounded."""
+        if self.schedule == "bounded":
+            variance = variance.clamp_max(self.max_variance)
+        elif self.schedule == "gated":
+            gate = (t < self.gate_steps).to(variance.dtype)
+            variance = variance * gate.reshape(*t.shape, *([1] * (variance.ndim - t.ndim)))
+        return self.alpha * variance
+
+    def forward(
+        self,
+        mean: torch.Tensor,
+        variance: torch.Tensor,
+        t: torch.Tensor,
+        context: StepContext | None = None,
+    ) -> torch.Tensor:
+        """The guided mean ``μ + αΣ^i g`` (Eq. 19); ``mean`` itself when the guide is inactive.
+
+        With ``context`` (:class:`~torchrl_dadp.modules.diffusion.StepContext`, passed by
+        :func:`~torchrl_dadp.modules.sample_loop`) the options of the constructor apply."""
         if not self.active:
             return mean
-        return mean + self.alpha * variance * self.gradient(mean, t)
+        if context is None and (self.target != "mean" or self.final_step != "zero"):
+            raise ValueError(
+                f"DADPGuide(target={self.target!r}, final_step={self.final_step!r}) needs the "
+                "step's context (call it through sample_loop)"
+            )
+        if context is not None and context.final and self.final_step == "clipped":
+            variance = context.final_variance
+        if self.schedule == "gated" and int(t.reshape(-1).min()) >= self.gate_steps:
+            return mean  # not yet in the guided steps: no gradient to compute
+        step = self.step_size(variance, t)
+        project = context.project if context is not None else (lambda v: v)
+        guided = mean
+        for _ in range(self.n_guide_steps):
+            shift = guided - mean
+            if self.target == "mean":
+                grad = self.gradient(guided, t)
+            elif self.target == "x0":
+                grad = self.gradient(context.x0 + shift, t, clean=True)
+            else:
+                grad = self.gradient_through_denoiser(context.x + shift, t, context.predict_x0)
+            guided = project(guided + step * grad)
+        return guided
 
 
 class _DeferredChecks:
@@ -362,6 +480,7 @@ def make_guide(
     beta_f: float | None = None,
     beta_i: float | None = None,
     compile: bool | dict = False,
+    guide_options: dict | None = None,
     **diffuser_kwargs,
 ) -> tuple[DADPGuide | None, DiffuserValueGuide | None]:
     """``(guide, pre_guide)`` for :func:`~torchrl_dadp.modules.sample_loop`, by variant name.
@@ -372,7 +491,8 @@ def make_guide(
     * ``"diffuser-value"``: Diffuser's original rule (:class:`DiffuserValueGuide`); needs ``process``.
 
     J is optional for the DADP variants (λ is then 0, e.g. Maze2D with goal inpainting only).
-    ``compile`` is :class:`DADPGuide`'s (the DADP variants).
+    ``compile`` and ``guide_options`` (``schedule``, ``gate_steps``, ``max_variance``, ``target``,
+    ``n_guide_steps``, ``final_step``) are :class:`DADPGuide`'s (the DADP variants).
     """
     if variant not in VARIANTS:
         raise ValueError(f"unknown variant {variant!r}; expected one of {list(VARIANTS)}")
@@ -394,5 +514,54 @@ def make_guide(
         beta_f=b_f,
         beta_i=b_i,
         compile=compile,
+        **(guide_options or {}),
     )
     return guide, None
+
+
+def energy_curvature(
+    energy: nn.Module, x: torch.Tensor, *, iterations: int = 20, generator=None
+) -> torch.Tensor:
+    """The largest eigenvalue of the Hessian of ``energy`` at each plan ``x [*batch, H, D]``.
+
+    Power iteration on Hessian-vector products (double backward), ``[*batch]``. E is a sum of
+    squared residuals, so near a consistent plan its Hessian is positive semi-definite and the
+    largest eigenvalue is the curvature along E's stiffest direction.
+
+    Examples:
+        >>> from torchrl_dadp.modules import ForwardDynamicsVAE, TransitionLayout
+        >>> layout = TransitionLayout(1, 1)
+        >>> class Quadratic(nn.Module):  # E(x) = 3 Σ x², Hessian 6·I
+        ...     def forward(self, x):
+        ...         return 3 * x.pow(2).sum((-2, -1))
+        >>> round(float(energy_curvature(Quadratic(), torch.randn(2, 4, 2))[0]), 4)
+        6.0
+    """
+    x = x.detach()
+    v = torch.randn(x.shape, generator=generator, dtype=x.dtype).to(x.device)
+    v = v / v.flatten(-2).norm(dim=-1)[..., None, None]
+    eig = torch.zeros(x.shape[:-2], dtype=x.dtype, device=x.device)
+    with torch.enable_grad():
+        xr = x.requires_grad_(True)
+        (grad,) = torch.autograd.grad(energy(xr).sum(), xr, create_graph=True)
+        for _ in range(iterations):
+            (hv,) = torch.autograd.grad(grad, xr, grad_outputs=v, retain_graph=True)
+            eig = (hv * v).flatten(-2).sum(-1)
+            v = hv / hv.flatten(-2).norm(dim=-1).clamp_min(1e-30)[..., None, None]
+    return eig.detach()
+
+
+def stable_max_variance(
+    energy: nn.Module, x: torch.Tensor, *, beta: float, alpha: float = 1.0, **kwargs
+) -> float:
+    """The ``"bounded"`` schedule's rule: the largest Σ for which ``αΣβ∇E`` does not overshoot.
+
+    A gradient step of size η on β·E multiplies the error along an eigendirection of curvature
+    κ by ``1 − ηβκ``: it converges without oscillating for ``ηβκ ≤ 1`` and diverges past 2. With
+    η = αΣ and κ the largest curvature over the plans ``x`` (:func:`energy_curvature`), the
+    bound is ``1 / (αβκ)``. Measure it on plans of the trained planner (docs/alignment.md).
+    """
+    if beta <= 0 or alpha <= 0:
+        raise ValueError(f"beta and alpha must be positive, got {beta}, {alpha}")
+    kappa = float(energy_curvature(energy, x, **kwargs).max())
+    return 1.0 / (alpha * beta * max(kappa, 1e-12))

@@ -24,7 +24,8 @@ Sampling follows TorchRL's interaction type: under ``ExplorationType.RANDOM``
 or ``MEAN`` every plan draws its noise from a generator seeded with ``seed``, so
 the same input gives the same plan and action.
 
-Action modes:
+Action modes (each an :class:`~torchrl_dadp.modules.action_rules.ActionRule` the planner
+holds; ``action_mode`` names one or is one):
 
 * ``"plan"`` (locomotion): the planned action of the current step.
 * ``"track"`` (Diffuser's Maze2D rule): ``a = (p' − p) + (v' − v)`` towards the
@@ -38,6 +39,12 @@ Action modes:
   (progress along the plan never goes back). Unlike ``"track"`` it does not
   fall behind a plan that dwells and then hurries (the stall-then-jump plans
   of an undertrained model); it still runs into any wall the plan crosses.
+* ``"inverse"`` (Decision Diffuser's execution): ``a = M_i(s, s^{plan}_{k+1})``, the
+  inverse dynamics VAE (``inverse_vae``) between the reached state and the planned next one.
+
+Feasibility options (off by default, :mod:`torchrl_dadp.modules.feasibility`): ``x0_hook``
+(e.g. a rollout through M_f inside the loop), ``refine`` (a final consistency projection) and
+``ranker`` (candidates ranked by a rollout of their actions instead of J).
 
 Actions are clamped to the action bounds; a non-finite action (a diverged
 model) is replaced by zeros with a warning and counted in ``fallbacks``.
@@ -55,6 +62,14 @@ from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
 from torchrl.envs.utils import ExplorationType, exploration_type
 
+from torchrl_dadp.modules.action_rules import (
+    ACTION_MODES,
+    ActionRule,
+    FollowPath,
+    InverseDynamicsActions,
+    PlannedActions,
+    TrackPlan,
+)
 from torchrl_dadp.modules.diffusion.model import TrajectoryDiffusion
 
 __all__ = ["DADPPlanner", "PlannerSpec"]
@@ -76,7 +91,14 @@ class DADPPlanner(TensorDictModuleBase):
         num_candidates (int): plans sampled per decision. Defaults to ``64``.
         replan_every (int or None): environment steps per plan. Defaults to ``1``;
             ``None`` plans once per episode (Diffuser's Maze2D evaluation).
-        action_mode (str): ``"plan"``, ``"track"`` or ``"follow"``. Defaults to ``"plan"``.
+        action_mode (str or ActionRule): ``"plan"``, ``"track"``, ``"follow"``, ``"inverse"``,
+            or an :class:`~torchrl_dadp.modules.action_rules.ActionRule`. Defaults to ``"plan"``.
+        inverse_vae: M_i, for ``action_mode="inverse"`` (normalized with the planner's normalizers).
+        x0_hook, refine: :func:`~torchrl_dadp.modules.sample_loop`'s feasibility options
+            (e.g. :class:`~torchrl_dadp.modules.ModelRollout`,
+            :class:`~torchrl_dadp.modules.ConsistencyProjection`).
+        ranker: ranks the candidates instead of J, ``ranker(plans [n, K, H, D], goal, goal_dims)``
+            on normalized plans (e.g. :class:`~torchrl_dadp.modules.RolloutRanker`).
         follow_gains (tuple): ``(k_p, k_d)`` of ``"follow"``. Defaults to ``(10.0, 1.0)``
             (D4RL's Maze2D waypoint controller).
         lookahead (float): distance to the followed point, in position units. Defaults to ``0.25``.
@@ -122,9 +144,13 @@ class DADPPlanner(TensorDictModuleBase):
         return_predictor=None,
         num_candidates: int = 64,
         replan_every: int | None = 1,
-        action_mode: Literal["plan", "track", "follow"] = "plan",
+        action_mode: Literal["plan", "track", "follow", "inverse"] | ActionRule = "plan",
         follow_gains: tuple[float, float] = (10.0, 1.0),
         lookahead: float = 0.25,
+        inverse_vae=None,
+        x0_hook=None,
+        refine=None,
+        ranker=None,
         warm_start: int | None = None,
         observation_normalizer=None,
         action_normalizer=None,
@@ -145,10 +171,12 @@ class DADPPlanner(TensorDictModuleBase):
             raise ValueError(
                 f"num_candidates and replan_every must be >= 1, got {num_candidates}, {replan_every}"
             )
-        if action_mode not in ("plan", "track", "follow"):
+        if not isinstance(action_mode, ActionRule) and action_mode not in ACTION_MODES:
             raise ValueError(
-                f"action_mode must be 'plan', 'track' or 'follow', got {action_mode!r}"
+                f"action_mode must be one of {list(ACTION_MODES)} or an ActionRule, got {action_mode!r}"
             )
+        if action_mode == "inverse" and inverse_vae is None:
+            raise ValueError("action_mode='inverse' needs the inverse dynamics VAE (inverse_vae=...)")
         if lookahead < 0:
             raise ValueError(f"lookahead must be >= 0, got {lookahead}")
         n_train = diffusion_model.process.num_steps
@@ -162,10 +190,23 @@ class DADPPlanner(TensorDictModuleBase):
         if denoiser_check is not None:
             denoiser_check(horizon)
         layout = diffusion_model.layout
-        if action_mode != "plan" and layout.observation_dim < 2 * layout.action_dim:
-            raise ValueError(
-                f"action_mode={action_mode!r} needs observations (position, velocity) of 2 * action_dim entries"
+        if isinstance(action_mode, ActionRule):
+            rule = action_mode
+        elif action_mode == "plan":
+            rule = PlannedActions(layout)
+        elif action_mode == "track":
+            rule = TrackPlan(layout)
+        elif action_mode == "follow":
+            rule = FollowPath(layout, gains=follow_gains, lookahead=lookahead)
+        else:
+            rule = InverseDynamicsActions(
+                inverse_vae,
+                layout,
+                observation_normalizer=observation_normalizer,
+                action_normalizer=action_normalizer,
             )
+        rule.check_layout(layout)
+        self.action_rule = rule
         self.model = diffusion_model
         self.layout = layout
         self.horizon = horizon
@@ -174,9 +215,8 @@ class DADPPlanner(TensorDictModuleBase):
         self.return_predictor = return_predictor
         self.num_candidates = num_candidates
         self.replan_every = replan_every
-        self.action_mode = action_mode
-        self.follow_gains = tuple(float(g) for g in follow_gains)
-        self.lookahead = float(lookahead)
+        self.action_mode = rule.mode
+        self.x0_hook, self.refine, self.ranker = x0_hook, refine, ranker
         self.warm_start = warm_start
         self.observation_normalizer = observation_normalizer
         self.action_normalizer = action_normalizer
@@ -251,11 +291,12 @@ class DADPPlanner(TensorDictModuleBase):
         ``init`` (normalized ``[n, H, D]``) warm-starts the sampler at ``warm_start``."""
         n, k = obs.shape[0], self.num_candidates
         obs_n = self._normalize_obs(obs).repeat_interleave(k, 0)
-        goal_n = None
+        goal_n = goal_full = None
         if goal is not None:
             full = torch.zeros(n, self.layout.observation_dim, dtype=obs.dtype, device=obs.device)
             full[:, : goal.shape[-1]] = goal
-            goal_n = self._normalize_obs(full).repeat_interleave(k, 0)
+            goal_full = self._normalize_obs(full)
+            goal_n = goal_full.repeat_interleave(k, 0)
         generator = None
         if exploration_type() in _DETERMINISTIC:
             generator = torch.Generator(device=obs.device).manual_seed(self.seed)
@@ -268,10 +309,15 @@ class DADPPlanner(TensorDictModuleBase):
             init=None if init is None else init.repeat_interleave(k, 0),
             start_step=None if init is None else self.warm_start,
             generator=generator,
+            x0_hook=self.x0_hook,
+            refine=self.refine,
             **self.sample_kwargs,
         )
         plans = out.trajectory.reshape(n, k, self.horizon, -1)
-        if self.return_predictor is not None and k > 1:
+        if self.ranker is not None and k > 1:
+            values = self.ranker(plans, goal_full, None if goal is None else goal.shape[-1])
+            best = values.argmax(-1)
+        elif self.return_predictor is not None and k > 1:
             with torch.no_grad():
                 values = self.return_predictor(
                     plans, torch.zeros(n, k, dtype=torch.long, device=obs.device)
@@ -295,41 +341,6 @@ class DADPPlanner(TensorDictModuleBase):
             self.horizon - 1
         )
         return plans.gather(1, index[..., None].expand(-1, -1, plans.shape[-1]))
-
-    def _action(self, obs, plans, steps, progress) -> tuple[torch.Tensor, torch.Tensor]:
-        """``(action, progress)`` for the step ``steps`` of ``plans``."""
-        n = obs.shape[0]
-        idx = torch.arange(n, device=obs.device)
-        plan_obs, plan_act = self.layout.unpack(plans)
-        if self.action_mode == "plan":
-            return plan_act[idx, steps.clamp_max(self.horizon - 1)], progress
-        a = self.layout.action_dim
-        if self.action_mode == "follow":
-            return self._follow(obs, plan_obs[..., :a], progress)
-        nxt = steps + 1
-        target = plan_obs[idx, nxt.clamp_max(self.horizon - 1)].clone()
-        target[nxt >= self.horizon, a : 2 * a] = 0.0  # past the plan: hold the last position
-        action = (target[:, :a] - obs[:, :a]) + (target[:, a : 2 * a] - obs[:, a : 2 * a])
-        return action, progress
-
-    def _follow(self, obs, path, progress) -> tuple[torch.Tensor, torch.Tensor]:
-        """PD control towards the point ``lookahead`` ahead on the planned path ``[n, H, a]``."""
-        a = path.shape[-1]
-        pos, vel = obs[:, :a], obs[:, a : 2 * a]
-        index = torch.arange(self.horizon, device=obs.device)
-        behind = index[None] < progress[:, None]
-        dist = (path - pos[:, None]).norm(dim=-1)
-        nearest = dist.masked_fill(behind, float("inf")).argmin(-1)
-        progress = torch.maximum(progress, nearest)
-        ahead = (index[None] > progress[:, None]) & (dist >= self.lookahead)
-        # first qualifying point, else the plan's end
-        first = torch.where(
-            ahead, index[None], torch.full_like(dist, self.horizon, dtype=torch.long)
-        )
-        target_index = first.min(-1).values.clamp_max(self.horizon - 1)
-        target = path[torch.arange(obs.shape[0], device=obs.device), target_index]
-        kp, kd = self.follow_gains
-        return kp * (target - pos) - kd * vel, progress
 
     def _state(self, tensordict: TensorDictBase, n: int, device) -> tuple[torch.Tensor, ...]:
         """``(plans [n, H, D], steps [n], progress [n])`` from the input (``steps = -1``: no plan)."""
@@ -389,7 +400,7 @@ class DADPPlanner(TensorDictModuleBase):
             plans[rows] = self._plan(obs[rows], None if goal is None else goal[rows], init)
             steps[rows] = 0
             progress[rows] = 0
-        action, progress = self._action(obs, plans, steps, progress)
+        action, progress = self.action_rule(obs, plans, steps, progress)
         next_steps = steps + 1
         finite = torch.isfinite(action).all(-1)
         if not bool(finite.all()):
@@ -426,6 +437,16 @@ class PlannerSpec:
     app evaluated. Guidance: ``alpha`` (α), ``lam`` (λ), ``beta`` (β, or ``beta_forward`` /
     ``beta_inverse`` per variant), Eq. 18–19.
 
+    Alignment options beyond Eq. 19, used by the aligned variants only (``"diffuser"`` stays the
+    paper's ablation, with the same sampler and action rule): the guide's ``schedule``,
+    ``gate_steps``, ``max_variance``, ``guide_target`` (its ``target``), ``n_guide_steps`` and
+    ``final_step`` (:class:`~torchrl_dadp.modules.DADPGuide`); ``rollout`` (``"actions"`` or
+    ``"track"``) with ``rollout_steps`` / ``rollout_mix`` (:class:`~torchrl_dadp.modules.ModelRollout`);
+    ``projection_steps`` > 0 with ``projection_lr``, ``projection_beta`` (the weight of the
+    variant's E), ``projection_proximity`` and ``projection_hold`` (``"positions"``: the planned
+    positions held) (:class:`~torchrl_dadp.modules.ConsistencyProjection`); ``ranking``
+    (``"return"``: J; ``"rollout"``: :class:`~torchrl_dadp.modules.RolloutRanker`).
+
     Examples:
         >>> spec = PlannerSpec(horizon=128, action_mode="follow", replan_every=32)
         >>> PlannerSpec.from_dict(spec.to_dict()) == spec
@@ -455,6 +476,22 @@ class PlannerSpec:
     beta_inverse: float | None = None
     energy_dtype: str | None = None
     compile: bool = False
+    # alignment options beyond Eq. 19 (docs/alignment.md); the defaults are the paper's planner
+    schedule: str = "paper"
+    gate_steps: int | None = None
+    max_variance: float | None = None
+    guide_target: str = "mean"
+    n_guide_steps: int = 1
+    final_step: str = "zero"
+    rollout: str | None = None
+    rollout_steps: int = 1
+    rollout_mix: float = 1.0
+    projection_steps: int = 0
+    projection_lr: float = 0.05
+    projection_beta: float = 1.0
+    projection_proximity: float = 0.0
+    projection_hold: str | None = None
+    ranking: str = "return"
 
     def to_dict(self) -> dict:
         out = dataclasses.asdict(self)
@@ -498,6 +535,8 @@ class PlannerSpec:
         layout = diffusion_model.layout
         dtype = None if self.energy_dtype is None else getattr(torch, self.energy_dtype)
         energies = {k: DynamicsEnergy(v, layout, dtype=dtype) for k, v in (vaes or {}).items()}
+        aligned = variant not in ("diffuser", "diffuser-value")
+        options = self._alignment(variant, layout, vaes or {}, energies, normalizers, action_spec)
         guide, pre_guide = make_guide(
             variant,
             return_predictor=return_predictor,
@@ -510,7 +549,10 @@ class PlannerSpec:
             beta_f=self.beta_forward,
             beta_i=self.beta_inverse,
             compile=self.compile,
+            guide_options=options["guide"] if aligned else None,
         )
+        if self.action_mode == "inverse" and "inverse" not in (vaes or {}):
+            raise ValueError("action_mode='inverse' needs the run's inverse dynamics VAE (vaes['inverse'])")
         return DADPPlanner(
             diffusion_model,
             horizon=self.horizon,
@@ -522,6 +564,10 @@ class PlannerSpec:
             action_mode=self.action_mode,
             follow_gains=self.follow_gains,
             lookahead=self.lookahead,
+            inverse_vae=(vaes or {}).get("inverse") if self.action_mode == "inverse" else None,
+            x0_hook=options["x0_hook"] if aligned else None,
+            refine=options["refine"] if aligned else None,
+            ranker=options["ranker"] if aligned else None,
             warm_start=self.warm_start,
             observation_normalizer=normalizers.get("observation"),
             action_normalizer=normalizers.get("action"),
@@ -532,3 +578,75 @@ class PlannerSpec:
             eta=self.eta,
             seed=self.seed,
         )
+
+    def _alignment(self, variant, layout, vaes, energies, normalizers, action_spec) -> dict:
+        """The guide options and feasibility objects of the alignment settings (aligned variants)."""
+        from torchrl_dadp.modules.feasibility import ConsistencyProjection, ModelRollout, RolloutRanker
+
+        def need(kind, what):
+            if kind not in vaes:
+                raise ValueError(f"{what} needs the run's {kind} dynamics VAE")
+            return vaes[kind]
+
+        guide = {
+            "schedule": self.schedule,
+            "gate_steps": self.gate_steps,
+            "max_variance": self.max_variance,
+            "target": self.guide_target,
+            "n_guide_steps": self.n_guide_steps,
+            "final_step": self.final_step,
+        }
+        out = {"guide": guide, "x0_hook": None, "refine": None, "ranker": None}
+        if variant in ("diffuser", "diffuser-value"):
+            return out
+        low, high = _normalized_action_bounds(layout, normalizers.get("action"), action_spec)
+        if self.rollout is not None:
+            out["x0_hook"] = ModelRollout(
+                need("forward", f"rollout={self.rollout!r}"),
+                layout,
+                inverse_vae=need("inverse", "rollout='track'") if self.rollout == "track" else None,
+                mode=self.rollout,
+                steps=self.rollout_steps,
+                mix=self.rollout_mix,
+                action_low=low,
+                action_high=high,
+            )
+        if self.projection_steps > 0:
+            kinds = {"dadp-f": ("forward",), "dadp-i": ("inverse",), "dadp-fi": ("forward", "inverse")}[variant]
+            frozen = None
+            if self.projection_hold == "positions":
+                frozen = torch.zeros(layout.transition_dim, dtype=torch.bool)
+                start = layout.observation_slice.start
+                frozen[start : start + layout.action_dim] = True
+            elif self.projection_hold is not None:
+                raise ValueError(f"projection_hold must be None or 'positions', got {self.projection_hold!r}")
+            for kind in kinds:
+                need(kind, f"projection of {variant}")
+            out["refine"] = ConsistencyProjection(
+                forward_energy=energies.get("forward") if "forward" in kinds else None,
+                inverse_energy=energies.get("inverse") if "inverse" in kinds else None,
+                beta_f=self.projection_beta if "forward" in kinds else 0.0,
+                beta_i=self.projection_beta if "inverse" in kinds else 0.0,
+                steps=self.projection_steps,
+                lr=self.projection_lr,
+                proximity=self.projection_proximity,
+                frozen=frozen,
+            )
+        if self.ranking == "rollout":
+            out["ranker"] = RolloutRanker(need("forward", "ranking='rollout'"), layout)
+        elif self.ranking != "return":
+            raise ValueError(f"ranking must be 'return' or 'rollout', got {self.ranking!r}")
+        return out
+
+
+def _normalized_action_bounds(layout, action_normalizer, action_spec):
+    """The env's action bounds (``[-1, 1]`` without a spec) in the planner's normalized units."""
+    if action_spec is not None:
+        low, high = action_spec.space.low, action_spec.space.high
+    else:
+        low, high = -1.0, 1.0
+    low = torch.as_tensor(low, dtype=torch.float32).expand(layout.action_dim).clone()
+    high = torch.as_tensor(high, dtype=torch.float32).expand(layout.action_dim).clone()
+    if action_normalizer is not None:
+        low, high = action_normalizer.normalize(low), action_normalizer.normalize(high)
+    return torch.minimum(low, high), torch.maximum(low, high)

@@ -7,7 +7,9 @@ from torchrl_dadp.modules.diffusion.process import (
     DiffusionProcess,
     Inpainting,
     SampleOutput,
+    StepContext,
     extract,
+    final_step_variance,
     sample_loop,
 )
 from torchrl_dadp.modules.diffusion.schedules import cosine_beta_schedule, linear_beta_schedule
@@ -18,9 +20,11 @@ __all__ = [
     "DiffusionProcess",
     "Inpainting",
     "SampleOutput",
+    "StepContext",
     "TrajectoryDiffusion",
     "cosine_beta_schedule",
     "extract",
+    "final_step_variance",
     "linear_beta_schedule",
     "sample_loop",
 ]

@@ -118,13 +118,16 @@ class TrajectoryDiffusion(nn.Module):
         return_chain: bool = False,
         init: torch.Tensor | None = None,
         start_step: int | None = None,
+        x0_hook=None,
+        refine=None,
     ) -> SampleOutput:
         """Sample normalized trajectories ``[*batch, horizon, transition_dim]``.
 
         ``observation`` (``[*batch, obs_dim]``) fixes s_0 and ``goal`` the last
         state (Eq. 20); without either, ``batch_shape`` gives the batch.
         Guides run with gradients enabled locally. ``init`` / ``start_step``: warm
-        start from a given trajectory (see :func:`sample_loop`).
+        start from a given trajectory; ``x0_hook`` / ``refine``: feasibility inside the loop
+        and a final projection (see :func:`sample_loop`).
         """
         conditioning: Inpainting | None = None
         if observation is not None or goal is not None:
@@ -145,4 +148,6 @@ class TrajectoryDiffusion(nn.Module):
             return_chain=return_chain,
             init=init,
             start_step=start_step,
+            x0_hook=x0_hook,
+            refine=refine,
         )

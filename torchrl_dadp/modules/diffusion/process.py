@@ -14,12 +14,16 @@ Three pieces, each usable alone:
   denoiser, lets an optional ``guide`` move the mean (DADP's Eq. 19 acts on
   μ), draws ``τ^{i-1} ~ N(μ, Σ)``, then re-imposes the inpainting constraints
   (Eq. 20) — they hold exactly after every step. A ``pre_guide`` acting on
-  the noisy sample before the denoiser serves Diffuser's original rule.
+  the noisy sample before the denoiser serves Diffuser's original rule; an
+  ``x0_hook`` may replace the predicted τ̂^0 before the step's mean is formed
+  (feasibility inside the loop) and a ``refine`` callable acts on the finished
+  plan (a final projection).
 """
 
 from __future__ import annotations
 
 import contextlib
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal
@@ -37,6 +41,7 @@ __all__ = [
     "sample_loop",
     "extract",
     "SampleOutput",
+    "StepContext",
 ]
 
 
@@ -181,6 +186,18 @@ class _Step:
     guide_variance: torch.Tensor
 
 
+def final_step_variance(process: DiffusionProcess, like: torch.Tensor) -> torch.Tensor:
+    """The clipped posterior variance of the last reverse step (improved DDPM's convention).
+
+    The posterior variance of step 0 is exactly 0 (``ᾱ_{-1} = 1``), so a guide scaled by it
+    never acts on the finished plan. Improved DDPM (Nichol & Dhariwal 2021) clips the log
+    variance of step 0 to step 1's; this is that value, broadcast like ``like``.
+    (jannerm/diffuser clamps it at 1e-20 instead, which leaves its final step unguided too.)
+    """
+    index = min(1, process.num_steps - 1)
+    return process.posterior_variance[index].expand_as(like)
+
+
 class DDPMSampler:
     """Ancestral DDPM steps ``N-1, …, 0`` with the posterior variance (Diffuser's ``p_sample``).
 
@@ -196,7 +213,10 @@ class DDPMSampler:
         return [(i, i - 1) for i in range(n - 1, -1, -1)]
 
     def step(self, model_output, x_t, t: torch.Tensor, t_prev: int) -> _Step:
-        x0 = self.process.predict_start(x_t, t, model_output)
+        return self.step_from_x0(self.process.predict_start(x_t, t, model_output), x_t, t, t_prev)
+
+    def step_from_x0(self, x0, x_t, t: torch.Tensor, t_prev: int) -> _Step:
+        """The step's mean and variance for a given τ̂^0 (the posterior ``q(τ^{i-1} | τ^i, τ̂^0)``)."""
         mean, _, log_var = self.process.q_posterior(x0, x_t, t)
         variance = log_var.exp() if t_prev >= 0 else torch.zeros_like(log_var)
         return _Step(mean, variance, x0, variance)
@@ -234,8 +254,11 @@ class DDIMSampler:
         return [(t, ts[k + 1] if k + 1 < len(ts) else -1) for k, t in enumerate(ts)]
 
     def step(self, model_output, x_t, t: torch.Tensor, t_prev: int) -> _Step:
+        return self.step_from_x0(self.process.predict_start(x_t, t, model_output), x_t, t, t_prev)
+
+    def step_from_x0(self, x0, x_t, t: torch.Tensor, t_prev: int) -> _Step:
+        """The jump's mean and variance for a given τ̂^0 (ε̂ re-derived from it)."""
         p = self.process
-        x0 = p.predict_start(x_t, t, model_output)
         eps = p.predict_noise(x_t, t, x0)
         ab = extract(p.alphas_cumprod, t, x_t.shape)
         ab_prev = (
@@ -266,6 +289,30 @@ class Inpainting:
 
 
 @dataclass
+class StepContext:
+    """What one reverse step offers a guide besides ``(μ, Σ^i, i)`` (the options of
+    :class:`~torchrl_dadp.modules.DADPGuide`). A guide receives it as ``context=`` when it
+    has ``uses_context = True``.
+
+    Attributes:
+        x: τ^i, the sample the denoiser saw.
+        x0: τ̂^0 predicted from it, with the constraints imposed.
+        final: whether this is the last reverse step (it returns the plan).
+        final_variance: the clipped variance of the last step (:func:`final_step_variance`).
+        predict_x0: ``τ^i ↦ τ̂^0`` (runs the denoiser; differentiable when called under
+            ``torch.enable_grad``), for guidance through the denoiser.
+        project: re-imposes the constraints (Eq. 20).
+    """
+
+    x: torch.Tensor
+    x0: torch.Tensor
+    final: bool
+    final_variance: torch.Tensor
+    predict_x0: Callable[[torch.Tensor], torch.Tensor]
+    project: Callable[[torch.Tensor], torch.Tensor]
+
+
+@dataclass
 class SampleOutput:
     """Result of :func:`sample_loop`: the final τ^0, and the chain when asked for."""
 
@@ -289,6 +336,8 @@ def sample_loop(
     return_chain: bool = False,
     init: torch.Tensor | None = None,
     start_step: int | None = None,
+    x0_hook: Callable[[torch.Tensor, torch.Tensor], torch.Tensor] | None = None,
+    refine: Callable[[torch.Tensor, Callable], torch.Tensor] | None = None,
 ) -> SampleOutput:
     """Reverse diffusion from ``N(0, I)`` (Algorithm 1, lines 2–11).
 
@@ -304,6 +353,13 @@ def sample_loop(
     ``init`` noised to step ``start_step`` by ``q_sample`` and run only the
     sampler's steps at or below it (SDEdit-style partial re-noising; a
     replanning planner passes its previous plan shifted by the executed steps).
+
+    Options beyond the paper (all off by default): ``x0_hook(τ̂^0, i) -> τ̂^0`` replaces the
+    predicted clean plan before the step's mean is formed from it (e.g.
+    :class:`~torchrl_dadp.modules.ModelRollout`: the states of τ̂^0 by a rollout of its actions
+    through the forward model), the constraints re-imposed after it; ``refine(τ^0, project)``
+    acts on the finished plan (e.g. :class:`~torchrl_dadp.modules.ConsistencyProjection`). A
+    guide with ``uses_context = True`` is called as ``guide(μ, Σ^i, i, context=StepContext)``.
 
     Args:
         denoiser: ``(x, t) -> model output``.
@@ -343,11 +399,23 @@ def sample_loop(
             if pre_guide is not None:
                 x = project(pre_guide(x, t, project))
             out = sampler.step(denoiser(x, t), x, t, i_prev)
+            if x0_hook is not None:
+                out = sampler.step_from_x0(project(x0_hook(project(out.x0), t)), x, t, i_prev)
             # Eq. 20 on μ before g: the denoiser's output at the conditioned entries is never
             # trained (zero loss weight), so an unconditioned μ carries a wrong s_0 (and s_T) into
             # E's first (and last) transition and would pull a_0 towards consistency with it
             mean = project(out.mean)
-            if guide is not None:
+            if guide is not None and getattr(guide, "uses_context", False):
+                context = StepContext(
+                    x=x,
+                    x0=project(out.x0),
+                    final=i_prev < 0,
+                    final_variance=final_step_variance(process, out.guide_variance),
+                    predict_x0=functools.partial(_predict_x0, denoiser, sampler, t, i_prev, project),
+                    project=project,
+                )
+                mean = guide(mean, out.guide_variance, t, context=context)
+            elif guide is not None:
                 mean = guide(mean, out.guide_variance, t)
             if i_prev >= 0:
                 noise = torch.randn(x.shape, generator=generator, device=device, dtype=x.dtype)
@@ -358,4 +426,12 @@ def sample_loop(
                 x = conditioning.apply(x)
             if chain is not None:
                 chain.append(x)
+    if refine is not None:
+        x = project(refine(x, project))
+        if chain is not None:
+            chain.append(x)
     return SampleOutput(x, chain)
+
+
+def _predict_x0(denoiser, sampler, t, t_prev, project, x):
+    return project(sampler.step(denoiser(x, t), x, t, t_prev).x0)
