@@ -115,6 +115,8 @@ def test_normalized_units_and_vae_energies():
     step = (obs_norm.normalize(torch.full((4,), 0.1)) - obs_norm.normalize(torch.zeros(4))).double()
     first = step.pow(2).sum()  # transition 0: s_0 is exact, the target moved by 0.1
     assert out["sim_e_normalized"] >= float(first) - 1e-6
+    # the first transition's share: s_0 is exact, so its error is the shifted target's alone
+    assert out["sim_e_first_normalized"] == pytest.approx(float(first), rel=1e-4)
     normalized = MAZE.pack(
         obs_norm.normalize(MAZE.unpack(shifted.float())[0]),
         act_norm.normalize(MAZE.unpack(shifted.float())[1]),

@@ -221,7 +221,9 @@ def check_plans(
         ``transitions``; ``sim_mse_raw`` / ``sim_mse_normalized`` (mean squared error
         per planned transition, summed over the state's entries); ``sim_e_raw`` /
         ``sim_e_normalized`` (its sum over a plan's transitions, mean over plans: the simulator's
-        E); ``vae_e_<kind>`` (mean E under each VAE); for mazes ``wall_state_share`` and
+        E); ``sim_e_first_normalized`` / ``sim_e_last_normalized`` (the part of it in the first
+        transition s_0 → s_1 and in the last, into the inpainted goal);
+        ``vae_e_<kind>`` (mean E under each VAE); for mazes ``wall_state_share`` and
         ``wall_crossing_share``; with ``episodes``, ``success_rate`` and ``mean_time_to_goal``
         (NaN when no episode reached the goal).
     """
@@ -253,6 +255,8 @@ def check_plans(
         "sim_mse_normalized": float(err_n.mean()),
         "sim_e_raw": float(err_raw.sum(-1).mean()),
         "sim_e_normalized": float(err_n.sum(-1).mean()),
+        "sim_e_first_normalized": float(err_n[:, 0].mean()),
+        "sim_e_last_normalized": float(err_n[:, -1].mean()),
     }
     if energies:
         if observation_normalizer is None or action_normalizer is None:

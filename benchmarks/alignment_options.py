@@ -1,0 +1,224 @@
+"""The alignment options and action rules, measured on one trained planner in the simulator.
+
+    python benchmarks/alignment_options.py [--source pretrained:maze2d-umaze] [--episodes 20] \
+        [--seed 100] [--rows NAME ...] [--check-plans 60] [--out docs/results/alignment_umaze.json]
+
+Every row is a variant and :class:`~torchrl_dadp.modules.PlannerSpec` changes on the same trained
+parts (no retraining). Each is evaluated on the same episodes (``evaluate_batched``, env k seeded
+with TorchRL's k-th seed from ``--seed``) with the same sampling noise (``torch.manual_seed(seed)``
+before each row: common random numbers), and the plans made in those episodes (up to
+``--check-plans``) are replayed transition by transition in the true simulator
+(:func:`~torchrl_dadp.envs.check_plans`). Per row: score (mean ± s.e.), success, time to goal, sim E
+(total and its first transition, normalized units), E^F / E^I of the same plans under the VAEs,
+planned segments crossing a wall, and seconds per plan (the planner's planning calls alone, divided
+by the plans they made). Results are written to ``--out`` (JSON, rewritten after every row, so an
+interrupted sweep keeps its rows) and printed as a markdown table. ``--seed 100`` is the project's
+validation episodes; report on others (docs/alignment.md).
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import json
+import os
+import time
+from pathlib import Path
+
+import torch
+from tqdm import tqdm
+
+from torchrl_dadp import load_planner
+from torchrl_dadp.envs import EvalTask, PlanRecorder, check_plans, evaluate_batched, make_simulator
+from torchrl_dadp.modules import stable_max_variance
+from torchrl_dadp.pretrained import read_pretrained
+
+FOLLOW = {}  # the bundle's own execution (Maze2D: follow, replanning every 32 steps)
+R4 = {"replan_every": 4, "warm_start": 7}  # frequent replanning, warm-started 8 of 32 steps
+R4_COLD = {"replan_every": 4}
+
+# name: (variant, settings); "max_variance": "rule" is replaced by stable_max_variance at β
+ROWS = {
+    # follow: a PD controller along the planned path (the planned actions never reach the env)
+    "diffuser": ("diffuser", FOLLOW),
+    "paper": ("dadp-f", FOLLOW),  # Eq. 19 at the bundle's beta_F 0.1
+    "paper-b1": ("dadp-f", {"beta_forward": 1.0}),
+    "gated4-b10": ("dadp-f", {"beta_forward": 10.0, "schedule": "gated", "gate_steps": 4}),
+    "bounded-b10": ("dadp-f", {"beta_forward": 10.0, "schedule": "bounded", "max_variance": "rule"}),
+    "x0-b1": ("dadp-f", {"beta_forward": 1.0, "guide_target": "x0"}),
+    "x0den-b1": ("dadp-f", {"beta_forward": 1.0, "guide_target": "x0-denoiser"}),
+    "final-b10": ("dadp-f", {"beta_forward": 10.0, "final_step": "clipped"}),
+    "final-n10-b10": ("dadp-f", {"beta_forward": 10.0, "final_step": "clipped", "n_guide_steps": 10}),
+    "project50": ("dadp-f", {"projection_steps": 50}),
+    "project50-prox1": ("dadp-f", {"projection_steps": 50, "projection_proximity": 1.0}),
+    "project50-hold": ("dadp-f", {"projection_steps": 50, "projection_hold": "positions"}),
+    "rollout-actions": ("dadp-f", {"rollout": "actions"}),
+    "rollout-track": ("dadp-f", {"rollout": "track"}),
+    "rollout-track4": ("dadp-f", {"rollout": "track", "rollout_steps": 4}),
+    "projectI50": ("dadp-i", {"projection_steps": 50}),
+    # the plan's own actions, replanning every 4 steps (warm start)
+    "diffuser/plan-r4": ("diffuser", {"action_mode": "plan", **R4}),
+    "paper/plan-r4": ("dadp-f", {"action_mode": "plan", **R4}),
+    "rollout-actions/plan-r4": ("dadp-f", {"rollout": "actions", "action_mode": "plan", **R4}),
+    "rollout-track/plan-r4": ("dadp-f", {"rollout": "track", "action_mode": "plan", **R4}),
+    "project50/plan-r4": ("dadp-f", {"projection_steps": 50, "action_mode": "plan", **R4}),
+    # the inverse rule: a = M_i(reached state, planned next state)
+    "diffuser/inverse-r4-cold": ("diffuser", {"action_mode": "inverse", **R4_COLD}),
+    "diffuser/inverse-r4": ("diffuser", {"action_mode": "inverse", **R4}),
+    "paper/inverse-r4": ("dadp-f", {"action_mode": "inverse", **R4}),
+    "rollout-track/inverse-r4": ("dadp-f", {"rollout": "track", "action_mode": "inverse", **R4}),
+    "project50/inverse-r4": ("dadp-f", {"projection_steps": 50, "action_mode": "inverse", **R4}),
+}
+
+
+def _timed(planner) -> dict:
+    """Wrap the planner's planning call to add up its seconds and the plans it made."""
+    clock = {"seconds": 0.0, "plans": 0}
+    plan = planner._plan
+
+    @functools.wraps(plan)
+    def timed(obs, *args, **kwargs):
+        start = time.perf_counter()
+        out = plan(obs, *args, **kwargs)
+        clock["seconds"] += time.perf_counter() - start
+        clock["plans"] += obs.shape[0]
+        return out
+
+    planner._plan = timed
+    return clock
+
+
+def _rule_variance(source, task, beta, seed):
+    """stable_max_variance of E^F at β on plans of the unaligned planner from evaluation starts."""
+    planner = load_planner(source, "diffuser")
+    env = task.make_env(seed)
+    td = env.reset()
+    obs = td["observation"][None].float()
+    goal = td["desired_goal"][None].float() if task.kind == "maze2d" else None
+    torch.manual_seed(seed)
+    plans = planner._plan(obs.expand(8, -1), None if goal is None else goal.expand(8, -1))
+    env.close()
+    forward = load_planner(source, "dadp-f").guide.forward_energy
+    return stable_max_variance(
+        forward, planner._normalized_plans(plans), beta=beta, generator=torch.Generator().manual_seed(seed)
+    )
+
+
+def measure(source, name, variant, settings, *, task, episodes, seed, check, energies, simulator):
+    planner = load_planner(source, variant, action_spec=task.make_env(None).action_spec, **settings)
+    clock = _timed(planner)
+    torch.manual_seed(seed)  # common random numbers
+    start = time.perf_counter()
+    with PlanRecorder(planner) as record:
+        summary, _ = evaluate_batched(
+            functools.partial(task.make_env, None),
+            planner,
+            num_episodes=episodes,
+            max_steps=task.max_steps,
+            score_name=task.score_name,
+            seed=seed,
+        )
+    wall = time.perf_counter() - start
+    checked = check_plans(
+        record.plans[:check],
+        simulator,
+        planner.layout,
+        observation_normalizer=planner.observation_normalizer,
+        action_normalizer=planner.action_normalizer,
+        energies=energies,
+        episodes=record.episodes,
+    )
+    return {
+        "name": name,
+        "variant": variant,
+        "settings": settings,
+        "score_mean": summary["score_mean"],
+        "score_se": summary["score_se"],
+        "scores": summary["scores"],
+        "plan_check": checked,
+        "seconds_per_plan": clock["seconds"] / max(clock["plans"], 1),
+        "plans_made": clock["plans"],
+        "wall_seconds": wall,
+        "fallbacks": planner.fallbacks,
+    }
+
+
+def table(rows: list[dict]) -> str:
+    head = (
+        "| row | variant | score | success | time to goal | sim E | first / last transition | E^F | E^I "
+        "| crossing a wall | s / plan |\n|---|---|---|---|---|---|---|---|---|---|---|"
+    )
+    lines = [head]
+    for r in rows:
+        c = r["plan_check"]
+        lines.append(
+            f"| {r['name']} | {r['variant']} | {r['score_mean']:.1f} ± {r['score_se']:.1f} "
+            f"| {100 * c.get('success_rate', float('nan')):.0f} % | {c.get('mean_time_to_goal', float('nan')):.1f} "
+            f"| {c['sim_e_normalized']:.3f} | {c['sim_e_first_normalized']:.3f} / {c['sim_e_last_normalized']:.3f} "
+            f"| {c.get('vae_e_forward', float('nan')):.3f} | {c.get('vae_e_inverse', float('nan')):.1f} "
+            f"| {100 * c.get('wall_crossing_share', float('nan')):.1f} % | {r['seconds_per_plan']:.3f} |"
+        )
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--source", default="pretrained:maze2d-umaze")
+    parser.add_argument("--episodes", type=int, default=20)
+    parser.add_argument("--seed", type=int, default=100, help="episode seed (100: validation)")
+    parser.add_argument("--rows", nargs="*", default=list(ROWS), help=f"from {list(ROWS)}")
+    parser.add_argument("--check-plans", type=int, default=60)
+    parser.add_argument("--out", type=Path, default=Path("alignment_options.json"))
+    parser.add_argument("--threads", type=int, default=1)
+    args = parser.parse_args(argv)
+    unknown = [r for r in args.rows if r not in ROWS]
+    if unknown:
+        parser.error(f"unknown rows {unknown}; expected names from {list(ROWS)}")
+    torch.set_num_threads(args.threads)
+
+    bundle = read_pretrained(args.source) if str(args.source).startswith("pretrained:") else None
+    task = EvalTask(**bundle.card["task"]) if bundle is not None else EvalTask("maze2d", "umaze")
+    simulator = make_simulator(task.kind, task.name)
+    both = load_planner(args.source, "dadp-fi", beta_forward=1.0, beta_inverse=1.0).guide
+    energies = {"forward": both.forward_energy, "inverse": both.inverse_energy}
+    rows = json.loads(args.out.read_text())["rows"] if args.out.is_file() else []
+    done = {r["name"] for r in rows}
+    for name in tqdm(args.rows, desc="rows"):
+        if name in done:
+            continue
+        variant, settings = ROWS[name]
+        settings = dict(settings)
+        if settings.get("max_variance") == "rule":
+            settings["max_variance"] = _rule_variance(args.source, task, settings["beta_forward"], args.seed)
+        rows.append(
+            measure(
+                args.source,
+                name,
+                variant,
+                settings,
+                task=task,
+                episodes=args.episodes,
+                seed=args.seed,
+                check=args.check_plans,
+                energies=energies,
+                simulator=simulator,
+            )
+        )
+        payload = {
+            "source": str(args.source),
+            "episodes": args.episodes,
+            "seed": args.seed,
+            "threads": args.threads,
+            "rows": rows,
+        }
+        tmp = args.out.with_suffix(".tmp")
+        tmp.write_text(json.dumps(payload, indent=1))
+        os.replace(tmp, args.out)
+        tqdm.write(table(rows[-1:]).splitlines()[-1])
+    simulator.close()
+    print(table(rows))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
