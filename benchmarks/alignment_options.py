@@ -36,6 +36,7 @@ from torchrl_dadp.pretrained import read_pretrained
 FOLLOW = {}  # the bundle's own execution (Maze2D: follow, replanning every 32 steps)
 R4 = {"replan_every": 4, "warm_start": 7}  # frequent replanning, warm-started 8 of 32 steps
 R4_COLD = {"replan_every": 4}
+FINAL_ONLY = {"schedule": "gated", "gate_steps": 1, "final_step": "clipped"}  # the last step alone
 
 # name: (variant, settings); "max_variance": "rule" is replaced by stable_max_variance at β
 ROWS = {
@@ -47,8 +48,10 @@ ROWS = {
     "bounded-b10": ("dadp-f", {"beta_forward": 10.0, "schedule": "bounded", "max_variance": "rule"}),
     "x0-b1": ("dadp-f", {"beta_forward": 1.0, "guide_target": "x0"}),
     "x0den-b1": ("dadp-f", {"beta_forward": 1.0, "guide_target": "x0-denoiser"}),
-    "final-b10": ("dadp-f", {"beta_forward": 10.0, "final_step": "clipped"}),
-    "final-n10-b10": ("dadp-f", {"beta_forward": 10.0, "final_step": "clipped", "n_guide_steps": 10}),
+    "final-b10": ("dadp-f", {"beta_forward": 10.0, "final_step": "clipped"}),  # Eq. 19 at β 10 too
+    "final-only-b10": ("dadp-f", {"beta_forward": 10.0, **FINAL_ONLY}),
+    "final-only-n10-b10": ("dadp-f", {"beta_forward": 10.0, "n_guide_steps": 10, **FINAL_ONLY}),
+    "final-only-n50-b10": ("dadp-f", {"beta_forward": 10.0, "n_guide_steps": 50, **FINAL_ONLY}),
     "project50": ("dadp-f", {"projection_steps": 50}),
     "project50-prox1": ("dadp-f", {"projection_steps": 50, "projection_proximity": 1.0}),
     "project50-hold": ("dadp-f", {"projection_steps": 50, "projection_hold": "positions"}),

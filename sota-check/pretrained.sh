@@ -19,7 +19,7 @@ OUT=${OUT:-$RESULTS/pretrained/$NAME.pt}
 case "$NAME" in
   hopper-medium)
     DATA_STEPS=1000000
-    THREADS=2
+    THREADS=${THREADS:-2}
     dadp hopper-medium 0 diffusion.steps=8000 return_model.steps=2000 dynamics.steps=5000 \
       eval.episodes=10 planner.sampler=ddim planner.num_sample_steps=3 planner.replan_every=1
     INT8=(--int8 diffusion) ;;

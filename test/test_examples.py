@@ -303,9 +303,24 @@ def test_dadp_pipeline_stages_and_skip(tmp_path, task):
         f"data.cache={tmp_path / 'cache'}",
         f"hydra.run.dir={run}",
     ]
+    if task == "maze2d-umaze":  # a named planner beside the variants: an alignment option
+        args += [
+            "+planners.dadp-f-track={variant: dadp-f, rollout: track, action_mode: inverse}",
+            "eval.variants=[diffuser,dadp-f,dadp-i,dadp-f-track]",
+        ]
     out = _run(args, tmp_path)
     for variant in ("diffuser", "dadp-f", "dadp-i"):
         assert f"| {variant} |" in out
+    if task == "maze2d-umaze":
+        from torchrl_dadp import load_planner
+        from torchrl_dadp.modules import InverseDynamicsActions, ModelRollout
+
+        assert "| dadp-f-track |" in out
+        named = load_planner(run, "dadp-f-track")
+        assert isinstance(named.x0_hook, ModelRollout) and isinstance(named.action_rule, InverseDynamicsActions)
+        assert load_planner(run, "dadp-f").x0_hook is None  # the variant keeps the config's settings
+        with pytest.raises(ValueError, match="no planner 'dadp-g'"):
+            load_planner(run, "dadp-g")
     stages = sorted(p.name for p in (run / "checkpoints").glob("*.pt"))
     assert stages == (
         ["diffusion.pt", "forward.pt", "inverse.pt", "return.pt"]

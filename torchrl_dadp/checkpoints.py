@@ -294,13 +294,44 @@ def dynamics_from_payload(ckpt, *, kind=None, observation_dim=None, action_dim=N
 PLANNER_FILE = "planner.json"
 
 
+def check_named_planners(spec: PlannerSpec, named: Mapping[str, Mapping] | None) -> dict:
+    """``{name: {"variant": ..., "changes": {...}}}`` checked against ``spec``: every variant known,
+    every change a :class:`PlannerSpec` field, no name shadowing a variant. Returns plain dicts."""
+    from torchrl_dadp.modules.guidance import VARIANTS
+
+    out = {}
+    for name, entry in (named or {}).items():
+        entry = dict(entry)
+        if name in VARIANTS:
+            raise ValueError(f"named planner {name!r}: the name of a variant; choose another name")
+        variant = entry.pop("variant", None)
+        if variant not in VARIANTS:
+            raise ValueError(
+                f"named planner {name!r}: variant {variant!r}; expected one of {list(VARIANTS)}"
+            )
+        changes = dict(entry.pop("changes", entry))
+        try:
+            spec.replace(**changes)
+        except (TypeError, ValueError) as err:
+            raise ValueError(f"named planner {name!r}: {err}") from err
+        out[str(name)] = {"variant": variant, "changes": changes}
+    return out
+
+
 def save_planner_spec(
-    path, spec: PlannerSpec, *, training_horizon: int, variants: list[str] | None = None
+    path,
+    spec: PlannerSpec,
+    *,
+    training_horizon: int,
+    variants: list[str] | None = None,
+    named: Mapping[str, Mapping] | None = None,
 ) -> Path:
     """Write a run's planner settings (``checkpoints/planner.json``) atomically, as JSON.
 
     ``training_horizon`` is the window length the diffusion model was trained on;
-    ``variants`` the planners the run evaluated."""
+    ``variants`` the planners the run evaluated; ``named`` planners beside them, each a variant
+    with :class:`PlannerSpec` changes (``{"dadp-f-rollout": {"variant": "dadp-f", "changes":
+    {"rollout": "track"}}}``), which :func:`load_planner` builds by name."""
     import json
 
     from torchrl_dadp._version import __version__
@@ -312,6 +343,8 @@ def save_planner_spec(
         "training_horizon": int(training_horizon),
         "variants": list(variants or []),
     }
+    if named:
+        payload["named"] = check_named_planners(spec, named)
     path = Path(path)
     with atomic_path(path, overwrite=True) as tmp:
         tmp.write_text(json.dumps(payload, indent=1) + "\n")
@@ -348,7 +381,9 @@ def load_planner(
             ``"pretrained:<name>"`` (one that ships with the package,
             :func:`torchrl_dadp.pretrained.available_pretrained`) or the path of a bundle file
             written by :func:`torchrl_dadp.pretrained.export_pretrained`.
-        variant (str): ``"diffuser"`` (w/o alignment), ``"dadp-f"``, ``"dadp-i"``, ``"dadp-fi"``.
+        variant (str): ``"diffuser"`` (w/o alignment), ``"dadp-f"``, ``"dadp-i"``, ``"dadp-fi"``,
+            or the name of a named planner of the run (a variant with its own settings, e.g. an
+            alignment option; ``planners:`` of the app's config).
 
     Keyword Args:
         device: where the planner runs (its plans, guidance and normalizers). Defaults to the CPU.
@@ -388,6 +423,17 @@ def load_planner(
         def build():
             return build_components(payloads, use_ema=use_ema)
 
+    from torchrl_dadp.modules.guidance import VARIANTS
+
+    named = payload.get("named", {})
+    if variant not in named and variant not in VARIANTS:
+        raise ValueError(
+            f"{origin}: no planner {variant!r}; expected a variant {list(VARIANTS)} or a named "
+            f"planner of the run {sorted(named)}"
+        )
+    if variant in named:
+        overrides = {**named[variant]["changes"], **overrides}
+        variant = named[variant]["variant"]
     try:
         spec = PlannerSpec.from_dict(payload["planner"]).replace(**overrides)
         training_horizon = int(payload["training_horizon"])

@@ -77,10 +77,34 @@ guidance:
   compile: false        # torch.compile the guidance gradient (pays off at batch 1 on CPU; compiling takes minutes)
   energy_dtype: null    # bfloat16: the alignment's VAE MLPs in bfloat16 (faster at 64 candidates on AMX CPUs)
 
+# Options of the aligned variants beyond the paper's Eq. 19 (the defaults are the paper's planner;
+# docs/alignment.md measures each). "diffuser" never uses them: it stays the ablation.
+alignment:
+  schedule: paper       # paper (alpha Sigma^i) | gated (the last gate_steps steps) | bounded (Sigma capped)
+  gate_steps: null
+  max_variance: null
+  guide_target: mean    # mean (Algorithm 1) | x0 (the predicted clean plan) | x0-denoiser (through the denoiser)
+  n_guide_steps: 1      # gradient steps per denoising step
+  final_step: zero      # zero (the last step unguided) | clipped (guided with Sigma of step 1)
+  rollout: null         # null | actions | track: tau^0's states replaced by a rollout through M_f
+  rollout_steps: 1      #   at the last rollout_steps diffusion steps
+  rollout_mix: 1.0
+  projection_steps: 0   # >0: gradient steps of E on the finished plan (lr, weight, proximity, hold)
+  projection_lr: 0.05
+  projection_beta: 1.0
+  projection_proximity: 0.0
+  projection_hold: null # null | positions
+  ranking: return       # return (J) | rollout (a rollout of each candidate's actions through M_f)
+
+# Named planners evaluated beside eval.variants when listed there: name -> {variant, PlannerSpec
+# changes}; load_planner(run, name) rebuilds them. On the command line:
+#   +planners.dadp-f-track="{variant: dadp-f, rollout: track}" eval.variants=[diffuser,dadp-f,dadp-f-track]
+planners: {}
+
 planner:
   num_candidates: 1     # ranked by J: tasks without a return model plan one
   replan_every: null    # null: plan once per episode (Diffuser's Maze2D protocol)
-  action_mode: track    # plan | track | follow
+  action_mode: track    # plan | track | follow | inverse (a = M_i(reached state, planned next state))
   follow_gains: [10.0, 1.0]   # follow: PD gains (the Maze2D data controller's)
   lookahead: 0.25       # follow: distance to the followed plan point
   warm_start: null      # replanning from the previous plan re-noised to this step (null: from noise)

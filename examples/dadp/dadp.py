@@ -197,6 +197,7 @@ def run(cfg):
         utils.make_planner_spec(cfg),
         training_horizon=cfg.data.horizon,
         variants=list(cfg.eval.variants),
+        named=utils.named_planners(cfg),
     )
 
     # ---- evaluation

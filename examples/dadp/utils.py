@@ -15,7 +15,7 @@ from hydra.utils import get_original_cwd
 from omegaconf import OmegaConf
 from torchrl.data import RandomSampler, TensorDictReplayBuffer, TensorStorage
 
-from torchrl_dadp.checkpoints import CheckpointError
+from torchrl_dadp.checkpoints import CheckpointError, check_named_planners
 from torchrl_dadp.data import (
     GaussianNormalizer,
     LimitsNormalizer,
@@ -52,7 +52,7 @@ CHOICES = {
     "env.kind": ("maze2d", "locomotion"),
     "data.normalizer": ("limits", "gaussian"),
     "diffusion.prediction_type": ("epsilon", "sample"),
-    "planner.action_mode": ("plan", "track", "follow"),
+    "planner.action_mode": ("plan", "track", "follow", "inverse"),
     "planner.sampler": ("ddpm", "ddim"),
     "guidance.energy_dtype": (None, "float32", "bfloat16"),
     "diffusion.autocast": (None, "bfloat16", "float16"),
@@ -66,10 +66,13 @@ def check_config(cfg) -> None:
         value = OmegaConf.select(cfg, key)
         if value not in allowed:
             raise ValueError(f"{key}={value!r}: expected one of {list(allowed)}")
+    named = named_planners(cfg)  # raises on a bad entry of planners:
     for key in ("eval.variants", "eval.curve_variants"):
-        unknown = [v for v in OmegaConf.select(cfg, key) or [] if v not in VARIANTS]
+        unknown = [v for v in OmegaConf.select(cfg, key) or [] if v not in VARIANTS and v not in named]
         if unknown:
-            raise ValueError(f"{key}: unknown {unknown}; expected names from {list(VARIANTS)}")
+            raise ValueError(
+                f"{key}: unknown {unknown}; expected names from {list(VARIANTS)} or planners: {sorted(named)}"
+            )
     for key in ("guidance.alpha", "guidance.lam", "guidance.beta"):
         value = OmegaConf.select(cfg, key)
         if not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
@@ -580,10 +583,39 @@ def plan_check_table(checks: dict) -> str:
     return "\n".join(lines)
 
 
+# alignment: options of the aligned variants beyond Eq. 19 (PlannerSpec fields of the same names)
+ALIGNMENT_FIELDS = (
+    "schedule",
+    "gate_steps",
+    "max_variance",
+    "guide_target",
+    "n_guide_steps",
+    "final_step",
+    "rollout",
+    "rollout_steps",
+    "rollout_mix",
+    "projection_steps",
+    "projection_lr",
+    "projection_beta",
+    "projection_proximity",
+    "projection_hold",
+    "ranking",
+)
+
+
+def named_planners(cfg) -> dict:
+    """``planners:`` of the config, checked: ``{name: {"variant": ..., "changes": {...}}}``."""
+    entries = OmegaConf.to_container(cfg.get("planners") or {}, resolve=True)
+    return check_named_planners(make_planner_spec(cfg), entries)
+
+
 def make_planner_spec(cfg) -> PlannerSpec:
     """The planner and guidance settings of the config (saved as ``checkpoints/planner.json``)."""
     g, p = cfg.guidance, cfg.planner
+    a = cfg.get("alignment") or {}
+    options = {key: a[key] for key in ALIGNMENT_FIELDS if key in a}
     return PlannerSpec(
+        **options,
         horizon=cfg.data.horizon,
         goal_key="desired_goal" if cfg.env.kind == "maze2d" else None,
         num_candidates=p.num_candidates,
@@ -608,9 +640,13 @@ def make_planner_spec(cfg) -> PlannerSpec:
 def make_planner(
     cfg, variant, model, normalizers, *, return_predictor=None, vaes=None, action_spec=None
 ):
-    """``variant``'s planner as :func:`torchrl_dadp.load_planner` rebuilds it from the run folder
-    (``action_spec``: the env's, whose bounds clamp the actions)."""
-    return make_planner_spec(cfg).build(
+    """``variant``'s planner (a variant or a name of ``planners:``) as
+    :func:`torchrl_dadp.load_planner` rebuilds it from the run folder (``action_spec``: the env's,
+    whose bounds clamp the actions)."""
+    spec, named = make_planner_spec(cfg), named_planners(cfg)
+    if variant in named:
+        spec, variant = spec.replace(**named[variant]["changes"]), named[variant]["variant"]
+    return spec.build(
         variant,
         model,
         normalizers,
