@@ -2,6 +2,7 @@
 
     python benchmarks/alignment_options.py [--source pretrained:maze2d-umaze] [--episodes 20] \
         [--seed 100] [--rows NAME ...] [--check-plans 60] [--out docs/results/alignment_umaze.json]
+    python benchmarks/alignment_options.py --source RUN --plans-only DATA.hdf5 --states 32 --rows ...
 
 Every row is a variant and :class:`~torchrl_dadp.modules.PlannerSpec` changes on the same trained
 parts (no retraining). Each is evaluated on the same episodes (``evaluate_batched``, env k seeded
@@ -14,6 +15,11 @@ planned segments crossing a wall, and seconds per plan (the planner's planning c
 by the plans they made). Results are written to ``--out`` (JSON, rewritten after every row, so an
 interrupted sweep keeps its rows) and printed as a markdown table. ``--seed 100`` is the project's
 validation episodes; report on others (docs/alignment.md).
+
+``--plans-only DATA`` (locomotion, where full-length closed-loop episodes at DDPM-20 take many
+minutes each): no episodes; every row plans once from the same ``--states`` start states drawn from
+the dataset (seeded by ``--seed``) with the same noise, and only the plans are checked.
+``--source`` is a pretrained bundle or an ``examples/dadp/dadp.py`` run folder.
 """
 
 from __future__ import annotations
@@ -22,10 +28,13 @@ import argparse
 import functools
 import json
 import os
+import sys
 import time
 from pathlib import Path
 
+import h5py
 import torch
+from omegaconf import OmegaConf
 from tqdm import tqdm
 
 from torchrl_dadp import load_planner
@@ -45,7 +54,10 @@ ROWS = {
     "paper": ("dadp-f", FOLLOW),  # Eq. 19 at the bundle's beta_F 0.1
     "paper-b1": ("dadp-f", {"beta_forward": 1.0}),
     "gated4-b10": ("dadp-f", {"beta_forward": 10.0, "schedule": "gated", "gate_steps": 4}),
-    "bounded-b10": ("dadp-f", {"beta_forward": 10.0, "schedule": "bounded", "max_variance": "rule"}),
+    "bounded-b10": (
+        "dadp-f",
+        {"beta_forward": 10.0, "schedule": "bounded", "max_variance": "rule"},
+    ),
     "x0-b1": ("dadp-f", {"beta_forward": 1.0, "guide_target": "x0"}),
     "x0den-b1": ("dadp-f", {"beta_forward": 1.0, "guide_target": "x0-denoiser"}),
     "final-b10": ("dadp-f", {"beta_forward": 10.0, "final_step": "clipped"}),  # Eq. 19 at β 10 too
@@ -72,6 +84,15 @@ ROWS = {
     "rollout-track/inverse-r4": ("dadp-f", {"rollout": "track", "action_mode": "inverse", **R4}),
     "project50/inverse-r4": ("dadp-f", {"projection_steps": 50, "action_mode": "inverse", **R4}),
 }
+
+
+def _value(text: str):
+    for cast in (int, float):
+        try:
+            return cast(text)
+        except ValueError:
+            pass
+    return {"none": None, "null": None, "true": True, "false": False}.get(text.lower(), text)
 
 
 def _timed(planner) -> dict:
@@ -103,8 +124,64 @@ def _rule_variance(source, task, beta, seed):
     env.close()
     forward = load_planner(source, "dadp-f").guide.forward_energy
     return stable_max_variance(
-        forward, planner._normalized_plans(plans), beta=beta, generator=torch.Generator().manual_seed(seed)
+        forward,
+        planner._normalized_plans(plans),
+        beta=beta,
+        generator=torch.Generator().manual_seed(seed),
     )
+
+
+HOPPER_ROWS = {  # locomotion rows (ROWS' maze rows use the goal; these plan from dataset states)
+    "loco/diffuser": ("diffuser", {}),
+    "loco/paper": ("dadp-f", {}),
+    "loco/paper-b1": ("dadp-f", {"beta_forward": 1.0}),
+    "loco/gated4-b1": ("dadp-f", {"beta_forward": 1.0, "schedule": "gated", "gate_steps": 4}),
+    "loco/x0-b1": ("dadp-f", {"beta_forward": 1.0, "guide_target": "x0"}),
+    "loco/final-only-n10-b10": (
+        "dadp-f",
+        {"beta_forward": 10.0, "n_guide_steps": 10, **FINAL_ONLY},
+    ),
+    "loco/project50": ("dadp-f", {"projection_steps": 50}),
+    "loco/project50-prox1": ("dadp-f", {"projection_steps": 50, "projection_proximity": 1.0}),
+    "loco/rollout-actions": ("dadp-f", {"rollout": "actions"}),
+    "loco/rollout-track": ("dadp-f", {"rollout": "track"}),
+    "loco/paper-i": ("dadp-i", {}),
+}
+ROWS.update(HOPPER_ROWS)
+
+
+def measure_plans(source, name, variant, settings, *, starts, seed, energies, simulator, sample):
+    """Plans from ``starts`` alone (no episodes): the simulator check and seconds per plan."""
+    planner = load_planner(source, variant, **sample, **settings)
+    torch.manual_seed(seed)
+    start = time.perf_counter()
+    plans = planner._plan(starts, None)
+    seconds = time.perf_counter() - start
+    checked = check_plans(
+        plans,
+        simulator,
+        planner.layout,
+        observation_normalizer=planner.observation_normalizer,
+        action_normalizer=planner.action_normalizer,
+        energies=energies,
+    )
+    return {
+        "name": name,
+        "variant": variant,
+        "settings": settings,
+        "score_mean": float("nan"),
+        "score_se": float("nan"),
+        "plan_check": checked,
+        "seconds_per_plan": seconds / len(starts),
+        "plans_made": len(starts),
+    }
+
+
+def _task_of(source) -> EvalTask:
+    if str(source).startswith("pretrained:") or str(source).endswith(".pt"):
+        return EvalTask(**read_pretrained(source).card["task"])
+    record = json.loads((Path(source) / "results.json").read_text())
+    return EvalTask.from_config(OmegaConf.create(record["config"]))
 
 
 def measure(source, name, variant, settings, *, task, episodes, seed, check, energies, simulator):
@@ -169,18 +246,36 @@ def main(argv=None) -> int:
     parser.add_argument("--source", default="pretrained:maze2d-umaze")
     parser.add_argument("--episodes", type=int, default=20)
     parser.add_argument("--seed", type=int, default=100, help="episode seed (100: validation)")
-    parser.add_argument("--rows", nargs="*", default=list(ROWS), help=f"from {list(ROWS)}")
+    parser.add_argument(
+        "--rows",
+        nargs="*",
+        default=[r for r in ROWS if r not in HOPPER_ROWS],
+        help=f"from {list(ROWS)}",
+    )
     parser.add_argument("--check-plans", type=int, default=60)
     parser.add_argument("--out", type=Path, default=Path("alignment_options.json"))
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument(
+        "--plans-only", type=Path, metavar="DATA", help="plan from dataset states only"
+    )
+    parser.add_argument("--states", type=int, default=32, help="start states of --plans-only")
+    parser.add_argument(
+        "--sample", nargs="*", default=[], help="PlannerSpec changes of every row, k=v"
+    )
     args = parser.parse_args(argv)
     unknown = [r for r in args.rows if r not in ROWS]
     if unknown:
         parser.error(f"unknown rows {unknown}; expected names from {list(ROWS)}")
     torch.set_num_threads(args.threads)
 
-    bundle = read_pretrained(args.source) if str(args.source).startswith("pretrained:") else None
-    task = EvalTask(**bundle.card["task"]) if bundle is not None else EvalTask("maze2d", "umaze")
+    task = _task_of(args.source)
+    sample = {k: _value(v) for k, v in (item.split("=", 1) for item in args.sample)}
+    starts = None
+    if args.plans_only is not None:
+        with h5py.File(args.plans_only, "r") as f:
+            observations = torch.as_tensor(f["observations"][:], dtype=torch.float32)
+        g = torch.Generator().manual_seed(args.seed)
+        starts = observations[torch.randint(len(observations), (args.states,), generator=g)]
     simulator = make_simulator(task.kind, task.name)
     both = load_planner(args.source, "dadp-fi", beta_forward=1.0, beta_inverse=1.0).guide
     energies = {"forward": both.forward_energy, "inverse": both.inverse_energy}
@@ -192,13 +287,27 @@ def main(argv=None) -> int:
         variant, settings = ROWS[name]
         settings = dict(settings)
         if settings.get("max_variance") == "rule":
-            settings["max_variance"] = _rule_variance(args.source, task, settings["beta_forward"], args.seed)
-        rows.append(
-            measure(
+            settings["max_variance"] = _rule_variance(
+                args.source, task, settings["beta_forward"], args.seed
+            )
+        if starts is not None:
+            row = measure_plans(
                 args.source,
                 name,
                 variant,
-                settings,
+                {**sample, **settings},
+                starts=starts,
+                seed=args.seed,
+                energies=energies,
+                simulator=simulator,
+                sample={},
+            )
+        else:
+            row = measure(
+                args.source,
+                name,
+                variant,
+                {**sample, **settings},
                 task=task,
                 episodes=args.episodes,
                 seed=args.seed,
@@ -206,8 +315,9 @@ def main(argv=None) -> int:
                 energies=energies,
                 simulator=simulator,
             )
-        )
+        rows.append(row)
         payload = {
+            "command": "python benchmarks/alignment_options.py " + " ".join(argv or sys.argv[1:]),
             "source": str(args.source),
             "episodes": args.episodes,
             "seed": args.seed,

@@ -28,7 +28,12 @@ from torchrl_dadp.modules import (
     sample_loop,
     stable_max_variance,
 )
-from torchrl_dadp.modules.diffusion import DDIMSampler, DDPMSampler, StepContext, final_step_variance
+from torchrl_dadp.modules.diffusion import (
+    DDIMSampler,
+    DDPMSampler,
+    StepContext,
+    final_step_variance,
+)
 
 LAYOUT = TransitionLayout(2, 2)  # position-like states moved by their actions
 
@@ -100,8 +105,12 @@ def test_bounded_schedule_caps_the_variance():
     guide = DADPGuide(forward_energy=Quadratic(), beta_f=1.0, schedule="bounded", max_variance=0.05)
     mu = torch.randn(2, 5, 4)
     # Σ = 0.8 would overshoot (1 − 2·0.8 < 0); capped at 0.05 the step contracts by 0.9
-    torch.testing.assert_close(guide(mu, torch.full((2, 1, 1), 0.8), torch.tensor([9, 9])), 0.9 * mu)
-    torch.testing.assert_close(guide(mu, torch.full((2, 1, 1), 0.01), torch.tensor([1, 1])), 0.98 * mu)
+    torch.testing.assert_close(
+        guide(mu, torch.full((2, 1, 1), 0.8), torch.tensor([9, 9])), 0.9 * mu
+    )
+    torch.testing.assert_close(
+        guide(mu, torch.full((2, 1, 1), 0.01), torch.tensor([1, 1])), 0.98 * mu
+    )
 
 
 def test_x0_target_takes_the_gradient_at_the_clean_plan():
@@ -118,8 +127,12 @@ def test_x0_denoiser_target_differentiates_through_the_denoiser():
     guide = DADPGuide(forward_energy=Quadratic(), beta_f=1.0, target="x0-denoiser")
     mu, x = torch.randn(2, 5, 4), torch.randn(2, 5, 4)
     context = StepContext(
-        x=x, x0=3 * x, final=False, final_variance=torch.zeros(2, 1, 1),
-        predict_x0=lambda v: 3 * v, project=lambda v: v,
+        x=x,
+        x0=3 * x,
+        final=False,
+        final_variance=torch.zeros(2, 1, 1),
+        predict_x0=lambda v: 3 * v,
+        project=lambda v: v,
     )
     out = guide(mu, torch.full((2, 1, 1), 0.01), torch.tensor([3, 3]), context=context)
     torch.testing.assert_close(out, mu - 0.01 * 18 * x)
@@ -135,7 +148,8 @@ def test_final_step_is_guided_with_the_clipped_variance():
     torch.testing.assert_close(clipped(mu, no_var, torch.tensor([0, 0]), context=ctx), 0.5 * mu)
     model = TrajectoryDiffusion(TemporalUnet(4, dim=8, dim_mults=(1, 2)), LAYOUT, num_steps=6)
     torch.testing.assert_close(
-        final_step_variance(model.process, no_var), model.process.posterior_variance[1].expand(2, 1, 1)
+        final_step_variance(model.process, no_var),
+        model.process.posterior_variance[1].expand(2, 1, 1),
     )
     assert float(model.process.posterior_variance[0]) == 0.0
 
@@ -162,8 +176,12 @@ def test_curvature_and_the_stable_bound():
     torch.testing.assert_close(energy_curvature(Quadratic(), x), torch.full((3,), 2.0))
     assert stable_max_variance(Quadratic(), x, beta=0.5, alpha=2.0) == pytest.approx(0.5)
     # at that bound a guided step on E lands on its minimum: no overshoot
-    guide = DADPGuide(forward_energy=Quadratic(), beta_f=0.5, alpha=2.0, schedule="bounded", max_variance=0.5)
-    torch.testing.assert_close(guide(x, torch.ones(3, 1, 1), torch.tensor([5, 5, 5])), torch.zeros_like(x))
+    guide = DADPGuide(
+        forward_energy=Quadratic(), beta_f=0.5, alpha=2.0, schedule="bounded", max_variance=0.5
+    )
+    torch.testing.assert_close(
+        guide(x, torch.ones(3, 1, 1), torch.tensor([5, 5, 5])), torch.zeros_like(x)
+    )
 
 
 # ---------------------------------------------------------------- the reverse loop's hooks
@@ -172,7 +190,11 @@ def test_curvature_and_the_stable_bound():
 @pytest.mark.parametrize("sampler_kind", ["ddpm", "ddim"])
 def test_step_from_x0_is_the_step(sampler_kind):
     model = TrajectoryDiffusion(TemporalUnet(4, dim=8, dim_mults=(1, 2)), LAYOUT, num_steps=6)
-    sampler = DDPMSampler(model.process) if sampler_kind == "ddpm" else DDIMSampler(model.process, num_steps=3)
+    sampler = (
+        DDPMSampler(model.process)
+        if sampler_kind == "ddpm"
+        else DDIMSampler(model.process, num_steps=3)
+    )
     x, t = torch.randn(2, 8, 4), torch.tensor([3, 3])
     out = sampler.step(torch.randn(2, 8, 4), x, t, 1)
     again = sampler.step_from_x0(out.x0, x, t, 1)
@@ -196,7 +218,9 @@ def test_x0_hook_decides_the_plan_and_refine_acts_last():
     out = model.sample(horizon=8, observation=s0, x0_hook=hook)
     assert calls == [4, 3, 2, 1, 0]
     obs, act = LAYOUT.unpack(out.trajectory)
-    assert torch.equal(obs[:, 0], s0) and bool((obs[:, 1:] == 0.5).all()) and bool((act == 0.5).all())
+    assert (
+        torch.equal(obs[:, 0], s0) and bool((obs[:, 1:] == 0.5).all()) and bool((act == 0.5).all())
+    )
     seen = []
 
     def refine(x, project):
@@ -221,8 +245,12 @@ def test_sample_loop_passes_the_step_context():
 
     sample_loop(model.denoiser, DDPMSampler(model.process), (2, 8, 4), guide=Recorder())
     pv1 = float(model.process.posterior_variance[1])
-    assert contexts == [(3, False, pytest.approx(pv1)), (2, False, pytest.approx(pv1)),
-                        (1, False, pytest.approx(pv1)), (0, True, pytest.approx(pv1))]
+    assert contexts == [
+        (3, False, pytest.approx(pv1)),
+        (2, False, pytest.approx(pv1)),
+        (1, False, pytest.approx(pv1)),
+        (0, True, pytest.approx(pv1)),
+    ]
 
 
 # ---------------------------------------------------------------- feasibility objects
@@ -315,7 +343,10 @@ def test_inverse_rule_feeds_the_reached_state_and_the_planned_next_one():
         Integrator("inverse"), LAYOUT, observation_normalizer=norm, action_normalizer=norm
     )
     # normalized: (1 − 0.5) / 2 = 0.25, de-normalized as an action: 0.25·2 + 1 = 1.5
-    torch.testing.assert_close(scaled(obs[:1], plan[:1], torch.tensor([0]), torch.tensor([0]))[0], torch.tensor([[1.5, 1.5]]))
+    torch.testing.assert_close(
+        scaled(obs[:1], plan[:1], torch.tensor([0]), torch.tensor([0]))[0],
+        torch.tensor([[1.5, 1.5]]),
+    )
     with pytest.raises(ValueError, match="inverse"):
         InverseDynamicsActions(Integrator("forward"), LAYOUT)
 
@@ -326,10 +357,18 @@ def test_planner_executes_the_inverse_rule_in_pointmaze():
     model = TrajectoryDiffusion(TemporalUnet(6, dim=8, dim_mults=(1, 2)), layout, num_steps=3)
     inverse = InverseDynamicsVAE(4, 2, hidden_dim=16, latent_dim=4)
     planner = DADPPlanner(
-        model, horizon=8, replan_every=2, action_mode="inverse", inverse_vae=inverse,
-        goal_key="desired_goal", action_low=-1e3, action_high=1e3,
+        model,
+        horizon=8,
+        replan_every=2,
+        action_mode="inverse",
+        inverse_vae=inverse,
+        goal_key="desired_goal",
+        action_low=-1e3,
+        action_high=1e3,
     )
-    assert planner.action_mode == "inverse" and isinstance(planner.action_rule, InverseDynamicsActions)
+    assert planner.action_mode == "inverse" and isinstance(
+        planner.action_rule, InverseDynamicsActions
+    )
     env = make_maze2d_env("umaze", max_episode_steps=6, seed=0)
     env = with_policy_state(env, planner)
     rollout = env.rollout(6, policy=planner)
@@ -366,21 +405,39 @@ def _trained_parts():
 def test_spec_builds_the_options_for_aligned_variants_only():
     model, vaes = _trained_parts()
     spec = PlannerSpec(
-        horizon=8, schedule="gated", gate_steps=2, guide_target="x0", n_guide_steps=2,
-        final_step="clipped", rollout="track", rollout_steps=2, projection_steps=5,
-        projection_hold="positions", projection_proximity=0.1, ranking="rollout", num_candidates=3,
+        horizon=8,
+        schedule="gated",
+        gate_steps=2,
+        guide_target="x0",
+        n_guide_steps=2,
+        final_step="clipped",
+        rollout="track",
+        rollout_steps=2,
+        projection_steps=5,
+        projection_hold="positions",
+        projection_proximity=0.1,
+        ranking="rollout",
+        num_candidates=3,
         action_mode="inverse",
     )
     assert PlannerSpec.from_dict(spec.to_dict()) == spec
     aligned = spec.build("dadp-f", model, {}, vaes=vaes)
     g = aligned.guide
-    assert (g.schedule, g.gate_steps, g.target, g.n_guide_steps, g.final_step) == ("gated", 2, "x0", 2, "clipped")
+    assert (g.schedule, g.gate_steps, g.target, g.n_guide_steps, g.final_step) == (
+        "gated",
+        2,
+        "x0",
+        2,
+        "clipped",
+    )
     assert isinstance(aligned.x0_hook, ModelRollout) and aligned.x0_hook.mode == "track"
     assert isinstance(aligned.refine, ConsistencyProjection) and aligned.refine.beta_f == 1.0
     assert aligned.refine.frozen.tolist() == [False, False, True, True, False, False]  # positions
     assert isinstance(aligned.ranker, RolloutRanker)
     assert isinstance(aligned.action_rule, InverseDynamicsActions)
-    plain = spec.build("diffuser", model, {}, vaes=vaes)  # the ablation: same execution, no alignment
+    plain = spec.build(
+        "diffuser", model, {}, vaes=vaes
+    )  # the ablation: same execution, no alignment
     assert plain.x0_hook is None and plain.refine is None and plain.ranker is None
     assert isinstance(plain.action_rule, InverseDynamicsActions)
     inverse_only = spec.replace(rollout=None).build("dadp-i", model, {}, vaes=vaes)
@@ -395,7 +452,11 @@ def test_spec_builds_the_options_for_aligned_variants_only():
     [
         ({"action_mode": "inverse"}, ("forward",), "inverse dynamics VAE"),
         ({"rollout": "track"}, ("forward",), "inverse dynamics VAE"),
-        ({"projection_steps": 3, "projection_hold": "velocities"}, ("forward", "inverse"), "projection_hold"),
+        (
+            {"projection_steps": 3, "projection_hold": "velocities"},
+            ("forward", "inverse"),
+            "projection_hold",
+        ),
         ({"ranking": "value"}, ("forward", "inverse"), "ranking"),
     ],
 )

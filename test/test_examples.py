@@ -69,15 +69,34 @@ def test_sac_checkpoints_and_replay(tmp_path):
     # the export script: evaluated checkpoints, the chosen actors and their selection record
     import importlib.util
 
-    spec = importlib.util.spec_from_file_location("export_actors", ROOT / "examples" / "sac" / "export_actors.py")
+    spec = importlib.util.spec_from_file_location(
+        "export_actors", ROOT / "examples" / "sac" / "export_actors.py"
+    )
     export = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(export)
     shipped = tmp_path / "assets"
-    assert export.main(["--run", str(run), "--env", "Hopper-v5", "--out", str(shipped), "--episodes", "2", "--all"]) == 0
+    assert (
+        export.main(
+            [
+                "--run",
+                str(run),
+                "--env",
+                "Hopper-v5",
+                "--out",
+                str(shipped),
+                "--episodes",
+                "2",
+                "--all",
+            ]
+        )
+        == 0
+    )
     selection = json.loads((shipped / "selection.json").read_text())
     assert {p.name for p in shipped.iterdir()} == {"medium.pt", "expert.pt", "selection.json"}
     assert all(e["selection_episodes"] == 2 for e in selection["history"])
-    assert selection["expert"]["selection_return"] == max(e["selection_return"] for e in selection["history"])
+    assert selection["expert"]["selection_return"] == max(
+        e["selection_return"] for e in selection["history"]
+    )
     assert selection["medium_replay"]["frames"] == selection["medium"]["frames"]
     replay = load_offline_dataset(run / "replay.hdf5")
     assert replay.metadata["steps"] == 1200
@@ -142,7 +161,8 @@ def test_sac_run_is_reproducible_and_medium_replay_is_checked(tmp_path, monkeypa
     selection = export_actors(a, "Hopper-v5", shipped)
     frames = selection["medium_replay"]["frames"]
     assert selection["medium_replay"]["digest"] == replay_digest(
-        {k: v[:frames] for k, v in ra.items() if k != "timeouts"} | {"timeouts": _closed(ra, frames)}
+        {k: v[:frames] for k, v in ra.items() if k != "timeouts"}
+        | {"timeouts": _closed(ra, frames)}
     )
     monkeypatch.setattr(generate_module, "sac_assets_dir", lambda env: shipped)
     out = tmp_path / "mr.hdf5"
@@ -156,7 +176,9 @@ def test_sac_run_is_reproducible_and_medium_replay_is_checked(tmp_path, monkeypa
         assert f["metadata/replay_digest"][()].decode() == selection["medium_replay"]["digest"]
     # a buffer that differs from the shipped one is named
     (shipped / "selection.json").write_text(
-        (shipped / "selection.json").read_text().replace(selection["medium_replay"]["digest"], "0" * 64)
+        (shipped / "selection.json")
+        .read_text()
+        .replace(selection["medium_replay"]["digest"], "0" * 64)
     )
     with pytest.warns(UserWarning, match="differ from the shipped ones"):
         generate_module.main([*args, "--medium-frames", str(frames), "--overwrite"])
@@ -250,12 +272,22 @@ def test_sac_state_round_trip_and_mismatch(tmp_path):
     history = env.rollout(5)
     path = tmp_path / "state.pt"
     utils.save_state(
-        path, loss=loss, optimizer=optimizer, history=history, frames=300, next_ckpt=600,
-        index=[], wall_s=1.0, env_name=cfg.env.name, hidden_sizes=list(cfg.network.hidden_sizes),
+        path,
+        loss=loss,
+        optimizer=optimizer,
+        history=history,
+        frames=300,
+        next_ckpt=600,
+        index=[],
+        wall_s=1.0,
+        env_name=cfg.env.name,
+        hidden_sizes=list(cfg.network.hidden_sizes),
     )
     torch.manual_seed(1)
     fresh, fresh_opt = build()
-    assert not all(torch.equal(a, b) for a, b in zip(fresh.state_dict().values(), loss.state_dict().values()))
+    assert not all(
+        torch.equal(a, b) for a, b in zip(fresh.state_dict().values(), loss.state_dict().values())
+    )
     state = utils.load_state(path, cfg, fresh, fresh_opt)
     assert state["frames"] == 300 and (state["history"] == history).all()
     for key, value in loss.state_dict().items():
@@ -272,6 +304,7 @@ def _closed(arrays, frames):
     timeouts = arrays["timeouts"][:frames].copy()
     timeouts[-1] |= not arrays["terminals"][frames - 1]
     return timeouts
+
 
 def test_train_dynamics(tmp_path):
     run = tmp_path / "dyn"
@@ -317,8 +350,12 @@ def test_dadp_pipeline_stages_and_skip(tmp_path, task):
 
         assert "| dadp-f-track |" in out
         named = load_planner(run, "dadp-f-track")
-        assert isinstance(named.x0_hook, ModelRollout) and isinstance(named.action_rule, InverseDynamicsActions)
-        assert load_planner(run, "dadp-f").x0_hook is None  # the variant keeps the config's settings
+        assert isinstance(named.x0_hook, ModelRollout) and isinstance(
+            named.action_rule, InverseDynamicsActions
+        )
+        assert (
+            load_planner(run, "dadp-f").x0_hook is None
+        )  # the variant keeps the config's settings
         with pytest.raises(ValueError, match="no planner 'dadp-g'"):
             load_planner(run, "dadp-g")
     stages = sorted(p.name for p in (run / "checkpoints").glob("*.pt"))

@@ -394,11 +394,19 @@ def test_diffuser_value_guide_runs_before_each_denoiser_call_in_sample_loop():
 
     with torch.no_grad():
         out = sample_loop(
-            denoiser, model.sampler(), (2, 8, 6), conditioning=cond, pre_guide=pre,
-            generator=torch.Generator().manual_seed(0), return_chain=True,
+            denoiser,
+            model.sampler(),
+            (2, 8, 6),
+            conditioning=cond,
+            pre_guide=pre,
+            generator=torch.Generator().manual_seed(0),
+            return_chain=True,
         )
         plain = sample_loop(
-            model.denoiser, model.sampler(), (2, 8, 6), conditioning=cond,
+            model.denoiser,
+            model.sampler(),
+            (2, 8, 6),
+            conditioning=cond,
             generator=torch.Generator().manual_seed(0),
         )
     assert [i for _, i in seen] == [5, 4, 3, 2, 1, 0]

@@ -241,7 +241,12 @@ def test_evaluate_batched_scores_each_envs_first_episode():
     make_env = functools.partial(task.make_env, None)
     for max_steps in (80, 1000):
         summary, rollout = evaluate_batched(
-            make_env, policy, num_episodes=3, max_steps=max_steps, score_name=task.score_name, seed=5
+            make_env,
+            policy,
+            num_episodes=3,
+            max_steps=max_steps,
+            score_name=task.score_name,
+            seed=5,
         )
         mask = rollout["collector", "mask"]
         returns, lengths, seed = [], [], 5

@@ -532,7 +532,9 @@ def test_plan_inconsistency_compares_each_step_with_its_planned_next_state():
     B, T, H = 2, 7, 4
     torch.manual_seed(0)
     plans = torch.randn(B, T, H, 3)
-    steps = torch.tensor([[0, 1, 2, 3, 0, 1, 2], [0, 1, 0, 1, 2, 3, 3]])  # 3, 3: past the plan's end
+    steps = torch.tensor(
+        [[0, 1, 2, 3, 0, 1, 2], [0, 1, 0, 1, 2, 3, 3]]
+    )  # 3, 3: past the plan's end
     next_obs = torch.randn(B, T, 2)
     td = TensorDict(
         {
@@ -547,7 +549,10 @@ def test_plan_inconsistency_compares_each_step_with_its_planned_next_state():
     want = torch.stack(
         [
             torch.stack(
-                [(obs_plan[b, k, min(int(steps[b, k]) + 1, H - 1)] - next_obs[b, k]).norm() for k in range(T)]
+                [
+                    (obs_plan[b, k, min(int(steps[b, k]) + 1, H - 1)] - next_obs[b, k]).norm()
+                    for k in range(T)
+                ]
             )
             for b in range(B)
         ]

@@ -405,7 +405,9 @@ def load_planner(
 
     if pretrained.is_bundle_source(source):
         if not use_ema:
-            raise ValueError(f"{source}: a pretrained bundle holds the EMA weights only (use_ema=True)")
+            raise ValueError(
+                f"{source}: a pretrained bundle holds the EMA weights only (use_ema=True)"
+            )
         bundle = pretrained.read_pretrained(source)
         origin, payload = bundle.origin, bundle.planner_payload(tag)
         build = bundle.build_components

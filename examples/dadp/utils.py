@@ -68,7 +68,9 @@ def check_config(cfg) -> None:
             raise ValueError(f"{key}={value!r}: expected one of {list(allowed)}")
     named = named_planners(cfg)  # raises on a bad entry of planners:
     for key in ("eval.variants", "eval.curve_variants"):
-        unknown = [v for v in OmegaConf.select(cfg, key) or [] if v not in VARIANTS and v not in named]
+        unknown = [
+            v for v in OmegaConf.select(cfg, key) or [] if v not in VARIANTS and v not in named
+        ]
         if unknown:
             raise ValueError(
                 f"{key}: unknown {unknown}; expected names from {list(VARIANTS)} or planners: {sorted(named)}"
@@ -605,7 +607,9 @@ ALIGNMENT_FIELDS = (
 
 def named_planners(cfg) -> dict:
     """``planners:`` of the config, checked: ``{name: {"variant": ..., "changes": {...}}}``."""
-    entries = OmegaConf.to_container(cfg.get("planners") or {}, resolve=True)
+    entries = cfg.get("planners")
+    if entries is not None and not isinstance(entries, dict):
+        entries = OmegaConf.to_container(entries, resolve=True)
     return check_named_planners(make_planner_spec(cfg), entries)
 
 

@@ -1,5 +1,12 @@
 """Modules: tensor-only networks, the diffusion process, world models and TensorDict wrappers."""
 
+from torchrl_dadp.modules.action_rules import (
+    ActionRule,
+    FollowPath,
+    InverseDynamicsActions,
+    PlannedActions,
+    TrackPlan,
+)
 from torchrl_dadp.modules.diffusion import (
     DDIMSampler,
     DDPMSampler,
@@ -8,13 +15,6 @@ from torchrl_dadp.modules.diffusion import (
     TrajectoryDiffusion,
     cosine_beta_schedule,
     sample_loop,
-)
-from torchrl_dadp.modules.action_rules import (
-    ActionRule,
-    FollowPath,
-    InverseDynamicsActions,
-    PlannedActions,
-    TrackPlan,
 )
 from torchrl_dadp.modules.feasibility import (
     ConsistencyProjection,

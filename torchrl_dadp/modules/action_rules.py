@@ -46,7 +46,9 @@ class ActionRule(nn.Module):
     def check_layout(self, layout: TransitionLayout) -> None:
         """Raise if this rule cannot act on plans of ``layout``."""
         if layout != self.layout:
-            raise ValueError(f"{type(self).__name__} was made for {self.layout}, the planner's is {layout}")
+            raise ValueError(
+                f"{type(self).__name__} was made for {self.layout}, the planner's is {layout}"
+            )
 
 
 class _PositionVelocity(ActionRule):
@@ -83,7 +85,9 @@ class TrackPlan(_PositionVelocity):
         nxt = step + 1
         target = obs[idx, nxt.clamp_max(horizon - 1)].clone()
         target[nxt >= horizon, a : 2 * a] = 0.0  # past the plan: hold the last position
-        action = (target[:, :a] - observation[:, :a]) + (target[:, a : 2 * a] - observation[:, a : 2 * a])
+        action = (target[:, :a] - observation[:, :a]) + (
+            target[:, a : 2 * a] - observation[:, a : 2 * a]
+        )
         return action, progress
 
 
@@ -99,7 +103,11 @@ class FollowPath(_PositionVelocity):
     mode = "follow"
 
     def __init__(
-        self, layout: TransitionLayout, *, gains: tuple[float, float] = (10.0, 1.0), lookahead: float = 0.25
+        self,
+        layout: TransitionLayout,
+        *,
+        gains: tuple[float, float] = (10.0, 1.0),
+        lookahead: float = 0.25,
     ):
         super().__init__(layout)
         if lookahead < 0:
@@ -146,11 +154,23 @@ class InverseDynamicsActions(ActionRule):
 
     mode = "inverse"
 
-    def __init__(self, inverse_vae, layout: TransitionLayout, *, observation_normalizer=None, action_normalizer=None):
+    def __init__(
+        self,
+        inverse_vae,
+        layout: TransitionLayout,
+        *,
+        observation_normalizer=None,
+        action_normalizer=None,
+    ):
         super().__init__(layout)
         if getattr(inverse_vae, "kind", None) != "inverse":
-            raise ValueError(f"InverseDynamicsActions needs an inverse dynamics VAE, got {type(inverse_vae).__name__}")
-        if (inverse_vae.observation_dim, inverse_vae.action_dim) != (layout.observation_dim, layout.action_dim):
+            raise ValueError(
+                f"InverseDynamicsActions needs an inverse dynamics VAE, got {type(inverse_vae).__name__}"
+            )
+        if (inverse_vae.observation_dim, inverse_vae.action_dim) != (
+            layout.observation_dim,
+            layout.action_dim,
+        ):
             raise ValueError(
                 f"inverse VAE dims ({inverse_vae.observation_dim}, {inverse_vae.action_dim}) do not match "
                 f"the layout's ({layout.observation_dim}, {layout.action_dim})"

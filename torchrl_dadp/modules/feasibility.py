@@ -63,7 +63,11 @@ def model_rollout(
     state = obs[..., 0, :]
     states, actions = [state], []
     for h in range(obs.shape[-2] - 1):
-        a = act[..., h, :] if inverse_vae is None else inverse_vae.predict(state, obs[..., h + 1, :])
+        a = (
+            act[..., h, :]
+            if inverse_vae is None
+            else inverse_vae.predict(state, obs[..., h + 1, :])
+        )
         if action_low is not None or action_high is not None:
             a = a.clamp(action_low, action_high)
         state = forward_vae.predict(state, a)
@@ -185,10 +189,21 @@ class ConsistencyProjection(nn.Module):
         frozen: torch.Tensor | None = None,
     ):
         super().__init__()
-        terms = [(e, b) for e, b in ((forward_energy, beta_f), (inverse_energy, beta_i)) if e is not None and b > 0]
+        terms = [
+            (e, b)
+            for e, b in ((forward_energy, beta_f), (inverse_energy, beta_i))
+            if e is not None and b > 0
+        ]
         if not terms:
-            raise ValueError("ConsistencyProjection needs an energy with a positive weight (beta_f or beta_i)")
-        for name, value in (("beta_f", beta_f), ("beta_i", beta_i), ("lr", lr), ("proximity", proximity)):
+            raise ValueError(
+                "ConsistencyProjection needs an energy with a positive weight (beta_f or beta_i)"
+            )
+        for name, value in (
+            ("beta_f", beta_f),
+            ("beta_i", beta_i),
+            ("lr", lr),
+            ("proximity", proximity),
+        ):
             if not (isinstance(value, (int, float)) and 0 <= value < float("inf")):
                 raise ValueError(f"{name} must be a finite non-negative number, got {value!r}")
         if not (isinstance(steps, int) and steps >= 1) or lr <= 0:
@@ -196,7 +211,9 @@ class ConsistencyProjection(nn.Module):
         self.forward_energy, self.inverse_energy = forward_energy, inverse_energy
         self.beta_f, self.beta_i = float(beta_f), float(beta_i)
         self.steps, self.lr, self.proximity = steps, float(lr), float(proximity)
-        self.register_buffer("frozen", None if frozen is None else torch.as_tensor(frozen, dtype=torch.bool))
+        self.register_buffer(
+            "frozen", None if frozen is None else torch.as_tensor(frozen, dtype=torch.bool)
+        )
 
     def objective(self, x: torch.Tensor, reference: torch.Tensor) -> torch.Tensor:
         """``β_F E^F + β_I E^I + ρ‖x − reference‖²`` per plan ``[*batch]``."""

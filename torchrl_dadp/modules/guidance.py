@@ -216,7 +216,9 @@ class DADPGuide(nn.Module):
         if schedule == "bounded" and not (
             isinstance(max_variance, (int, float)) and 0 < max_variance < float("inf")
         ):
-            raise ValueError(f"schedule='bounded' needs a positive max_variance, got {max_variance!r}")
+            raise ValueError(
+                f"schedule='bounded' needs a positive max_variance, got {max_variance!r}"
+            )
         if target not in TARGETS:
             raise ValueError(f"target must be one of {list(TARGETS)}, got {target!r}")
         if not (isinstance(n_guide_steps, int) and n_guide_steps >= 1):
@@ -224,7 +226,9 @@ class DADPGuide(nn.Module):
         if final_step not in ("zero", "clipped"):
             raise ValueError(f"final_step must be 'zero' or 'clipped', got {final_step!r}")
         if target == "x0-denoiser" and compile:
-            raise ValueError("compile=True does not apply to target='x0-denoiser' (the denoiser is in the graph)")
+            raise ValueError(
+                "compile=True does not apply to target='x0-denoiser' (the denoiser is in the graph)"
+            )
         self.schedule, self.gate_steps, self.max_variance = schedule, gate_steps, max_variance
         self.target, self.n_guide_steps, self.final_step = target, n_guide_steps, final_step
         if not isinstance(compile, (bool, dict)):
@@ -334,7 +338,9 @@ class DADPGuide(nn.Module):
                 (grad,) = torch.autograd.grad(self._total(mu, t, clean), mu)
         return self._finite(grad)
 
-    def gradient_through_denoiser(self, x: torch.Tensor, t: torch.Tensor, predict_x0) -> torch.Tensor:
+    def gradient_through_denoiser(
+        self, x: torch.Tensor, t: torch.Tensor, predict_x0
+    ) -> torch.Tensor:
         """``∇_{τ^i}(λJ − βE)(τ̂^0(τ^i))``: the objective of the predicted clean plan,
         differentiated through the denoiser (diffusion posterior sampling)."""
         with torch.enable_grad():

@@ -176,7 +176,9 @@ class DADPPlanner(TensorDictModuleBase):
                 f"action_mode must be one of {list(ACTION_MODES)} or an ActionRule, got {action_mode!r}"
             )
         if action_mode == "inverse" and inverse_vae is None:
-            raise ValueError("action_mode='inverse' needs the inverse dynamics VAE (inverse_vae=...)")
+            raise ValueError(
+                "action_mode='inverse' needs the inverse dynamics VAE (inverse_vae=...)"
+            )
         if lookahead < 0:
             raise ValueError(f"lookahead must be >= 0, got {lookahead}")
         n_train = diffusion_model.process.num_steps
@@ -552,7 +554,9 @@ class PlannerSpec:
             guide_options=options["guide"] if aligned else None,
         )
         if self.action_mode == "inverse" and "inverse" not in (vaes or {}):
-            raise ValueError("action_mode='inverse' needs the run's inverse dynamics VAE (vaes['inverse'])")
+            raise ValueError(
+                "action_mode='inverse' needs the run's inverse dynamics VAE (vaes['inverse'])"
+            )
         return DADPPlanner(
             diffusion_model,
             horizon=self.horizon,
@@ -581,7 +585,11 @@ class PlannerSpec:
 
     def _alignment(self, variant, layout, vaes, energies, normalizers, action_spec) -> dict:
         """The guide options and feasibility objects of the alignment settings (aligned variants)."""
-        from torchrl_dadp.modules.feasibility import ConsistencyProjection, ModelRollout, RolloutRanker
+        from torchrl_dadp.modules.feasibility import (
+            ConsistencyProjection,
+            ModelRollout,
+            RolloutRanker,
+        )
 
         def need(kind, what):
             if kind not in vaes:
@@ -612,14 +620,20 @@ class PlannerSpec:
                 action_high=high,
             )
         if self.projection_steps > 0:
-            kinds = {"dadp-f": ("forward",), "dadp-i": ("inverse",), "dadp-fi": ("forward", "inverse")}[variant]
+            kinds = {
+                "dadp-f": ("forward",),
+                "dadp-i": ("inverse",),
+                "dadp-fi": ("forward", "inverse"),
+            }[variant]
             frozen = None
             if self.projection_hold == "positions":
                 frozen = torch.zeros(layout.transition_dim, dtype=torch.bool)
                 start = layout.observation_slice.start
                 frozen[start : start + layout.action_dim] = True
             elif self.projection_hold is not None:
-                raise ValueError(f"projection_hold must be None or 'positions', got {self.projection_hold!r}")
+                raise ValueError(
+                    f"projection_hold must be None or 'positions', got {self.projection_hold!r}"
+                )
             for kind in kinds:
                 need(kind, f"projection of {variant}")
             out["refine"] = ConsistencyProjection(

@@ -411,7 +411,9 @@ def sample_loop(
                     x0=project(out.x0),
                     final=i_prev < 0,
                     final_variance=final_step_variance(process, out.guide_variance),
-                    predict_x0=functools.partial(_predict_x0, denoiser, sampler, t, i_prev, project),
+                    predict_x0=functools.partial(
+                        _predict_x0, denoiser, sampler, t, i_prev, project
+                    ),
                     project=project,
                 )
                 mean = guide(mean, out.guide_variance, t, context=context)
