@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import torch
 
-from torchrl_dadp.modules.diffusion.process import Inpainting
+if TYPE_CHECKING:  # the diffusion package imports this module: no import of it at load time
+    from torchrl_dadp.modules.diffusion.process import Inpainting
 
 __all__ = ["TransitionLayout"]
 
@@ -109,4 +110,6 @@ class TransitionLayout:
                 )
             mask[horizon - 1, start : start + k] = True
             values[..., horizon - 1, start : start + k] = goal
+        from torchrl_dadp.modules.diffusion.process import Inpainting
+
         return Inpainting(mask, values)
