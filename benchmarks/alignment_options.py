@@ -45,6 +45,7 @@ from torchrl_dadp.pretrained import read_pretrained
 FOLLOW = {}  # the bundle's own execution (Maze2D: follow, replanning every 32 steps)
 R4 = {"replan_every": 4, "warm_start": 7}  # frequent replanning, warm-started 8 of 32 steps
 R4_COLD = {"replan_every": 4}
+NEAREST = {"inverse_index": "nearest"}
 FINAL_ONLY = {"schedule": "gated", "gate_steps": 1, "final_step": "clipped"}  # the last step alone
 
 # name: (variant, settings); "max_variance": "rule" is replaced by stable_max_variance at β
@@ -71,18 +72,68 @@ ROWS = {
     "rollout-track": ("dadp-f", {"rollout": "track"}),
     "rollout-track4": ("dadp-f", {"rollout": "track", "rollout_steps": 4}),
     "projectI50": ("dadp-i", {"projection_steps": 50}),
+    # the rollout at every denoising step, so the denoiser continues from states that start at s_0
+    "rollout-actions-all": ("dadp-f", {"rollout": "actions", "rollout_steps": 32}),
+    "rollout-track-all": ("dadp-f", {"rollout": "track", "rollout_steps": 32}),
+    "rollout-track-all-mix05": (
+        "dadp-f",
+        {"rollout": "track", "rollout_steps": 32, "rollout_mix": 0.5},
+    ),
+    "x0den-b10-bounded": (
+        "dadp-f",
+        {
+            "beta_forward": 10.0,
+            "guide_target": "x0-denoiser",
+            "schedule": "bounded",
+            "max_variance": "rule",
+        },
+    ),
     # the plan's own actions, replanning every 4 steps (warm start)
     "diffuser/plan-r4": ("diffuser", {"action_mode": "plan", **R4}),
     "paper/plan-r4": ("dadp-f", {"action_mode": "plan", **R4}),
     "rollout-actions/plan-r4": ("dadp-f", {"rollout": "actions", "action_mode": "plan", **R4}),
     "rollout-track/plan-r4": ("dadp-f", {"rollout": "track", "action_mode": "plan", **R4}),
     "project50/plan-r4": ("dadp-f", {"projection_steps": 50, "action_mode": "plan", **R4}),
+    "rollout-actions-all/plan-r4": (
+        "dadp-f",
+        {"rollout": "actions", "rollout_steps": 32, "action_mode": "plan", **R4},
+    ),
+    "rollout-track-all/plan-r4": (
+        "dadp-f",
+        {"rollout": "track", "rollout_steps": 32, "action_mode": "plan", **R4},
+    ),
     # the inverse rule: a = M_i(reached state, planned next state)
     "diffuser/inverse-r4-cold": ("diffuser", {"action_mode": "inverse", **R4_COLD}),
     "diffuser/inverse-r4": ("diffuser", {"action_mode": "inverse", **R4}),
     "paper/inverse-r4": ("dadp-f", {"action_mode": "inverse", **R4}),
     "rollout-track/inverse-r4": ("dadp-f", {"rollout": "track", "action_mode": "inverse", **R4}),
     "project50/inverse-r4": ("dadp-f", {"projection_steps": 50, "action_mode": "inverse", **R4}),
+    # the inverse rule from the planned state nearest the agent (the plan's s_1 may not follow s_0)
+    "diffuser/inverse-nearest": ("diffuser", {"action_mode": "inverse", **NEAREST}),
+    "paper/inverse-nearest": ("dadp-f", {"action_mode": "inverse", **NEAREST}),
+    "final-only-n10-b10/inverse-nearest": (
+        "dadp-f",
+        {
+            "beta_forward": 10.0,
+            "n_guide_steps": 10,
+            **FINAL_ONLY,
+            "action_mode": "inverse",
+            **NEAREST,
+        },
+    ),
+    "project50/inverse-nearest": (
+        "dadp-f",
+        {"projection_steps": 50, "action_mode": "inverse", **NEAREST},
+    ),
+    "diffuser/inverse-nearest-r4": ("diffuser", {"action_mode": "inverse", **NEAREST, **R4}),
+    "project50/inverse-nearest-r4": (
+        "dadp-f",
+        {"projection_steps": 50, "action_mode": "inverse", **NEAREST, **R4},
+    ),
+    "rollout-track-all/inverse-r4": (
+        "dadp-f",
+        {"rollout": "track", "rollout_steps": 32, "action_mode": "inverse", **R4},
+    ),
 }
 
 

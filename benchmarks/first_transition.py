@@ -6,9 +6,10 @@
 Plans (the unaligned planner, one candidate each, the same sampling noise for every set) from three
 sets of start states: states of the training data, states the planner itself visited in evaluation
 episodes (``--seed``: the validation episodes), and the same evaluation states with their velocity
-set to 0. For each set it prints the simulator's error of the first planned transition and of the
+set to 0, and states at rest 0.28 from the goal. For each set it prints the simulator's error of the first planned transition and of the
 middle ones (normalized units, :func:`~torchrl_dadp.envs.check_plans`), split into position and
-velocity entries, and the mean speed of the start states. A first transition as wrong from data
+velocity entries, the mean speed of the start states, the planned position jump s_0 → s_1 and the
+farthest planned position from s_0 (raw units; the agent moves about 0.03 a step). A first transition as wrong from data
 states as from evaluation states means the model does not condition s_1 on s_0 (not a shift of the
 state distribution).
 """
@@ -71,24 +72,31 @@ def main(argv=None) -> int:
     pick = torch.randint(len(visited), (args.states,), generator=g)
     still = visited[pick].clone()
     still[:, 2:] = 0.0
+    near = torch.cat([goal[pick] + 0.2, torch.zeros(args.states, 2)], -1)  # at rest by the goal
     sets = {
         "training data": (observations[rows], goals[rows]),
         "evaluation episodes": (visited[pick], goal[pick]),
         "evaluation, velocity 0": (still, goal[pick]),
+        "0.28 from the goal, at rest": (near, goal[pick]),
     }
     print(
-        "| start states | speed of s_0 | first transition (pos / vel) | middle, per transition (pos / vel) |"
+        "| start states | speed of s_0 | first transition (pos / vel) "
+        "| middle, per transition (pos / vel) | ‖p_1 − p_0‖ | farthest planned point from s_0 |"
     )
-    print("|---|---|---|---|")
+    print("|---|---|---|---|---|---|")
     for name, (obs, goal_xy) in sets.items():
         torch.manual_seed(args.seed)  # the same sampling noise for every set
         plans = planner._plan(obs, goal_xy)
         err = _errors(planner, simulator, plans)
         first, middle = err[:, 0], err[:, 1:-1]
         speed = obs[:, 2:].norm(dim=-1).mean()
+        positions = planner.layout.unpack(plans)[0][..., :2]
+        jump = (positions[:, 1] - positions[:, 0]).norm(dim=-1).mean()
+        far = (positions - positions[:, :1]).norm(dim=-1).max(-1).values.mean()
         print(
             f"| {name} | {speed:.2f} | {first[:, :2].sum(-1).mean():.3f} / {first[:, 2:].sum(-1).mean():.3f} "
-            f"| {middle[..., :2].sum(-1).mean():.4f} / {middle[..., 2:].sum(-1).mean():.4f} |"
+            f"| {middle[..., :2].sum(-1).mean():.4f} / {middle[..., 2:].sum(-1).mean():.4f} "
+            f"| {jump:.3f} | {far:.2f} |"
         )
     simulator.close()
     return 0

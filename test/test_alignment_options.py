@@ -465,3 +465,24 @@ def test_spec_options_fail_clearly(changes, vaes, match):
     spec = PlannerSpec(horizon=8).replace(**changes)
     with pytest.raises(ValueError, match=match):
         spec.build("dadp-f", model, {}, vaes={k: all_vaes[k] for k in vaes})
+
+
+def test_inverse_rule_from_the_nearest_planned_state():
+    """index="nearest": the target is the planned state after the one nearest the agent."""
+    rule = InverseDynamicsActions(Integrator("inverse"), LAYOUT, index="nearest")
+    plan = LAYOUT.pack(torch.arange(5.0)[None, :, None].expand(1, 5, 2), torch.zeros(1, 5, 2))
+    step = torch.tensor([0])  # ignored: the plan's first states may not continue from s_0
+    action, progress = rule(torch.tensor([[2.2, 2.2]]), plan, step, torch.tensor([0]))
+    torch.testing.assert_close(action, torch.tensor([[0.8, 0.8]]))  # towards planned state 3
+    assert progress.tolist() == [2]
+    # pushed back: progress never goes back, the target stays beyond it
+    action, progress = rule(torch.tensor([[0.0, 0.0]]), plan, step, progress)
+    assert progress.tolist() == [2]
+    torch.testing.assert_close(action, torch.tensor([[3.0, 3.0]]))
+    ahead = InverseDynamicsActions(Integrator("inverse"), LAYOUT, index="nearest", lookahead=2)
+    torch.testing.assert_close(
+        ahead(torch.tensor([[2.2, 2.2]]), plan, step, torch.tensor([0]))[0],
+        torch.tensor([[1.8, 1.8]]),
+    )
+    with pytest.raises(ValueError, match="index"):
+        InverseDynamicsActions(Integrator("inverse"), LAYOUT, index="closest")

@@ -108,6 +108,7 @@ planner:
   follow_gains: [10.0, 1.0]   # follow: PD gains (the Maze2D data controller's)
   lookahead: 0.25       # follow: distance to the followed plan point
   warm_start: null      # replanning from the previous plan re-noised to this step (null: from noise)
+  inverse_index: step   # inverse: step (the next planned state) | nearest (after the one nearest the agent)
   sampler: ddpm
   num_sample_steps: null
 

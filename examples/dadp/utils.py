@@ -628,6 +628,7 @@ def make_planner_spec(cfg) -> PlannerSpec:
         follow_gains=tuple(p.follow_gains),
         lookahead=p.lookahead,
         warm_start=p.warm_start,
+        inverse_index=p.get("inverse_index", "step"),
         sampler=p.sampler,
         num_sample_steps=p.num_sample_steps,
         seed=cfg.eval.seed,

@@ -143,6 +143,12 @@ class InverseDynamicsActions(ActionRule):
     the target. With frequent replanning (``replan_every`` of a few steps, cheap with a warm
     start) this is Decision Diffuser's execution of a state plan.
 
+    ``index="nearest"`` (an option beside Decision Diffuser's rule): ``k`` is not the step count
+    but the planned state nearest to the reached one (normalized units, progress along the plan
+    never going back, as :class:`FollowPath`), and the target is ``lookahead`` states beyond it.
+    A plan whose first states do not continue from s_0 (a model that has not learned its
+    conditioning: docs/alignment.md) is then executed from where the agent is on it.
+
     Args:
         inverse_vae: a trained :class:`~torchrl_dadp.modules.InverseDynamicsVAE` M_i.
         layout (TransitionLayout): how plans are packed.
@@ -150,6 +156,9 @@ class InverseDynamicsActions(ActionRule):
     Keyword Args:
         observation_normalizer, action_normalizer: the normalizers M_i was trained with
             (``None``: raw units).
+        index (str): ``"step"`` (default) or ``"nearest"`` (above).
+        lookahead (int): with ``"nearest"``, how many planned states beyond the nearest one the
+            target is. Defaults to ``1``.
     """
 
     mode = "inverse"
@@ -161,8 +170,15 @@ class InverseDynamicsActions(ActionRule):
         *,
         observation_normalizer=None,
         action_normalizer=None,
+        index: str = "step",
+        lookahead: int = 1,
     ):
         super().__init__(layout)
+        if index not in ("step", "nearest"):
+            raise ValueError(f"index must be 'step' or 'nearest', got {index!r}")
+        if not (isinstance(lookahead, int) and lookahead >= 1):
+            raise ValueError(f"lookahead must be an int >= 1, got {lookahead!r}")
+        self.index, self.lookahead = index, lookahead
         if getattr(inverse_vae, "kind", None) != "inverse":
             raise ValueError(
                 f"InverseDynamicsActions needs an inverse dynamics VAE, got {type(inverse_vae).__name__}"
@@ -183,10 +199,17 @@ class InverseDynamicsActions(ActionRule):
         obs, _ = self.layout.unpack(plan)
         horizon = plan.shape[-2]
         idx = torch.arange(plan.shape[0], device=plan.device)
-        target = obs[idx, (step + 1).clamp_max(horizon - 1)]
         if self.observation_normalizer is not None:
             observation = self.observation_normalizer.normalize(observation)
-            target = self.observation_normalizer.normalize(target)
+            obs = self.observation_normalizer.normalize(obs)
+        if self.index == "nearest":
+            dist = (obs - observation[:, None]).norm(dim=-1)
+            behind = torch.arange(horizon, device=plan.device)[None] < progress[:, None]
+            progress = torch.maximum(progress, dist.masked_fill(behind, float("inf")).argmin(-1))
+            k = progress + self.lookahead - 1
+        else:
+            k = step
+        target = obs[idx, (k + 1).clamp_max(horizon - 1)]
         with torch.no_grad():
             action = self.inverse_vae.predict(observation, target)
         if self.action_normalizer is not None:

@@ -94,6 +94,8 @@ class DADPPlanner(TensorDictModuleBase):
         action_mode (str or ActionRule): ``"plan"``, ``"track"``, ``"follow"``, ``"inverse"``,
             or an :class:`~torchrl_dadp.modules.action_rules.ActionRule`. Defaults to ``"plan"``.
         inverse_vae: M_i, for ``action_mode="inverse"`` (normalized with the planner's normalizers).
+        inverse_index (str): ``"step"`` (Decision Diffuser's: the next planned state) or
+            ``"nearest"`` (the state after the planned one nearest to the agent).
         x0_hook, refine: :func:`~torchrl_dadp.modules.sample_loop`'s feasibility options
             (e.g. :class:`~torchrl_dadp.modules.ModelRollout`,
             :class:`~torchrl_dadp.modules.ConsistencyProjection`).
@@ -148,6 +150,7 @@ class DADPPlanner(TensorDictModuleBase):
         follow_gains: tuple[float, float] = (10.0, 1.0),
         lookahead: float = 0.25,
         inverse_vae=None,
+        inverse_index: Literal["step", "nearest"] = "step",
         x0_hook=None,
         refine=None,
         ranker=None,
@@ -206,6 +209,7 @@ class DADPPlanner(TensorDictModuleBase):
                 layout,
                 observation_normalizer=observation_normalizer,
                 action_normalizer=action_normalizer,
+                index=inverse_index,
             )
         rule.check_layout(layout)
         self.action_rule = rule
@@ -494,6 +498,7 @@ class PlannerSpec:
     projection_proximity: float = 0.0
     projection_hold: str | None = None
     ranking: str = "return"
+    inverse_index: str = "step"
 
     def to_dict(self) -> dict:
         out = dataclasses.asdict(self)
@@ -569,6 +574,7 @@ class PlannerSpec:
             follow_gains=self.follow_gains,
             lookahead=self.lookahead,
             inverse_vae=(vaes or {}).get("inverse") if self.action_mode == "inverse" else None,
+            inverse_index=self.inverse_index,
             x0_hook=options["x0_hook"] if aligned else None,
             refine=options["refine"] if aligned else None,
             ranker=options["ranker"] if aligned else None,
