@@ -125,6 +125,24 @@ ROWS = {
         "dadp-f",
         {"projection_steps": 50, "action_mode": "inverse", **NEAREST},
     ),
+    "project100/inverse-nearest": (
+        "dadp-f",
+        {"projection_steps": 100, "action_mode": "inverse", **NEAREST},
+    ),
+    "final-only-n50-b10/inverse-nearest": (
+        "dadp-f",
+        {
+            "beta_forward": 10.0,
+            "n_guide_steps": 50,
+            **FINAL_ONLY,
+            "action_mode": "inverse",
+            **NEAREST,
+        },
+    ),
+    "project50-prox1/inverse-nearest": (
+        "dadp-f",
+        {"projection_steps": 50, "projection_proximity": 1.0, "action_mode": "inverse", **NEAREST},
+    ),
     "diffuser/inverse-nearest-r4": ("diffuser", {"action_mode": "inverse", **NEAREST, **R4}),
     "project50/inverse-nearest-r4": (
         "dadp-f",
@@ -231,8 +249,10 @@ def measure_plans(source, name, variant, settings, *, starts, seed, energies, si
 def _task_of(source) -> EvalTask:
     if str(source).startswith("pretrained:") or str(source).endswith(".pt"):
         return EvalTask(**read_pretrained(source).card["task"])
-    record = json.loads((Path(source) / "results.json").read_text())
-    return EvalTask.from_config(OmegaConf.create(record["config"]))
+    results = Path(source) / "results.json"
+    if results.is_file():
+        return EvalTask.from_config(OmegaConf.create(json.loads(results.read_text())["config"]))
+    return EvalTask.from_config(OmegaConf.load(Path(source) / ".hydra" / "config.yaml"))
 
 
 def measure(source, name, variant, settings, *, task, episodes, seed, check, energies, simulator):
@@ -274,20 +294,85 @@ def measure(source, name, variant, settings, *, task, episodes, seed, check, ene
     }
 
 
-def table(rows: list[dict]) -> str:
+def table(rows: list[dict], reference: str = "diffuser") -> str:
+    """The rows as markdown; the paired difference to ``reference`` when it is among them."""
+    ref = next((r for r in rows if r["name"] == reference and r.get("scores")), None)
     head = (
-        "| row | variant | score | success | time to goal | sim E | first / last transition | E^F | E^I "
-        "| crossing a wall | s / plan |\n|---|---|---|---|---|---|---|---|---|---|---|"
+        "| row | variant | score | paired Δ | success | time to goal | sim E | first / last transition "
+        "| E^F | E^I | crossing a wall | s / plan |\n|---|---|---|---|---|---|---|---|---|---|---|---|"
     )
     lines = [head]
     for r in rows:
         c = r["plan_check"]
+        paired = ""
+        if ref is not None and r.get("scores") and len(r["scores"]) == len(ref["scores"]):
+            d = [a - b for a, b in zip(r["scores"], ref["scores"])]
+            m = sum(d) / len(d)
+            se = (sum((x - m) ** 2 for x in d) / max(len(d) - 1, 1)) ** 0.5 / len(d) ** 0.5
+            paired = f"{m:+.1f} ± {se:.1f}"
         lines.append(
-            f"| {r['name']} | {r['variant']} | {r['score_mean']:.1f} ± {r['score_se']:.1f} "
-            f"| {100 * c.get('success_rate', float('nan')):.0f} % | {c.get('mean_time_to_goal', float('nan')):.1f} "
-            f"| {c['sim_e_normalized']:.3f} | {c['sim_e_first_normalized']:.3f} / {c['sim_e_last_normalized']:.3f} "
+            f"| {r['name']} | {r['variant']} | {r['score_mean']:.1f} ± {r['score_se']:.1f} | {paired} "
+            f"| {100 * c.get('success_rate', float('nan')):.0f} % "
+            f"| {c.get('mean_time_to_goal', float('nan')):.1f} "
+            f"| {c['sim_e_normalized']:.3f} "
+            f"| {c['sim_e_first_normalized']:.3f} / {c['sim_e_last_normalized']:.3f} "
             f"| {c.get('vae_e_forward', float('nan')):.3f} | {c.get('vae_e_inverse', float('nan')):.1f} "
             f"| {100 * c.get('wall_crossing_share', float('nan')):.1f} % | {r['seconds_per_plan']:.3f} |"
+        )
+    return "\n".join(lines)
+
+
+def pool(paths: list[Path], reference: str = "diffuser") -> str:
+    """Several training seeds' results (one JSON each): per row the mean ± s.e. over seeds of the
+    seeds' scores, sim E and success, and the paired difference to ``reference`` (per seed, then
+    over seeds; and over all episodes), with the claim rule's verdict (both beyond 2 s.e.)."""
+    runs = [json.loads(Path(p).read_text()) for p in paths]
+    names = [r["name"] for r in runs[0]["rows"]]
+
+    def mean_se(values):
+        n = len(values)
+        m = sum(values) / n
+        se = (
+            (sum((v - m) ** 2 for v in values) / (n - 1)) ** 0.5 / n**0.5 if n > 1 else float("nan")
+        )
+        return m, se
+
+    lines = [
+        f"{len(runs)} training seeds x {runs[0]['episodes']} episodes; paired Δ to {reference!r}",
+        "",
+        "| row | score | paired Δ (over seeds) | paired Δ (over episodes) | better / worse "
+        "| verdict | success | sim E | Δ sim E |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for name in names:
+        per = [{r["name"]: r for r in run["rows"]}[name] for run in runs]
+        refs = [{r["name"]: r for r in run["rows"]}[reference] for run in runs]
+        score = mean_se([r["score_mean"] for r in per])
+        seed_diffs = [r["score_mean"] - b["score_mean"] for r, b in zip(per, refs)]
+        diffs = [a - b for r, ref in zip(per, refs) for a, b in zip(r["scores"], ref["scores"])]
+        d_seed, d_ep = mean_se(seed_diffs), mean_se(diffs)
+        better, worse = sum(d > 0 for d in diffs), sum(d < 0 for d in diffs)
+        if name == reference:
+            verdict = ""
+        elif d_seed[0] > 2 * d_seed[1] and d_ep[0] > 2 * d_ep[1]:
+            verdict = "better"
+        elif d_seed[0] < -2 * d_seed[1] and d_ep[0] < -2 * d_ep[1]:
+            verdict = "worse"
+        else:
+            verdict = "no difference"
+        success = mean_se([100 * r["plan_check"].get("success_rate", float("nan")) for r in per])
+        sim = mean_se([r["plan_check"]["sim_e_normalized"] for r in per])
+        rel = mean_se(
+            [
+                r["plan_check"]["sim_e_normalized"] / b["plan_check"]["sim_e_normalized"] - 1
+                for r, b in zip(per, refs)
+            ]
+        )
+        lines.append(
+            f"| {name} | {score[0]:.1f} ± {score[1]:.1f} | {d_seed[0]:+.1f} ± {d_seed[1]:.1f} "
+            f"| {d_ep[0]:+.1f} ± {d_ep[1]:.1f} | {better} / {worse} | {verdict} "
+            f"| {success[0]:.0f} ± {success[1]:.0f} % | {sim[0]:.3f} ± {sim[1]:.3f} "
+            f"| {100 * rel[0]:+.0f} ± {100 * rel[1]:.0f} % |"
         )
     return "\n".join(lines)
 
@@ -313,7 +398,16 @@ def main(argv=None) -> int:
     parser.add_argument(
         "--sample", nargs="*", default=[], help="PlannerSpec changes of every row, k=v"
     )
+    parser.add_argument("--pool", type=Path, nargs="+", help="pool these results (one per seed)")
+    parser.add_argument("--reference", default="diffuser", help="the row --pool pairs with")
+    parser.add_argument("--table", type=Path, help="print the rows of this results file")
     args = parser.parse_args(argv)
+    if args.pool:
+        print(pool(args.pool, args.reference))
+        return 0
+    if args.table:
+        print_table(args.table)
+        return 0
     unknown = [r for r in args.rows if r not in ROWS]
     if unknown:
         parser.error(f"unknown rows {unknown}; expected names from {list(ROWS)}")
@@ -382,6 +476,11 @@ def main(argv=None) -> int:
     simulator.close()
     print(table(rows))
     return 0
+
+
+def print_table(path: Path) -> None:
+    """``python benchmarks/alignment_options.py --table OUT.json``: the stored rows as markdown."""
+    print(table(json.loads(Path(path).read_text())["rows"]))
 
 
 if __name__ == "__main__":
