@@ -486,3 +486,56 @@ def test_inverse_rule_from_the_nearest_planned_state():
     )
     with pytest.raises(ValueError, match="index"):
         InverseDynamicsActions(Integrator("inverse"), LAYOUT, index="closest")
+
+
+def _bench():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "alignment_options.py"
+    spec = importlib.util.spec_from_file_location("alignment_options", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_pooled_seeds_and_the_claim_rule(tmp_path):
+    """Hand-worked: option = diffuser + 2 on every episode of every seed → paired +2 ± 0, "better"."""
+    import json
+
+    bench = _bench()
+    paths = []
+    for seed, base in enumerate([10.0, 20.0, 30.0]):
+
+        def row(name, shift, sim):
+            scores = [base + shift + d for d in (-1.0, 0.0, 1.0)]
+            return {
+                "name": name,
+                "variant": "x",
+                "score_mean": sum(scores) / 3,
+                "score_se": 0.0,
+                "scores": scores,
+                "seconds_per_plan": 0.1,
+                "plan_check": {
+                    "sim_e_normalized": sim,
+                    "sim_e_first_normalized": 0.0,
+                    "sim_e_last_normalized": 0.0,
+                    "success_rate": 1.0,
+                },
+            }
+
+        rows = [row("diffuser", 0.0, 2.0), row("option", 2.0, 1.0), row("noisy", (-1) ** seed, 2.0)]
+        path = tmp_path / f"seed{seed}.json"
+        path.write_text(json.dumps({"episodes": 3, "rows": rows}))
+        paths.append(path)
+    lines = {
+        line.split("|")[1].strip(): line.split("|")[2:-1]
+        for line in bench.pool(paths).splitlines()
+        if line.startswith("| ") and not line.startswith("| row")
+    }
+    score, seeds, episodes, counts, verdict, _, _, rel = (c.strip() for c in lines["option"])
+    assert score == "22.0 ± 5.8" and seeds == "+2.0 ± 0.0" and episodes == "+2.0 ± 0.0"
+    assert counts == "9 / 0" and verdict == "better" and rel == "-50 ± 0 %"
+    assert lines["noisy"][4].strip() == "no difference"
+    table = bench.table(json.loads(paths[0].read_text())["rows"])
+    assert "| option | x | 12.0 ± 0.0 | +2.0 ± 0.0 |" in table
