@@ -20,6 +20,7 @@ import json, os, sys
 args = sys.argv[1:]
 if args and (
     args[0].startswith("examples/")
+    or args[0].startswith("benchmarks/")
     or args[0] == "sota-check/collect.py"
     or args[:2] == ["-m", "torchrl_dadp.pretrained"]
 ):
@@ -231,6 +232,34 @@ def test_collect_seeds_pairs_each_seed_and_pools_the_differences(tmp_path):
         "| hopper-medium | dadp-i | 0.0 ± 0.0 (2 seeds) | +0.0 ± 0.9 (4) | 2 / 2 | no difference | 2 |"
         in text
     )
+
+
+def test_alignment_seeds_trains_seeds_1_2_and_measures_every_seed(tmp_path):
+    """alignment_seeds.sh: seed 0 is the shipped bundle, seeds 1 and 2 the main job's recipe at one
+    thread; every seed's model is measured on its own reported episodes (eval.seed=1000*s, 50) as
+    the pre-registered rows, and the three results are pooled."""
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    try:
+        from alignment_options import ROWS
+    finally:
+        sys.path.pop(0)
+    calls, _ = dry_run("alignment_seeds.sh", tmp_path)
+    trains = [c for c in calls if c[0] == "examples/dadp/dadp.py"]
+    measures = [c for c in calls if c[0] == "benchmarks/alignment_options.py"]
+    assert [select(compose(c)[1], "seed") for c in trains] == [1, 2]
+    for c in trains:
+        cfg = compose(c)[1]
+        assert select(cfg, "threads") == 1 and select(cfg, "diffusion.steps") == 8000
+    pool = measures.pop()
+    assert pool[1] == "--pool" and len(pool) == 5
+    for seed, call in zip((0, 1, 2), measures):
+        value = dict(zip(call[1::2], call[2::2]))
+        assert value["--seed"] == str(1000 * seed) and value["--episodes"] == "50"
+        assert value["--source"] == (
+            "pretrained:maze2d-umaze" if seed == 0 else trains[seed - 1][-1].split("=", 1)[1]
+        )
+        rows = call[call.index("--rows") + 1 : call.index("--out")]
+        assert rows and all(r in ROWS for r in rows) and rows[0] == "diffuser"
 
 
 def test_pretrained_recipes_are_the_runs_of_their_tables(tmp_path):
