@@ -10,7 +10,7 @@
 PRESET=cpu
 RUNS=${RUNS:-sota-check/runs/alignment}
 source "$(dirname "$0")/common.sh"
-ROWS=${ROWS:-"diffuser paper final-only-n10-b10 diffuser/inverse-nearest project50/inverse-nearest"}
+ROWS=${ROWS:-"diffuser paper final-only-n10-b10 diffuser/inverse-nearest final-only-n50-b10/inverse-nearest"}
 mkdir -p "$RESULTS/alignment"
 for seed in ${SEEDS}; do
   if [ "$seed" = 0 ]; then
