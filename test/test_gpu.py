@@ -46,6 +46,38 @@ def test_planner_on_cuda_in_a_cpu_env():
     assert rollout["planner", "step"].reshape(-1).tolist() == [0, 1, 2, 3] * 3
 
 
+def test_alignment_options_run_on_cuda():
+    """Every feasibility object and the inverse rule follow the planner to the GPU, and the plans
+    match the CPU's (same noise from a deterministic generator)."""
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    from torchrl_dadp.modules import ForwardDynamicsVAE, InverseDynamicsVAE, PlannerSpec
+
+    torch.manual_seed(0)
+    vaes = {
+        "forward": ForwardDynamicsVAE(4, 2, hidden_dim=16, latent_dim=4),
+        "inverse": InverseDynamicsVAE(4, 2, hidden_dim=16, latent_dim=4),
+    }
+    spec = PlannerSpec(
+        horizon=8,
+        rollout="track",
+        projection_steps=3,
+        final_step="clipped",
+        schedule="gated",
+        gate_steps=1,
+        n_guide_steps=2,
+        action_mode="inverse",
+        num_candidates=1,
+    )
+    td = TensorDict({"observation": torch.randn(3, 4)}, [3])
+    actions = {}
+    for device in ("cpu", "cuda"):
+        planner = spec.build("dadp-f", _model(), {}, vaes=vaes).to(device)
+        with set_exploration_type(ExplorationType.DETERMINISTIC):
+            actions[device] = planner(td.clone())["action"]
+    torch.testing.assert_close(actions["cuda"], actions["cpu"], atol=1e-4, rtol=1e-4)
+
+
 def test_deterministic_plans_repeat_on_cuda():
     from torchrl.envs.utils import ExplorationType, set_exploration_type
 

@@ -130,7 +130,11 @@ class ModelRollout(nn.Module):
         _check_vae(inverse_vae, "inverse", layout, "inverse_vae")
         self.forward_vae, self.inverse_vae, self.layout = forward_vae, inverse_vae, layout
         self.mode, self.steps, self.mix = mode, steps, float(mix)
-        self.action_low, self.action_high = action_low, action_high
+        # buffers, so that the bounds follow the planner to its device
+        for name, value in (("action_low", action_low), ("action_high", action_high)):
+            self.register_buffer(
+                name, None if value is None else torch.as_tensor(value, dtype=torch.float32)
+            )
 
     def forward(self, x0: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
         if int(t.reshape(-1).min()) >= self.steps:
