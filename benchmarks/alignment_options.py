@@ -39,7 +39,7 @@ from tqdm import tqdm
 
 from torchrl_dadp import load_planner
 from torchrl_dadp.envs import EvalTask, PlanRecorder, check_plans, evaluate_batched, make_simulator
-from torchrl_dadp.modules import stable_max_variance
+from torchrl_dadp.modules import PlannerSpec, stable_max_variance
 from torchrl_dadp.pretrained import read_pretrained
 
 FOLLOW = {}  # the bundle's own execution (Maze2D: follow, replanning every 32 steps)
@@ -153,15 +153,6 @@ ROWS = {
         {"rollout": "track", "rollout_steps": 32, "action_mode": "inverse", **R4},
     ),
 }
-
-
-def _value(text: str):
-    for cast in (int, float):
-        try:
-            return cast(text)
-        except ValueError:
-            pass
-    return {"none": None, "null": None, "true": True, "false": False}.get(text.lower(), text)
 
 
 def _timed(planner) -> dict:
@@ -414,7 +405,7 @@ def main(argv=None) -> int:
     torch.set_num_threads(args.threads)
 
     task = _task_of(args.source)
-    sample = {k: _value(v) for k, v in (item.split("=", 1) for item in args.sample)}
+    sample = PlannerSpec.parse_changes(args.sample)
     starts = None
     if args.plans_only is not None:
         with h5py.File(args.plans_only, "r") as f:

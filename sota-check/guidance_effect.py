@@ -27,16 +27,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl_dadp import load_planner
 from torchrl_dadp.checkpoints import load_dynamics_checkpoint
 from torchrl_dadp.envs import LocomotionSimulator, check_plans
-from torchrl_dadp.modules import DynamicsEnergy
-
-
-def _value(text: str):
-    for cast in (int, float):
-        try:
-            return cast(text)
-        except ValueError:
-            pass
-    return {"none": None, "null": None}.get(text.lower(), text)
+from torchrl_dadp.modules import DynamicsEnergy, PlannerSpec
 
 
 def main(argv=None) -> int:
@@ -52,8 +43,7 @@ def main(argv=None) -> int:
 
     record = json.loads((args.run / "results.json").read_text())
     env_id = record["config"]["env"]["name"]
-    overrides = dict(item.split("=", 1) for item in args.set)
-    overrides = {k: _value(v) for k, v in overrides.items()}
+    overrides = PlannerSpec.parse_changes(args.set)
     with h5py.File(args.data, "r") as f:
         observations = torch.as_tensor(f["observations"][:], dtype=torch.float32)
     g = torch.Generator().manual_seed(args.seed)

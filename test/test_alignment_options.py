@@ -507,7 +507,7 @@ def test_pooled_seeds_and_the_claim_rule(tmp_path):
     paths = []
     for seed, base in enumerate([10.0, 20.0, 30.0]):
 
-        def row(name, shift, sim):
+        def row(name, shift, sim, base=base):
             scores = [base + shift + d for d in (-1.0, 0.0, 1.0)]
             return {
                 "name": name,

@@ -518,6 +518,36 @@ class PlannerSpec:
             entries["follow_gains"] = tuple(float(g) for g in entries["follow_gains"])
         return cls(**entries)
 
+    @staticmethod
+    def parse_changes(items) -> dict:
+        """``["sampler=ddpm", "num_candidates=1", "warm_start=null"]`` → typed changes (ints, floats,
+        ``null``/``none`` → None, ``true``/``false``), for command lines.
+
+        Examples:
+            >>> PlannerSpec.parse_changes(["sampler=ddim", "num_sample_steps=3", "warm_start=null"])
+            {'sampler': 'ddim', 'num_sample_steps': 3, 'warm_start': None}
+            >>> PlannerSpec.parse_changes(["sampler"])
+            Traceback (most recent call last):
+            ...
+            ValueError: planner change 'sampler': expected NAME=VALUE
+        """
+        out = {}
+        for item in items:
+            if "=" not in item:
+                raise ValueError(f"planner change {item!r}: expected NAME=VALUE")
+            name, text = item.split("=", 1)
+            value = {"none": None, "null": None, "true": True, "false": False}.get(
+                text.lower(), text
+            )
+            for cast in (int, float):
+                if isinstance(value, str):
+                    try:
+                        value = cast(value)
+                    except ValueError:
+                        pass
+            out[name] = value
+        return out
+
     def replace(self, **changes) -> PlannerSpec:
         """A copy with ``changes`` (unknown names are an error)."""
         return PlannerSpec.from_dict({**self.to_dict(), **changes})
