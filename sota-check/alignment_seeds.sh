@@ -28,3 +28,6 @@ done
 paths=()
 for seed in ${SEEDS}; do paths+=("$RESULTS/alignment/seed$seed.json"); done
 python benchmarks/alignment_options.py --pool "${paths[@]}" | tee "$RESULTS/alignment/pooled.md"
+# the execution pair: the aligned inverse-rule row against the unaligned planner executed alike
+python benchmarks/alignment_options.py --pool "${paths[@]}" --reference diffuser/inverse-nearest \
+  | tee "$RESULTS/alignment/pooled_inverse.md"

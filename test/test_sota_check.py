@@ -250,8 +250,9 @@ def test_alignment_seeds_trains_seeds_1_2_and_measures_every_seed(tmp_path):
     for c in trains:
         cfg = compose(c)[1]
         assert select(cfg, "threads") == 1 and select(cfg, "diffusion.steps") == 8000
-    pool = measures.pop()
+    pool_inverse, pool = measures.pop(), measures.pop()
     assert pool[1] == "--pool" and len(pool) == 5
+    assert pool_inverse[:5] == pool and pool_inverse[5:] == ["--reference", "diffuser/inverse-nearest"]
     for seed, call in zip((0, 1, 2), measures):
         value = dict(zip(call[1::2], call[2::2]))
         assert value["--seed"] == str(1000 * seed) and value["--episodes"] == "50"
