@@ -1,5 +1,5 @@
 # @package _global_
-# The README main job: Maze2D U-Maze sized for 2 CPU cores (<= 20 min), chosen on validation episodes
+# The README main job: Maze2D U-Maze sized for 2 CPU cores (about 20 min), chosen on validation episodes
 # (eval.seed=100; docs/alignment.md has every configuration tried): the paper's horizon 128 and
 # U-Net levels (1, 4, 8) at width 16 (0.92M parameters, 2.8x the updates per minute of width 32),
 # N = 32 diffusion steps predicting tau^0 with clipping (Diffuser's maze2d config), 8000 updates on
