@@ -585,41 +585,19 @@ def plan_check_table(checks: dict) -> str:
     return "\n".join(lines)
 
 
-# alignment: options of the aligned variants beyond Eq. 19 (PlannerSpec fields of the same names)
-ALIGNMENT_FIELDS = (
-    "schedule",
-    "gate_steps",
-    "max_variance",
-    "guide_target",
-    "n_guide_steps",
-    "final_step",
-    "rollout",
-    "rollout_steps",
-    "rollout_mix",
-    "projection_steps",
-    "projection_lr",
-    "projection_beta",
-    "projection_proximity",
-    "projection_hold",
-    "ranking",
-)
-
-
-def named_planners(cfg) -> dict:
-    """``planners:`` of the config, checked: ``{name: {"variant": ..., "changes": {...}}}``."""
+def named_planners(cfg, spec: PlannerSpec | None = None) -> dict:
+    """``planners:`` of the config, checked against ``spec`` (default: the config's):
+    ``{name: {"variant": ..., "changes": {...}}}``."""
     entries = cfg.get("planners")
     if entries is not None and not isinstance(entries, dict):
         entries = OmegaConf.to_container(entries, resolve=True)
-    return check_named_planners(make_planner_spec(cfg), entries)
+    return check_named_planners(make_planner_spec(cfg) if spec is None else spec, entries)
 
 
 def make_planner_spec(cfg) -> PlannerSpec:
     """The planner and guidance settings of the config (saved as ``checkpoints/planner.json``)."""
     g, p = cfg.guidance, cfg.planner
-    a = cfg.get("alignment") or {}
-    options = {key: a[key] for key in ALIGNMENT_FIELDS if key in a}
-    return PlannerSpec(
-        **options,
+    spec = PlannerSpec(
         horizon=cfg.data.horizon,
         goal_key="desired_goal" if cfg.env.kind == "maze2d" else None,
         num_candidates=p.num_candidates,
@@ -640,6 +618,10 @@ def make_planner_spec(cfg) -> PlannerSpec:
         energy_dtype=g.get("energy_dtype"),
         compile=bool(g.get("compile", False)),
     )
+    # alignment: holds PlannerSpec fields under their own names (the options beyond Eq. 19);
+    # an unknown name fails with the list of known ones
+    a = cfg.get("alignment")
+    return spec if a is None else spec.replace(**OmegaConf.to_container(a, resolve=True))
 
 
 def make_planner(
@@ -648,7 +630,8 @@ def make_planner(
     """``variant``'s planner (a variant or a name of ``planners:``) as
     :func:`torchrl_dadp.load_planner` rebuilds it from the run folder (``action_spec``: the env's,
     whose bounds clamp the actions)."""
-    spec, named = make_planner_spec(cfg), named_planners(cfg)
+    spec = make_planner_spec(cfg)
+    named = named_planners(cfg, spec)
     if variant in named:
         spec, variant = spec.replace(**named[variant]["changes"]), named[variant]["variant"]
     return spec.build(

@@ -179,18 +179,7 @@ class InverseDynamicsActions(ActionRule):
         if not (isinstance(lookahead, int) and lookahead >= 1):
             raise ValueError(f"lookahead must be an int >= 1, got {lookahead!r}")
         self.index, self.lookahead = index, lookahead
-        if getattr(inverse_vae, "kind", None) != "inverse":
-            raise ValueError(
-                f"InverseDynamicsActions needs an inverse dynamics VAE, got {type(inverse_vae).__name__}"
-            )
-        if (inverse_vae.observation_dim, inverse_vae.action_dim) != (
-            layout.observation_dim,
-            layout.action_dim,
-        ):
-            raise ValueError(
-                f"inverse VAE dims ({inverse_vae.observation_dim}, {inverse_vae.action_dim}) do not match "
-                f"the layout's ({layout.observation_dim}, {layout.action_dim})"
-            )
+        layout.check_vae(inverse_vae, kind="inverse", name="InverseDynamicsActions' inverse_vae")
         self.inverse_vae = inverse_vae
         self.observation_normalizer = observation_normalizer
         self.action_normalizer = action_normalizer

@@ -30,18 +30,6 @@ from torchrl_dadp.modules.models.dynamics_vae import ForwardDynamicsVAE, Inverse
 __all__ = ["ModelRollout", "ConsistencyProjection", "RolloutRanker", "model_rollout"]
 
 
-def _check_vae(vae, kind: str, layout: TransitionLayout, name: str) -> None:
-    if vae is None:
-        return
-    if getattr(vae, "kind", None) != kind:
-        raise ValueError(f"{name} must be a {kind} dynamics VAE, got {type(vae).__name__}")
-    if (vae.observation_dim, vae.action_dim) != (layout.observation_dim, layout.action_dim):
-        raise ValueError(
-            f"{name} dims (observation {vae.observation_dim}, action {vae.action_dim}) do not "
-            f"match the layout's ({layout.observation_dim}, {layout.action_dim})"
-        )
-
-
 def model_rollout(
     forward_vae: ForwardDynamicsVAE,
     layout: TransitionLayout,
@@ -126,8 +114,9 @@ class ModelRollout(nn.Module):
             raise ValueError(f"steps must be an int >= 1, got {steps!r}")
         if not 0 < mix <= 1:
             raise ValueError(f"mix must be in (0, 1], got {mix!r}")
-        _check_vae(forward_vae, "forward", layout, "forward_vae")
-        _check_vae(inverse_vae, "inverse", layout, "inverse_vae")
+        layout.check_vae(forward_vae, kind="forward", name="forward_vae")
+        if inverse_vae is not None:
+            layout.check_vae(inverse_vae, kind="inverse", name="inverse_vae")
         self.forward_vae, self.inverse_vae, self.layout = forward_vae, inverse_vae, layout
         self.mode, self.steps, self.mix = mode, steps, float(mix)
         # buffers, so that the bounds follow the planner to its device
@@ -265,7 +254,7 @@ class RolloutRanker(nn.Module):
         energy_weight: float = 1.0,
     ):
         super().__init__()
-        _check_vae(forward_vae, "forward", layout, "forward_vae")
+        layout.check_vae(forward_vae, kind="forward", name="forward_vae")
         if goal_weight < 0 or energy_weight < 0 or goal_weight + energy_weight == 0:
             raise ValueError(
                 f"goal_weight and energy_weight must be non-negative, not both 0; got {goal_weight}, {energy_weight}"

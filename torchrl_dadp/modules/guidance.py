@@ -88,13 +88,7 @@ class DynamicsEnergy(nn.Module):
         super().__init__()
         if dtype is not None and not (isinstance(dtype, torch.dtype) and dtype.is_floating_point):
             raise ValueError(f"dtype must be a floating torch.dtype or None, got {dtype!r}")
-        if vae.kind not in ("forward", "inverse"):
-            raise ValueError(f"expected a forward or inverse dynamics VAE, got kind {vae.kind!r}")
-        if (vae.observation_dim, vae.action_dim) != (layout.observation_dim, layout.action_dim):
-            raise ValueError(
-                f"VAE dims (observation {vae.observation_dim}, action {vae.action_dim}) do not match the layout's "
-                f"({layout.observation_dim}, {layout.action_dim})"
-            )
+        layout.check_vae(vae)
         if weighting not in ("uniform", "variance"):
             raise ValueError(f"weighting must be 'uniform' or 'variance', got {weighting!r}")
         self.vae = vae
@@ -297,7 +291,11 @@ class DADPGuide(nn.Module):
     def active(self) -> bool:
         return self.alpha > 0 and (self.lam > 0 or self.beta_f > 0 or self.beta_i > 0)
 
-    uses_context = True  # sample_loop passes the step's StepContext
+    @property
+    def uses_context(self) -> bool:
+        """Whether :func:`~torchrl_dadp.modules.sample_loop` must build the step's context: only
+        for the options beyond Eq. 19 (the paper's guide needs μ, Σ^i and i alone)."""
+        return self.target != "mean" or self.final_step != "zero" or self.n_guide_steps > 1
 
     def objective(
         self, mu: torch.Tensor, t: torch.Tensor, *, clean: bool = False

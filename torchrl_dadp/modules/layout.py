@@ -61,6 +61,23 @@ class TransitionLayout:
             return slice(0, self.action_dim)
         return slice(self.observation_dim, self.transition_dim)
 
+    def check_vae(self, vae, *, kind: str | None = None, name: str = "VAE") -> None:
+        """Raise unless ``vae`` is a dynamics VAE (of ``kind``, when given) of this layout's dims."""
+        if kind is None and getattr(vae, "kind", None) not in ("forward", "inverse"):
+            raise ValueError(
+                f"expected a forward or inverse dynamics VAE, got kind {getattr(vae, 'kind', None)!r}"
+            )
+        if kind is not None and getattr(vae, "kind", None) != kind:
+            article = "an" if kind[0] in "aeiou" else "a"
+            raise ValueError(
+                f"{name} must be {article} {kind} dynamics VAE, got {type(vae).__name__}"
+            )
+        if (vae.observation_dim, vae.action_dim) != (self.observation_dim, self.action_dim):
+            raise ValueError(
+                f"{name} dims (observation {vae.observation_dim}, action {vae.action_dim}) do not "
+                f"match the layout's ({self.observation_dim}, {self.action_dim})"
+            )
+
     def pack(self, observation: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         if observation.shape[-1] != self.observation_dim or action.shape[-1] != self.action_dim:
             raise ValueError(

@@ -572,7 +572,6 @@ class PlannerSpec:
         layout = diffusion_model.layout
         dtype = None if self.energy_dtype is None else getattr(torch, self.energy_dtype)
         energies = {k: DynamicsEnergy(v, layout, dtype=dtype) for k, v in (vaes or {}).items()}
-        aligned = variant not in ("diffuser", "diffuser-value")
         options = self._alignment(variant, layout, vaes or {}, energies, normalizers, action_spec)
         guide, pre_guide = make_guide(
             variant,
@@ -586,7 +585,7 @@ class PlannerSpec:
             beta_f=self.beta_forward,
             beta_i=self.beta_inverse,
             compile=self.compile,
-            guide_options=options["guide"] if aligned else None,
+            guide_options=options["guide"],
         )
         if self.action_mode == "inverse" and "inverse" not in (vaes or {}):
             raise ValueError(
@@ -605,9 +604,9 @@ class PlannerSpec:
             lookahead=self.lookahead,
             inverse_vae=(vaes or {}).get("inverse") if self.action_mode == "inverse" else None,
             inverse_index=self.inverse_index,
-            x0_hook=options["x0_hook"] if aligned else None,
-            refine=options["refine"] if aligned else None,
-            ranker=options["ranker"] if aligned else None,
+            x0_hook=options["x0_hook"],
+            refine=options["refine"],
+            ranker=options["ranker"],
             warm_start=self.warm_start,
             observation_normalizer=normalizers.get("observation"),
             action_normalizer=normalizers.get("action"),
@@ -620,7 +619,8 @@ class PlannerSpec:
         )
 
     def _alignment(self, variant, layout, vaes, energies, normalizers, action_spec) -> dict:
-        """The guide options and feasibility objects of the alignment settings (aligned variants)."""
+        """The guide options and feasibility objects of the alignment settings; all ``None`` for
+        ``"diffuser"`` / ``"diffuser-value"``, which stay the paper's ablation."""
         from torchrl_dadp.modules.feasibility import (
             ConsistencyProjection,
             ModelRollout,
@@ -640,9 +640,10 @@ class PlannerSpec:
             "n_guide_steps": self.n_guide_steps,
             "final_step": self.final_step,
         }
-        out = {"guide": guide, "x0_hook": None, "refine": None, "ranker": None}
+        out = {"guide": None, "x0_hook": None, "refine": None, "ranker": None}
         if variant in ("diffuser", "diffuser-value"):
             return out
+        out["guide"] = guide
         low, high = _normalized_action_bounds(layout, normalizers.get("action"), action_spec)
         if self.rollout is not None:
             out["x0_hook"] = ModelRollout(

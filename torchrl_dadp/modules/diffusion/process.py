@@ -411,9 +411,7 @@ def sample_loop(
                     x0=project(out.x0),
                     final=i_prev < 0,
                     final_variance=final_step_variance(process, out.guide_variance),
-                    predict_x0=functools.partial(
-                        _predict_x0, denoiser, sampler, t, i_prev, project
-                    ),
+                    predict_x0=functools.partial(_predict_x0, denoiser, process, t, project),
                     project=project,
                 )
                 mean = guide(mean, out.guide_variance, t, context=context)
@@ -435,5 +433,5 @@ def sample_loop(
     return SampleOutput(x, chain)
 
 
-def _predict_x0(denoiser, sampler, t, t_prev, project, x):
-    return project(sampler.step(denoiser(x, t), x, t, t_prev).x0)
+def _predict_x0(denoiser, process, t, project, x):
+    return project(process.predict_start(x, t, denoiser(x, t)))
