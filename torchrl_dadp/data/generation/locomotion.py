@@ -247,18 +247,14 @@ def evaluate_checkpoints(
         if missing:
             raise ValueError(f"{index_path}: no checkpoints at frames {missing}")
     todo = [e for e in index if frames is None or e["frames"] in frames]
-    for entry in tqdm(
-        todo, desc=f"{env_name} checkpoints ({episodes} episodes)", disable=not progress
-    ):
+    for entry in tqdm(todo, desc=f"{env_name} checkpoints ({episodes} episodes)", disable=not progress):
         if (entry.get("selection_episodes"), entry.get("selection_seed")) == (episodes, seed):
             continue
         actor, _ = load_actor_checkpoint(run / entry["path"])
         returns = episode_returns(env_name, actor, episodes=episodes, seed=seed)
         entry.update(
             selection_return=float(returns.mean()),
-            selection_se=float(returns.std(ddof=1) / np.sqrt(len(returns)))
-            if len(returns) > 1
-            else 0.0,
+            selection_se=float(returns.std(ddof=1) / np.sqrt(len(returns))) if len(returns) > 1 else 0.0,
             selection_episodes=episodes,
             selection_seed=seed,
         )
