@@ -316,8 +316,17 @@ def table(rows: list[dict], reference: str = "diffuser") -> str:
 def pool(paths: list[Path], reference: str = "diffuser") -> str:
     """Several training seeds' results (one JSON each): per row the mean ± s.e. over seeds of the
     seeds' scores, sim E and success, and the paired difference to ``reference`` (per seed, then
-    over seeds; and over all episodes), with the claim rule's verdict (both beyond 2 s.e.)."""
-    runs = [json.loads(Path(p).read_text()) for p in paths]
+    over seeds; and over all episodes), with the claim rule's verdict (both beyond 2 s.e.). Files of
+    one seed (the same source and episode seed: rows measured in separate processes) are merged."""
+    runs: dict[tuple, dict] = {}
+    for p in paths:
+        run = json.loads(Path(p).read_text())
+        key = (run.get("source", str(p)), run.get("seed"))
+        if key in runs:
+            runs[key]["rows"] += run["rows"]
+        else:
+            runs[key] = run
+    runs = list(runs.values())
     names = [r["name"] for r in runs[0]["rows"]]
 
     def mean_se(values):

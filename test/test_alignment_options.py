@@ -539,3 +539,13 @@ def test_pooled_seeds_and_the_claim_rule(tmp_path):
     assert lines["noisy"][4].strip() == "no difference"
     table = bench.table(json.loads(paths[0].read_text())["rows"])
     assert "| option | x | 12.0 ± 0.0 | +2.0 ± 0.0 |" in table
+    # rows of one seed measured in separate processes (one file per row) pool to the same table
+    split = []
+    for seed, path in enumerate(paths):
+        for row in json.loads(path.read_text())["rows"]:
+            one = tmp_path / f"seed{seed}-{row['name']}.json"
+            one.write_text(
+                json.dumps({"source": "run", "seed": seed, "episodes": 3, "rows": [row]})
+            )
+            split.append(one)
+    assert bench.pool(split) == bench.pool(paths)

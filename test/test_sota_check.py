@@ -252,7 +252,10 @@ def test_alignment_seeds_trains_seeds_1_2_and_measures_every_seed(tmp_path):
         assert select(cfg, "threads") == 1 and select(cfg, "diffusion.steps") == 8000
     pool_inverse, pool = measures.pop(), measures.pop()
     assert pool[1] == "--pool" and len(pool) == 5
-    assert pool_inverse[:5] == pool and pool_inverse[5:] == ["--reference", "diffuser/inverse-nearest"]
+    assert pool_inverse[:5] == pool and pool_inverse[5:] == [
+        "--reference",
+        "diffuser/inverse-nearest",
+    ]
     for seed, call in zip((0, 1, 2), measures):
         value = dict(zip(call[1::2], call[2::2]))
         assert value["--seed"] == str(1000 * seed) and value["--episodes"] == "50"
@@ -261,6 +264,49 @@ def test_alignment_seeds_trains_seeds_1_2_and_measures_every_seed(tmp_path):
         )
         rows = call[call.index("--rows") + 1 : call.index("--out")]
         assert rows and all(r in ROWS for r in rows) and rows[0] == "diffuser"
+
+
+def test_alignment_hopper_trains_the_pretrained_recipe_and_measures_every_row(tmp_path):
+    """alignment_hopper.sh: seeds without checkpoints train pretrained:hopper-medium's recipe (seed
+    0 in SEED0, the others in RUNS); every row of every seed is one DDPM-20 closed-loop measurement
+    on 10 episodes of eval.seed=1000*s with one candidate, in its own file, and all are pooled
+    against the unaligned row."""
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    try:
+        from alignment_options import HOPPER_ROWS
+    finally:
+        sys.path.pop(0)
+    seed0 = tmp_path / "seed0"
+    calls, _ = dry_run("alignment_hopper.sh", tmp_path, SEED0=str(seed0))
+    trains = [compose(c)[1] for c in calls if c[0] == "examples/dadp/dadp.py"]
+    measures = [c for c in calls if c[0] == "benchmarks/alignment_options.py"]
+    pretrained, _ = dry_run("pretrained.sh", tmp_path, "hopper-medium", RUNS=str(tmp_path / "p"))
+    (recipe,) = [compose(c)[1] for c in pretrained if c[0] == "examples/dadp/dadp.py"]
+    assert [select(c, "seed") for c in trains] == [0, 1, 2]
+    for cfg in trains:
+        for key in ("data.steps", "diffusion.steps", "return_model.steps", "dynamics.steps"):
+            assert select(cfg, key) == select(recipe, key), key
+        assert select(cfg, "threads") == 1 and select(cfg, "eval.seed") == 1000 * select(
+            cfg, "seed"
+        )
+    pool = measures.pop()
+    assert pool[1] == "--pool" and pool[-2:] == ["--reference", "loco/diffuser"]
+    assert len(measures) == 9 and pool[2:-2] == [m[m.index("--out") + 1] for m in measures]
+    for i, call in enumerate(measures):
+        seed = i // 3
+        value = dict(zip(call[1::2], call[2::2]))
+        assert value["--source"] == (
+            str(seed0) if seed == 0 else f"{tmp_path}/runs/hopper-medium/seed{seed}"
+        )
+        assert value["--seed"] == str(1000 * seed) and value["--episodes"] == "10"
+        sample = call[call.index("--sample") + 1 : call.index("--out")]
+        assert sample == ["sampler=ddpm", "num_sample_steps=null", "num_candidates=1"]
+        assert value["--rows"] in HOPPER_ROWS
+    assert [m[m.index("--rows") + 1] for m in measures[:3]] == [
+        "loco/diffuser",
+        "loco/paper",
+        "loco/final-only-n10-b10",
+    ]
 
 
 def test_pretrained_recipes_are_the_runs_of_their_tables(tmp_path):
