@@ -158,7 +158,7 @@ ROWS = {
 def _timed(planner) -> dict:
     """Wrap the planner's planning call to add up its seconds and the plans it made."""
     clock = {"seconds": 0.0, "plans": 0}
-    plan = planner._plan
+    plan = planner.proposal.forward
 
     @functools.wraps(plan)
     def timed(obs, *args, **kwargs):
@@ -168,7 +168,7 @@ def _timed(planner) -> dict:
         clock["plans"] += obs.shape[0]
         return out
 
-    planner._plan = timed
+    planner.proposal.forward = timed
     return clock
 
 
@@ -180,12 +180,12 @@ def _rule_variance(source, task, beta, seed):
     obs = td["observation"][None].float()
     goal = td["desired_goal"][None].float() if task.kind == "maze2d" else None
     torch.manual_seed(seed)
-    plans = planner._plan(obs.expand(8, -1), None if goal is None else goal.expand(8, -1))
+    plans = planner.proposal(obs.expand(8, -1), None if goal is None else goal.expand(8, -1))
     env.close()
     forward = load_planner(source, "dadp-f").guide.forward_energy
     return stable_max_variance(
         forward,
-        planner._normalized_plans(plans),
+        planner.proposal.normalize_plans(plans),
         beta=beta,
         generator=torch.Generator().manual_seed(seed),
     )
@@ -215,7 +215,7 @@ def measure_plans(source, name, variant, settings, *, starts, seed, energies, si
     planner = load_planner(source, variant, **sample, **settings)
     torch.manual_seed(seed)
     start = time.perf_counter()
-    plans = planner._plan(starts, None)
+    plans = planner.proposal(starts, None)
     seconds = time.perf_counter() - start
     checked = check_plans(
         plans,

@@ -77,7 +77,7 @@ def fingerprint(name: str, steps: int) -> dict:
         if planner.goal_key is not None:
             goal = rollout[planner.goal_key][:1].expand(2, -1).clone()
         with set_exploration_type(ExplorationType.DETERMINISTIC):
-            record["plan_deterministic"] = _digest(planner._plan(obs, goal))
+            record["plan_deterministic"] = _digest(planner.proposal(obs, goal))
         out[variant + "".join(f" {k}={v}" for k, v in changes.items())] = record
         env.close()
     return out

@@ -42,7 +42,7 @@ def worker(setting: str, repeats: int, threads: int) -> dict[str, float]:
     cases = {"J gradient, batch 64": j_grad}
     for b in (1, 64):
         planner = DADPPlanner(model, horizon=32, guide=guide, return_predictor=J, num_candidates=b)
-        cases[f"DADP-F plan, batch {b}"] = lambda p=planner: p._plan(obs, None)
+        cases[f"DADP-F plan, batch {b}"] = lambda p=planner: p.proposal(obs, None)
     return {name: timed(fn, repeats, warmup=1) for name, fn in cases.items()}
 
 

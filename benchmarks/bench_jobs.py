@@ -86,7 +86,7 @@ def make_call(workload: str):
         num_sample_steps=3,
     )
     obs = torch.randn(10, 11)
-    return lambda: planner._plan(obs, None)
+    return lambda: planner.proposal(obs, None)
 
 
 def worker(workload: str, threads: int, seconds: float, barrier, results) -> None:

@@ -126,7 +126,7 @@ def main() -> None:
         for repeat in range(args.repeats + 1):
             for key, planner in planners.items():
                 t0 = time.perf_counter()
-                planner._plan(obs, None)
+                planner.proposal(obs, None)
                 if repeat:  # the first round warms up
                     times[key].append(time.perf_counter() - t0)
         for variant in ("dadp-f bf16 E", "dadp-i bf16 E"):

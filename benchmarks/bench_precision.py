@@ -64,7 +64,7 @@ def main() -> None:
             guide, _ = make_guide("dadp-f", return_predictor=j, forward_energy=e, lam=0.9, beta=0.1)
             planner = DADPPlanner(m, horizon=32, guide=guide, return_predictor=j, num_candidates=b)
             cases[f"U-Net forward, batch {b}", prec] = forward
-            cases[f"DADP-F plan, batch {b}", prec] = lambda p=planner: p._plan(obs, None)
+            cases[f"DADP-F plan, batch {b}", prec] = lambda p=planner: p.proposal(obs, None)
     times = {key: [] for key in cases}
     for repeat in range(args.repeats + 1):
         for key, fn in cases.items():

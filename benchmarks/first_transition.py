@@ -86,7 +86,7 @@ def main(argv=None) -> int:
     print("|---|---|---|---|---|---|")
     for name, (obs, goal_xy) in sets.items():
         torch.manual_seed(args.seed)  # the same sampling noise for every set
-        plans = planner._plan(obs, goal_xy)
+        plans = planner.proposal(obs, goal_xy)
         err = _errors(planner, simulator, plans)
         first, middle = err[:, 0], err[:, 1:-1]
         speed = obs[:, 2:].norm(dim=-1).mean()

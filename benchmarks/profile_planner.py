@@ -68,7 +68,7 @@ def main() -> None:
         planner = DADPPlanner(
             model, horizon=horizon, guide=guide, pre_guide=pre, return_predictor=J, num_candidates=b
         )
-        plans[variant] = timed(lambda p=planner: p._plan(obs, None), args.repeats)
+        plans[variant] = timed(lambda p=planner: p.proposal(obs, None), args.repeats)
 
     def flops(fn) -> int:
         with FlopCounterMode(display=False) as counter:

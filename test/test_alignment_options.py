@@ -430,18 +430,36 @@ def test_spec_builds_the_options_for_aligned_variants_only():
         2,
         "clipped",
     )
-    assert isinstance(aligned.x0_hook, ModelRollout) and aligned.x0_hook.mode == "track"
-    assert isinstance(aligned.refine, ConsistencyProjection) and aligned.refine.beta_f == 1.0
-    assert aligned.refine.frozen.tolist() == [False, False, True, True, False, False]  # positions
-    assert isinstance(aligned.ranker, RolloutRanker)
+    assert (
+        isinstance(aligned.proposal.x0_hook, ModelRollout)
+        and aligned.proposal.x0_hook.mode == "track"
+    )
+    assert (
+        isinstance(aligned.proposal.refine, ConsistencyProjection)
+        and aligned.proposal.refine.beta_f == 1.0
+    )
+    assert aligned.proposal.refine.frozen.tolist() == [
+        False,
+        False,
+        True,
+        True,
+        False,
+        False,
+    ]  # positions
+    assert isinstance(aligned.proposal.ranker, RolloutRanker)
+    assert aligned.proposal.num_candidates == 3  # ranked by the rollout, though there is no J
     assert isinstance(aligned.action_rule, InverseDynamicsActions)
     plain = spec.build(
         "diffuser", model, {}, vaes=vaes
     )  # the ablation: same execution, no alignment
-    assert plain.x0_hook is None and plain.refine is None and plain.ranker is None
+    assert (
+        plain.proposal.x0_hook is None
+        and plain.proposal.refine is None
+        and plain.proposal.ranker is None
+    )
     assert isinstance(plain.action_rule, InverseDynamicsActions)
     inverse_only = spec.replace(rollout=None).build("dadp-i", model, {}, vaes=vaes)
-    assert inverse_only.refine.beta_i == 1.0 and inverse_only.refine.beta_f == 0.0
+    assert inverse_only.proposal.refine.beta_i == 1.0 and inverse_only.proposal.refine.beta_f == 0.0
     torch.manual_seed(0)
     out = aligned(__import__("tensordict").TensorDict({"observation": torch.zeros(2, 4)}, [2]))
     assert torch.isfinite(out["action"]).all()

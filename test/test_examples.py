@@ -350,11 +350,11 @@ def test_dadp_pipeline_stages_and_skip(tmp_path, task):
 
         assert "| dadp-f-track |" in out
         named = load_planner(run, "dadp-f-track")
-        assert isinstance(named.x0_hook, ModelRollout) and isinstance(
+        assert isinstance(named.proposal.x0_hook, ModelRollout) and isinstance(
             named.action_rule, InverseDynamicsActions
         )
         assert (
-            load_planner(run, "dadp-f").x0_hook is None
+            load_planner(run, "dadp-f").proposal.x0_hook is None
         )  # the variant keeps the config's settings
         with pytest.raises(ValueError, match="no planner 'dadp-g'"):
             load_planner(run, "dadp-g")

@@ -178,7 +178,8 @@ def test_bounds_from_the_env_action_spec():
 @pytest.mark.parametrize(
     "kwargs,match",
     [
-        ({"replan_every": 20}, "exceeds the plan horizon"),
+        ({"replan_every": 20}, r"replan_every must be in \[1, horizon=8\], got 20"),
+        ({"replan_every": 0}, r"replan_every must be in \[1, horizon=8\], got 0"),
         ({"num_candidates": 0}, "must be >= 1"),
         ({"action_mode": "teleport"}, "action_mode"),
         ({"action_mode": "follow", "lookahead": -1.0}, "lookahead"),
@@ -289,12 +290,24 @@ def test_warm_start_replans_from_the_shifted_previous_plan():
         return inner(**kwargs)
 
     model.sample = spy
-    planner = DADPPlanner(model, horizon=8, num_candidates=2, replan_every=3, warm_start=2)
+
+    class FirstEntryJ(torch.nn.Module):  # any J: candidates are sampled only when ranked
+        def forward(self, x, t):
+            return x[..., 0, 0]
+
+    planner = DADPPlanner(
+        model,
+        horizon=8,
+        num_candidates=2,
+        replan_every=3,
+        warm_start=2,
+        return_predictor=FirstEntryJ(),
+    )
     td = TensorDict(
         {"observation": torch.zeros(1, 4), "is_init": torch.ones(1, 1, dtype=torch.bool)}, [1]
     )
     td = planner(td)
-    first = planner._normalized_plans(td["planner", "trajectory"])
+    first = planner.proposal.normalize_plans(td["planner", "trajectory"])
     td = step_mdp(td)
     td["is_init"] = torch.zeros(1, 1, dtype=torch.bool)
     for _ in range(3):
@@ -339,8 +352,10 @@ def test_evaluation_sharded_over_processes():
         goal_key="desired_goal",
     )
     make_env = functools.partial(make_maze2d_env, "umaze", max_episode_steps=20)
-    sizes, plan = [], planner._plan
-    planner._plan = lambda obs, goal, init=None: sizes.append(len(obs)) or plan(obs, goal, init)
+    sizes, plan = [], planner.proposal.forward
+    planner.proposal.forward = lambda obs, goal, init=None: (
+        sizes.append(len(obs)) or plan(obs, goal, init)
+    )
     summary, episodes = evaluate_policy(
         make_env,
         planner,
@@ -487,12 +502,12 @@ def test_best_of_k_keeps_the_candidate_j_ranks_highest():
     chosen = candidates[torch.arange(3), best]
     torch.testing.assert_close(td["planner", "trajectory"], chosen)
     torch.testing.assert_close(td["action"], chosen[:, 0, :3].clamp(-1, 1))
-    # without J the first of each env's K candidates is kept
+    # without J (or a ranker) nothing chooses among candidates: one plan per env is sampled
     plain = DADPPlanner(model, horizon=8, num_candidates=5)
     samples.clear()
     out = plain(TensorDict({"observation": torch.randn(3, 11)}, [3]))
-    first = samples[0].trajectory.reshape(3, 5, 8, 14)[:, 0]
-    torch.testing.assert_close(out["planner", "trajectory"], first)
+    assert plain.proposal.num_candidates == 1 and samples[0].trajectory.shape == (3, 8, 14)
+    torch.testing.assert_close(out["planner", "trajectory"], samples[0].trajectory)
 
 
 def test_diffuser_value_variant_plans_with_its_pre_guide():

@@ -29,7 +29,7 @@ from torchrl_dadp.modules import (
     TrajectoryDiffusion,
     TransitionLayout,
 )
-from torchrl_dadp.modules.planner import PlannerSpec
+from torchrl_dadp.modules.planner_spec import PlannerSpec
 from torchrl_dadp.pretrained import (
     available_pretrained,
     dequantize,
@@ -127,7 +127,8 @@ def test_float32_bundle_plans_exactly_as_the_run_folder(run, tmp_path):
             _actions(load_planner(path, variant)), _actions(load_planner(run, variant))
         )
     fast = load_planner(path, "dadp-f", tag="fast")
-    assert fast.sample_kwargs["sampler"] == "ddim" and fast.sample_kwargs["num_sample_steps"] == 2
+    assert fast.proposal.sample_kwargs["sampler"] == "ddim"
+    assert fast.proposal.sample_kwargs["num_sample_steps"] == 2
     bundle = read_pretrained(path)
     assert bundle.card["data"] == "toy" and sorted(bundle.planners) == ["", "fast"]
     assert bundle.code_version == __import__("torchrl_dadp").__version__

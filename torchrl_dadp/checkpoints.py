@@ -30,7 +30,7 @@ from torchrl_dadp.modules import (
     TrajectoryDiffusion,
     TransitionLayout,
 )
-from torchrl_dadp.modules.planner import PlannerSpec
+from torchrl_dadp.modules.planner_spec import PlannerSpec
 
 __all__ = [
     "CheckpointError",

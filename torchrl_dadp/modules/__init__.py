@@ -6,6 +6,7 @@ from torchrl_dadp.modules.action_rules import (
     InverseDynamicsActions,
     PlannedActions,
     TrackPlan,
+    make_action_rule,
 )
 from torchrl_dadp.modules.diffusion import (
     DDIMSampler,
@@ -39,7 +40,9 @@ from torchrl_dadp.modules.models import (
     ReturnPredictor,
     TemporalUnet,
 )
-from torchrl_dadp.modules.planner import DADPPlanner, PlannerSpec
+from torchrl_dadp.modules.planner import DADPPlanner
+from torchrl_dadp.modules.planner_spec import PlannerSpec
+from torchrl_dadp.modules.proposal import PlanProposal
 from torchrl_dadp.modules.world_model import (
     ForwardModelStep,
     GoalReward,
@@ -62,7 +65,9 @@ __all__ = [
     "model_rollout",
     "stable_max_variance",
     "DADPPlanner",
+    "PlanProposal",
     "PlannerSpec",
+    "make_action_rule",
     "VARIANTS",
     "DiffuserValueGuide",
     "make_guide",

@@ -29,6 +29,7 @@ __all__ = [
     "TrackPlan",
     "FollowPath",
     "InverseDynamicsActions",
+    "make_action_rule",
 ]
 
 ACTION_MODES = ("plan", "track", "follow", "inverse")
@@ -204,3 +205,53 @@ class InverseDynamicsActions(ActionRule):
         if self.action_normalizer is not None:
             action = self.action_normalizer.denormalize(action)
         return action, progress
+
+
+def make_action_rule(
+    mode: str | ActionRule,
+    layout: TransitionLayout,
+    *,
+    follow_gains: tuple[float, float] = (10.0, 1.0),
+    lookahead: float = 0.25,
+    inverse_vae=None,
+    inverse_index: str = "step",
+    observation_normalizer=None,
+    action_normalizer=None,
+) -> ActionRule:
+    """The rule an ``action_mode`` names (``"plan"``, ``"track"``, ``"follow"``, ``"inverse"``),
+    checked against ``layout``; an :class:`ActionRule` is checked and returned as is.
+
+    Examples:
+        >>> make_action_rule("follow", TransitionLayout(4, 2), lookahead=0.5).lookahead
+        0.5
+        >>> make_action_rule("inverse", TransitionLayout(4, 2))
+        Traceback (most recent call last):
+        ...
+        ValueError: action_mode='inverse' needs the inverse dynamics VAE (inverse_vae=...)
+    """
+    if isinstance(mode, ActionRule):
+        rule = mode
+    elif mode == "plan":
+        rule = PlannedActions(layout)
+    elif mode == "track":
+        rule = TrackPlan(layout)
+    elif mode == "follow":
+        rule = FollowPath(layout, gains=follow_gains, lookahead=lookahead)
+    elif mode == "inverse":
+        if inverse_vae is None:
+            raise ValueError(
+                "action_mode='inverse' needs the inverse dynamics VAE (inverse_vae=...)"
+            )
+        rule = InverseDynamicsActions(
+            inverse_vae,
+            layout,
+            observation_normalizer=observation_normalizer,
+            action_normalizer=action_normalizer,
+            index=inverse_index,
+        )
+    else:
+        raise ValueError(
+            f"action_mode must be one of {list(ACTION_MODES)} or an ActionRule, got {mode!r}"
+        )
+    rule.check_layout(layout)
+    return rule

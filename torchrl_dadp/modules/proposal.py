@@ -1,0 +1,180 @@
+"""The planning call of Algorithm 1: states in, one ranked plan per state out (tensors only).
+
+:class:`PlanProposal` normalizes the current states (and goals), samples ``num_candidates``
+trajectories with the guided reverse diffusion (s_0 = current state, s_T = goal inpainted;
+Eq. 18–20), ranks them by the return predictor J (Diffuser's ``sort_by_values``) or by a
+``ranker``, keeps the best and un-normalizes it. It also gives the warm start of replanning:
+the previous plan shifted by the steps executed since (:meth:`PlanProposal.shift`), which the
+sampler noises to ``warm_start`` and denoises from there.
+:class:`~torchrl_dadp.modules.DADPPlanner` executes its plans in an env.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+from torchrl.envs.utils import ExplorationType, exploration_type
+
+from torchrl_dadp.modules.diffusion.model import TrajectoryDiffusion
+
+__all__ = ["PlanProposal"]
+
+_DETERMINISTIC = (ExplorationType.DETERMINISTIC, ExplorationType.MODE, ExplorationType.MEAN)
+
+
+class PlanProposal(nn.Module):
+    """``(observation [n, obs_dim], goal [n, g] or None) -> plans [n, H, D]``, raw units.
+
+    Args:
+        diffusion_model (TrajectoryDiffusion): the trained model (use its EMA weights).
+
+    Keyword Args:
+        horizon (int): plan length H.
+        guide: a :class:`~torchrl_dadp.modules.DADPGuide` (or ``None``: unguided).
+        pre_guide: Diffuser's :class:`~torchrl_dadp.modules.DiffuserValueGuide` (or ``None``).
+        return_predictor: J, to rank candidates.
+        ranker: ranks the candidates instead of J, ``ranker(plans [n, K, H, D], goal, goal_dims)``
+            on normalized plans (e.g. :class:`~torchrl_dadp.modules.RolloutRanker`).
+        num_candidates (int): plans sampled per state when J or a ranker ranks them (one is
+            sampled otherwise: nothing would choose among them). Defaults to ``1``.
+        x0_hook, refine: :func:`~torchrl_dadp.modules.sample_loop`'s feasibility options
+            (e.g. :class:`~torchrl_dadp.modules.ModelRollout`,
+            :class:`~torchrl_dadp.modules.ConsistencyProjection`).
+        warm_start (int, optional): the diffusion step a warm-started plan is noised to
+            (``warm_start + 1`` of the N steps instead of N). ``None``: every plan from noise.
+        observation_normalizer, action_normalizer: the normalizers the model was trained with.
+        sampler, num_sample_steps, eta: forwarded to :meth:`TrajectoryDiffusion.sample`.
+        seed (int): the noise seed under deterministic exploration types (TorchRL's
+            ``DETERMINISTIC``, ``MODE``, ``MEAN``): the same states give the same plans. Under
+            ``RANDOM`` (or none set) plans draw from the global RNG.
+
+    Goals (``desired_goal`` of Maze2D) are padded with zeros to ``observation_dim`` (Diffuser's
+    ``(x, y, 0, 0)``) before normalization.
+
+    Examples:
+        >>> from torchrl_dadp.modules import TemporalUnet, TransitionLayout
+        >>> model = TrajectoryDiffusion(TemporalUnet(6, dim=8, dim_mults=(1, 2)), TransitionLayout(4, 2), num_steps=4)
+        >>> PlanProposal(model, horizon=8)(torch.zeros(3, 4)).shape
+        torch.Size([3, 8, 6])
+    """
+
+    def __init__(
+        self,
+        diffusion_model: TrajectoryDiffusion,
+        *,
+        horizon: int,
+        guide=None,
+        pre_guide=None,
+        return_predictor=None,
+        ranker=None,
+        num_candidates: int = 1,
+        x0_hook=None,
+        refine=None,
+        warm_start: int | None = None,
+        observation_normalizer=None,
+        action_normalizer=None,
+        sampler: str = "ddpm",
+        num_sample_steps: int | None = None,
+        eta: float = 0.0,
+        seed: int = 0,
+    ):
+        super().__init__()
+        if num_candidates < 1:
+            raise ValueError(f"num_candidates must be >= 1, got {num_candidates}")
+        n_train = diffusion_model.process.num_steps
+        if warm_start is not None and not 0 <= warm_start < n_train:
+            raise ValueError(
+                f"warm_start must be a diffusion step in [0, {n_train}), got {warm_start}"
+            )
+        denoiser_check = getattr(diffusion_model.denoiser, "check_horizon", None)
+        if denoiser_check is not None:
+            denoiser_check(horizon)
+        self.model, self.layout, self.horizon = diffusion_model, diffusion_model.layout, horizon
+        self.guide, self.pre_guide = guide, pre_guide
+        self.return_predictor, self.ranker = return_predictor, ranker
+        ranked = return_predictor is not None or ranker is not None
+        self.num_candidates = num_candidates if ranked else 1
+        self.x0_hook, self.refine, self.warm_start = x0_hook, refine, warm_start
+        self.observation_normalizer = observation_normalizer
+        self.action_normalizer = action_normalizer
+        self.sample_kwargs = {"sampler": sampler, "num_sample_steps": num_sample_steps, "eta": eta}
+        self.seed = int(seed)
+
+    def normalize_observation(self, x: torch.Tensor) -> torch.Tensor:
+        norm = self.observation_normalizer
+        return x if norm is None else norm.normalize(x)
+
+    def normalize_plans(self, plans: torch.Tensor) -> torch.Tensor:
+        """Raw plans ``[..., H, D]`` in the model's normalized units."""
+        obs, act = self.layout.unpack(plans)
+        if self.observation_normalizer is not None:
+            obs = self.observation_normalizer.normalize(obs)
+        if self.action_normalizer is not None:
+            act = self.action_normalizer.normalize(act)
+        return self.layout.pack(obs, act)
+
+    def denormalize_plans(self, plans: torch.Tensor) -> torch.Tensor:
+        obs, act = self.layout.unpack(plans)
+        if self.observation_normalizer is not None:
+            obs = self.observation_normalizer.denormalize(obs)
+        if self.action_normalizer is not None:
+            act = self.action_normalizer.denormalize(act)
+        return self.layout.pack(obs, act)
+
+    def shift(self, plans: torch.Tensor, steps: torch.Tensor) -> torch.Tensor:
+        """Raw ``plans [n, H, D]`` advanced by their executed ``steps [n]`` (the last state held),
+        normalized: the ``init`` of a warm-started plan."""
+        plans = self.normalize_plans(plans)
+        steps = steps.clamp(0, self.horizon - 1)
+        index = (torch.arange(self.horizon, device=plans.device)[None] + steps[:, None]).clamp_max(
+            self.horizon - 1
+        )
+        return plans.gather(1, index[..., None].expand(-1, -1, plans.shape[-1]))
+
+    def forward(
+        self,
+        observation: torch.Tensor,
+        goal: torch.Tensor | None = None,
+        init: torch.Tensor | None = None,
+    ) -> torch.Tensor:
+        """Best-of-K plans from ``observation [n, obs_dim]`` (and ``goal [n, g]``), raw ``[n, H, D]``.
+
+        ``init`` (normalized ``[n, H, D]``, :meth:`shift`) warm-starts the sampler at ``warm_start``."""
+        n, k = observation.shape[0], self.num_candidates
+        obs_n = self.normalize_observation(observation).repeat_interleave(k, 0)
+        goal_n = goal_full = None
+        if goal is not None:
+            full = torch.zeros(
+                n, self.layout.observation_dim, dtype=observation.dtype, device=observation.device
+            )
+            full[:, : goal.shape[-1]] = goal
+            goal_full = self.normalize_observation(full)
+            goal_n = goal_full.repeat_interleave(k, 0)
+        generator = None
+        if exploration_type() in _DETERMINISTIC:
+            generator = torch.Generator(device=observation.device).manual_seed(self.seed)
+        out = self.model.sample(
+            horizon=self.horizon,
+            observation=obs_n,
+            goal=goal_n,
+            guide=self.guide,
+            pre_guide=self.pre_guide,
+            init=None if init is None else init.repeat_interleave(k, 0),
+            start_step=None if init is None else self.warm_start,
+            generator=generator,
+            x0_hook=self.x0_hook,
+            refine=self.refine,
+            **self.sample_kwargs,
+        )
+        plans = out.trajectory.reshape(n, k, self.horizon, -1)
+        best = torch.zeros(n, dtype=torch.long, device=observation.device)
+        if k > 1 and self.ranker is not None:
+            best = self.ranker(plans, goal_full, None if goal is None else goal.shape[-1]).argmax(
+                -1
+            )
+        elif k > 1:
+            with torch.no_grad():
+                level = torch.zeros(n, k, dtype=torch.long, device=observation.device)
+                best = self.return_predictor(plans, level).argmax(-1)
+        chosen = plans[torch.arange(n, device=observation.device), best]
+        return self.denormalize_plans(chosen)
