@@ -574,3 +574,84 @@ def test_plan_inconsistency_compares_each_step_with_its_planned_next_state():
     )
     torch.testing.assert_close(err, want)
     torch.testing.assert_close(td["planner", "inconsistency"].squeeze(-1), want)
+
+
+def test_one_set_of_planner_defaults():
+    """Every constructor that takes a planner setting defaults it as PlannerSpec does (the spec is
+    the one list of settings; the planner, its proposal, action rules and guide agree with it)."""
+    import dataclasses
+    import inspect
+
+    from torchrl_dadp.modules import DADPGuide, PlanProposal, PlannerSpec, make_action_rule
+    from torchrl_dadp.modules.guidance import make_guide
+
+    spec = {
+        f.name: f.default
+        for f in dataclasses.fields(PlannerSpec)
+        if f.default is not dataclasses.MISSING
+    }
+    aliases = {"target": "guide_target", "beta_f": "beta_forward", "beta_i": "beta_inverse"}
+    checked = 0
+    for fn, renamed in (
+        (PlanProposal.__init__, {}),
+        (DADPPlanner.__init__, {}),
+        (make_action_rule, {}),
+        (make_guide, aliases),
+        (DADPGuide.__init__, {"target": "guide_target"}),  # its beta_f is β itself, not an override
+    ):
+        for name, p in inspect.signature(fn).parameters.items():
+            key = renamed.get(name, name)
+            if key in spec and p.default is not inspect.Parameter.empty:
+                assert p.default == spec[key], (fn.__qualname__, name, p.default, spec[key])
+                checked += 1
+    assert checked >= 25
+
+
+def test_spec_from_an_app_config():
+    from torchrl_dadp.modules import PlannerSpec
+
+    cfg = {
+        "data": {"horizon": 32},
+        "env": {"kind": "maze2d"},
+        "planner": {
+            "num_candidates": 4,
+            "replan_every": 8,
+            "action_mode": "follow",
+            "follow_gains": [5.0, 0.5],
+            "lookahead": 0.5,
+            "warm_start": None,
+            "sampler": "ddim",
+            "num_sample_steps": 3,
+        },
+        "guidance": {
+            "alpha": 1.0,
+            "lam": 0.9,
+            "beta": 0.2,
+            "beta_forward": 1.0,
+            "beta_inverse": None,
+        },
+        "eval": {"seed": 7},
+        "alignment": {"schedule": "gated", "gate_steps": 2},
+    }
+    spec = PlannerSpec.from_config(cfg)
+    assert spec == PlannerSpec(
+        horizon=32,
+        goal_key="desired_goal",
+        num_candidates=4,
+        replan_every=8,
+        action_mode="follow",
+        follow_gains=(5.0, 0.5),
+        lookahead=0.5,
+        sampler="ddim",
+        num_sample_steps=3,
+        seed=7,
+        lam=0.9,
+        beta=0.2,
+        beta_forward=1.0,
+        schedule="gated",
+        gate_steps=2,
+    )
+    with pytest.raises(ValueError, match=r"unknown entries \['depth'\]"):
+        PlannerSpec.from_config({**cfg, "alignment": {"depth": 3}})
+    with pytest.raises(KeyError, match="no 'guidance' section"):
+        PlannerSpec.from_config({k: v for k, v in cfg.items() if k != "guidance"})

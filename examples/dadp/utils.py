@@ -596,32 +596,7 @@ def named_planners(cfg, spec: PlannerSpec | None = None) -> dict:
 
 def make_planner_spec(cfg) -> PlannerSpec:
     """The planner and guidance settings of the config (saved as ``checkpoints/planner.json``)."""
-    g, p = cfg.guidance, cfg.planner
-    spec = PlannerSpec(
-        horizon=cfg.data.horizon,
-        goal_key="desired_goal" if cfg.env.kind == "maze2d" else None,
-        num_candidates=p.num_candidates,
-        replan_every=p.replan_every,
-        action_mode=p.action_mode,
-        follow_gains=tuple(p.follow_gains),
-        lookahead=p.lookahead,
-        warm_start=p.warm_start,
-        inverse_index=p.get("inverse_index", "step"),
-        sampler=p.sampler,
-        num_sample_steps=p.num_sample_steps,
-        seed=cfg.eval.seed,
-        alpha=g.alpha,
-        lam=g.lam,
-        beta=g.beta,
-        beta_forward=g.beta_forward,
-        beta_inverse=g.beta_inverse,
-        energy_dtype=g.get("energy_dtype"),
-        compile=bool(g.get("compile", False)),
-    )
-    # alignment: holds PlannerSpec fields under their own names (the options beyond Eq. 19);
-    # an unknown name fails with the list of known ones
-    a = cfg.get("alignment")
-    return spec if a is None else spec.replace(**OmegaConf.to_container(a, resolve=True))
+    return PlannerSpec.from_config(cfg)
 
 
 def make_planner(

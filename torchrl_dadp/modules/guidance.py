@@ -479,7 +479,7 @@ def make_guide(
     inverse_energy: DynamicsEnergy | None = None,
     process=None,
     alpha: float = 1.0,
-    lam: float = 1.0,
+    lam: float = 0.0,
     beta: float = 0.1,
     beta_f: float | None = None,
     beta_i: float | None = None,

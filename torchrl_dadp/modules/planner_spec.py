@@ -86,6 +86,37 @@ class PlannerSpec:
     ranking: str = "return"
     inverse_index: str = "step"
 
+    @classmethod
+    def from_config(cls, cfg) -> PlannerSpec:
+        """The planner of a DADP app config (``examples/dadp/config.yaml``): ``data.horizon``,
+        ``env.kind`` (Maze2D plans to ``desired_goal``), ``planner.*``, ``guidance.*``,
+        ``eval.seed`` and the ``alignment:`` options under their own names (an unknown name
+        fails with the list of known ones). Works on an OmegaConf config or nested dicts."""
+        g, p = _section(cfg, "guidance"), _section(cfg, "planner")
+        spec = cls(
+            horizon=_section(cfg, "data")["horizon"],
+            goal_key="desired_goal" if _section(cfg, "env")["kind"] == "maze2d" else None,
+            num_candidates=p["num_candidates"],
+            replan_every=p["replan_every"],
+            action_mode=p["action_mode"],
+            follow_gains=tuple(p["follow_gains"]),
+            lookahead=p["lookahead"],
+            warm_start=p["warm_start"],
+            inverse_index=p.get("inverse_index", "step"),
+            sampler=p["sampler"],
+            num_sample_steps=p["num_sample_steps"],
+            seed=_section(cfg, "eval")["seed"],
+            alpha=g["alpha"],
+            lam=g["lam"],
+            beta=g["beta"],
+            beta_forward=g["beta_forward"],
+            beta_inverse=g["beta_inverse"],
+            energy_dtype=g.get("energy_dtype"),
+            compile=bool(g.get("compile", False)),
+        )
+        alignment = cfg.get("alignment")
+        return spec if alignment is None else spec.replace(**_section(cfg, "alignment"))
+
     def to_dict(self) -> dict:
         out = dataclasses.asdict(self)
         out["follow_gains"] = list(self.follow_gains)
@@ -300,3 +331,15 @@ def _normalized_action_bounds(layout, action_normalizer, action_spec):
     if action_normalizer is not None:
         low, high = action_normalizer.normalize(low), action_normalizer.normalize(high)
     return torch.minimum(low, high), torch.maximum(low, high)
+
+
+def _section(cfg, name: str) -> dict:
+    """``cfg[name]`` as a plain dict (OmegaConf sections resolved)."""
+    section = cfg.get(name)
+    if section is None:
+        raise KeyError(f"planner settings: the config has no {name!r} section")
+    if not isinstance(section, dict):
+        from omegaconf import OmegaConf
+
+        section = OmegaConf.to_container(section, resolve=True)
+    return section
