@@ -321,7 +321,10 @@ def pool(paths: list[Path], reference: str = "diffuser") -> str:
     runs: dict[tuple, dict] = {}
     for p in paths:
         run = json.loads(Path(p).read_text())
-        key = (run.get("source", str(p)), run.get("seed"))
+        source = run.get("source", str(p))
+        if not source.startswith("pretrained:"):  # one run folder, relative or absolute
+            source = str(Path(source).resolve())
+        key = (source, run.get("seed"))
         if key in runs:
             runs[key]["rows"] += run["rows"]
         else:

@@ -26,7 +26,7 @@ from torchrl_dadp.data.generation.maze2d import (
     generate_maze2d,
 )
 from torchrl_dadp.envs import MAZES, make_maze2d_env, make_maze2d_gym
-from torchrl_dadp.envs.maze2d import _make_point_maze
+from torchrl_dadp.envs.maze2d import make_point_maze
 
 
 @pytest.fixture
@@ -58,7 +58,7 @@ class TestMaze2D:
 
     def test_resimulation_reproduces_next_observation(self, umaze):
         arrays, _ = umaze
-        env = _make_point_maze(MAZES["umaze"])
+        env = make_point_maze(MAZES["umaze"])
         env.reset(seed=0)
         point = env.unwrapped.point_env
         rng = np.random.default_rng(0)

@@ -5,6 +5,6 @@ with Forward and Inverse Guidance" (Wang, Jiang, Tan, TMLR 2026).
 """
 
 from torchrl_dadp._version import __version__
-from torchrl_dadp.checkpoints import load_planner
+from torchrl_dadp.loading import load_planner
 
 __all__ = ["__version__", "load_planner"]

@@ -20,8 +20,8 @@ from typing import Any
 
 import torch
 
-from torchrl_dadp.data.formats import atomic_path
 from torchrl_dadp.data.normalization import NORMALIZERS
+from torchrl_dadp.files import atomic_path
 from torchrl_dadp.modules import (
     ForwardDynamicsVAE,
     InverseDynamicsVAE,
@@ -43,7 +43,8 @@ __all__ = [
     "save_dynamics_checkpoint",
     "load_dynamics_checkpoint",
     "save_planner_spec",
-    "load_planner",
+    "build_planner",
+    "read_run_planner",
 ]
 
 FORMAT_VERSION = 1
@@ -362,68 +363,22 @@ def _planner_folder(source, name: str = PLANNER_FILE) -> Path:
     )
 
 
-def load_planner(
-    source,
+def build_planner(
+    origin,
+    payload: Mapping,
+    build,
     variant: str = "dadp-f",
     *,
     device: torch.device | str | None = None,
     action_spec=None,
-    use_ema: bool = True,
-    tag: str = "",
     **overrides,
 ):
-    """The trained planner of a DADP run: the one ``examples/dadp/dadp.py`` evaluated.
-
-    Args:
-        source: the app's run folder (``hydra.run.dir``) or its ``checkpoints/`` folder: the
-            diffusion model (EMA weights), J when trained, both dynamics VAEs, the normalizers
-            and ``planner.json`` (the planner and guidance settings); or a pretrained planner,
-            ``"pretrained:<name>"`` (one that ships with the package,
-            :func:`torchrl_dadp.pretrained.available_pretrained`) or the path of a bundle file
-            written by :func:`torchrl_dadp.pretrained.export_pretrained`.
-        variant (str): ``"diffuser"`` (w/o alignment), ``"dadp-f"``, ``"dadp-i"``, ``"dadp-fi"``,
-            or the name of a named planner of the run (a variant with its own settings, e.g. an
-            alignment option; ``planners:`` of the app's config).
-
-    Keyword Args:
-        device: where the planner runs (its plans, guidance and normalizers). Defaults to the CPU.
-        action_spec: the env's action spec, whose bounds clamp the actions (default: ``[-1, 1]``).
-        use_ema (bool): the EMA weights of the diffusion model (the ones the app evaluates;
-            a pretrained bundle holds only those).
-        tag (str): the settings of an ``eval.tag=...`` evaluation (``planner_<tag>.json``).
-        **overrides: :class:`~torchrl_dadp.modules.PlannerSpec` fields to change (``horizon``,
-            ``replan_every``, ``sampler``, ``beta_forward``, ...). A horizon other than the
-            training horizon warns: the model has seen windows of that length only.
-
-    Returns:
-        A :class:`~torchrl_dadp.modules.DADPPlanner` in eval mode; use it in an env with
-        ``InitTracker`` and ``env.append_transform(planner.make_tensordict_primer())``.
-    """
+    """The planner ``variant`` of a planner settings ``payload`` (a ``planner.json``'s entries)
+    over the components ``build()`` returns (:func:`build_components`' tuple), in eval mode on
+    ``device``: the one function behind :func:`torchrl_dadp.load_planner` for run folders and
+    pretrained bundles alike. ``origin`` names the source in errors; a named planner resolves to
+    its variant and changes; ``overrides`` are :class:`PlannerSpec` changes."""
     import warnings
-
-    from torchrl_dadp import pretrained
-
-    if pretrained.is_bundle_source(source):
-        if not use_ema:
-            raise ValueError(
-                f"{source}: a pretrained bundle holds the EMA weights only (use_ema=True)"
-            )
-        bundle = pretrained.read_pretrained(source)
-        origin, payload = bundle.origin, bundle.planner_payload(tag)
-        build = bundle.build_components
-    else:
-        name = f"planner_{tag}.json" if tag else PLANNER_FILE
-        folder = _planner_folder(source, name)
-        origin = folder.resolve()
-        payload = _read_planner_payload(folder / name, tag)
-        payloads = {
-            part: load_checkpoint(folder / f"{part}.pt")
-            for part in ("diffusion", "return", "forward", "inverse")
-            if (folder / f"{part}.pt").is_file()
-        }
-
-        def build():
-            return build_components(payloads, use_ema=use_ema)
 
     from torchrl_dadp.modules.guidance import VARIANTS
 
@@ -446,7 +401,7 @@ def load_planner(
             f"load_planner: planning horizon {spec.horizon} differs from the training horizon "
             f"{training_horizon} of {origin} (the model saw windows of {training_horizon} steps)",
             UserWarning,
-            stacklevel=2,
+            stacklevel=3,
         )
     model, normalizers, return_predictor, vaes = build()
     planner = spec.build(
@@ -458,6 +413,21 @@ def load_planner(
         action_spec=action_spec,
     )
     return planner.to(torch.device("cpu") if device is None else device).eval()
+
+
+def read_run_planner(source, *, tag: str = "", use_ema: bool = True):
+    """``(origin, payload, build)`` of a DADP run folder (or its ``checkpoints/``): the planner
+    settings of evaluation ``tag`` and a function that builds its components, for
+    :func:`build_planner`."""
+    name = f"planner_{tag}.json" if tag else PLANNER_FILE
+    folder = _planner_folder(source, name)
+    payload = _read_planner_payload(folder / name, tag)
+    payloads = {
+        part: load_checkpoint(folder / f"{part}.pt")
+        for part in ("diffusion", "return", "forward", "inverse")
+        if (folder / f"{part}.pt").is_file()
+    }
+    return folder.resolve(), payload, lambda: build_components(payloads, use_ema=use_ema)
 
 
 def _read_planner_payload(path: Path, tag: str) -> dict:

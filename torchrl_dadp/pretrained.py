@@ -42,7 +42,9 @@ import torch
 from torchrl_dadp.checkpoints import (
     PLANNER_FILE,
     CheckpointError,
+    _planner_folder,
     build_components,
+    build_planner,
     checked_payload,
     read_checkpoint_payload,
 )
@@ -163,8 +165,7 @@ def export_pretrained(
         overwrite (bool): replace an existing file.
     """
     from torchrl_dadp._version import __version__
-    from torchrl_dadp.checkpoints import _planner_folder
-    from torchrl_dadp.data.formats import atomic_path
+    from torchrl_dadp.files import atomic_path
 
     if dtype not in DTYPES:
         raise ValueError(f"dtype={dtype!r}: expected one of {DTYPES}")
@@ -431,7 +432,6 @@ def evaluate_pretrained(
     """
     import functools
 
-    from torchrl_dadp.checkpoints import load_planner
     from torchrl_dadp.envs import EvalTask, evaluate_batched
 
     bundle = read_pretrained(source)
@@ -447,7 +447,14 @@ def evaluate_pretrained(
     probe = task.make_env(None)
     action_spec = probe.action_spec  # the planner clamps its actions to the env's bounds
     probe.close()
-    planner = load_planner(bundle, variant, tag=tag, action_spec=action_spec, device=device)
+    planner = build_planner(
+        bundle.origin,
+        bundle.planner_payload(tag),
+        bundle.build_components,
+        variant,
+        action_spec=action_spec,
+        device=device,
+    )
     torch.manual_seed(seed)
     summary, _ = evaluate_batched(
         functools.partial(task.make_env, None),
@@ -533,7 +540,7 @@ def main(argv=None) -> int:
                 flush=True,
             )
         if args.json:
-            from torchrl_dadp.data.formats import atomic_path
+            from torchrl_dadp.files import atomic_path
 
             with atomic_path(args.json, overwrite=True) as tmp:
                 tmp.write_text(json.dumps(out, indent=1, default=float))
@@ -545,7 +552,7 @@ def main(argv=None) -> int:
 
 if __name__ == "__main__":
     # run as the package's module, not as __main__: a second copy of this file would define a
-    # second PretrainedBundle class, which load_planner (importing the package's) would not know
+    # second PretrainedBundle class beside the one torchrl_dadp.loading imports
     from torchrl_dadp.pretrained import main as _main
 
     raise SystemExit(_main())

@@ -141,7 +141,7 @@ def check_trainer_state(
 
 
 def _write_record(save_file: pathlib.Path, settings: Mapping[str, Any], shapes: Mapping) -> None:
-    from torchrl_dadp.data.formats import atomic_path
+    from torchrl_dadp.files import atomic_path
 
     with atomic_path(_record_path(save_file), overwrite=True) as tmp:
         tmp.write_text(json.dumps({"settings": _flat(settings), "shapes": dict(shapes)}, indent=1))

@@ -90,7 +90,7 @@ def make_replay_buffer(cfg):
 
 def save_state(path, *, loss, optimizer, history, **progress) -> None:
     """Everything a resumed run needs, written atomically (a stop mid-write leaves the last state)."""
-    from torchrl_dadp.data.formats import atomic_path
+    from torchrl_dadp.files import atomic_path
 
     state = {
         "loss": loss.state_dict(),

@@ -27,14 +27,14 @@ from torchrl_dadp.data.offline import (
     transitions_from_tensordict,
 )
 from torchrl_dadp.data.returns import discounted_returns
-from torchrl_dadp.data.scores import (
+from torchrl_dadp.data.windows import TrajectoryWindowSampler, window_statistics
+from torchrl_dadp.scores import (
     ReferenceScore,
     known_reference_scores,
     normalized_score,
     reference_score,
     register_reference_score,
 )
-from torchrl_dadp.data.windows import TrajectoryWindowSampler, window_statistics
 
 __all__ = [
     "DatasetError",

@@ -7,45 +7,19 @@ leaves no partial file behind.
 
 from __future__ import annotations
 
-import contextlib
 import os
 import shutil
 import tempfile
 import warnings
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from torchrl_dadp.files import atomic_path
+
 __all__ = ["write_d4rl_hdf5", "write_minari_dataset", "atomic_path", "d4rl_arrays_from_transitions"]
-
-
-@contextlib.contextmanager
-def atomic_path(path: str | os.PathLike, *, overwrite: bool = False) -> Iterator[Path]:
-    """Yield a temporary path next to ``path``; rename it onto ``path`` on success.
-
-    Raises:
-        FileExistsError: ``path`` exists and ``overwrite`` is False.
-        PermissionError / OSError: the folder cannot be written.
-    """
-    path = Path(path)
-    if path.exists() and not overwrite:
-        raise FileExistsError(f"{path} exists; pass overwrite=True to replace it")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    tmp = Path(tmp)
-    try:
-        yield tmp
-        if tmp.exists():  # mkstemp creates 0600; give the file the usual umask permissions
-            umask = os.umask(0)
-            os.umask(umask)
-            os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
 
 
 def d4rl_arrays_from_transitions(data) -> dict[str, np.ndarray]:

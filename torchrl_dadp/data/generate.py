@@ -116,7 +116,7 @@ def _maze2d(args) -> Path:
     from gymnasium import spaces
 
     from torchrl_dadp.data.generation.maze2d import generate_maze2d, maze2d_episodes
-    from torchrl_dadp.envs.maze2d import maze_spec
+    from torchrl_dadp.mazes import maze_spec
 
     spec = maze_spec(args.maze)
     args.dataset_id = args.dataset_id or f"maze2d/{args.maze}-{args.reward}-v0"
@@ -293,7 +293,7 @@ def _locomotion(args) -> Path:
     ends = arrays["terminals"] | arrays["timeouts"]
     starts = np.r_[0, np.flatnonzero(ends)[:-1] + 1]
     returns = np.add.reduceat(arrays["rewards"].astype(np.float64), starts)
-    from torchrl_dadp.data.scores import normalized_score
+    from torchrl_dadp.scores import normalized_score
 
     print(
         f"wrote {path}: {len(arrays['actions']):,} steps, {len(starts):,} episodes, mean return "

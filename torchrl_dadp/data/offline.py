@@ -596,7 +596,7 @@ def _read_source(source, root) -> tuple[dict, str]:
 
 
 def _to_pointmaze_frame(arrays, origin: str, maze: str, frame: str):
-    from torchrl_dadp.envs.maze2d import MAZES, d4rl_maze2d_to_pointmaze, maze2d_frame_of
+    from torchrl_dadp.mazes import MAZES, d4rl_maze2d_to_pointmaze, maze2d_frame_of
 
     if maze not in MAZES:
         raise ValueError(f"maze={maze!r}: expected one of {sorted(MAZES)}")

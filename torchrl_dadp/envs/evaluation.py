@@ -13,7 +13,7 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import interaction_type, set_interaction_type
 
-from torchrl_dadp.data.scores import normalized_score
+from torchrl_dadp.scores import normalized_score
 
 __all__ = [
     "evaluate_policy",
@@ -352,7 +352,7 @@ def plan_inconsistency(
 
 
 def _save(fig, path: str | os.PathLike) -> Path:
-    from torchrl_dadp.data.formats import atomic_path
+    from torchrl_dadp.files import atomic_path
 
     path = Path(path)
     with atomic_path(path, overwrite=True) as tmp:

@@ -27,13 +27,19 @@ all use it, so a Maze2D task here is D4RL's, wall for wall.
 from __future__ import annotations
 
 import os
-from collections.abc import Mapping
-from dataclasses import dataclass
-from functools import cached_property
 from typing import Literal
 
 import gymnasium as gym
 import numpy as np
+
+from torchrl_dadp.mazes import (
+    D4RL_OFFSET,
+    MAZES,
+    MazeSpec,
+    d4rl_maze2d_to_pointmaze,
+    maze2d_frame_of,
+    maze_spec,
+)
 
 __all__ = [
     "MazeSpec",
@@ -45,204 +51,8 @@ __all__ = [
     "D4RL_OFFSET",
     "d4rl_maze2d_to_pointmaze",
     "maze2d_frame_of",
+    "make_point_maze",
 ]
-
-#: Offset of D4RL's nominal cell point from the true cell centre, in PointMaze's (x, y).
-D4RL_OFFSET = np.array([0.2, -0.2])
-
-
-def maze2d_frame_of(arrays: Mapping[str, np.ndarray]) -> str:
-    """``"d4rl"`` or ``"pointmaze"``: the frame of a Maze2D dataset's positions.
-
-    D4RL's maze2d files (mujoco-py) have x = row and y = column of the maze, both at least
-    about 0.5 (the outer walls are cells 0 and the last); PointMaze's frame is centred on
-    the maze, so its positions reach negative values in every maze.
-    """
-    obs = np.asarray(arrays["observations"])
-    return "d4rl" if float(obs[:, :2].min()) > 0.0 else "pointmaze"
-
-
-def d4rl_maze2d_to_pointmaze(arrays: Mapping[str, np.ndarray], maze: str) -> dict[str, np.ndarray]:
-    """D4RL maze2d arrays (its (row, col) frame) in this package's PointMaze frame.
-
-    D4RL's observation (x_d, y_d) has x_d along the rows and y_d along the columns, and its
-    walls sit 0.2 off its integer points (``../datasets.md`` §1): the true centre of cell
-    ``(r, c)`` is ``(r − 0.2, c − 0.2)``. Here that centre is ``(c + 0.5 − W/2, H/2 − r − 0.5)``,
-    so ``x = y_d + 0.2 + 0.5 − W/2``, ``y = H/2 − (x_d + 0.2) − 0.5``, velocities and the two
-    force axes alike ``(v_x, v_y) = (v_y_d, −v_x_d)``. D4RL's integer point ``(r, c)`` lands on
-    :meth:`MazeSpec.nominal_point` (centre + ``D4RL_OFFSET``), walls on walls. Positions in
-    ``observations``, ``next_observations``, ``infos/goal`` and ``infos/qpos``, velocities in
-    ``infos/qvel`` are converted; other entries are kept.
-
-    Examples:
-        >>> spec = MAZES["umaze"]
-        >>> arrays = {"observations": np.array([[1.0, 1.0, 0.5, 0.0]]), "actions": np.array([[1.0, 0.0]])}
-        >>> out = d4rl_maze2d_to_pointmaze(arrays, "umaze")
-        >>> np.allclose(out["observations"][0, :2], spec.nominal_point((1, 1))), out["observations"][0, 2:].tolist()
-        (True, [0.0, -0.5])
-        >>> out["actions"].tolist()
-        [[0.0, -1.0]]
-    """
-    spec = MAZES[maze]
-    rows, cols = spec.shape
-
-    def position(p):
-        p = np.asarray(p, dtype=np.float64)
-        x = p[..., 1] + 0.2 + 0.5 - cols / 2
-        y = rows / 2 - (p[..., 0] + 0.2) - 0.5
-        return np.stack([x, y], -1)
-
-    def rotate(v):
-        v = np.asarray(v, dtype=np.float64)
-        return np.stack([v[..., 1], -v[..., 0]], -1)
-
-    out = dict(arrays)
-    for key in ("observations", "next_observations"):
-        if key in arrays:
-            obs = np.asarray(arrays[key])
-            converted = np.concatenate([position(obs[:, :2]), rotate(obs[:, 2:4]), obs[:, 4:]], -1)
-            out[key] = converted.astype(obs.dtype)
-    out["actions"] = rotate(arrays["actions"]).astype(np.asarray(arrays["actions"]).dtype)
-    for key, convert in (
-        ("infos/goal", position),
-        ("infos/qpos", position),
-        ("infos/qvel", rotate),
-    ):
-        if key in arrays:
-            out[key] = convert(arrays[key]).astype(np.asarray(arrays[key]).dtype)
-    return out
-
-
-@dataclass(frozen=True)
-class MazeSpec:
-    """A D4RL maze: layout, evaluation goal cell, episode horizon, default dataset size."""
-
-    name: str
-    env_id: str
-    layout: tuple[str, ...]
-    goal_cell: tuple[int, int]
-    horizon: int
-    dataset_steps: int
-
-    @cached_property
-    def walls(self) -> np.ndarray:
-        """Boolean ``[rows, cols]`` grid, True on walls."""
-        return np.array([[ch == "#" for ch in row] for row in self.layout])
-
-    @cached_property
-    def free_cells(self) -> np.ndarray:
-        """``[n, 2]`` (row, col) of the free cells, goal cell included, in row-major order."""
-        return np.argwhere(~self.walls)
-
-    @property
-    def shape(self) -> tuple[int, int]:
-        return self.walls.shape
-
-    def cell_centre(self, cells) -> np.ndarray:
-        """PointMaze (x, y) of cell centres; ``cells`` is ``[..., 2]`` (row, col)."""
-        cells = np.asarray(cells, dtype=np.float64)
-        rows, cols = self.shape
-        x = cells[..., 1] + 0.5 - cols / 2
-        y = rows / 2 - cells[..., 0] - 0.5
-        return np.stack([x, y], -1)
-
-    def nominal_point(self, cells) -> np.ndarray:
-        """D4RL's integer point of ``cells`` in PointMaze (x, y): centre + ``D4RL_OFFSET``."""
-        return self.cell_centre(cells) + D4RL_OFFSET
-
-    def nominal_cell(self, xy) -> np.ndarray:
-        """The cell whose nominal point is nearest (D4RL's ``np.round`` of a position)."""
-        xy = np.asarray(xy, dtype=np.float64) - D4RL_OFFSET
-        rows, cols = self.shape
-        col = np.round(xy[..., 0] - 0.5 + cols / 2)
-        row = np.round(rows / 2 - 0.5 - xy[..., 1])
-        return np.stack([row, col], -1).astype(np.int64)
-
-    def containing_cell(self, xy) -> np.ndarray:
-        """The cell whose square contains ``xy`` (for wall checks)."""
-        xy = np.asarray(xy, dtype=np.float64)
-        rows, cols = self.shape
-        col = np.floor(xy[..., 0] + cols / 2)
-        row = np.floor(rows / 2 - xy[..., 1])
-        return np.stack([row, col], -1).astype(np.int64)
-
-    def in_wall(self, xy) -> np.ndarray:
-        """True where a position lies inside a wall cell (or outside the grid)."""
-        cells = self.containing_cell(xy)
-        rows, cols = self.shape
-        inside = (
-            (cells[..., 0] >= 0)
-            & (cells[..., 0] < rows)
-            & (cells[..., 1] >= 0)
-            & (cells[..., 1] < cols)
-        )
-        out = np.ones(cells.shape[:-1], dtype=bool)
-        r, c = cells[inside][:, 0], cells[inside][:, 1]
-        out[inside] = self.walls[r, c]
-        return out
-
-    @property
-    def eval_goal(self) -> np.ndarray:
-        """The fixed evaluation goal (x, y): the nominal point of the D4RL goal cell."""
-        return self.nominal_point(self.goal_cell)
-
-    def gym_map(self) -> list[list]:
-        """The layout as gymnasium-robotics' ``maze_map`` (1 = wall, 0 = free)."""
-        return [[1 if ch == "#" else 0 for ch in row] for row in self.layout]
-
-
-MAZES: dict[str, MazeSpec] = {
-    "umaze": MazeSpec(
-        "umaze",
-        "PointMaze_UMaze-v3",
-        ("#####", "#GOO#", "###O#", "#OOO#", "#####"),
-        (1, 1),
-        300,
-        1_000_000,
-    ),
-    "medium": MazeSpec(
-        "medium",
-        "PointMaze_Medium-v3",
-        (
-            "########",
-            "#OO##OO#",
-            "#OO#OOO#",
-            "##OOO###",
-            "#OO#OOO#",
-            "#O#OO#O#",
-            "#OOO#OG#",
-            "########",
-        ),
-        (6, 6),
-        600,
-        2_000_000,
-    ),
-    "large": MazeSpec(
-        "large",
-        "PointMaze_Large-v3",
-        (
-            "############",
-            "#OOOO#OOOOO#",
-            "#O##O#O#O#O#",
-            "#OOOOOO#OOO#",
-            "#O####O###O#",
-            "#OO#O#OOOOO#",
-            "##O#O#O#O###",
-            "#OO#OOO#OGO#",
-            "############",
-        ),
-        (7, 9),
-        800,
-        4_000_000,
-    ),
-}
-
-
-def maze_spec(maze: str) -> MazeSpec:
-    """The :class:`MazeSpec` named ``maze`` (``umaze``, ``medium``, ``large``)."""
-    if maze not in MAZES:
-        raise ValueError(f"unknown maze {maze!r}; expected one of {sorted(MAZES)}")
-    return MAZES[maze]
 
 
 def import_gymnasium_robotics():
@@ -264,7 +74,7 @@ def import_gymnasium_robotics():
     return gymnasium_robotics
 
 
-def _make_point_maze(spec: MazeSpec, **kwargs) -> gym.Env:
+def make_point_maze(spec: MazeSpec, **kwargs) -> gym.Env:
     """``gym.make`` PointMaze on ``spec``'s layout, deleting the XML file it leaves in /tmp."""
     import_gymnasium_robotics()  # registers PointMaze
 
@@ -300,7 +110,7 @@ class Maze2DTask(gym.Wrapper):
     ):
         if reward_type not in ("sparse", "dense"):
             raise ValueError(f"reward_type must be 'sparse' or 'dense', got {reward_type!r}")
-        super().__init__(_make_point_maze(spec, render_mode=render_mode))
+        super().__init__(make_point_maze(spec, render_mode=render_mode))
         self.spec_maze = spec
         self.multi_goal = multi_goal
         self.reward_type = reward_type

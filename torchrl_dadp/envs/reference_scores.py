@@ -33,7 +33,7 @@ def episode_returns(
     maze: str, policy: str, *, multi_goal: bool = False, episodes: int = 100, seed: int = 0
 ) -> np.ndarray:
     """Returns of ``episodes`` episodes of ``policy`` (``"random"`` or ``"controller"``)."""
-    from torchrl_dadp.data.generation.maze2d import WaypointController
+    from torchrl_dadp.mazes import WaypointController
 
     if policy not in ("random", "controller"):
         raise ValueError(f"policy must be 'random' or 'controller', got {policy!r}")
@@ -81,7 +81,7 @@ def main(argv=None) -> None:
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
-    from torchrl_dadp.data.formats import atomic_path
+    from torchrl_dadp.files import atomic_path
 
     table = {}
     for maze in ("umaze", "medium", "large"):

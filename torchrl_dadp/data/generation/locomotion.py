@@ -38,7 +38,7 @@ from tensordict.nn import NormalParamExtractor, TensorDictModule
 from torch import nn
 from torchrl.modules import MLP, ProbabilisticActor, TanhNormal
 
-from torchrl_dadp.data.scores import reference_score
+from torchrl_dadp.scores import reference_score
 
 __all__ = [
     "GENERATOR_VERSION",
@@ -109,7 +109,7 @@ def make_sac_actor(
 
 def save_actor_checkpoint(path: str | os.PathLike, actor: nn.Module, **meta) -> Path:
     """Save ``actor``'s weights with metadata (env, frames, returns, sizes), atomically."""
-    from torchrl_dadp.data.formats import atomic_path
+    from torchrl_dadp.files import atomic_path
 
     path = Path(path)
     with atomic_path(path, overwrite=True) as tmp:
@@ -397,7 +397,7 @@ def export_actors(run: str | os.PathLike, env_name: str, out_dir: str | os.PathL
     """
     import shutil
 
-    from torchrl_dadp.data.formats import atomic_path
+    from torchrl_dadp.files import atomic_path
 
     run, out_dir = Path(run), Path(out_dir)
     index = json.loads((run / "index.json").read_text())
@@ -438,7 +438,7 @@ def export_actors(run: str | os.PathLike, env_name: str, out_dir: str | os.PathL
 
 def write_index(path: str | os.PathLike, entries: Sequence[dict]) -> None:
     """Write a run's checkpoint index (``index.json``) atomically."""
-    from torchrl_dadp.data.formats import atomic_path
+    from torchrl_dadp.files import atomic_path
 
     with atomic_path(path, overwrite=True) as tmp:
         tmp.write_text(json.dumps(list(entries), indent=1))

@@ -29,7 +29,7 @@ Deviations from D4RL, all deliberate:
   mujoco-py; same physics constants. The frame is PointMaze's centred
   (x, y), not D4RL's (row, col): ``x = col + 0.5 − W/2``, ``y = H/2 − row − 0.5``
   at cell centres; D4RL's 0.2 nominal-point offset is kept (see
-  :mod:`torchrl_dadp.envs.maze2d`), so every point keeps its place relative to
+  :mod:`torchrl_dadp.mazes`), so every point keeps its place relative to
   the walls. Velocities rotate the same way.
 * D4RL's goal-switch step repeats the previous observation (its loop skips
   ``s = ns``); here every observation is the true state, and
@@ -41,140 +41,11 @@ Deviations from D4RL, all deliberate:
 
 from __future__ import annotations
 
-from functools import lru_cache
-
 import numpy as np
 
-from torchrl_dadp.envs.maze2d import MazeSpec, maze_spec
+from torchrl_dadp.mazes import MazeSpec, QIterationPlanner, WaypointController, maze_spec
 
 __all__ = ["QIterationPlanner", "WaypointController", "generate_maze2d", "maze2d_episodes"]
-
-# NOOP, UP (-row), DOWN (+row), LEFT (-col), RIGHT (+col): D4RL gridcraft's order.
-_MOVES = np.array([[0, 0], [-1, 0], [1, 0], [0, -1], [0, 1]])
-
-
-class QIterationPlanner:
-    """Grid paths by tabular hard Q-iteration (D4RL ``q_iteration``; 50 iterations, γ = 0.99)."""
-
-    def __init__(
-        self, spec: MazeSpec, *, iterations: int = 50, discount: float = 0.99, max_steps: int = 100
-    ):
-        self.spec = spec
-        self.iterations = iterations
-        self.discount = discount
-        self.max_steps = max_steps
-        walls = spec.walls
-        rows, cols = walls.shape
-        self._index = -np.ones(walls.shape, dtype=np.int64)
-        free = spec.free_cells
-        self._index[free[:, 0], free[:, 1]] = np.arange(len(free))
-        # transition table [state, action] -> next state (blocked moves stay)
-        nxt = np.zeros((len(free), len(_MOVES)), dtype=np.int64)
-        for s, (r, c) in enumerate(free):
-            for a, (dr, dc) in enumerate(_MOVES):
-                rr, cc = r + dr, c + dc
-                ok = 0 <= rr < rows and 0 <= cc < cols and not walls[rr, cc]
-                nxt[s, a] = self._index[rr, cc] if ok else s
-        self._next = nxt
-        self._q_values = lru_cache(maxsize=None)(self._solve)
-        self._paths: dict[tuple[int, int], list[tuple[int, int]]] = {}
-
-    def _solve(self, target: int) -> np.ndarray:
-        reward = np.zeros(len(self._next))
-        reward[target] = 1.0
-        value = np.zeros(len(self._next))
-        for _ in range(self.iterations):
-            q = reward[:, None] + self.discount * value[self._next]
-            value = q.max(1)
-        return q
-
-    def path(self, start_cell, target_cell) -> list[tuple[int, int]]:
-        """Cells visited after ``start_cell`` on the greedy path, ending at ``target_cell``."""
-        s = int(self._index[tuple(start_cell)])
-        g = int(self._index[tuple(target_cell)])
-        if s < 0 or g < 0:
-            raise ValueError(
-                f"start {tuple(start_cell)} or target {tuple(target_cell)} is not a free cell"
-            )
-        key = (s, g)
-        if key not in self._paths:
-            q = self._q_values(g)
-            cells = []
-            for _ in range(self.max_steps):
-                if s == g:
-                    break
-                s_next = int(self._next[s, int(np.argmax(q[s]))])
-                if s_next != s:
-                    cells.append(tuple(int(v) for v in self.spec.free_cells[s_next]))
-                s = s_next
-            self._paths[key] = cells
-        return self._paths[key]
-
-
-class WaypointController:
-    """D4RL's ``WaypointController`` in PointMaze's frame (p = 10, d = −1, thresholds 0.1).
-
-    Call it with the current position, velocity (qvel) and target; it returns
-    ``(action, done)``. It replans whenever the target changes and remembers
-    which waypoints it has passed (it is not Markovian).
-    """
-
-    def __init__(
-        self,
-        spec: MazeSpec,
-        rng: np.random.Generator,
-        *,
-        p_gain: float = 10.0,
-        d_gain: float = -1.0,
-        solve_thresh: float = 0.1,
-        vel_thresh: float = 0.1,
-        jitter: float = 0.2,
-    ):
-        self.spec = spec
-        self.rng = rng
-        self.planner = QIterationPlanner(spec)
-        self.p_gain, self.d_gain = p_gain, d_gain
-        self.solve_thresh, self.vel_thresh = solve_thresh, vel_thresh
-        self.jitter = jitter
-        self._target = None
-        self._prev = None
-
-    def _plan(self, position: np.ndarray, target: np.ndarray) -> None:
-        cells = self.planner.path(self.spec.nominal_cell(position), self.spec.nominal_cell(target))
-        points = [self.spec.nominal_point(c) for c in cells[:-1]]
-        # D4RL: cell - U(0,1)·0.2 per (row, col) axis; -row is +y, -col is -x here.
-        waypoints = [
-            p + self.rng.uniform(size=2) * self.jitter * np.array([-1.0, 1.0]) for p in points
-        ]
-        self._waypoints = waypoints + [np.array(target, dtype=np.float64)]
-        self._index = 0
-        self._target = np.array(target, dtype=np.float64)
-
-    def __call__(self, position: np.ndarray, velocity: np.ndarray, target: np.ndarray):
-        if self._target is None or np.any(self._target != target):
-            self._plan(position, target)
-        if self._prev is None:
-            self._prev = position.copy()
-        displacement = np.linalg.norm(self._prev - position)
-        solved = (
-            np.linalg.norm(position - self._target) < self.solve_thresh
-            and displacement < self.vel_thresh
-        )
-        waypoint = self._target if solved else self._waypoints[self._index]
-        action = self.p_gain * (waypoint - position) + self.d_gain * velocity
-        if (
-            not solved
-            and np.linalg.norm(position - waypoint) < self.solve_thresh
-            and displacement < self.vel_thresh
-            and self._index < len(self._waypoints) - 1
-        ):
-            self._index += 1
-        self._prev = position.copy()
-        return np.clip(action, -1.0, 1.0), bool(solved)
-
-    def reset(self) -> None:
-        self._target = None
-        self._prev = None
 
 
 def _random_target(spec: MazeSpec, rng: np.random.Generator) -> np.ndarray:
@@ -211,7 +82,7 @@ def generate_maze2d(
     """
     from tqdm.auto import tqdm
 
-    from torchrl_dadp.envs.maze2d import _make_point_maze
+    from torchrl_dadp.envs.maze2d import make_point_maze
 
     spec = maze_spec(maze)
     steps = spec.dataset_steps if steps is None else int(steps)
@@ -223,7 +94,7 @@ def generate_maze2d(
         raise ValueError(f"noise_std must be a finite non-negative float, got {noise_std}")
     max_steps_per_goal = max_steps_per_goal or spec.horizon
     rng = np.random.default_rng(seed)
-    env = _make_point_maze(spec)
+    env = make_point_maze(spec)
     env.reset(seed=seed)
     point = env.unwrapped.point_env
     controller = WaypointController(spec, rng)

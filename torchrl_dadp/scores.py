@@ -67,7 +67,7 @@ _REFERENCES: dict[str, ReferenceScore] = {
     "pointmaze-open-v2": ReferenceScore(7.20, 229.86, _MINARI),
     "pointmaze-open-dense-v2": ReferenceScore(70.73, 229.43, _MINARI),
 }
-_ASSET = Path(__file__).resolve().parents[1] / "assets" / "maze2d_reference_scores.json"
+_ASSET = Path(__file__).resolve().parent / "assets" / "maze2d_reference_scores.json"
 if _ASSET.is_file():
     for _name, _entry in json.loads(_ASSET.read_text()).items():
         _REFERENCES[_name] = ReferenceScore(

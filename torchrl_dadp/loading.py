@@ -1,0 +1,67 @@
+"""One entry point from a trained source to its planner: :func:`load_planner`.
+
+A source is a DADP run folder (:mod:`torchrl_dadp.checkpoints`: one file per component and
+``planner.json``) or a pretrained bundle (:mod:`torchrl_dadp.pretrained`); both give a planner
+settings payload and a function that builds the components, and
+:func:`~torchrl_dadp.checkpoints.build_planner` makes the planner from them.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from torchrl_dadp.checkpoints import build_planner, read_run_planner
+from torchrl_dadp.pretrained import is_bundle_source, read_pretrained
+
+__all__ = ["load_planner"]
+
+
+def load_planner(
+    source,
+    variant: str = "dadp-f",
+    *,
+    device: torch.device | str | None = None,
+    action_spec=None,
+    use_ema: bool = True,
+    tag: str = "",
+    **overrides,
+):
+    """The trained planner of a DADP run: the one ``examples/dadp/dadp.py`` evaluated.
+
+    Args:
+        source: the app's run folder (``hydra.run.dir``) or its ``checkpoints/`` folder: the
+            diffusion model (EMA weights), J when trained, both dynamics VAEs, the normalizers
+            and ``planner.json`` (the planner and guidance settings); or a pretrained planner,
+            ``"pretrained:<name>"`` (one that ships with the package,
+            :func:`torchrl_dadp.pretrained.available_pretrained`) or the path of a bundle file
+            written by :func:`torchrl_dadp.pretrained.export_pretrained`.
+        variant (str): ``"diffuser"`` (w/o alignment), ``"dadp-f"``, ``"dadp-i"``, ``"dadp-fi"``,
+            or the name of a named planner of the run (a variant with its own settings, e.g. an
+            alignment option; ``planners:`` of the app's config).
+
+    Keyword Args:
+        device: where the planner runs (its plans, guidance and normalizers). Defaults to the CPU.
+        action_spec: the env's action spec, whose bounds clamp the actions (default: ``[-1, 1]``).
+        use_ema (bool): the EMA weights of the diffusion model (the ones the app evaluates;
+            a pretrained bundle holds only those).
+        tag (str): the settings of an ``eval.tag=...`` evaluation (``planner_<tag>.json``).
+        **overrides: :class:`~torchrl_dadp.modules.PlannerSpec` fields to change (``horizon``,
+            ``replan_every``, ``sampler``, ``beta_forward``, ...). A horizon other than the
+            training horizon warns: the model has seen windows of that length only.
+
+    Returns:
+        A :class:`~torchrl_dadp.modules.DADPPlanner` in eval mode; use it in an env with
+        ``InitTracker`` and ``env.append_transform(planner.make_tensordict_primer())``.
+    """
+    if is_bundle_source(source):
+        if not use_ema:
+            raise ValueError(
+                f"{source}: a pretrained bundle holds the EMA weights only (use_ema=True)"
+            )
+        bundle = read_pretrained(source)
+        origin, payload, build = bundle.origin, bundle.planner_payload(tag), bundle.build_components
+    else:
+        origin, payload, build = read_run_planner(source, tag=tag, use_ema=use_ema)
+    return build_planner(
+        origin, payload, build, variant, device=device, action_spec=action_spec, **overrides
+    )
