@@ -298,24 +298,43 @@ class DADPGuide(nn.Module):
         return self.target != "mean" or self.final_step != "zero" or self.n_guide_steps > 1
 
     def objective(
-        self, mu: torch.Tensor, t: torch.Tensor, *, clean: bool = False
+        self,
+        mu: torch.Tensor,
+        t: torch.Tensor,
+        *,
+        clean: bool = False,
+        valid: torch.Tensor | None = None,
+        every_energy: bool = False,
     ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         """``λJ − β_F E^F − β_I E^I`` per trajectory ``[*batch]``, with its parts (Eq. 18).
 
         J is read at the noise level of ``τ^{i−1}`` (step ``max(i − 1, 0)``), or at step 0 when
-        ``clean`` (the objective of a predicted clean plan τ̂^0)."""
+        ``clean`` (the objective of a predicted clean plan τ̂^0). ``valid`` (``[*batch, H − 1]``,
+        optional) keeps only those transitions in the energies; ``every_energy`` adds the
+        energies whose β is 0 and each energy's terms per transition (``energy_*_per_step``):
+        what :class:`~torchrl_dadp.objectives.DADPGuidanceLoss` reports."""
         parts: dict[str, torch.Tensor] = {}
         total = torch.zeros(mu.shape[:-2], device=mu.device, dtype=mu.dtype)
         if self.lam > 0:
             level = torch.zeros_like(t) if clean else (t - 1).clamp_min(0)
             parts["return"] = self.return_predictor(mu, level)
             total = total + self.lam * parts["return"]
-        if self.beta_f > 0:
-            parts["energy_forward"] = self.forward_energy(mu)
-            total = total - self.beta_f * parts["energy_forward"]
-        if self.beta_i > 0:
-            parts["energy_inverse"] = self.inverse_energy(mu)
-            total = total - self.beta_i * parts["energy_inverse"]
+        for name, energy, beta in (
+            ("forward", self.forward_energy, self.beta_f),
+            ("inverse", self.inverse_energy, self.beta_i),
+        ):
+            if energy is None or not (beta > 0 or every_energy):
+                continue
+            if valid is None and not every_energy:  # the sampling path
+                parts[f"energy_{name}"] = energy(mu)
+            else:
+                per_step = energy.per_step(mu)
+                if valid is not None:  # select, not multiply: a NaN on a masked step stays out
+                    per_step = torch.where(valid, per_step, torch.zeros_like(per_step))
+                w = energy.weights(mu)
+                parts[f"energy_{name}"] = (per_step if w is None else per_step * w).sum(-1)
+                parts[f"energy_{name}_per_step"] = per_step
+            total = total - beta * parts[f"energy_{name}"]
         return total, parts
 
     def _total(self, mu: torch.Tensor, t: torch.Tensor, clean: bool = False) -> torch.Tensor:

@@ -80,28 +80,17 @@ class DADPGuidanceLoss(KeyedLossModule):
         g = self.guide
         pair = None if valid is None else valid[..., :-1] & valid[..., 1:]  # both ends valid
         t = torch.full(x.shape[:-2], self.diffusion_step + 1, dtype=torch.long, device=x.device)
+        objective, parts = g.objective(x, t, valid=pair, every_energy=True)  # Eq. 18
         zero = torch.zeros((), device=x.device)
         out = {"loss_dynamics": zero, "loss_return": zero}
-        objective = torch.zeros(x.shape[:-2], device=x.device)
-        for name, energy, beta in (
-            ("forward", g.forward_energy, g.beta_f),
-            ("inverse", g.inverse_energy, g.beta_i),
-        ):
-            if energy is None:
-                continue
-            per_step = energy.per_step(x)
-            if pair is not None:  # select, not multiply: a NaN on a masked step stays out
-                per_step = torch.where(pair, per_step, torch.zeros_like(per_step))
-            w = energy.weights(x)
-            per_plan = (per_step if w is None else per_step * w).sum(-1)
-            out["loss_dynamics"] = out["loss_dynamics"] + beta * per_plan.mean()
-            objective = objective - beta * per_plan
-            out[f"energy_{name}_per_step"] = per_step.detach()
-            out[f"energy_{name}"] = per_step.detach().sum(-1).mean()
-        if g.lam > 0:
-            value = g.return_predictor(x, (t - 1).clamp_min(0))
-            out["loss_return"] = -g.lam * value.mean()
-            objective = objective + g.lam * value
-            out["return"] = value.mean().detach()
+        for name, beta in (("forward", g.beta_f), ("inverse", g.beta_i)):
+            if f"energy_{name}" in parts:
+                out["loss_dynamics"] = out["loss_dynamics"] + beta * parts[f"energy_{name}"].mean()
+                per_step = parts[f"energy_{name}_per_step"].detach()
+                out[f"energy_{name}_per_step"] = per_step
+                out[f"energy_{name}"] = per_step.sum(-1).mean()
+        if "return" in parts:
+            out["loss_return"] = -g.lam * parts["return"].mean()
+            out["return"] = parts["return"].mean().detach()
         out["objective"] = objective.mean().detach()
         return TensorDict(out, batch_size=[])
