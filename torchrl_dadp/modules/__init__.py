@@ -50,7 +50,6 @@ from torchrl_dadp.modules.world_model import (
     VAEWorldModelEnv,
     make_vae_world_model,
 )
-from torchrl_dadp.modules.wrappers import dynamics_module, trajectory_module
 
 __all__ = [
     "ActionRule",
@@ -89,8 +88,6 @@ __all__ = [
     "TransitionLayout",
     "VAEWorldModelEnv",
     "cosine_beta_schedule",
-    "dynamics_module",
     "make_vae_world_model",
     "sample_loop",
-    "trajectory_module",
 ]
