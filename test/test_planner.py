@@ -582,7 +582,7 @@ def test_one_set_of_planner_defaults():
     import dataclasses
     import inspect
 
-    from torchrl_dadp.modules import DADPGuide, PlanProposal, PlannerSpec, make_action_rule
+    from torchrl_dadp.modules import DADPGuide, PlannerSpec, PlanProposal, make_action_rule
     from torchrl_dadp.modules.guidance import make_guide
 
     spec = {

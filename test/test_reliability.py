@@ -218,7 +218,7 @@ def test_stages_trained_on_other_data_are_refused(tmp_path):
     )
     from torchrl_dadp.data import load_offline_dataset
     from torchrl_dadp.objectives import ReturnLoss
-    from torchrl_dadp.trainers import _write_record
+    from torchrl_dadp.trainers.resume import _write_record
 
     utils = example_utils("dadp")
     cfg = _dadp_config("return_model.enabled=true")
@@ -279,7 +279,7 @@ def test_leftover_trainer_state_is_checked_before_any_training(tmp_path):
     and the differing settings, before any stage trains; state without a record is refused too."""
     from hydra import compose, initialize_config_dir
 
-    from torchrl_dadp.trainers import _write_record
+    from torchrl_dadp.trainers.resume import _write_record
 
     utils = example_utils("dadp")
     overrides = ["preset=smoke", f"data.cache={tmp_path / 'cache'}"]
