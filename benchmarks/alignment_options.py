@@ -38,7 +38,15 @@ from omegaconf import OmegaConf
 from tqdm import tqdm
 
 from torchrl_dadp import load_planner
-from torchrl_dadp.envs import EvalTask, PlanRecorder, check_plans, evaluate_batched, make_simulator
+from torchrl_dadp.envs import (
+    EvalTask,
+    PlanRecorder,
+    check_plans,
+    claim_verdict,
+    evaluate_batched,
+    make_simulator,
+    mean_se,
+)
 from torchrl_dadp.modules import PlannerSpec, stable_max_variance
 from torchrl_dadp.pretrained import read_pretrained
 
@@ -332,14 +340,6 @@ def pool(paths: list[Path], reference: str = "diffuser") -> str:
     runs = list(runs.values())
     names = [r["name"] for r in runs[0]["rows"]]
 
-    def mean_se(values):
-        n = len(values)
-        m = sum(values) / n
-        se = (
-            (sum((v - m) ** 2 for v in values) / (n - 1)) ** 0.5 / n**0.5 if n > 1 else float("nan")
-        )
-        return m, se
-
     lines = [
         f"{len(runs)} training seeds x {runs[0]['episodes']} episodes; paired Δ to {reference!r}",
         "",
@@ -355,14 +355,7 @@ def pool(paths: list[Path], reference: str = "diffuser") -> str:
         diffs = [a - b for r, ref in zip(per, refs) for a, b in zip(r["scores"], ref["scores"])]
         d_seed, d_ep = mean_se(seed_diffs), mean_se(diffs)
         better, worse = sum(d > 0 for d in diffs), sum(d < 0 for d in diffs)
-        if name == reference:
-            verdict = ""
-        elif d_seed[0] > 2 * d_seed[1] and d_ep[0] > 2 * d_ep[1]:
-            verdict = "better"
-        elif d_seed[0] < -2 * d_seed[1] and d_ep[0] < -2 * d_ep[1]:
-            verdict = "worse"
-        else:
-            verdict = "no difference"
+        verdict = "" if name == reference else claim_verdict(seed_diffs, diffs)
         success = mean_se([100 * r["plan_check"].get("success_rate", float("nan")) for r in per])
         sim = mean_se([r["plan_check"]["sim_e_normalized"] for r in per])
         rel = mean_se(

@@ -21,6 +21,8 @@ import os
 import sys
 from pathlib import Path
 
+from torchrl_dadp.envs import claim_verdict, mean_se
+
 # Paper Table 1 (normalized scores; D4RL constants on D4RL's Maze2D).
 PAPER_T1 = {
     "maze2d-umaze": {
@@ -113,17 +115,10 @@ def _load(path: Path) -> dict:
     return json.loads(path.read_text())
 
 
-def _mean_se(values: list[float]) -> tuple[float, float]:
-    m = sum(values) / len(values)
-    if len(values) < 2:
-        return m, float("nan")
-    return m, math.sqrt(sum((x - m) ** 2 for x in values) / (len(values) - 1) / len(values))
-
-
 def _pool(means: list[float], ses: list[float]) -> str:
     if not means:
         return "—"
-    m, se = _mean_se(means)
+    m, se = mean_se(means)
     if len(means) == 1:
         se = ses[0]
     if math.isnan(se):
@@ -200,12 +195,7 @@ def curve(runs: Path, out_png: Path) -> str:
                     continue
                 xs = [u for u, _ in pts]
                 means = [sum(v) / len(v) for _, v in pts]
-                ses = [
-                    math.sqrt(sum((x - m) ** 2 for x in v) / (len(v) - 1) / len(v))
-                    if len(v) > 1
-                    else 0.0
-                    for (_, v), m in zip(pts, means)
-                ]
+                ses = [mean_se(v)[1] if len(v) > 1 else 0.0 for _, v in pts]
                 ax.errorbar(xs, means, yerr=ses, marker="o", capsize=3, label=label)
             ax.set_xlabel("diffusion updates")
             ax.set_ylabel("normalized score (mean ± s.e. over seeds)")
@@ -273,19 +263,6 @@ def table3(runs: Path) -> str:
     return "\n".join(lines)
 
 
-def _claim(seed_level: list[float], episodes: list[float]) -> str:
-    """docs/locomotion.md's claim rule: a difference counts only if the mean over seeds exceeds 2 s.e.
-    of the per-seed paired differences and the paired episodes' mean exceeds 2 of its s.e."""
-    if len(seed_level) < 2 or len(episodes) < 2:
-        return "–"
-    (m, se), (me, see) = _mean_se(seed_level), _mean_se(episodes)
-    if m > 2 * se and me > 2 * see:
-        return "better"
-    if m < -2 * se and me < -2 * see:
-        return "worse"
-    return "no difference"
-
-
 def seeds(runs: Path) -> str:
     """The ablation seed by seed: each variant's score, episode length, paired difference to the
     unaligned planner (same episodes and noise) and the simulator check of its plans; then per task
@@ -332,14 +309,14 @@ def seeds(runs: Path) -> str:
         for variant, d in deltas.items():
             e = episodes.get(variant, [])
             if e:
-                m, se = _mean_se(e)
+                m, se = mean_se(e)
                 over = f"{m:+.1f} ± {se:.1f} ({len(e)})"
                 counts = f"{sum(x > 0 for x in e)} / {sum(x < 0 for x in e)}"
             else:
                 over = counts = "–"
             pooled.append(
                 f"| {task_dir.name} | {variant} | {_pool(d, [float('nan')] * len(d))} | {over} "
-                f"| {counts} | {_claim(d, e)} | {len(d)} |"
+                f"| {counts} | {claim_verdict(d, e)} | {len(d)} |"
             )
     return "\n".join(lines + pooled)
 

@@ -313,6 +313,7 @@ def test_train_dynamics(tmp_path):
             str(ROOT / "examples" / "dynamics" / "train_dynamics.py"),
             "data.steps=3000",
             "optim.steps=50",
+            "dynamics.validation_interval=20",
             "threads=1",
             f"data.cache={tmp_path / 'cache'}",
             f"hydra.run.dir={run}",
@@ -321,6 +322,16 @@ def test_train_dynamics(tmp_path):
     )
     assert "| forward |" in out and "| inverse |" in out
     assert (run / "forward.pt").exists() and (run / "inverse.pt").exists()
+    # the app's stage: the best-by-validation weights (every 20 updates and at the last, 50),
+    # in the app's normalized space (min-max for the mazes)
+    from torchrl_dadp.checkpoints import load_dynamics_checkpoint
+
+    for kind in ("forward", "inverse"):
+        _, normalizers, saved = load_dynamics_checkpoint(run / f"{kind}.pt", kind=kind)
+        report = saved["extra"]["held_out"]
+        assert report["best_step"] in (20, 40, 50) and report["mse_normalized"] > 0
+        assert normalizers["observation"].kind == "limits"
+        assert f"| {kind} | {report['mse_normalized']:.5f} |" in out
 
 
 @pytest.mark.parametrize("task", ["maze2d-umaze", "hopper-medium"])

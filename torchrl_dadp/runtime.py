@@ -18,7 +18,7 @@ import ctypes.util
 
 import torch
 
-__all__ = ["keep_freed_memory", "resolve_device"]
+__all__ = ["keep_freed_memory", "resolve_device", "run_app", "start_process"]
 
 _M_TRIM_THRESHOLD = -1  # <malloc.h>
 _M_MMAP_THRESHOLD = -3
@@ -88,3 +88,29 @@ def resolve_device(name: str | None) -> torch.device:
     elif device.type != "cpu":
         raise ValueError(f"device={name!r}: only cpu and cuda devices are supported")
     return device
+
+
+def start_process(
+    *, threads: int, seed: int, device: str | None = "cpu", keep_memory: bool = True
+) -> torch.device:
+    """An app's process settings, in the apps' order: ``threads`` for torch, glibc keeping freed
+    memory (:func:`keep_freed_memory`, faster planning on CPU), the global seed; returns
+    :func:`resolve_device` of ``device``."""
+    torch.set_num_threads(threads)
+    if keep_memory:
+        keep_freed_memory()  # benchmarks/bench_allocator.py
+    torch.manual_seed(seed)
+    return resolve_device(device)
+
+
+def run_app(run, *args) -> None:
+    """``run(*args)``, where bad input (a ``ValueError``: a bad setting, a dataset or checkpoint
+    error; a missing file) ends the process with one line naming it on stderr and exit status 2;
+    anything else is a bug and keeps its traceback. The apps' ``main``."""
+    import sys
+
+    try:
+        run(*args)
+    except (ValueError, FileNotFoundError) as err:  # DatasetError, CheckpointError included
+        print(f"error: {err}", file=sys.stderr)
+        sys.exit(2)

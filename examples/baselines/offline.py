@@ -20,41 +20,36 @@ policy) on a GPU, the simulator staying on the CPU; MPPI plans on the CPU.
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
 import hydra
 import torch
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from torchrl_dadp.checkpoints import CheckpointError
-from torchrl_dadp.data import DatasetError, normalized_score
-from torchrl_dadp.envs import evaluate_policy
+from torchrl_dadp.data import normalized_score
+from torchrl_dadp.envs import EvalTask, evaluate_policy
 from torchrl_dadp.loggers import make_stage_logger
-from torchrl_dadp.runtime import keep_freed_memory, resolve_device
+from torchrl_dadp.runtime import run_app, start_process
 from torchrl_dadp.trainers import make_offline_trainer
 
 
 @hydra.main(config_path="", config_name="config", version_base="1.3")
 def main(cfg):
     """Bad input ends the run with one line naming it and exit status 2."""
-    try:
-        run(cfg)
-    except (DatasetError, CheckpointError, ValueError, FileNotFoundError) as err:
-        print(f"error: {err}", file=sys.stderr)
-        sys.exit(2)
+    run_app(run, cfg)
 
 
 def run(cfg):
     import utils
 
-    torch.set_num_threads(cfg.threads)
-    if cfg.get("keep_freed_memory", True):
-        keep_freed_memory()  # faster planning on CPU: benchmarks/bench_allocator.py
-    torch.manual_seed(cfg.seed)
-    device = resolve_device(cfg.get("device", "cpu"))
+    device = start_process(
+        threads=cfg.threads,
+        seed=cfg.seed,
+        device=cfg.get("device", "cpu"),
+        keep_memory=cfg.get("keep_freed_memory", True),
+    )
     logger = make_stage_logger(cfg.logger.backend, cfg.logger.exp_name)  # checked before training
-    task = utils.make_task(cfg)
+    task = EvalTask.from_config(cfg)
     rb = utils.make_replay_buffer(cfg)
     env = task.make_env(cfg.eval.seed)
 

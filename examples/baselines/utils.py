@@ -4,8 +4,6 @@ forward VAE -- on the DADP example's dataset, evaluated on the same episodes."""
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import torch
 from hydra.utils import get_original_cwd
 from omegaconf import OmegaConf
@@ -20,8 +18,8 @@ from torchrl.modules import MLP, ProbabilisticActor, TanhModule, TanhNormal, Val
 from torchrl.objectives import BCLoss, CQLLoss, IQLLoss, SoftUpdate, TD3BCLoss
 
 from torchrl_dadp.data import GaussianNormalizer, load_offline_dataset
-from torchrl_dadp.data.generate import cached_dataset, resolve_source
-from torchrl_dadp.envs import MAZES, EvalTask
+from torchrl_dadp.data.generate import dataset_from_config
+from torchrl_dadp.envs import MAZES
 from torchrl_dadp.modules import (
     ForwardDynamicsVAE,
     GoalReward,
@@ -55,11 +53,6 @@ def trainer_settings(cfg, rb) -> dict:
     }
 
 
-def make_task(cfg) -> EvalTask:
-    """The evaluation task (env, episode length, score names), shared by the examples."""
-    return EvalTask.from_config(cfg)
-
-
 def make_replay_buffer(cfg):
     """Single transitions of the same file the DADP example trains on (same cache, name, seed)."""
     if cfg.env.multi_goal:
@@ -67,20 +60,8 @@ def make_replay_buffer(cfg):
             "the baselines are single-task (their networks see the observation only); "
             "Multi2D needs goal-conditioned networks"
         )
-    if cfg.data.source is not None:
-        source = resolve_source(cfg.data.source, get_original_cwd())
-    else:
-        source = cached_dataset(
-            cfg.env.kind,
-            cfg.env.name,
-            cache=Path(get_original_cwd()) / cfg.data.cache,
-            steps=cfg.data.steps,
-            seed=cfg.data.seed,
-            level=cfg.data.level,
-            run=cfg.data.run,
-        )
     return load_offline_dataset(
-        source,
+        dataset_from_config(cfg, get_original_cwd()),
         batch_size=cfg.optim.batch_size,
         maze=cfg.env.name if cfg.env.kind == "maze2d" else None,
         maze2d_frame=cfg.data.get("frame", "auto"),

@@ -1,4 +1,4 @@
-# DADP end to end: dataset -> diffusion (+EMA) -> return predictor -> dynamics VAEs -> evaluation.
+# DADP end to end: dataset -> dynamics VAEs -> return predictor -> diffusion (+EMA) -> evaluation.
 # Every stage writes a checkpoint under the run folder and is skipped when it exists.
 # Composition: these defaults < task/<task> (the paper's settings for the task) < preset/<preset>
 # (cpu: 2-core sizes, paper: the task's values, smoke: seconds) < preset_task/<preset>_<task>

@@ -4,11 +4,11 @@
     python examples/dadp/dadp.py preset=paper task=maze2d-large  # the paper's settings (GPU)
     python examples/dadp/dadp.py preset=smoke                    # seconds, for tests
 
-Stages, each writing ``checkpoints/<stage>.pt`` in the run folder and skipped
-when that file exists: dataset (generated once into ``data.cache``),
-diffusion (+EMA, :class:`~torchrl_dadp.objectives.DiffusionLoss` and
-:class:`~torchrl_dadp.objectives.DiffuserEMA`, Diffuser's schedule), return predictor (when ``return_model.enabled``), forward and
-inverse VAEs, evaluation. Each training stage runs in TorchRL's ``Trainer``
+Stages, in the order they run, each writing ``checkpoints/<stage>.pt`` in the run folder and
+skipped when that file exists: dataset (generated once into ``data.cache``), forward and inverse
+VAEs (best by validation), return predictor (when ``return_model.enabled``), diffusion (+EMA,
+:class:`~torchrl_dadp.objectives.DiffusionLoss` and :class:`~torchrl_dadp.objectives.DiffuserEMA`,
+Diffuser's schedule; last, so that evaluating it along training has J and the VAEs), evaluation. Each training stage runs in TorchRL's ``Trainer``
 (:func:`~torchrl_dadp.trainers.make_offline_trainer`) and checkpoints its
 state every ``checkpoint_interval`` updates, so an interrupted stage resumes
 where it stopped. The evaluation runs every variant on the same
@@ -28,7 +28,6 @@ from __future__ import annotations
 import functools
 import json
 import logging
-import sys
 import time
 from pathlib import Path
 
@@ -38,7 +37,6 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import OmegaConf
 
 from torchrl_dadp.checkpoints import (
-    CheckpointError,
     load_diffusion_checkpoint,
     load_dynamics_checkpoint,
     load_return_checkpoint,
@@ -47,9 +45,10 @@ from torchrl_dadp.checkpoints import (
     save_planner_spec,
     save_return_checkpoint,
 )
-from torchrl_dadp.data import DatasetError, normalized_score
+from torchrl_dadp.data import normalized_score
 from torchrl_dadp.envs import (
     MAZES,
+    EvalTask,
     PlanRecorder,
     check_plans,
     evaluate_batched,
@@ -64,7 +63,7 @@ from torchrl_dadp.envs import (
 )
 from torchrl_dadp.modules import DynamicsEnergy
 from torchrl_dadp.objectives import DiffusionLoss, DynamicsVAELoss, ReturnLoss
-from torchrl_dadp.runtime import keep_freed_memory
+from torchrl_dadp.runtime import run_app, start_process
 
 log = logging.getLogger("dadp")  # Hydra: the console and <run folder>/dadp.log
 
@@ -73,26 +72,48 @@ log = logging.getLogger("dadp")  # Hydra: the console and <run folder>/dadp.log
 def main(cfg):
     """Bad input (a missing dataset, a checkpoint of another env, a bad setting) ends the run with
     one line naming it and exit status 2; anything else is a bug and keeps its traceback."""
-    try:
-        run(cfg)
-    except (DatasetError, CheckpointError, ValueError, FileNotFoundError) as err:
-        print(f"error: {err}", file=sys.stderr)
-        sys.exit(2)
+    run_app(run, cfg)
 
 
 def run(cfg):
+    """The stages in order; each is skipped when its checkpoint exists (and was made with these
+    settings), then the evaluation of every variant."""
     import utils
 
     utils.check_config(cfg)
-    torch.set_num_threads(cfg.threads)
-    if cfg.get("keep_freed_memory", True):
-        keep_freed_memory()  # faster planning on CPU: benchmarks/bench_allocator.py
-    torch.manual_seed(cfg.seed)
-    device = utils.make_device(cfg)
+    device = start_process(
+        threads=cfg.threads,
+        seed=cfg.seed,
+        device=cfg.get("device", "cpu"),
+        keep_memory=cfg.get("keep_freed_memory", True),
+    )
     ckpt = Path("checkpoints")
     ckpt.mkdir(exist_ok=True)
+    rb, layout, normalizers = load_data(cfg, device)
+    # finished stages are skipped: refuse any built with other settings before training anything
+    utils.check_finished_stages(cfg, ckpt, layout, rb, normalizers)
+    vaes, held_out = train_dynamics(cfg, ckpt, rb, layout, normalizers, device)
+    J = train_return(cfg, ckpt, rb, layout, normalizers, device)
+    # the diffusion model last: evaluating it along training needs J and the VAEs
+    model, normalizers = train_diffusion(cfg, ckpt, rb, layout, normalizers, device, J, vaes)
+    # the settings load_planner(run folder, variant) rebuilds this evaluation's planners from
+    suffix = f"_{cfg.eval.tag}" if cfg.eval.tag else ""
+    save_planner_spec(
+        ckpt / f"planner{suffix}.json",
+        utils.make_planner_spec(cfg),
+        training_horizon=cfg.data.horizon,
+        variants=list(cfg.eval.variants),
+        named=utils.named_planners(cfg),
+    )
+    rows, series, checks = evaluate_variants(cfg, model, normalizers, layout, J, vaes)
+    write_results(cfg, rows, series, checks, held_out, suffix)
 
-    # ---- dataset
+
+def load_data(cfg, device):
+    """The replay buffer of the dataset (generated once into ``data.cache``), its layout and
+    the normalizers fitted on it."""
+    import utils
+
     path = utils.make_dataset_path(cfg)
     rb = utils.make_replay_buffer(cfg, path)
     data = rb.transitions
@@ -101,15 +122,18 @@ def run(cfg):
     )
     if "maze2d_frame" in rb.metadata and rb.metadata["maze2d_frame"].startswith("d4rl"):
         log.info(f"dataset: {rb.metadata['maze2d_frame']}")
-    layout = utils.make_layout(data)
-    normalizers = utils.make_normalizers(cfg, data)
+    return rb, utils.make_layout(data), utils.make_normalizers(cfg, data)
 
-    # finished stages are skipped: refuse any built with other settings before training anything
-    utils.check_finished_stages(cfg, ckpt, layout, rb, normalizers)
 
-    # ---- dynamics VAEs
+def train_dynamics(cfg, ckpt, rb, layout, normalizers, device):
+    """Both dynamics VAEs on the first transitions, best by validation on the held-out rest
+    (App. C.3): ``({kind: VAE}, {kind: held-out report})``."""
+    import utils
+
     vaes, held_out = {}, {}
-    train_part, test_part = utils.split_transitions(data, cfg.dynamics.validation_fraction)
+    train_part, test_part = utils.split_transitions(
+        rb.transitions, cfg.dynamics.validation_fraction
+    )
     transitions = utils.make_transition_buffer(train_part)
     for kind in ("forward", "inverse"):
         utils.announce_stage(kind, ckpt)
@@ -140,25 +164,35 @@ def run(cfg):
         vaes[kind], _, saved = load_dynamics_checkpoint(ckpt / f"{kind}.pt", kind=kind)
         vaes[kind] = vaes[kind].to(device).eval()
         held_out[kind] = saved["extra"].get("held_out")
+    return vaes, held_out
 
-    # ---- return predictor
-    J = None
-    if cfg.return_model.enabled:
-        utils.announce_stage("return", ckpt)
-        if not (ckpt / "return.pt").exists():
-            J = utils.make_return_predictor(cfg, layout).to(device)
-            loc, scale = ReturnLoss.fit_target(data["return_to_go"])
-            process = utils.make_diffusion(cfg, layout).process  # the schedule J is trained on
-            loss = ReturnLoss(J, process, layout, target_loc=loc, target_scale=scale)
-            utils.train_stage(
-                cfg, "return", loss, rb, normalizers, cfg.return_model, dataset=rb.digest()
-            )
-            save_return_checkpoint(ckpt / "return.pt", J, target_loc=loc, target_scale=scale)
-            utils.finish_stage("return")
-        J, _, _, _ = load_return_checkpoint(ckpt / "return.pt")
-        J = J.to(device).eval()
 
-    # ---- diffusion model (+EMA), last: evaluating it along training needs J and the VAEs
+def train_return(cfg, ckpt, rb, layout, normalizers, device):
+    """The return predictor J on noised windows (``None`` when ``return_model.enabled`` is off)."""
+    import utils
+
+    if not cfg.return_model.enabled:
+        return None
+    utils.announce_stage("return", ckpt)
+    if not (ckpt / "return.pt").exists():
+        J = utils.make_return_predictor(cfg, layout).to(device)
+        loc, scale = ReturnLoss.fit_target(rb.transitions["return_to_go"])
+        process = utils.make_diffusion(cfg, layout).process  # the schedule J is trained on
+        loss = ReturnLoss(J, process, layout, target_loc=loc, target_scale=scale)
+        utils.train_stage(
+            cfg, "return", loss, rb, normalizers, cfg.return_model, dataset=rb.digest()
+        )
+        save_return_checkpoint(ckpt / "return.pt", J, target_loc=loc, target_scale=scale)
+        utils.finish_stage("return")
+    J, _, _, _ = load_return_checkpoint(ckpt / "return.pt")
+    return J.to(device).eval()
+
+
+def train_diffusion(cfg, ckpt, rb, layout, normalizers, device, J, vaes):
+    """The diffusion model with its EMA, evaluated along training when ``eval.every`` is set:
+    ``(EMA model in eval mode, the normalizers saved with it)``."""
+    import utils
+
     utils.announce_stage("diffusion", ckpt)
     if not (ckpt / "diffusion.pt").exists():
         model = utils.make_diffusion(cfg, layout).to(device)
@@ -188,24 +222,18 @@ def run(cfg):
         utils.save_curve(evaluation)
         utils.finish_stage("diffusion")
     model, normalizers, _ = load_diffusion_checkpoint(ckpt / "diffusion.pt")
-    model = model.to(device).eval()
-    normalizers = {k: n.to(device) for k, n in normalizers.items()}
-    # the settings load_planner(run folder, variant) rebuilds this evaluation's planners from
-    suffix = f"_{cfg.eval.tag}" if cfg.eval.tag else ""
-    save_planner_spec(
-        ckpt / f"planner{suffix}.json",
-        utils.make_planner_spec(cfg),
-        training_horizon=cfg.data.horizon,
-        variants=list(cfg.eval.variants),
-        named=utils.named_planners(cfg),
-    )
+    return model.to(device).eval(), {k: n.to(device) for k, n in normalizers.items()}
 
-    # ---- evaluation
+
+def evaluate_variants(cfg, model, normalizers, layout, J, vaes):
+    """Every variant of ``eval.variants`` on the same seeded episodes with the same sampling noise,
+    and the simulator check of its plans: ``(rows, E_eval series, plan checks)``."""
+    import utils
+
     logger = utils.make_logger(cfg, "eval")
-    task = utils.make_task(cfg)
+    task = EvalTask.from_config(cfg)
     # the sequential evaluation reuses one env; the batched one builds its own SerialEnv
     env = None if cfg.eval.batched else task.make_env(cfg.eval.seed)
-    max_steps, name, d4rl_name = task.max_steps, task.score_name, task.d4rl_score_name
     rows, series, checks = [], {}, {}
     simulator = make_simulator(cfg.env.kind, cfg.env.name)
     energies = {k: DynamicsEnergy(v, layout) for k, v in vaes.items()}
@@ -216,38 +244,7 @@ def run(cfg):
         planner = utils.make_planner(
             cfg, variant, model, normalizers, return_predictor=J, vaes=vaes, action_spec=action_spec
         )
-        # common random numbers: every variant draws the same sampling noise, whatever ran before
-        torch.manual_seed(cfg.eval.seed)
-        start = time.perf_counter()
-        with PlanRecorder(planner) as record:
-            if cfg.eval.batched:  # every episode's plans in one denoiser batch
-                summary, rollout = evaluate_batched(
-                    functools.partial(task.make_env, None),
-                    planner,
-                    num_episodes=cfg.eval.episodes,
-                    max_steps=max_steps,
-                    score_name=name,
-                    seed=cfg.eval.seed,
-                )
-                steps = rollout.numel()
-                first = rollout[0][rollout[0].get(("collector", "mask"))]  # env 0's episode
-            else:
-                summary, episodes = evaluate_policy(
-                    env,
-                    planner,
-                    num_episodes=cfg.eval.episodes,
-                    max_steps=max_steps,
-                    score_name=name,
-                    seed=cfg.eval.seed,
-                )
-                steps = int(episodes["episode_length"].sum())
-                first = None
-        elapsed = time.perf_counter() - start
-        summary["seconds_per_step"] = elapsed / max(steps, 1)
-        log.info(
-            f"evaluation: {variant}: score {summary['score_mean']:.1f} ± {summary['score_se']:.1f} "
-            f"({name}) over {summary['episodes']} episodes, {elapsed:.0f} s"
-        )
+        summary, first, record = _evaluate(cfg, task, env, planner, variant)
         # every plan of the evaluation against the true dynamics (and E under both VAEs)
         checks[variant] = summary["plan_check"] = check_plans(
             record.plans[: cfg.eval.check_plans],
@@ -261,13 +258,13 @@ def run(cfg):
         if first is None:  # sequential evaluation: one more episode for E_eval and the plot
             env.set_seed(cfg.eval.seed)
             torch.manual_seed(cfg.eval.seed)  # its plans too: a rerun reproduces E_eval
-            first = with_policy_state(env, planner).rollout(max_steps, policy=planner)
+            first = with_policy_state(env, planner).rollout(task.max_steps, policy=planner)
         series[variant] = plan_inconsistency(first, layout).tolist()
         if cfg.env.kind == "maze2d":
             plot_maze_plans(
                 first, MAZES[cfg.env.name], layout, f"plans_{variant}.png", title=variant
             )
-        summary["d4rl_score"] = normalized_score(d4rl_name, summary["return_mean"])
+        summary["d4rl_score"] = normalized_score(task.d4rl_score_name, summary["return_mean"])
         summary["e_eval"] = float(sum(series[variant]))
         summary["fallbacks"] = planner.fallbacks  # non-finite actions replaced by zeros
         rows.append((variant, summary))
@@ -278,6 +275,44 @@ def run(cfg):
     if env is not None:
         env.close()
     simulator.close()
+    return rows, series, checks
+
+
+def _evaluate(cfg, task, env, planner, variant):
+    """One variant's episodes: ``(summary, env 0's episode or None, its PlanRecorder)``."""
+    # common random numbers: every variant draws the same sampling noise, whatever ran before
+    torch.manual_seed(cfg.eval.seed)
+    start = time.perf_counter()
+    settings = dict(
+        num_episodes=cfg.eval.episodes,
+        max_steps=task.max_steps,
+        score_name=task.score_name,
+        seed=cfg.eval.seed,
+    )
+    with PlanRecorder(planner) as record:
+        if cfg.eval.batched:  # every episode's plans in one denoiser batch
+            make_env = functools.partial(task.make_env, None)
+            summary, rollout = evaluate_batched(make_env, planner, **settings)
+            steps = rollout.numel()
+            first = rollout[0][rollout[0].get(("collector", "mask"))]  # env 0's episode
+        else:
+            summary, episodes = evaluate_policy(env, planner, **settings)
+            steps = int(episodes["episode_length"].sum())
+            first = None
+    elapsed = time.perf_counter() - start
+    summary["seconds_per_step"] = elapsed / max(steps, 1)
+    log.info(
+        f"evaluation: {variant}: score {summary['score_mean']:.1f} ± {summary['score_se']:.1f} "
+        f"({task.score_name}) over {summary['episodes']} episodes, {elapsed:.0f} s"
+    )
+    return summary, first, record
+
+
+def write_results(cfg, rows, series, checks, held_out, suffix):
+    """The tables (log, ``results.md``), ``results.json`` and the plots."""
+    import utils
+
+    name = EvalTask.from_config(cfg).score_name
     plot_inconsistency(series, "e_eval.png")
     plot_plan_check(checks, "plan_check.png", title=f"simulator check of every plan ({name})")
     base = dict(rows).get("diffuser")

@@ -21,7 +21,7 @@ from torchrl_dadp.data import (
     LimitsNormalizer,
     load_offline_dataset,
 )
-from torchrl_dadp.data.generate import cached_dataset, resolve_source
+from torchrl_dadp.data.generate import dataset_from_config
 from torchrl_dadp.envs import MAZES, EvalTask
 from torchrl_dadp.loggers import check_logger_backend, make_stage_logger
 from torchrl_dadp.modules import (
@@ -99,17 +99,7 @@ def make_device(cfg) -> torch.device:
 
 def make_dataset_path(cfg) -> Path:
     """The dataset file: ``cfg.data.source``, or one generated once into the cache."""
-    if cfg.data.source is not None:
-        return resolve_source(cfg.data.source, get_original_cwd())
-    return cached_dataset(
-        cfg.env.kind,
-        cfg.env.name,
-        cache=Path(get_original_cwd()) / cfg.data.cache,
-        steps=cfg.data.steps,
-        seed=cfg.data.seed,
-        level=cfg.data.level,
-        run=cfg.data.run,
-    )
+    return dataset_from_config(cfg, get_original_cwd())
 
 
 def make_replay_buffer(cfg, path, batch_size: int | None = None):
@@ -390,7 +380,7 @@ def make_training_evaluation(cfg, loss, normalizers, *, return_predictor=None, v
     is 0."""
     if not cfg.eval.every:
         return []
-    task = make_task(cfg)
+    task = EvalTask.from_config(cfg)
 
     def policy_of(variant):
         def policy(trainer):
@@ -539,11 +529,6 @@ def finish_stage(stage: str) -> None:
 # ====================================================================
 # Environment and planner
 # ----------------------------------------------------------------------
-
-
-def make_task(cfg) -> EvalTask:
-    """The evaluation task (env, episode length, score names), shared by the examples."""
-    return EvalTask.from_config(cfg)
 
 
 def plan_check_table(checks: dict) -> str:

@@ -8,6 +8,7 @@ data:
   seed: 0
   cache: datasets       # generated files go here (relative to the run folder's parent)
   test_fraction: 0.1    # held out by episode order: the last 10 % of transitions
+  normalizer: auto      # the app's: limits for the mazes, gaussian for MuJoCo (or limits | gaussian)
 
 dynamics:
   hidden_dim: 256
@@ -15,6 +16,7 @@ dynamics:
   kl_weight: 0.1        # 1.0 is the plain ELBO; 0.1 keeps more of x in z (see README, Table 4)
   mse_weight: 1.0
   residual: true        # forward model predicts s' - s
+  validation_interval: 1000   # updates between held-out evaluations; the best VAE is kept
 
 optim:
   lr: 1.0e-3
@@ -23,6 +25,7 @@ optim:
 
 logger:
   backend: csv
+  log_interval: 100
   exp_name: dynamics_${data.task}
 
 seed: 0

@@ -3,22 +3,25 @@
     python examples/dynamics/train_dynamics.py data.maze=umaze optim.steps=20000
     python examples/dynamics/train_dynamics.py data.task=hopper-medium data.steps=1000000
 
-Both VAEs train on Gaussian-normalized transitions (the diffusion model's space),
-on the first 90 % of the dataset; the last 10 % is the held-out test set. Each
-is saved as a checkpoint (``forward.pt``, ``inverse.pt``) with its normalizers;
-the table (normalized and raw units, with the copy-the-state / mean-action
-baselines and the paper's value) is printed and written to ``table4.md``.
+The VAEs train as the DADP app trains them (:func:`~torchrl_dadp.trainers.train_dynamics_vae`:
+TorchRL's Trainer on i.i.d. transitions of the first 90 % of the dataset, held-out MSE on the last
+10 % every ``dynamics.validation_interval`` updates, the best weights kept), in the app's
+normalized space: the normalizers fitted on the whole dataset, min-max (``limits``) for the mazes
+and Gaussian for MuJoCo, as the app's task configs set them (``data.normalizer``). Each is saved
+as a checkpoint (``forward.pt``, ``inverse.pt``) with its normalizers; the table (normalized and
+raw units, with the copy-the-state / mean-action baselines and the paper's value) is printed and
+written to ``table4.md``.
 """
 
 from __future__ import annotations
 
 import hydra
-import torch
-import tqdm
 
 from torchrl_dadp.checkpoints import save_dynamics_checkpoint
+from torchrl_dadp.files import atomic_path
 from torchrl_dadp.loggers import make_stage_logger
-from torchrl_dadp.objectives import dynamics_test_mse
+from torchrl_dadp.runtime import run_app, start_process
+from torchrl_dadp.trainers import split_transitions, train_dynamics_vae
 
 PAPER_TABLE4 = {  # (forward, inverse) held-out MSE, paper Table 4
     "halfcheetah-medium-expert": (0.8538, 0.0086),
@@ -38,45 +41,39 @@ PAPER_TABLE4 = {  # (forward, inverse) held-out MSE, paper Table 4
 
 @hydra.main(config_path="", config_name="config", version_base="1.3")
 def main(cfg):
+    """Bad input ends the run with one line naming it and exit status 2."""
+    run_app(run, cfg)
+
+
+def run(cfg):
     import utils
 
-    torch.set_num_threads(cfg.threads)
-    torch.manual_seed(cfg.seed)
-    logger = make_stage_logger(cfg.logger.backend, cfg.logger.exp_name)
+    start_process(threads=cfg.threads, seed=cfg.seed)
     data = utils.make_dataset(cfg)
-    train, test = utils.split(data, cfg.data.test_fraction)
-    obs_norm, act_norm = utils.make_normalizers(train)
-    train_n = utils.normalized(train, obs_norm, act_norm)
+    normalizers = utils.make_normalizers(cfg, data)
+    train, test = split_transitions(data, cfg.data.test_fraction)
     obs_dim, act_dim = data["observation"].shape[-1], data["action"].shape[-1]
-
     rows = []
     for k, kind in enumerate(("forward", "inverse")):
         vae = utils.make_vae(cfg, kind, obs_dim, act_dim)
-        loss = utils.make_loss(cfg, vae)
-        optimizer = utils.make_optimizer(cfg, loss)
-        for step in tqdm.trange(cfg.optim.steps, desc=f"{kind} VAE"):
-            idx = torch.randint(0, train_n.shape[0], (cfg.optim.batch_size,))
-            out = loss(train_n[idx])
-            total = out["loss_reconstruction"] + out["loss_kl"] + out["loss_mse"]
-            optimizer.zero_grad()
-            total.backward()
-            optimizer.step()
-            if logger is not None and step % 100 == 0:
-                for key in ("loss_reconstruction", "loss_kl", "loss_mse"):
-                    logger.log_scalar(f"{kind}/{key}", out[key].item(), step=step)
-        report = dynamics_test_mse(
-            vae,
-            test["observation"],
-            test["action"],
-            test["next", "observation"],
-            observation_normalizer=obs_norm,
-            action_normalizer=act_norm,
+        report = train_dynamics_vae(
+            utils.make_loss(cfg, vae),
+            train,
+            test,
+            normalizers,
+            batch_size=cfg.optim.batch_size,
+            steps=cfg.optim.steps,
+            lr=cfg.optim.lr,
+            validation_interval=cfg.dynamics.validation_interval,
+            logger=make_stage_logger(cfg.logger.backend, f"{cfg.logger.exp_name}_{kind}"),
+            log_interval=cfg.logger.log_interval,
+            progress_desc=f"{kind} VAE",
         )
         save_dynamics_checkpoint(
             f"{kind}.pt",
             vae,
-            normalizers={"observation": obs_norm, "action": act_norm},
-            extra={"test_mse": report, "steps": cfg.optim.steps},
+            normalizers=normalizers,
+            extra={"held_out": report, "steps": cfg.optim.steps},
         )
         paper = (
             PAPER_TABLE4.get(cfg.data.task, (float("nan"),) * 2)[k]
@@ -86,18 +83,19 @@ def main(cfg):
         rows.append((kind, report, paper))
 
     lines = [
-        "| model | test MSE (normalized) | test MSE (raw) | baseline | baseline MSE (raw) | paper Table 4 |",
-        "|---|---|---|---|---|---|",
+        "| model | test MSE (normalized) | test MSE (raw) | baseline | baseline MSE (raw) "
+        "| best update | paper Table 4 |",
+        "|---|---|---|---|---|---|---|",
     ]
     for kind, r, paper in rows:
         lines.append(
             f"| {kind} | {r['mse_normalized']:.5f} | {r['mse_raw']:.5f} | {r['baseline']} | "
-            f"{r['baseline_mse_raw']:.5f} | {paper:.4f} |"
+            f"{r['baseline_mse_raw']:.5f} | {r['best_step']} | {paper:.4f} |"
         )
     table = "\n".join(lines)
     print(table)
-    with open("table4.md", "w") as f:
-        f.write(table + "\n")
+    with atomic_path("table4.md", overwrite=True) as tmp:
+        tmp.write_text(table + "\n")
 
 
 if __name__ == "__main__":

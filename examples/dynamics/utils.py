@@ -6,11 +6,10 @@ from pathlib import Path
 
 from hydra.utils import get_original_cwd
 
-from torchrl_dadp.data import GaussianNormalizer, load_offline_dataset
+from torchrl_dadp.data import GaussianNormalizer, LimitsNormalizer, load_offline_dataset
 from torchrl_dadp.data.generate import cached_dataset
 from torchrl_dadp.modules import ForwardDynamicsVAE, InverseDynamicsVAE
 from torchrl_dadp.objectives import DynamicsVAELoss
-from torchrl_dadp.trainers import make_adam
 
 # ====================================================================
 # Data
@@ -57,21 +56,18 @@ def make_dataset(cfg):
     return load_offline_dataset(source).transitions
 
 
-def split(data, test_fraction: float):
-    n = data.shape[0]
-    cut = int(round(n * (1 - test_fraction)))
-    return data[:cut], data[cut:]
-
-
-def make_normalizers(train):
-    return GaussianNormalizer.fit(train["observation"]), GaussianNormalizer.fit(train["action"])
-
-
-def normalized(data, obs_norm, act_norm):
-    """The transitions in the VAEs' space: the normalizers applied as TorchRL transforms."""
-    td = data.select("observation", "action", ("next", "observation"))
-    td = obs_norm.to_transform(in_keys=["observation", ("next", "observation")])(td)
-    return act_norm.to_transform(in_keys=["action"])(td)
+def make_normalizers(cfg, data) -> dict:
+    """The DADP app's normalizers of the task (``data.normalizer``: ``auto`` is ``limits`` for the
+    mazes, ``gaussian`` for MuJoCo), fitted on the whole dataset."""
+    kind = cfg.data.normalizer
+    if kind == "auto":
+        kind = "limits" if parse_task(cfg.data.task)[0] == "maze2d" else "gaussian"
+    if kind not in ("limits", "gaussian"):
+        raise ValueError(f"data.normalizer={kind!r}: expected auto, limits or gaussian")
+    cls = LimitsNormalizer if kind == "limits" else GaussianNormalizer
+    obs = cls.fit(data["observation"], in_keys=["observation", ("next", "observation")])
+    act = cls.fit(data["action"], in_keys=["action"])
+    return {"observation": obs, "action": act}
 
 
 # ====================================================================
@@ -92,7 +88,3 @@ def make_loss(cfg, vae):
     return DynamicsVAELoss(
         vae, kl_weight=cfg.dynamics.kl_weight, mse_weight=cfg.dynamics.mse_weight
     )
-
-
-def make_optimizer(cfg, loss):
-    return make_adam(loss.parameters(), lr=cfg.optim.lr)

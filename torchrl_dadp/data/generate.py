@@ -376,6 +376,24 @@ def _stale_actors(found: str | None, path: Path, env_name: str, level: str, run)
     )
 
 
+def dataset_from_config(cfg, root: str | os.PathLike) -> str | Path:
+    """The dataset of an app config: ``data.source`` (a path or ``d4rl:`` / ``minari:`` name,
+    relative paths against ``root``), or the file :func:`cached_dataset` generates once under
+    ``root / data.cache`` for ``env.kind`` / ``env.name`` and ``data.{steps, seed, level, run}``.
+    ``root`` is the directory the app was started in (Hydra's original cwd)."""
+    if cfg.data.source is not None:
+        return resolve_source(cfg.data.source, root)
+    return cached_dataset(
+        cfg.env.kind,
+        cfg.env.name,
+        cache=Path(root) / cfg.data.cache,
+        steps=cfg.data.steps,
+        seed=cfg.data.seed,
+        level=cfg.data.level,
+        run=cfg.data.run,
+    )
+
+
 def cached_dataset(
     kind: str,
     name: str,

@@ -2,9 +2,11 @@
 
 from torchrl_dadp.envs.evaluation import (
     bootstrap_interval,
+    claim_verdict,
     evaluate_batched,
     evaluate_policy,
     evaluate_policy_sharded,
+    mean_se,
     paired_difference,
     plan_inconsistency,
     plot_inconsistency,
@@ -35,6 +37,8 @@ from torchrl_dadp.envs.plan_check import (
 from torchrl_dadp.envs.tasks import EvalTask
 
 __all__ = [
+    "claim_verdict",
+    "mean_se",
     "EvalTask",
     "d4rl_maze2d_to_pointmaze",
     "maze2d_frame_of",

@@ -65,6 +65,44 @@ def score_summary(returns, name: str) -> dict[str, float]:
     }
 
 
+def mean_se(values) -> tuple[float, float]:
+    """Mean and standard error (``std(ddof=1) / √n``; NaN for fewer than 2 values).
+
+    Examples:
+        >>> mean_se([1.0, 2.0, 3.0])
+        (2.0, 0.5773502691896258)
+        >>> mean_se([4.0])
+        (4.0, nan)
+    """
+    v = np.asarray(values, dtype=np.float64).reshape(-1)
+    if len(v) == 0:
+        raise ValueError("mean_se needs at least one value")
+    se = float(v.std(ddof=1) / math.sqrt(len(v))) if len(v) > 1 else float("nan")
+    return float(v.mean()), se
+
+
+def claim_verdict(seed_differences, episode_differences) -> str:
+    """The project's claim rule for a paired comparison over training seeds (docs/protocol.md):
+    ``"better"`` / ``"worse"`` only when the mean paired difference is beyond 2 s.e. both over the
+    seeds' mean differences and over all paired episodes; ``"no difference"`` otherwise; ``"–"``
+    with fewer than 2 of either.
+
+    Examples:
+        >>> claim_verdict([2.0, 2.5, 1.5], [2.0, 3.0, 1.0, 2.0, 2.5, 1.5])
+        'better'
+        >>> claim_verdict([2.0, -1.0, 1.0], [2.0, -1.0, 1.0])
+        'no difference'
+    """
+    if len(seed_differences) < 2 or len(episode_differences) < 2:
+        return "–"
+    (m, se), (me, see) = mean_se(seed_differences), mean_se(episode_differences)
+    if m > 2 * se and me > 2 * see:
+        return "better"
+    if m < -2 * se and me < -2 * see:
+        return "worse"
+    return "no difference"
+
+
 def paired_difference(scores, baseline) -> tuple[float, float]:
     """Mean and standard error of the per-episode differences ``scores − baseline``.
 

@@ -42,6 +42,12 @@ Examples:
     3
 """
 
+from torchrl_dadp.trainers.dynamics import (
+    dynamics_held_out,
+    split_transitions,
+    train_dynamics_vae,
+    transition_buffer,
+)
 from torchrl_dadp.trainers.hooks import (
     BestValidationHook,
     OfflineUpdates,
@@ -63,4 +69,8 @@ __all__ = [
     "make_offline_trainer",
     "make_adam",
     "check_trainer_state",
+    "dynamics_held_out",
+    "split_transitions",
+    "train_dynamics_vae",
+    "transition_buffer",
 ]
