@@ -64,6 +64,7 @@ from torchrl_dadp.envs import (
 from torchrl_dadp.modules import DynamicsEnergy
 from torchrl_dadp.objectives import DiffusionLoss, DynamicsVAELoss, ReturnLoss
 from torchrl_dadp.runtime import run_app, start_process
+from torchrl_dadp.trainers import dynamics_held_out, split_transitions, transition_buffer
 
 log = logging.getLogger("dadp")  # Hydra: the console and <run folder>/dadp.log
 
@@ -131,10 +132,8 @@ def train_dynamics(cfg, ckpt, rb, layout, normalizers, device):
     import utils
 
     vaes, held_out = {}, {}
-    train_part, test_part = utils.split_transitions(
-        rb.transitions, cfg.dynamics.validation_fraction
-    )
-    transitions = utils.make_transition_buffer(train_part)
+    train_part, test_part = split_transitions(rb.transitions, cfg.dynamics.validation_fraction)
+    transitions = transition_buffer(train_part)
     for kind in ("forward", "inverse"):
         utils.announce_stage(kind, ckpt)
         if not (ckpt / f"{kind}.pt").exists():
@@ -154,7 +153,7 @@ def train_dynamics(cfg, ckpt, rb, layout, normalizers, device):
             )
             validation.restore()  # the best-by-validation VAE (App. C.3)
             report = {
-                **utils.vae_held_out(vae, test_part, normalizers),
+                **dynamics_held_out(vae, test_part, normalizers),
                 "best_step": validation.best_step,
             }
             save_dynamics_checkpoint(

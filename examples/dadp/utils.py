@@ -13,7 +13,6 @@ from pathlib import Path
 import torch
 from hydra.utils import get_original_cwd
 from omegaconf import OmegaConf
-from torchrl.data import RandomSampler, TensorDictReplayBuffer, TensorStorage
 
 from torchrl_dadp.checkpoints import CheckpointError, check_named_planners
 from torchrl_dadp.data import (
@@ -34,12 +33,13 @@ from torchrl_dadp.modules import (
     TrajectoryDiffusion,
     TransitionLayout,
 )
-from torchrl_dadp.objectives import DiffuserEMA, dynamics_test_mse
+from torchrl_dadp.objectives import DiffuserEMA
 from torchrl_dadp.runtime import resolve_device
 from torchrl_dadp.trainers import (
     BestValidationHook,
     PlannerEvaluationHook,
     check_trainer_state,
+    dynamics_held_out,
     make_offline_trainer,
 )
 
@@ -334,43 +334,13 @@ def make_logger(cfg, stage: str):
     return make_stage_logger(cfg.logger.backend, f"{cfg.logger.exp_name}_{stage}")
 
 
-def split_transitions(data, fraction: float):
-    """``(train, held_out)``: the last ``fraction`` of the transitions held out (App. C.3's split)."""
-    if not 0.0 < fraction < 1.0:
-        raise ValueError(f"dynamics.validation_fraction={fraction!r}: expected a number in (0, 1)")
-    cut = int(round(data.shape[0] * (1.0 - fraction)))
-    return data[:cut], data[cut:]
-
-
-def vae_held_out(vae, held_out, normalizers) -> dict:
-    """Held-out MSE of the mean predictor in normalized and raw units, with its baseline (Table 4)."""
-    was_training = vae.training
-    vae.eval()
-    try:
-        return dynamics_test_mse(
-            vae,
-            held_out["observation"],
-            held_out["action"],
-            held_out["next", "observation"],
-            observation_normalizer=normalizers["observation"],
-            action_normalizer=normalizers["action"],
-        )
-    finally:
-        vae.train(was_training)
-
-
 def make_vae_validation(cfg, vae, held_out, normalizers) -> BestValidationHook:
     """Held-out MSE every ``dynamics.validation_interval`` updates; the best weights are kept."""
     return BestValidationHook(
-        lambda: vae_held_out(vae, held_out, normalizers),
+        lambda: dynamics_held_out(vae, held_out, normalizers),
         vae,
         interval=cfg.dynamics.validation_interval,
     )
-
-
-def make_transition_buffer(data):
-    """Single transitions of the loaded dataset (no copy), sampled i.i.d. (the dynamics VAEs)."""
-    return TensorDictReplayBuffer(storage=TensorStorage(data), sampler=RandomSampler())
 
 
 def make_training_evaluation(cfg, loss, normalizers, *, return_predictor=None, vaes=None):
