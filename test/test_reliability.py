@@ -188,20 +188,18 @@ def test_dadp_app_refuses_a_stage_trained_with_other_settings(tmp_path):
 def test_check_reused_names_every_differing_setting():
     from torchrl_dadp.checkpoints import CheckpointError
     from torchrl_dadp.modules import ForwardDynamicsVAE, ReturnPredictor
+    from torchrl_dadp.trainers import check_reused
 
-    utils = example_utils("dadp")
     J = ReturnPredictor(6, 16, dim=8, dim_mults=(1, 4))
-    utils.check_reused(
-        "return.pt", J, ReturnPredictor(6, 16, dim=8, dim_mults=[1, 4])
-    )  # lists = tuples
+    check_reused("return.pt", J, ReturnPredictor(6, 16, dim=8, dim_mults=[1, 4]))  # lists = tuples
     other = ReturnPredictor(6, 32, dim=8, dim_mults=(1, 8))
     with pytest.raises(
         CheckpointError,
         match=r"dim_mults=\[1, 4\] there, \[1, 8\] in the config; horizon=16 there, 32",
     ):
-        utils.check_reused("return.pt", J, other)
+        check_reused("return.pt", J, other)
     with pytest.raises(CheckpointError, match="latent_dim=32 there, 16 in the config"):
-        utils.check_reused(
+        check_reused(
             "forward.pt", ForwardDynamicsVAE(4, 2), ForwardDynamicsVAE(4, 2, latent_dim=16)
         )
 

@@ -28,7 +28,7 @@ from torchrl_dadp.modules import (
     make_vae_world_model,
 )
 from torchrl_dadp.objectives import DynamicsVAELoss
-from torchrl_dadp.trainers import OptimizerGroup
+from torchrl_dadp.trainers import OptimizerGroup, settings_record
 
 ALGOS = ("iql", "cql", "td3bc", "bc", "mppi")
 
@@ -41,16 +41,13 @@ def trainer_settings(cfg, rb) -> dict:
     """What a baseline's trainer state depends on (checked before resuming it): the optimizer
     section (its ``steps`` may grow), the algorithm, the networks, the data (its settings and the
     transitions' digest: a finished run on an earlier file of the same name is refused) and the task."""
-    data = OmegaConf.to_container(cfg.data, resolve=True)
-    data.pop("cache", None)  # where the generated file lives, not what it holds
-    data["digest"] = rb.digest()
-    return {
+    sections = {
         **OmegaConf.to_container(cfg.optim, resolve=True),
         "algo": OmegaConf.to_container(cfg.algo, resolve=True),
         "network": OmegaConf.to_container(cfg.network, resolve=True),
-        "data": data,
-        "env": OmegaConf.to_container(cfg.env, resolve=True),
     }
+    data, env = (OmegaConf.to_container(c, resolve=True) for c in (cfg.data, cfg.env))
+    return settings_record(sections, data, env, rb.digest())
 
 
 def make_replay_buffer(cfg):

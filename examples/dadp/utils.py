@@ -14,7 +14,7 @@ import torch
 from hydra.utils import get_original_cwd
 from omegaconf import OmegaConf
 
-from torchrl_dadp.checkpoints import CheckpointError, check_named_planners
+from torchrl_dadp.checkpoints import check_named_planners
 from torchrl_dadp.data import (
     GaussianNormalizer,
     LimitsNormalizer,
@@ -38,9 +38,13 @@ from torchrl_dadp.runtime import resolve_device
 from torchrl_dadp.trainers import (
     BestValidationHook,
     PlannerEvaluationHook,
+    check_reused,
+    check_trained_on,
     check_trainer_state,
+    data_statistics,
     dynamics_held_out,
     make_offline_trainer,
+    settings_record,
 )
 
 # ====================================================================
@@ -171,78 +175,6 @@ def make_vae(cfg, kind: str, layout):
     )
 
 
-def _architecture(module) -> dict:
-    """A module's constructor arguments (and its denoiser's), flattened to dotted keys, tuples as lists."""
-    hparams = dict(module.hparams)
-    if isinstance(module, TrajectoryDiffusion):
-        hparams["denoiser"] = module.denoiser.hparams
-    flat = {}
-
-    def walk(prefix, value):
-        if isinstance(value, dict):
-            for k, v in value.items():
-                walk(f"{prefix}{k}.", v)
-        else:
-            flat[prefix[:-1]] = list(value) if isinstance(value, tuple) else value
-
-    walk("", hparams)
-    return flat
-
-
-def check_reused(path, loaded, wanted) -> None:
-    """Refuse a finished stage's checkpoint built with other settings than the config's.
-
-    Stages whose checkpoint exists are skipped, so without this check a changed
-    architecture or diffusion process (``diffusion.prediction_type``, ``dim_mults``,
-    ``dynamics.latent_dim``, ...) would be ignored silently. ``wanted`` is the module
-    the config builds (``make_diffusion``, ``make_return_predictor``, ``make_vae``).
-    """
-    have, want = _architecture(loaded), _architecture(wanted)
-    differ = [k for k in sorted(have.keys() | want.keys()) if have.get(k) != want.get(k)]
-    if differ:
-        shown = "; ".join(
-            f"{k}={have.get(k)!r} there, {want.get(k)!r} in the config" for k in differ
-        )
-        raise CheckpointError(
-            f"{Path(path).resolve()} was trained with other settings ({shown}): delete it to train this stage "
-            "again, or use another run folder (hydra.run.dir=...)"
-        )
-
-
-def data_statistics(normalizers, returns=None) -> dict:
-    """What a trained stage saved of its training data, by name: each normalizer's statistics
-    and, for J (``returns``: the data's returns-to-go), its target's mean and std."""
-    out = {}
-    for field, norm in normalizers.items():
-        out[f"{field} normalizer ({norm.kind}) loc"] = norm.loc.detach().cpu().reshape(-1)
-        out[f"{field} normalizer ({norm.kind}) scale"] = norm.scale.detach().cpu().reshape(-1)
-    if returns is not None:
-        out["J's return target (mean, std)"] = torch.tensor(returns, dtype=torch.float64)
-    return out
-
-
-def check_trained_on(path, saved: dict, fitted: dict, dataset) -> None:
-    """Refuse a finished stage trained on other data than ``dataset``.
-
-    A stage whose checkpoint exists is skipped, so without this check a stage trained on an
-    earlier file of the same name (other actors, another size) would be reused silently.
-    ``saved`` and ``fitted`` are :func:`data_statistics` of the checkpoint and of today's data.
-    """
-    for name, want in fitted.items():
-        have = saved.get(name)
-        if have is None or have.shape != want.shape:
-            detail = f"no {name} there" if have is None else f"{name} of shape {list(have.shape)}"
-        elif not torch.allclose(have.double(), want.double(), rtol=1e-5, atol=1e-7):
-            i = int((have.double() - want.double()).abs().argmax())
-            detail = f"{name}[{i}] {float(have[i]):.6g} there, {float(want[i]):.6g} now"
-        else:
-            continue
-        raise CheckpointError(
-            f"{Path(path).resolve()} was trained on other data than {dataset} ({detail}): delete "
-            "it to train this stage again, or use another run folder (hydra.run.dir=...)"
-        )
-
-
 def check_finished_stages(cfg, ckpt: Path, layout, rb, normalizers) -> None:
     """Before any stage trains: every finished stage in ``ckpt`` must match the config
     (:func:`check_reused`) and today's data ``rb`` (:func:`check_trained_on`), and every
@@ -303,14 +235,16 @@ STAGE_SECTIONS = {
 def stage_settings(cfg, stage: str, dataset: str) -> dict:
     """What a stage's trainer state depends on: its config section, the data (its settings and
     ``dataset``, the transitions' :meth:`~torchrl_dadp.data.OfflineReplayBuffer.digest`) and the task."""
-    section = OmegaConf.to_container(cfg[STAGE_SECTIONS[stage]], resolve=True)
-    data = OmegaConf.to_container(cfg.data, resolve=True)
-    data.pop("cache", None)  # where the generated file lives, not what it holds
-    data["digest"] = dataset
-    out = {**section, "data": data, "env": OmegaConf.to_container(cfg.env, resolve=True)}
+    out = settings_record(
+        _plain(cfg[STAGE_SECTIONS[stage]]), _plain(cfg.data), _plain(cfg.env), dataset
+    )
     if stage == "return":  # J is trained on the diffusion process's noise levels
         out["diffusion_num_steps"] = cfg.diffusion.num_steps
     return out
+
+
+def _plain(section) -> dict:
+    return OmegaConf.to_container(section, resolve=True)
 
 
 # ====================================================================

@@ -55,6 +55,13 @@ from torchrl_dadp.trainers.hooks import (
     WindowBatchHook,
 )
 from torchrl_dadp.trainers.resume import RNGState, check_trainer_state
+from torchrl_dadp.trainers.stages import (
+    architecture,
+    check_reused,
+    check_trained_on,
+    data_statistics,
+    settings_record,
+)
 from torchrl_dadp.trainers.steppers import OptimizerGroup, PerNetworkStepper, make_adam
 from torchrl_dadp.trainers.trainer import make_offline_trainer
 
@@ -69,6 +76,11 @@ __all__ = [
     "make_offline_trainer",
     "make_adam",
     "check_trainer_state",
+    "architecture",
+    "check_reused",
+    "check_trained_on",
+    "data_statistics",
+    "settings_record",
     "dynamics_held_out",
     "split_transitions",
     "train_dynamics_vae",
