@@ -40,10 +40,9 @@ from tqdm import tqdm
 from torchrl_dadp import load_planner
 from torchrl_dadp.envs import (
     EvalTask,
-    PlanRecorder,
     check_plans,
     claim_verdict,
-    evaluate_batched,
+    evaluate_planner,
     make_simulator,
     mean_se,
 )
@@ -257,27 +256,18 @@ def _task_of(source) -> EvalTask:
 def measure(source, name, variant, settings, *, task, episodes, seed, check, energies, simulator):
     planner = load_planner(source, variant, action_spec=task.make_env(None).action_spec, **settings)
     clock = _timed(planner)
-    torch.manual_seed(seed)  # common random numbers
     start = time.perf_counter()
-    with PlanRecorder(planner) as record:
-        summary, _ = evaluate_batched(
-            functools.partial(task.make_env, None),
-            planner,
-            num_episodes=episodes,
-            max_steps=task.max_steps,
-            score_name=task.score_name,
-            seed=seed,
-        )
-    wall = time.perf_counter() - start
-    checked = check_plans(
-        record.plans[:check],
-        simulator,
-        planner.layout,
-        observation_normalizer=planner.observation_normalizer,
-        action_normalizer=planner.action_normalizer,
+    summary, _, _ = evaluate_planner(
+        planner,
+        task,
+        episodes=episodes,
+        seed=seed,  # and the same sampling noise in every row (common random numbers)
+        check=check,
+        simulator=simulator,
         energies=energies,
-        episodes=record.episodes,
     )
+    wall = time.perf_counter() - start
+    checked = summary["plan_check"]
     return {
         "name": name,
         "variant": variant,

@@ -314,3 +314,37 @@ def test_maze_plan_plot_draws_at_most_max_plans(tmp_path, monkeypatch):
     plot_maze_plans(rollout, MAZES["umaze"], layout, tmp_path / "p.png", max_plans=5)
     assert len(calls) == 1 + 5  # the executed path and five plans
     assert "planned (5 of 40)" in calls and (tmp_path / "p.png").exists()
+
+
+def test_evaluate_planner_is_seeded_and_checks_the_plans_it_made():
+    """The one evaluation of the app, the pretrained CLI and the alignment benchmark: the same
+    seed gives the same episodes and sampling noise (common random numbers), and the first
+    ``check`` plans it made are the ones replayed in the simulator."""
+    from torchrl_dadp import load_planner
+    from torchrl_dadp.envs import EvalTask, evaluate_planner
+
+    task = EvalTask("maze2d", "umaze", max_episode_steps=40)
+    planner = load_planner(
+        "pretrained:maze2d-umaze", "diffuser", action_spec=task.make_env(None).action_spec
+    )
+    simulator = make_simulator("maze2d", "umaze")
+    runs = [
+        evaluate_planner(planner, task, episodes=3, seed=5, check=4, simulator=simulator)
+        for _ in range(2)
+    ]
+    (first, episode, record), (again, _, _) = runs
+    assert first["scores"] == again["scores"] and len(first["scores"]) == 3
+    assert first["plan_check"] == again["plan_check"] and first["plan_check"]["plans"] == 4
+    # replan every 32 steps: 2 plans in each 40-step episode, the first 4 checked
+    assert record.plans.shape[0] == 6
+    alone = check_plans(
+        record.plans[:4],
+        simulator,
+        planner.layout,
+        observation_normalizer=planner.observation_normalizer,
+        action_normalizer=planner.action_normalizer,
+        episodes=record.episodes,
+    )
+    assert alone == first["plan_check"]
+    assert episode.shape[0] == 40 and first["seconds_per_step"] > 0
+    simulator.close()

@@ -430,9 +430,8 @@ def evaluate_pretrained(
         :func:`~torchrl_dadp.envs.evaluate_batched`'s summary (``score_mean``, ``score_se``,
         ``scores``, ...).
     """
-    import functools
 
-    from torchrl_dadp.envs import EvalTask, evaluate_batched
+    from torchrl_dadp.envs import EvalTask, evaluate_planner
 
     bundle = read_pretrained(source)
     if "task" not in bundle.card:
@@ -455,15 +454,7 @@ def evaluate_pretrained(
         action_spec=action_spec,
         device=device,
     )
-    torch.manual_seed(seed)
-    summary, _ = evaluate_batched(
-        functools.partial(task.make_env, None),
-        planner,
-        num_episodes=episodes,
-        max_steps=task.max_steps,
-        score_name=task.score_name,
-        seed=seed,
-    )
+    summary, _, _ = evaluate_planner(planner, task, episodes=episodes, seed=seed)
     return summary
 
 

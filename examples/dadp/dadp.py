@@ -25,7 +25,6 @@ over planner settings reuse the trained stages of one run folder).
 
 from __future__ import annotations
 
-import functools
 import json
 import logging
 import time
@@ -49,10 +48,7 @@ from torchrl_dadp.data import normalized_score
 from torchrl_dadp.envs import (
     MAZES,
     EvalTask,
-    PlanRecorder,
-    check_plans,
-    evaluate_batched,
-    evaluate_policy,
+    evaluate_planner,
     make_simulator,
     paired_difference,
     plan_inconsistency,
@@ -243,16 +239,22 @@ def evaluate_variants(cfg, model, normalizers, layout, J, vaes):
         planner = utils.make_planner(
             cfg, variant, model, normalizers, return_predictor=J, vaes=vaes, action_spec=action_spec
         )
-        summary, first, record = _evaluate(cfg, task, env, planner, variant)
-        # every plan of the evaluation against the true dynamics (and E under both VAEs)
-        checks[variant] = summary["plan_check"] = check_plans(
-            record.plans[: cfg.eval.check_plans],
-            simulator,
-            layout,
-            observation_normalizer=normalizers["observation"],
-            action_normalizer=normalizers["action"],
+        start = time.perf_counter()
+        summary, first, _ = evaluate_planner(
+            planner,
+            task,
+            episodes=cfg.eval.episodes,
+            seed=cfg.eval.seed,
+            env=env,  # None: batched
+            check=cfg.eval.check_plans,  # every plan against the true dynamics and both VAEs
+            simulator=simulator,
             energies=energies,
-            episodes=record.episodes,
+        )
+        checks[variant] = summary["plan_check"]
+        log.info(
+            f"evaluation: {variant}: score {summary['score_mean']:.1f} ± {summary['score_se']:.1f} "
+            f"({task.score_name}) over {summary['episodes']} episodes, "
+            f"{time.perf_counter() - start:.0f} s"
         )
         if first is None:  # sequential evaluation: one more episode for E_eval and the plot
             env.set_seed(cfg.eval.seed)
@@ -275,36 +277,6 @@ def evaluate_variants(cfg, model, normalizers, layout, J, vaes):
         env.close()
     simulator.close()
     return rows, series, checks
-
-
-def _evaluate(cfg, task, env, planner, variant):
-    """One variant's episodes: ``(summary, env 0's episode or None, its PlanRecorder)``."""
-    # common random numbers: every variant draws the same sampling noise, whatever ran before
-    torch.manual_seed(cfg.eval.seed)
-    start = time.perf_counter()
-    settings = dict(
-        num_episodes=cfg.eval.episodes,
-        max_steps=task.max_steps,
-        score_name=task.score_name,
-        seed=cfg.eval.seed,
-    )
-    with PlanRecorder(planner) as record:
-        if cfg.eval.batched:  # every episode's plans in one denoiser batch
-            make_env = functools.partial(task.make_env, None)
-            summary, rollout = evaluate_batched(make_env, planner, **settings)
-            steps = rollout.numel()
-            first = rollout[0][rollout[0].get(("collector", "mask"))]  # env 0's episode
-        else:
-            summary, episodes = evaluate_policy(env, planner, **settings)
-            steps = int(episodes["episode_length"].sum())
-            first = None
-    elapsed = time.perf_counter() - start
-    summary["seconds_per_step"] = elapsed / max(steps, 1)
-    log.info(
-        f"evaluation: {variant}: score {summary['score_mean']:.1f} ± {summary['score_se']:.1f} "
-        f"({task.score_name}) over {summary['episodes']} episodes, {elapsed:.0f} s"
-    )
-    return summary, first, record
 
 
 def write_results(cfg, rows, series, checks, held_out, suffix):

@@ -34,9 +34,11 @@ from torchrl_dadp.envs.plan_check import (
     make_simulator,
     plot_plan_check,
 )
+from torchrl_dadp.envs.planner_evaluation import evaluate_planner
 from torchrl_dadp.envs.tasks import EvalTask
 
 __all__ = [
+    "evaluate_planner",
     "claim_verdict",
     "mean_se",
     "EvalTask",
