@@ -57,8 +57,6 @@ def main(cfg):
     ckpt_dir.mkdir(exist_ok=True)
     index: list[dict] = []
     history = []
-    obs_dim = eval_env.observation_spec["observation"].shape[-1]
-    act_dim = eval_env.action_spec.shape[-1]
 
     frames = 0
     next_ckpt = cfg.checkpoint.every_frames
@@ -68,7 +66,10 @@ def main(cfg):
     if cfg.checkpoint.resume and Path(STATE).exists():
         state = utils.load_state(STATE, cfg, loss, optimizer)
         frames, next_ckpt, index, wall_offset = (
-            state["frames"], state["next_ckpt"], state["index"], state["wall_s"]
+            state["frames"],
+            state["next_ckpt"],
+            state["index"],
+            state["wall_s"],
         )
         history = [state["history"]]
         buffer.extend(state["history"])
@@ -77,7 +78,9 @@ def main(cfg):
     if frames >= cfg.collector.total_frames:
         logging.getLogger(__name__).warning(
             "%s already holds %d frames (collector.total_frames=%d): nothing to do",
-            Path(STATE).resolve(), frames, cfg.collector.total_frames,
+            Path(STATE).resolve(),
+            frames,
+            cfg.collector.total_frames,
         )
         return
     collector = utils.make_collector(cfg, actor, done_frames=frames)
@@ -99,72 +102,103 @@ def main(cfg):
         metrics = {}
         if frames >= cfg.collector.init_random_frames:
             n_updates = int(batch.numel() * cfg.optim.utd_ratio)
-            for _ in range(n_updates):
-                sample = buffer.sample()
-                out = loss(sample)
-                total = out["loss_actor"] + out["loss_qvalue"] + out["loss_alpha"]
-                optimizer.zero_grad()
-                total.backward()
-                optimizer.step()
-                target_update.step()
-            metrics = {k: v.item() for k, v in out.items() if k.startswith("loss_") or k == "alpha"}
+            metrics = sac_updates(loss, optimizer, target_update, buffer, n_updates)
         done = batch["next", "done"].squeeze(-1)
         if done.any():
             metrics["train/episode_return"] = batch["next", "episode_reward"][done].mean().item()
         if frames >= next_ckpt or frames >= cfg.collector.total_frames:
             next_ckpt += cfg.checkpoint.every_frames
-            returns = utils.evaluate(eval_env, actor, cfg.checkpoint.eval_episodes)
-            mean = sum(returns) / len(returns)
-            entry = {
-                "frames": frames,
-                "eval_return": mean,
-                "eval_returns": returns,
-                "normalized": normalized_score(cfg.env.name, mean),
-                "wall_s": time.perf_counter() - start,
-                "path": f"checkpoints/actor_{frames:07d}.pt",
-                **resumed,
-            }
-            resumed = {}
-            save_actor_checkpoint(
-                entry["path"],
-                actor,
-                env_name=cfg.env.name,
-                frames=frames,
-                eval_return=mean,
-                observation_dim=obs_dim,
-                action_dim=act_dim,
-                hidden_sizes=list(cfg.network.hidden_sizes),
-            )
-            index.append(entry)
-            write_index("index.json", index)
             history = [torch.cat(history)]
-            replay = load_offline_dataset(history[0]).transitions
-            write_d4rl_hdf5(
-                "replay.hdf5",
-                d4rl_arrays_from_transitions(replay),
-                metadata={"env": cfg.env.name, "frames": frames, "algorithm": "SAC (torchrl)"},
-                overwrite=True,
-            )
-            utils.save_state(
-                STATE,
+            entry = save_progress(
+                cfg,
+                actor=actor,
                 loss=loss,
                 optimizer=optimizer,
+                eval_env=eval_env,
                 frames=frames,
                 next_ckpt=next_ckpt,
                 index=index,
-                wall_s=entry["wall_s"],
                 history=history[0],
-                env_name=cfg.env.name,
-                hidden_sizes=list(cfg.network.hidden_sizes),
+                start=start,
+                extra=resumed,
             )
-            metrics.update({"eval/return": mean, "eval/normalized": entry["normalized"]})
-            bar.set_postfix(eval=f"{mean:.0f}")
+            resumed = {}
+            metrics.update(
+                {"eval/return": entry["eval_return"], "eval/normalized": entry["normalized"]}
+            )
+            bar.set_postfix(eval=f"{entry['eval_return']:.0f}")
         if logger is not None:
             for key, value in metrics.items():
                 logger.log_scalar(key, value, step=frames)
         collector.update_policy_weights_()
     bar.close()
     collector.shutdown()
+
+
+def sac_updates(loss, optimizer, target_update, buffer, n_updates: int) -> dict:
+    """``n_updates`` SAC updates (actor, Q-values and temperature in one Adam step each, then the
+    target networks); the last update's losses and alpha."""
+    for _ in range(n_updates):
+        out = loss(buffer.sample())
+        total = out["loss_actor"] + out["loss_qvalue"] + out["loss_alpha"]
+        optimizer.zero_grad()
+        total.backward()
+        optimizer.step()
+        target_update.step()
+    return {k: v.item() for k, v in out.items() if k.startswith("loss_") or k == "alpha"}
+
+
+def save_progress(
+    cfg, *, actor, loss, optimizer, eval_env, frames, next_ckpt, index, history, start, extra
+) -> dict:
+    """At a checkpoint: evaluate the actor, save it (``checkpoints/actor_<frames>.pt``, listed in
+    ``index.json``), the replay so far (``replay.hdf5``) and the resumable state; the index entry."""
+    import utils
+
+    returns = utils.evaluate(eval_env, actor, cfg.checkpoint.eval_episodes)
+    mean = sum(returns) / len(returns)
+    entry = {
+        "frames": frames,
+        "eval_return": mean,
+        "eval_returns": returns,
+        "normalized": normalized_score(cfg.env.name, mean),
+        "wall_s": time.perf_counter() - start,  # ``start``: the run's, resumed runs included
+        "path": f"checkpoints/actor_{frames:07d}.pt",
+        **extra,
+    }
+    obs_dim = eval_env.observation_spec["observation"].shape[-1]
+    save_actor_checkpoint(
+        entry["path"],
+        actor,
+        env_name=cfg.env.name,
+        frames=frames,
+        eval_return=mean,
+        observation_dim=obs_dim,
+        action_dim=eval_env.action_spec.shape[-1],
+        hidden_sizes=list(cfg.network.hidden_sizes),
+    )
+    index.append(entry)
+    write_index("index.json", index)
+    replay = load_offline_dataset(history).transitions
+    write_d4rl_hdf5(
+        "replay.hdf5",
+        d4rl_arrays_from_transitions(replay),
+        metadata={"env": cfg.env.name, "frames": frames, "algorithm": "SAC (torchrl)"},
+        overwrite=True,
+    )
+    utils.save_state(
+        STATE,
+        loss=loss,
+        optimizer=optimizer,
+        frames=frames,
+        next_ckpt=next_ckpt,
+        index=index,
+        wall_s=entry["wall_s"],
+        history=history,
+        env_name=cfg.env.name,
+        hidden_sizes=list(cfg.network.hidden_sizes),
+    )
+    return entry
 
 
 if __name__ == "__main__":
