@@ -311,6 +311,12 @@ def table(rows: list[dict], reference: str = "diffuser") -> str:
     return "\n".join(lines)
 
 
+def _percent(mean_and_se) -> str:
+    """``"89 ± 4 %"``; ``"–"`` where there is no success rate (locomotion)."""
+    m, se = mean_and_se
+    return "–" if m != m else f"{m:.0f} ± {se:.0f} %"
+
+
 def pool(paths: list[Path], reference: str = "diffuser") -> str:
     """Several training seeds' results (one JSON each): per row the mean ± s.e. over seeds of the
     seeds' scores, sim E and success, and the paired difference to ``reference`` (per seed, then
@@ -334,8 +340,8 @@ def pool(paths: list[Path], reference: str = "diffuser") -> str:
         f"{len(runs)} training seeds x {runs[0]['episodes']} episodes; paired Δ to {reference!r}",
         "",
         "| row | score | paired Δ (over seeds) | paired Δ (over episodes) | better / worse "
-        "| verdict | success | sim E | Δ sim E |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| verdict | success | sim E | Δ sim E | E^F (VAE) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for name in names:
         per = [{r["name"]: r for r in run["rows"]}[name] for run in runs]
@@ -348,6 +354,7 @@ def pool(paths: list[Path], reference: str = "diffuser") -> str:
         verdict = "" if name == reference else claim_verdict(seed_diffs, diffs)
         success = mean_se([100 * r["plan_check"].get("success_rate", float("nan")) for r in per])
         sim = mean_se([r["plan_check"]["sim_e_normalized"] for r in per])
+        vae = mean_se([r["plan_check"].get("vae_e_forward", float("nan")) for r in per])
         rel = mean_se(
             [
                 r["plan_check"]["sim_e_normalized"] / b["plan_check"]["sim_e_normalized"] - 1
@@ -357,8 +364,9 @@ def pool(paths: list[Path], reference: str = "diffuser") -> str:
         lines.append(
             f"| {name} | {score[0]:.1f} ± {score[1]:.1f} | {d_seed[0]:+.1f} ± {d_seed[1]:.1f} "
             f"| {d_ep[0]:+.1f} ± {d_ep[1]:.1f} | {better} / {worse} | {verdict} "
-            f"| {success[0]:.0f} ± {success[1]:.0f} % | {sim[0]:.3f} ± {sim[1]:.3f} "
-            f"| {100 * rel[0]:+.0f} ± {100 * rel[1]:.0f} % |"
+            f"| {_percent(success)} | {sim[0]:.3f} ± {sim[1]:.3f} "
+            f"| {100 * rel[0]:+.0f} ± {100 * rel[1]:.0f} % "
+            f"| {vae[0]:.3f} ± {vae[1]:.3f} |"
         )
     return "\n".join(lines)
 

@@ -551,9 +551,10 @@ def test_pooled_seeds_and_the_claim_rule(tmp_path):
         for line in bench.pool(paths).splitlines()
         if line.startswith("| ") and not line.startswith("| row")
     }
-    score, seeds, episodes, counts, verdict, _, _, rel = (c.strip() for c in lines["option"])
+    score, seeds, episodes, counts, verdict, _, _, rel, vae = (c.strip() for c in lines["option"])
     assert score == "22.0 ± 5.8" and seeds == "+2.0 ± 0.0" and episodes == "+2.0 ± 0.0"
     assert counts == "9 / 0" and verdict == "better" and rel == "-50 ± 0 %"
+    assert vae == "nan ± nan"  # no E^F recorded in these rows
     assert lines["noisy"][4].strip() == "no difference"
     table = bench.table(json.loads(paths[0].read_text())["rows"])
     assert "| option | x | 12.0 ± 0.0 | +2.0 ± 0.0 |" in table
