@@ -73,6 +73,18 @@ ROWS = {
     "final-only-n10-b10": ("dadp-f", {"beta_forward": 10.0, "n_guide_steps": 10, **FINAL_ONLY}),
     "final-only-n50-b10": ("dadp-f", {"beta_forward": 10.0, "n_guide_steps": 50, **FINAL_ONLY}),
     "project50": ("dadp-f", {"projection_steps": 50}),
+    # K candidates ranked by a rollout of their own actions through M_f (goal distance + E^F)
+    "rank-rollout-k8": ("dadp-f", {"ranking": "rollout", "num_candidates": 8}),
+    "final-only-n10-b10-rank8": (
+        "dadp-f",
+        {
+            "beta_forward": 10.0,
+            "n_guide_steps": 10,
+            **FINAL_ONLY,
+            "ranking": "rollout",
+            "num_candidates": 8,
+        },
+    ),
     "project50-prox1": ("dadp-f", {"projection_steps": 50, "projection_proximity": 1.0}),
     "project50-hold": ("dadp-f", {"projection_steps": 50, "projection_hold": "positions"}),
     "rollout-actions": ("dadp-f", {"rollout": "actions"}),
