@@ -26,9 +26,8 @@ for seed in ${SEEDS}; do
   if has_stage train && [ ! -f "$source/checkpoints/planner.json" ]; then
     # the recipe of sota-check/pretrained.sh hopper-medium; its short evaluation only finishes the run
     OMP_NUM_THREADS=1 python examples/dadp/dadp.py preset=cpu task=hopper-medium seed="$seed" threads=1 \
-      eval.seed=$((1000 * seed)) data.steps=1000000 diffusion.steps=8000 return_model.steps=2000 \
-      dynamics.steps=5000 eval.episodes=2 "eval.variants=[diffuser]" eval.check_plans=2 \
-      planner.sampler=ddim planner.num_sample_steps=3 planner.replan_every=1 hydra.run.dir="$source"
+      eval.seed=$((1000 * seed)) data.steps="$HOPPER_DATA_STEPS" "${HOPPER_RECIPE[@]}" eval.episodes=2 \
+      "eval.variants=[diffuser]" eval.check_plans=2 hydra.run.dir="$source"
   fi
   if has_stage evaluate; then
     for row in $ROWS; do

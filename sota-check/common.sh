@@ -30,6 +30,12 @@ data_steps() {
   esac
 }
 
+# pretrained:hopper-medium's recipe (sota-check/pretrained.sh; the alignment comparison's models):
+# the D4RL-level 1M-step file, 8000 diffusion updates, J and both VAEs, DDIM-3 replanning every step
+HOPPER_DATA_STEPS=1000000
+HOPPER_RECIPE=(diffusion.steps=8000 return_model.steps=2000 dynamics.steps=5000
+  planner.sampler=ddim planner.num_sample_steps=3 planner.replan_every=1)
+
 # dadp TASK SEED [overrides...]: train (or reuse) and evaluate diffuser, dadp-f, dadp-i
 dadp() {
   local task=$1 seed=$2

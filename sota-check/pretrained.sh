@@ -18,10 +18,9 @@ source "$(dirname "$0")/common.sh"
 OUT=${OUT:-$RESULTS/pretrained/$NAME.pt}
 case "$NAME" in
   hopper-medium)
-    DATA_STEPS=1000000
+    DATA_STEPS=$HOPPER_DATA_STEPS
     THREADS=${THREADS:-2}
-    dadp hopper-medium 0 diffusion.steps=8000 return_model.steps=2000 dynamics.steps=5000 \
-      eval.episodes=10 planner.sampler=ddim planner.num_sample_steps=3 planner.replan_every=1
+    dadp hopper-medium 0 "${HOPPER_RECIPE[@]}" eval.episodes=10
     INT8=(--int8 diffusion) ;;
   maze2d-umaze)
     THREADS=1

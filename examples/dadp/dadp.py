@@ -60,7 +60,12 @@ from torchrl_dadp.envs import (
 from torchrl_dadp.modules import DynamicsEnergy
 from torchrl_dadp.objectives import DiffusionLoss, DynamicsVAELoss, ReturnLoss
 from torchrl_dadp.runtime import run_app, start_process
-from torchrl_dadp.trainers import dynamics_held_out, split_transitions, transition_buffer
+from torchrl_dadp.trainers import (
+    dynamics_validation,
+    restored_report,
+    split_transitions,
+    transition_buffer,
+)
 
 log = logging.getLogger("dadp")  # Hydra: the console and <run folder>/dadp.log
 
@@ -135,7 +140,9 @@ def train_dynamics(cfg, ckpt, rb, layout, normalizers, device):
         if not (ckpt / f"{kind}.pt").exists():
             vae = utils.make_vae(cfg, kind, layout).to(device)
             loss = DynamicsVAELoss(vae, kl_weight=cfg.dynamics.kl_weight)
-            validation = utils.make_vae_validation(cfg, vae, test_part, normalizers)
+            validation = dynamics_validation(
+                vae, test_part, normalizers, interval=cfg.dynamics.validation_interval
+            )
             utils.train_stage(
                 cfg,
                 kind,
@@ -147,11 +154,7 @@ def train_dynamics(cfg, ckpt, rb, layout, normalizers, device):
                 validation=validation,
                 dataset=rb.digest(),
             )
-            validation.restore()  # the best-by-validation VAE (App. C.3)
-            report = {
-                **dynamics_held_out(vae, test_part, normalizers),
-                "best_step": validation.best_step,
-            }
+            report = restored_report(validation, test_part, normalizers)  # App. C.3
             save_dynamics_checkpoint(
                 ckpt / f"{kind}.pt", vae, normalizers=normalizers, extra={"held_out": report}
             )

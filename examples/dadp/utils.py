@@ -15,11 +15,7 @@ from hydra.utils import get_original_cwd
 from omegaconf import OmegaConf
 
 from torchrl_dadp.checkpoints import check_named_planners
-from torchrl_dadp.data import (
-    GaussianNormalizer,
-    LimitsNormalizer,
-    load_offline_dataset,
-)
+from torchrl_dadp.data import fit_normalizers, load_offline_dataset
 from torchrl_dadp.data.generate import dataset_from_config
 from torchrl_dadp.envs import MAZES, EvalTask
 from torchrl_dadp.loggers import check_logger_backend, make_stage_logger
@@ -36,13 +32,11 @@ from torchrl_dadp.modules import (
 from torchrl_dadp.objectives import DiffuserEMA
 from torchrl_dadp.runtime import resolve_device
 from torchrl_dadp.trainers import (
-    BestValidationHook,
     PlannerEvaluationHook,
     check_reused,
     check_trained_on,
     check_trainer_state,
     data_statistics,
-    dynamics_held_out,
     make_offline_trainer,
     settings_record,
 )
@@ -126,10 +120,10 @@ def make_replay_buffer(cfg, path, batch_size: int | None = None):
 
 
 def make_normalizers(cfg, data):
-    cls = LimitsNormalizer if cfg.data.normalizer == "limits" else GaussianNormalizer
-    obs = cls.fit(data["observation"], in_keys=["observation", ("next", "observation")])
-    act = cls.fit(data["action"], in_keys=["action"])
-    return {"observation": obs, "action": act}
+    """``data.normalizer`` (``limits`` or ``gaussian``) fitted per field on the transitions."""
+    kind = "limits" if cfg.data.normalizer == "limits" else "gaussian"
+    fields = ("observation", "action")
+    return dict(zip(fields, fit_normalizers(data, dict.fromkeys(fields, kind))))
 
 
 # ====================================================================
@@ -266,15 +260,6 @@ def make_ema(cfg, loss) -> DiffuserEMA:
 def make_logger(cfg, stage: str):
     """One TorchRL logger per stage (CSV with headers by default; ``logger.backend=tensorboard|wandb``)."""
     return make_stage_logger(cfg.logger.backend, f"{cfg.logger.exp_name}_{stage}")
-
-
-def make_vae_validation(cfg, vae, held_out, normalizers) -> BestValidationHook:
-    """Held-out MSE every ``dynamics.validation_interval`` updates; the best weights are kept."""
-    return BestValidationHook(
-        lambda: dynamics_held_out(vae, held_out, normalizers),
-        vae,
-        interval=cfg.dynamics.validation_interval,
-    )
 
 
 def make_training_evaluation(cfg, loss, normalizers, *, return_predictor=None, vaes=None):

@@ -6,7 +6,7 @@ from pathlib import Path
 
 from hydra.utils import get_original_cwd
 
-from torchrl_dadp.data import GaussianNormalizer, LimitsNormalizer, load_offline_dataset
+from torchrl_dadp.data import fit_normalizers, load_offline_dataset
 from torchrl_dadp.data.generate import cached_dataset
 from torchrl_dadp.modules import ForwardDynamicsVAE, InverseDynamicsVAE
 from torchrl_dadp.objectives import DynamicsVAELoss
@@ -64,10 +64,8 @@ def make_normalizers(cfg, data) -> dict:
         kind = "limits" if parse_task(cfg.data.task)[0] == "maze2d" else "gaussian"
     if kind not in ("limits", "gaussian"):
         raise ValueError(f"data.normalizer={kind!r}: expected auto, limits or gaussian")
-    cls = LimitsNormalizer if kind == "limits" else GaussianNormalizer
-    obs = cls.fit(data["observation"], in_keys=["observation", ("next", "observation")])
-    act = cls.fit(data["action"], in_keys=["action"])
-    return {"observation": obs, "action": act}
+    fields = ("observation", "action")
+    return dict(zip(fields, fit_normalizers(data, dict.fromkeys(fields, kind))))
 
 
 # ====================================================================

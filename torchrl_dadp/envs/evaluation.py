@@ -52,12 +52,12 @@ def score_summary(returns, name: str) -> dict[str, float]:
     returns = np.asarray(returns, dtype=np.float64)
     scores = np.asarray(normalized_score(name, returns), dtype=np.float64)
     n = len(scores)
-    se = float(scores.std(ddof=1) / math.sqrt(n)) if n > 1 else float("nan")
+    mean, se = mean_se(scores)
     lo, hi = bootstrap_interval(scores) if n > 1 else (float("nan"), float("nan"))
     return {
         "episodes": n,
         "return_mean": float(returns.mean()),
-        "score_mean": float(scores.mean()),
+        "score_mean": mean,
         "score_se": se,
         "score_ci_low": lo,
         "score_ci_high": hi,
@@ -119,8 +119,7 @@ def paired_difference(scores, baseline) -> tuple[float, float]:
         raise ValueError(
             f"paired_difference needs two equal-length lists of >= 2 episodes, got {a.shape} and {b.shape}"
         )
-    d = a - b
-    return float(d.mean()), float(d.std(ddof=1) / math.sqrt(len(d)))
+    return mean_se(a - b)
 
 
 def with_policy_state(env, policy):

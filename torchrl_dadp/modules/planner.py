@@ -144,8 +144,9 @@ class DADPPlanner(TensorDictModuleBase):
         device = self.action_low.device
         obs = obs.reshape(-1, obs.shape[-1]).to(device=device, dtype=self.action_low.dtype)
         n = obs.shape[0]
-        goal = None if self.goal_key is None else tensordict.get(self.goal_key).reshape(n, -1)
-        goal = None if goal is None else goal.to(obs)
+        goal = None
+        if self.goal_key is not None:
+            goal = tensordict.get(self.goal_key).reshape(n, -1).to(obs)
         plans, steps, progress, fresh = self._state(tensordict, n, device)
         need = fresh if self.replan_every is None else fresh | (steps >= self.replan_every)
         cold = need if self.proposal.warm_start is None else fresh

@@ -106,19 +106,17 @@ class PlanProposal(nn.Module):
 
     def normalize_plans(self, plans: torch.Tensor) -> torch.Tensor:
         """Raw plans ``[..., H, D]`` in the model's normalized units."""
-        obs, act = self.layout.unpack(plans)
-        if self.observation_normalizer is not None:
-            obs = self.observation_normalizer.normalize(obs)
-        if self.action_normalizer is not None:
-            act = self.action_normalizer.normalize(act)
-        return self.layout.pack(obs, act)
+        return self._each_part(plans, "normalize")
 
     def denormalize_plans(self, plans: torch.Tensor) -> torch.Tensor:
+        return self._each_part(plans, "denormalize")
+
+    def _each_part(self, plans: torch.Tensor, how: str) -> torch.Tensor:
         obs, act = self.layout.unpack(plans)
         if self.observation_normalizer is not None:
-            obs = self.observation_normalizer.denormalize(obs)
+            obs = getattr(self.observation_normalizer, how)(obs)
         if self.action_normalizer is not None:
-            act = self.action_normalizer.denormalize(act)
+            act = getattr(self.action_normalizer, how)(act)
         return self.layout.pack(obs, act)
 
     def shift(self, plans: torch.Tensor, steps: torch.Tensor) -> torch.Tensor:

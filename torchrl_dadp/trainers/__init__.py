@@ -44,6 +44,8 @@ Examples:
 
 from torchrl_dadp.trainers.dynamics import (
     dynamics_held_out,
+    dynamics_validation,
+    restored_report,
     split_transitions,
     train_dynamics_vae,
     transition_buffer,
@@ -82,6 +84,8 @@ __all__ = [
     "data_statistics",
     "settings_record",
     "dynamics_held_out",
+    "dynamics_validation",
+    "restored_report",
     "split_transitions",
     "train_dynamics_vae",
     "transition_buffer",

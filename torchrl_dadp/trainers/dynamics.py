@@ -13,7 +13,14 @@ from torchrl_dadp.objectives import dynamics_test_mse
 from torchrl_dadp.trainers.hooks import BestValidationHook
 from torchrl_dadp.trainers.trainer import make_offline_trainer
 
-__all__ = ["dynamics_held_out", "split_transitions", "train_dynamics_vae", "transition_buffer"]
+__all__ = [
+    "dynamics_held_out",
+    "dynamics_validation",
+    "restored_report",
+    "split_transitions",
+    "train_dynamics_vae",
+    "transition_buffer",
+]
 
 
 def split_transitions(data, fraction: float):
@@ -54,6 +61,22 @@ def dynamics_held_out(vae, held_out, normalizers: Mapping[str, Any]) -> dict:
         vae.train(was_training)
 
 
+def dynamics_validation(vae, held_out, normalizers: Mapping[str, Any], *, interval: int):
+    """The :class:`BestValidationHook` of a dynamics VAE: its held-out report every ``interval``
+    updates (and at the last), keeping the weights of the lowest MSE."""
+    return BestValidationHook(
+        lambda: dynamics_held_out(vae, held_out, normalizers), vae, interval=interval
+    )
+
+
+def restored_report(validation, held_out, normalizers: Mapping[str, Any]) -> dict:
+    """After training: the best-by-validation weights restored into the VAE (App. C.3), and their
+    held-out report with ``best_step``."""
+    validation.restore()
+    report = dynamics_held_out(validation.module, held_out, normalizers)
+    return {**report, "best_step": validation.best_step}
+
+
 def train_dynamics_vae(
     loss,
     train,
@@ -71,10 +94,7 @@ def train_dynamics_vae(
     logger, save file, settings, ...), keep the weights of the best held-out MSE (evaluated every
     ``validation_interval`` updates and at the end) and restore them. Returns the restored VAE's
     held-out report (:func:`dynamics_held_out`) with ``best_step``."""
-    vae = loss.vae
-    validation = BestValidationHook(
-        lambda: dynamics_held_out(vae, held_out, normalizers), vae, interval=validation_interval
-    )
+    validation = dynamics_validation(loss.vae, held_out, normalizers, interval=validation_interval)
     trainer = make_offline_trainer(
         loss,
         transition_buffer(train),
@@ -87,5 +107,4 @@ def train_dynamics_vae(
         **trainer_kwargs,
     )
     trainer.train()
-    validation.restore()  # the best-by-validation VAE (App. C.3)
-    return {**dynamics_held_out(vae, held_out, normalizers), "best_step": validation.best_step}
+    return restored_report(validation, held_out, normalizers)
