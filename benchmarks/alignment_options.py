@@ -240,8 +240,7 @@ def measure_plans(source, name, variant, settings, *, starts, seed, energies, si
         plans,
         simulator,
         planner.layout,
-        observation_normalizer=planner.observation_normalizer,
-        action_normalizer=planner.action_normalizer,
+        normalization=planner.normalization,
         energies=energies,
     )
     return {

@@ -36,7 +36,7 @@ def _errors(planner, simulator, plans):
     for i in range(obs.shape[0]):
         for t in range(obs.shape[1] - 1):
             reached[i, t] = simulator.step(obs[i, t].numpy(), act[i, t].numpy())
-    norm = planner.observation_normalizer.normalize
+    norm = planner.normalization["observation"].normalize
     diff = norm(torch.as_tensor(reached, dtype=torch.float32)) - norm(obs[:, 1:].float())
     return diff.pow(2)
 

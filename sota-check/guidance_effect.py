@@ -80,15 +80,14 @@ def main(argv=None) -> int:
                 plans,
                 simulator,
                 layout,
-                observation_normalizer=planner.observation_normalizer,
-                action_normalizer=planner.action_normalizer,
+                normalization=planner.normalization,
                 energies=energies,
             )
         obs, act = layout.unpack(plans)
         normalized = torch.cat(
             [
-                planner.observation_normalizer.normalize(obs),
-                planner.action_normalizer.normalize(act),
+                planner.normalization.normalize("observation", obs),
+                planner.normalization.normalize("action", act),
             ],
             -1,
         )

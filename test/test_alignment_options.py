@@ -34,6 +34,7 @@ from torchrl_dadp.modules.diffusion import (
     StepContext,
     final_step_variance,
 )
+from torchrl_dadp.normalization import Normalization
 
 LAYOUT = TransitionLayout(2, 2)  # position-like states moved by their actions
 
@@ -340,7 +341,7 @@ def test_inverse_rule_feeds_the_reached_state_and_the_planned_next_one():
     assert progress.tolist() == [7, 7]
     norm = GaussianNormalizer(torch.full((2,), 1.0), torch.full((2,), 2.0))
     scaled = InverseDynamicsActions(
-        Integrator("inverse"), LAYOUT, observation_normalizer=norm, action_normalizer=norm
+        Integrator("inverse"), LAYOUT, normalization=Normalization(observation=norm, action=norm)
     )
     # normalized: (1 − 0.5) / 2 = 0.25, de-normalized as an action: 0.25·2 + 1 = 1.5
     torch.testing.assert_close(

@@ -18,6 +18,7 @@ from torchrl_dadp.modules import (
     TransitionLayout,
     make_guide,
 )
+from torchrl_dadp.normalization import Normalization
 from torchrl_dadp.objectives import DiffusionLoss, DynamicsVAELoss, ReturnLoss
 
 
@@ -109,8 +110,7 @@ def test_maze_planner_open_and_closed_loop(maze_components, replan_every):
         num_candidates=2,
         replan_every=replan_every,
         action_mode="track",
-        observation_normalizer=obs_norm,
-        action_normalizer=act_norm,
+        normalization=Normalization(observation=obs_norm, action=act_norm),
         goal_key="desired_goal",
     )
     env = make_maze2d_env("umaze", seed=1)
@@ -170,8 +170,7 @@ def test_hopper_planner_with_trained_parts():
             return_predictor=J,
             num_candidates=8,
             replan_every=replan_every,
-            observation_normalizer=obs_norm,
-            action_normalizer=act_norm,
+            normalization=Normalization(observation=obs_norm, action=act_norm),
         )
         env = make_locomotion_env("Hopper-v5", seed=0)
         env.append_transform(planner.make_tensordict_primer())

@@ -32,6 +32,7 @@ from torchrl_dadp.modules import (
     TransitionLayout,
     sample_loop,
 )
+from torchrl_dadp.normalization import Normalization
 from torchrl_dadp.objectives import DiffusionLoss, DynamicsVAELoss, ReturnLoss, dynamics_test_mse
 
 
@@ -510,7 +511,7 @@ class TestCheckpoints:
             tmp_path / "diffusion.pt",
             loss.diffusion_model,
             ema_state=loss.ema_state_dict(),
-            normalizers={"observation": norm},
+            normalization={"observation": norm},
             extra={"step": 7},
         )
         model, norms, ckpt = load_diffusion_checkpoint(path, observation_dim=4, action_dim=2)
@@ -605,8 +606,7 @@ class TestTrainedDynamics:
                 test["observation"],
                 test["action"],
                 test["next", "observation"],
-                observation_normalizer=obs_norm,
-                action_normalizer=act_norm,
+                normalization=Normalization(observation=obs_norm, action=act_norm),
             )
             assert report["mse_raw"] < report["baseline_mse_raw"], (kind, report)
             assert report["mse_normalized"] < report["baseline_mse_normalized"], (kind, report)
@@ -616,8 +616,7 @@ class TestTrainedDynamics:
             test["observation"],
             test["action"],
             test["next", "observation"],
-            observation_normalizer=obs_norm,
-            action_normalizer=act_norm,
+            normalization=Normalization(observation=obs_norm, action=act_norm),
         )
         assert fwd["mse_raw"] < 0.2 * fwd["baseline_mse_raw"]
 
@@ -637,8 +636,7 @@ class TestTrainedDynamics:
         world = make_vae_world_model(
             vaes["forward"],
             GoalReward(goal, dense=True),
-            observation_normalizer=obs_norm,
-            action_normalizer=act_norm,
+            normalization=Normalization(observation=obs_norm, action=act_norm),
         )
         env = VAEWorldModelEnv(world, 4, 2)
         imagined = env.rollout(

@@ -30,6 +30,7 @@ from torchrl_dadp.modules import (
     TrajectoryDiffusion,
     TransitionLayout,
 )
+from torchrl_dadp.normalization import Normalization
 
 MAZE = TransitionLayout(4, 2)
 
@@ -106,8 +107,7 @@ def test_normalized_units_and_vae_energies():
         shifted,
         sim,
         MAZE,
-        observation_normalizer=obs_norm,
-        action_normalizer=act_norm,
+        normalization=Normalization(observation=obs_norm, action=act_norm),
         energies={"forward": energy},
     )
     sim.close()
@@ -123,7 +123,7 @@ def test_normalized_units_and_vae_energies():
     )
     with torch.no_grad():
         assert out["vae_e_forward"] == pytest.approx(float(energy(normalized)), rel=1e-5)
-    with pytest.raises(ValueError, match="normalizer"):
+    with pytest.raises(ValueError, match="energies need the normalization"):
         check_plans(shifted, MazeSimulator("umaze"), MAZE, energies={"forward": energy})
 
 
@@ -341,8 +341,7 @@ def test_evaluate_planner_is_seeded_and_checks_the_plans_it_made():
         record.plans[:4],
         simulator,
         planner.layout,
-        observation_normalizer=planner.observation_normalizer,
-        action_normalizer=planner.action_normalizer,
+        normalization=planner.normalization,
         episodes=record.episodes,
     )
     assert alone == first["plan_check"]

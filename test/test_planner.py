@@ -19,6 +19,7 @@ from torchrl_dadp.modules import (
     TransitionLayout,
     make_guide,
 )
+from torchrl_dadp.normalization import Normalization
 
 
 def _parts(obs_dim, act_dim, horizon=8, num_steps=4):
@@ -43,7 +44,7 @@ def test_pointmaze_rollout_tracks_goal_conditioned_plan():
         num_candidates=2,
         replan_every=None,
         action_mode="track",
-        observation_normalizer=obs_norm,
+        normalization=Normalization(observation=obs_norm),
         goal_key="desired_goal",
     )
     env = make_maze2d_env("umaze", seed=0)

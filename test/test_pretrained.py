@@ -62,10 +62,10 @@ def _run_folder(root):
         "observation": GaussianNormalizer.fit(torch.randn(200, OBS) * 3 + 1),
         "action": GaussianNormalizer.fit(torch.randn(200, ACT) * 0.5),
     }
-    save_diffusion_checkpoint(ckpt / "diffusion.pt", model, ema_state=ema, normalizers=norms)
+    save_diffusion_checkpoint(ckpt / "diffusion.pt", model, ema_state=ema, normalization=norms)
     J = ReturnPredictor(layout.transition_dim, H, dim=8, dim_mults=(1, 4))
     save_return_checkpoint(
-        ckpt / "return.pt", J, target_loc=1.0, target_scale=2.0, normalizers=norms
+        ckpt / "return.pt", J, target_loc=1.0, target_scale=2.0, normalization=norms
     )
     for cls in (ForwardDynamicsVAE, InverseDynamicsVAE):
         save_dynamics_checkpoint(

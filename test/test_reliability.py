@@ -239,7 +239,7 @@ def test_stages_trained_on_other_data_are_refused(tmp_path):
     ckpt = tmp_path / "checkpoints"
     ckpt.mkdir()
     save_dynamics_checkpoint(
-        ckpt / "forward.pt", utils.make_vae(cfg, "forward", layout), normalizers=norms
+        ckpt / "forward.pt", utils.make_vae(cfg, "forward", layout), normalization=norms
     )
     loc, scale = ReturnLoss.fit_target(rb.transitions["return_to_go"])
     J = utils.make_return_predictor(cfg, layout)

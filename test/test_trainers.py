@@ -17,6 +17,7 @@ from torchrl_dadp.modules import (
     TrajectoryDiffusion,
     TransitionLayout,
 )
+from torchrl_dadp.normalization import Normalization
 from torchrl_dadp.objectives import DiffuserEMA, DiffusionLoss, DynamicsVAELoss
 from torchrl_dadp.trainers import (
     BestValidationHook,
@@ -50,7 +51,7 @@ def _diffusion_loss():
 
 def test_window_hook_returns_normalized_windows(maze_buffer):
     rb, normalizers = maze_buffer
-    batch = WindowBatchHook(rb, batch_size=5, horizon=8, normalizers=normalizers)()
+    batch = WindowBatchHook(rb, batch_size=5, horizon=8, normalization=normalizers)()
     assert batch.batch_size == torch.Size([5, 8])
     # limits normalization maps the data into [-1, 1]; raw positions reach beyond it
     assert batch["observation"].abs().max() <= 1.0 + 1e-5
@@ -80,7 +81,7 @@ def test_trainer_lowers_the_vae_loss(maze_buffer, tmp_path):
     rb, normalizers = maze_buffer
     torch.manual_seed(0)
     loss = DynamicsVAELoss(ForwardDynamicsVAE(4, 2, hidden_dim=64, latent_dim=8), kl_weight=0.1)
-    hook = WindowBatchHook(rb, batch_size=16, horizon=8, normalizers=normalizers)
+    hook = WindowBatchHook(rb, batch_size=16, horizon=8, normalization=normalizers)
     fixed = hook()
     before = float(loss(fixed)["loss_mse"].detach())
     logger = CSVLogger("vae", log_dir=str(tmp_path))
@@ -91,7 +92,7 @@ def test_trainer_lowers_the_vae_loss(maze_buffer, tmp_path):
         horizon=8,
         steps=300,
         lr=1e-3,
-        normalizers=normalizers,
+        normalization=normalizers,
         logger=logger,
         log_interval=10,
         progress_bar=False,
@@ -115,7 +116,7 @@ def test_ema_hook_follows_soft_update_formula(maze_buffer):
         horizon=8,
         steps=1,
         lr=1e-2,
-        normalizers=normalizers,
+        normalization=normalizers,
         target_updater=ema,
         progress_bar=False,
     )
@@ -128,7 +129,7 @@ def test_ema_hook_follows_soft_update_formula(maze_buffer):
 def test_trainer_checkpoint_resumes_remaining_updates(maze_buffer, tmp_path):
     rb, normalizers = maze_buffer
     file = tmp_path / "trainer"
-    kwargs = dict(batch_size=4, horizon=8, lr=1e-3, normalizers=normalizers, progress_bar=False)
+    kwargs = dict(batch_size=4, horizon=8, lr=1e-3, normalization=normalizers, progress_bar=False)
     loss = _diffusion_loss()
     trainer = make_offline_trainer(loss, rb, steps=4, save_file=file, save_interval=2, **kwargs)
     trainer.train()
@@ -151,7 +152,7 @@ def test_resuming_with_other_settings_names_each_difference(maze_buffer, tmp_pat
 
     rb, normalizers = maze_buffer
     file = tmp_path / "trainer"
-    kwargs = dict(horizon=8, lr=1e-3, normalizers=normalizers, progress_bar=False)
+    kwargs = dict(horizon=8, lr=1e-3, normalization=normalizers, progress_bar=False)
     make_offline_trainer(
         _diffusion_loss(), rb, batch_size=4, steps=2, save_file=file, settings={"dim": 8}, **kwargs
     ).train()
@@ -193,8 +194,7 @@ def _maze_planner(trainer, normalizers, action_mode):
         num_candidates=1,
         replan_every=None,
         action_mode=action_mode,
-        observation_normalizer=normalizers["observation"],
-        action_normalizer=normalizers["action"],
+        normalization=Normalization(observation=normalizers["observation"], action=normalizers["action"]),
         goal_key="desired_goal",
     )
 
@@ -222,7 +222,7 @@ def test_planner_evaluation_hook_logs_scores(maze_buffer):
         horizon=8,
         steps=4,
         lr=1e-3,
-        normalizers=normalizers,
+        normalization=normalizers,
         evaluation=hook,
         progress_bar=False,
     )
@@ -269,7 +269,7 @@ def test_planner_evaluation_hook_leaves_training_unchanged(maze_buffer):
             horizon=8,
             steps=4,
             lr=1e-3,
-            normalizers=normalizers,
+            normalization=normalizers,
             evaluation=hooks if with_hook else None,
             progress_bar=False,
         )
@@ -297,7 +297,7 @@ def _train_diffusion(rb, normalizers, steps, save_file=None):
         horizon=8,
         steps=steps,
         lr=1e-2,
-        normalizers=normalizers,
+        normalization=normalizers,
         target_updater=ema,
         save_file=save_file,
         save_interval=100,
@@ -394,7 +394,7 @@ def test_gradient_accumulation_and_ema_counter_resume(maze_buffer, tmp_path):
         batch_size=4,
         horizon=8,
         lr=1e-3,
-        normalizers=normalizers,
+        normalization=normalizers,
         progress_bar=False,
         gradient_accumulate_every=2,
         save_file=file,
@@ -421,7 +421,7 @@ def test_gradient_accumulation_and_ema_counter_resume(maze_buffer, tmp_path):
 def test_accumulated_gradient_is_the_mean_of_the_batches(maze_buffer):
     """Accumulating two batches gives the gradient of their mean loss (Diffuser: loss / 2 per batch)."""
     rb, normalizers = maze_buffer
-    hook = WindowBatchHook(rb, batch_size=4, horizon=8, normalizers=normalizers)
+    hook = WindowBatchHook(rb, batch_size=4, horizon=8, normalization=normalizers)
     torch.manual_seed(5)
     batches = [hook(), hook()]
     loss = _diffusion_loss()
@@ -469,7 +469,7 @@ def test_best_validation_hook_restores_the_best_weights(maze_buffer, tmp_path):
         return {"mse_normalized": next(scripted), "note": "x"}
 
     hook = BestValidationHook(metric, vae, interval=2)
-    kwargs = dict(batch_size=8, horizon=None, lr=1e-2, normalizers=normalizers, progress_bar=False)
+    kwargs = dict(batch_size=8, horizon=None, lr=1e-2, normalization=normalizers, progress_bar=False)
     flat = load_offline_dataset(rb.transitions, horizon=None)
     trainer = make_offline_trainer(
         loss, flat, steps=5, validation=hook, save_file=tmp_path / "t", save_interval=100, **kwargs

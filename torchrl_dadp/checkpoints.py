@@ -1,7 +1,8 @@
-"""One checkpoint file per trained component: weights, normalizers and resolved hyperparameters.
+"""One checkpoint file per trained component: weights, normalization and resolved hyperparameters.
 
 Loading needs no dataset (Diffuser's loader rebuilds its dataset to recover
-the normalizer): the normalizer statistics travel in the file. Files are
+the normalizer): the statistics of the component's
+:class:`~torchrl_dadp.normalization.Normalization` travel in the file. Files are
 written atomically (temporary file + rename), and loading into mismatched
 dimensions raises a :class:`CheckpointError` naming the file and the sizes.
 
@@ -20,7 +21,6 @@ from typing import Any
 
 import torch
 
-from torchrl_dadp.data.normalization import NORMALIZERS
 from torchrl_dadp.files import atomic_path
 from torchrl_dadp.modules import (
     ForwardDynamicsVAE,
@@ -31,6 +31,7 @@ from torchrl_dadp.modules import (
     TransitionLayout,
 )
 from torchrl_dadp.modules.planner_spec import PlannerSpec
+from torchrl_dadp.normalization import Normalization, as_normalization
 
 __all__ = [
     "CheckpointError",
@@ -54,43 +55,23 @@ class CheckpointError(ValueError):
     """A checkpoint that cannot be loaded as asked (wrong component, dimensions or content)."""
 
 
-def _normalizers_state(normalizers: Mapping[str, Any] | None) -> dict:
-    out = {}
-    for field, norm in (normalizers or {}).items():
-        out[field] = {
-            "kind": norm.kind,
-            "loc": norm.loc.detach().cpu(),
-            "scale": norm.scale.detach().cpu(),
-        }
-    return out
-
-
-def _normalizers_from_state(state: Mapping[str, Any]) -> dict:
-    out = {}
-    for field, entry in state.items():
-        cls = NORMALIZERS[entry["kind"]]
-        keys = [field, ("next", field)] if field == "observation" else [field]
-        out[field] = cls(entry["loc"], entry["scale"], in_keys=keys)
-    return out
-
-
 def save_checkpoint(
     path: str | os.PathLike,
     *,
     component: str,
     state: Mapping[str, Any],
     hparams: Mapping[str, Any],
-    normalizers: Mapping[str, Any] | None = None,
+    normalization=None,
     extra: Mapping[str, Any] | None = None,
     overwrite: bool = True,
 ) -> Path:
-    """Write ``{component, state, hparams, normalizers, extra}`` atomically with ``torch.save``."""
+    """Write ``{component, state, hparams, normalization, extra}`` atomically with ``torch.save``."""
     payload = {
         "format_version": FORMAT_VERSION,
         "component": component,
         "state": dict(state),
         "hparams": dict(hparams),
-        "normalizers": _normalizers_state(normalizers),
+        "normalizers": as_normalization(normalization).state(),
         "extra": dict(extra or {}),
     }
     path = Path(path)
@@ -114,7 +95,7 @@ def read_checkpoint_payload(path: str | os.PathLike) -> dict:
 
 def checked_payload(payload, origin, *, component: str | None = None) -> dict:
     """Validate a component payload read from ``origin`` (a file, or a part of a pretrained bundle)
-    and rebuild its normalizers."""
+    and rebuild its normalization."""
     if not isinstance(payload, dict) or "component" not in payload:
         raise CheckpointError(f"{origin}: not a torchrl_dadp checkpoint (no 'component' entry)")
     if component is not None and payload["component"] != component:
@@ -122,7 +103,7 @@ def checked_payload(payload, origin, *, component: str | None = None) -> dict:
             f"{origin}: holds a {payload['component']!r} checkpoint, expected {component!r}"
         )
     payload = dict(payload)
-    payload["normalizers"] = _normalizers_from_state(payload.get("normalizers", {}))
+    payload["normalizers"] = Normalization.from_state(payload.get("normalizers", {}))
     payload["path"] = origin
     return payload
 
@@ -157,7 +138,7 @@ def save_diffusion_checkpoint(
     model: TrajectoryDiffusion,
     *,
     ema_state: Mapping[str, torch.Tensor] | None = None,
-    normalizers=None,
+    normalization=None,
     extra=None,
 ) -> Path:
     """Save a trajectory diffusion model (and its EMA weights, e.g. ``loss.target_diffusion_model_params``)."""
@@ -170,13 +151,13 @@ def save_diffusion_checkpoint(
         component="diffusion",
         state=state,
         hparams=hparams,
-        normalizers=normalizers,
+        normalization=normalization,
         extra=extra,
     )
 
 
 def load_diffusion_checkpoint(path, *, use_ema: bool = True, observation_dim=None, action_dim=None):
-    """Rebuild ``(model, normalizers, checkpoint)``; EMA weights are loaded when present and ``use_ema``."""
+    """Rebuild ``(model, normalization, checkpoint)``; EMA weights are loaded when present and ``use_ema``."""
     return diffusion_from_payload(
         load_checkpoint(path, component="diffusion"),
         use_ema=use_ema,
@@ -211,7 +192,7 @@ def save_return_checkpoint(
     *,
     target_loc: float,
     target_scale: float,
-    normalizers=None,
+    normalization=None,
     extra=None,
 ):
     hparams = {
@@ -224,13 +205,13 @@ def save_return_checkpoint(
         component="return",
         state={"model": predictor.state_dict()},
         hparams=hparams,
-        normalizers=normalizers,
+        normalization=normalization,
         extra=extra,
     )
 
 
 def load_return_checkpoint(path, *, transition_dim=None, horizon=None):
-    """Rebuild ``(predictor, (target_loc, target_scale), normalizers, checkpoint)``."""
+    """Rebuild ``(predictor, (target_loc, target_scale), normalization, checkpoint)``."""
     return return_from_payload(
         load_checkpoint(path, component="return"), transition_dim=transition_dim, horizon=horizon
     )
@@ -250,14 +231,14 @@ def return_from_payload(ckpt, *, transition_dim=None, horizon=None):
     return predictor, target, ckpt["normalizers"], ckpt
 
 
-def save_dynamics_checkpoint(path, vae, *, normalizers=None, extra=None):
+def save_dynamics_checkpoint(path, vae, *, normalization=None, extra=None):
     hparams = {**vae.hparams, "kind": vae.kind}
     return save_checkpoint(
         path,
         component="dynamics",
         state={"model": vae.state_dict()},
         hparams=hparams,
-        normalizers=normalizers,
+        normalization=normalization,
         extra=extra,
     )
 
@@ -265,7 +246,7 @@ def save_dynamics_checkpoint(path, vae, *, normalizers=None, extra=None):
 def load_dynamics_checkpoint(
     path, *, kind: str | None = None, observation_dim=None, action_dim=None
 ):
-    """Rebuild ``(vae, normalizers, checkpoint)``; ``kind`` (``"forward"``/``"inverse"``) is checked."""
+    """Rebuild ``(vae, normalization, checkpoint)``; ``kind`` (``"forward"``/``"inverse"``) is checked."""
     return dynamics_from_payload(
         load_checkpoint(path, component="dynamics"),
         kind=kind,
@@ -403,11 +384,11 @@ def build_planner(
             UserWarning,
             stacklevel=3,
         )
-    model, normalizers, return_predictor, vaes = build()
+    model, normalization, return_predictor, vaes = build()
     planner = spec.build(
         variant,
         model.eval(),
-        normalizers,
+        normalization,
         return_predictor=None if return_predictor is None else return_predictor.eval(),
         vaes={k: v.eval() for k, v in vaes.items()},
         action_spec=action_spec,
@@ -445,9 +426,9 @@ def _read_planner_payload(path: Path, tag: str) -> dict:
 
 
 def build_components(payloads: Mapping[str, dict], *, use_ema: bool = True):
-    """``(diffusion model, normalizers, J or None, {kind: VAE})`` from checked component payloads
+    """``(diffusion model, normalization, J or None, {kind: VAE})`` from checked component payloads
     (``"diffusion"``, and ``"return"``, ``"forward"``, ``"inverse"`` when present)."""
-    model, normalizers, _ = diffusion_from_payload(payloads["diffusion"], use_ema=use_ema)
+    model, normalization, _ = diffusion_from_payload(payloads["diffusion"], use_ema=use_ema)
     layout = model.layout
     dims = {"observation_dim": layout.observation_dim, "action_dim": layout.action_dim}
     return_predictor = None
@@ -460,4 +441,4 @@ def build_components(payloads: Mapping[str, dict], *, use_ema: bool = True):
         for kind in ("forward", "inverse")
         if kind in payloads
     }
-    return model, normalizers, return_predictor, vaes
+    return model, normalization, return_predictor, vaes

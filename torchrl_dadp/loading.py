@@ -40,7 +40,7 @@ def load_planner(
             alignment option; ``planners:`` of the app's config).
 
     Keyword Args:
-        device: where the planner runs (its plans, guidance and normalizers). Defaults to the CPU.
+        device: where the planner runs (its plans, guidance and normalization). Defaults to the CPU.
         action_spec: the env's action spec, whose bounds clamp the actions (default: ``[-1, 1]``).
         use_ema (bool): the EMA weights of the diffusion model (the ones the app evaluates;
             a pretrained bundle holds only those).

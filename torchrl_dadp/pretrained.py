@@ -302,7 +302,7 @@ class PretrainedBundle:
         return self.planners[tag]
 
     def build_components(self):
-        """``(diffusion model, normalizers, J or None, VAEs)`` rebuilt by the installed code; an
+        """``(diffusion model, normalization, J or None, VAEs)`` rebuilt by the installed code; an
         architecture it builds differently is one :class:`CheckpointError` naming both versions."""
         from torchrl_dadp._version import __version__
 
@@ -319,7 +319,7 @@ class PretrainedBundle:
             for part, payload in self.components.items()
         }
         try:
-            model, normalizers, return_predictor, vaes = build_components(payloads)
+            model, normalization, return_predictor, vaes = build_components(payloads)
         except (CheckpointError, TypeError, KeyError, ValueError) as err:
             raise mismatch(f"{type(err).__name__}: {err}") from err
         built = {"diffusion": model, "return": return_predictor, **vaes}
@@ -332,7 +332,7 @@ class PretrainedBundle:
                 raise mismatch(
                     f"{part}: parameters {diff[:3]} differ from the recorded architecture"
                 )
-        return model, normalizers, return_predictor, vaes
+        return model, normalization, return_predictor, vaes
 
 
 def _component(part: str) -> str:

@@ -53,7 +53,7 @@ def run(cfg):
     rb = utils.make_replay_buffer(cfg)
     env = task.make_env(cfg.eval.seed)
 
-    def train(loss, steps, batch_size, lr, target_updater=None, normalizers=None, groups=(None, 1)):
+    def train(loss, steps, batch_size, lr, target_updater=None, normalization=None, groups=(None, 1)):
         trainer = make_offline_trainer(
             loss.to(device),
             rb,
@@ -62,7 +62,7 @@ def run(cfg):
             horizon=None,
             steps=steps,
             lr=lr,
-            normalizers=normalizers,
+            normalization=normalization,
             target_updater=target_updater,
             optimizer_groups=groups[0],
             target_every=groups[1],
@@ -78,12 +78,12 @@ def run(cfg):
         policy = utils.make_mppi(
             cfg,
             rb,
-            lambda loss, normalizers: train(
+            lambda loss, normalization: train(
                 loss,
                 cfg.algo.vae_steps,
                 cfg.algo.vae_batch_size,
                 cfg.algo.vae_lr,
-                normalizers=normalizers,
+                normalization=normalization,
             ),
             env,
         )

@@ -17,7 +17,7 @@ from torch import nn
 from torchrl.modules import MLP, ProbabilisticActor, TanhModule, TanhNormal, ValueOperator
 from torchrl.objectives import BCLoss, CQLLoss, IQLLoss, SoftUpdate, TD3BCLoss
 
-from torchrl_dadp.data import GaussianNormalizer, load_offline_dataset
+from torchrl_dadp.data import fit_normalizers, load_offline_dataset
 from torchrl_dadp.data.generate import dataset_from_config
 from torchrl_dadp.envs import MAZES
 from torchrl_dadp.modules import (
@@ -241,21 +241,17 @@ def make_mppi(cfg, rb, vae_steps_fn, real_env):
         )
     data = rb.transitions
     obs_dim, act_dim = data["observation"].shape[-1], data["action"].shape[-1]
-    normalizers = {
-        "observation": GaussianNormalizer.fit(data["observation"]),
-        "action": GaussianNormalizer.fit(data["action"]),
-    }
+    normalization = fit_normalizers(data, {"observation": "gaussian", "action": "gaussian"})
     vae = ForwardDynamicsVAE(
         obs_dim, act_dim, hidden_dim=cfg.algo.vae_hidden, latent_dim=cfg.algo.vae_latent
     )
-    vae_steps_fn(DynamicsVAELoss(vae, kl_weight=cfg.algo.kl_weight), normalizers)
+    vae_steps_fn(DynamicsVAELoss(vae, kl_weight=cfg.algo.kl_weight), normalization)
     vae = vae.cpu()  # trained on the app's device; MPPI plans on the CPU beside the simulator
     goal = torch.as_tensor(MAZES[cfg.env.name].eval_goal, dtype=torch.float32)
     world = make_vae_world_model(
         vae,
         GoalReward(goal, dense=True),
-        observation_normalizer=normalizers["observation"],
-        action_normalizer=normalizers["action"],
+        normalization=normalization,
     )
     env = VAEWorldModelEnv(world, env=real_env)  # the real env's specs
     planner = MPPIPlanner(

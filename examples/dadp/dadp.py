@@ -91,13 +91,13 @@ def run(cfg):
     )
     ckpt = Path("checkpoints")
     ckpt.mkdir(exist_ok=True)
-    rb, layout, normalizers = load_data(cfg, device)
+    rb, layout, normalization = load_data(cfg, device)
     # finished stages are skipped: refuse any built with other settings before training anything
-    utils.check_finished_stages(cfg, ckpt, layout, rb, normalizers)
-    vaes, held_out = train_dynamics(cfg, ckpt, rb, layout, normalizers, device)
-    J = train_return(cfg, ckpt, rb, layout, normalizers, device)
+    utils.check_finished_stages(cfg, ckpt, layout, rb, normalization)
+    vaes, held_out = train_dynamics(cfg, ckpt, rb, layout, normalization, device)
+    J = train_return(cfg, ckpt, rb, layout, normalization, device)
     # the diffusion model last: evaluating it along training needs J and the VAEs
-    model, normalizers = train_diffusion(cfg, ckpt, rb, layout, normalizers, device, J, vaes)
+    model, normalization = train_diffusion(cfg, ckpt, rb, layout, normalization, device, J, vaes)
     # the settings load_planner(run folder, variant) rebuilds this evaluation's planners from
     suffix = f"_{cfg.eval.tag}" if cfg.eval.tag else ""
     save_planner_spec(
@@ -107,13 +107,13 @@ def run(cfg):
         variants=list(cfg.eval.variants),
         named=utils.named_planners(cfg),
     )
-    rows, series, checks = evaluate_variants(cfg, model, normalizers, layout, J, vaes)
+    rows, series, checks = evaluate_variants(cfg, model, normalization, layout, J, vaes)
     write_results(cfg, rows, series, checks, held_out, suffix)
 
 
 def load_data(cfg, device):
     """The replay buffer of the dataset (generated once into ``data.cache``), its layout and
-    the normalizers fitted on it."""
+    the normalization fitted on it."""
     import utils
 
     path = utils.make_dataset_path(cfg)
@@ -124,10 +124,10 @@ def load_data(cfg, device):
     )
     if "maze2d_frame" in rb.metadata and rb.metadata["maze2d_frame"].startswith("d4rl"):
         log.info(f"dataset: {rb.metadata['maze2d_frame']}")
-    return rb, utils.make_layout(data), utils.make_normalizers(cfg, data)
+    return rb, utils.make_layout(data), utils.make_normalization(cfg, data)
 
 
-def train_dynamics(cfg, ckpt, rb, layout, normalizers, device):
+def train_dynamics(cfg, ckpt, rb, layout, normalization, device):
     """Both dynamics VAEs on the first transitions, best by validation on the held-out rest
     (App. C.3): ``({kind: VAE}, {kind: held-out report})``."""
     import utils
@@ -141,22 +141,22 @@ def train_dynamics(cfg, ckpt, rb, layout, normalizers, device):
             vae = utils.make_vae(cfg, kind, layout).to(device)
             loss = DynamicsVAELoss(vae, kl_weight=cfg.dynamics.kl_weight)
             validation = dynamics_validation(
-                vae, test_part, normalizers, interval=cfg.dynamics.validation_interval
+                vae, test_part, normalization, interval=cfg.dynamics.validation_interval
             )
             utils.train_stage(
                 cfg,
                 kind,
                 loss,
                 transitions,
-                normalizers,
+                normalization,
                 cfg.dynamics,
                 windows=False,
                 validation=validation,
                 dataset=rb.digest(),
             )
-            report = restored_report(validation, test_part, normalizers)  # App. C.3
+            report = restored_report(validation, test_part, normalization)  # App. C.3
             save_dynamics_checkpoint(
-                ckpt / f"{kind}.pt", vae, normalizers=normalizers, extra={"held_out": report}
+                ckpt / f"{kind}.pt", vae, normalization=normalization, extra={"held_out": report}
             )
             utils.finish_stage(kind)
         vaes[kind], _, saved = load_dynamics_checkpoint(ckpt / f"{kind}.pt", kind=kind)
@@ -165,7 +165,7 @@ def train_dynamics(cfg, ckpt, rb, layout, normalizers, device):
     return vaes, held_out
 
 
-def train_return(cfg, ckpt, rb, layout, normalizers, device):
+def train_return(cfg, ckpt, rb, layout, normalization, device):
     """The return predictor J on noised windows (``None`` when ``return_model.enabled`` is off)."""
     import utils
 
@@ -178,7 +178,7 @@ def train_return(cfg, ckpt, rb, layout, normalizers, device):
         process = utils.make_diffusion(cfg, layout).process  # the schedule J is trained on
         loss = ReturnLoss(J, process, layout, target_loc=loc, target_scale=scale)
         utils.train_stage(
-            cfg, "return", loss, rb, normalizers, cfg.return_model, dataset=rb.digest()
+            cfg, "return", loss, rb, normalization, cfg.return_model, dataset=rb.digest()
         )
         save_return_checkpoint(ckpt / "return.pt", J, target_loc=loc, target_scale=scale)
         utils.finish_stage("return")
@@ -186,9 +186,9 @@ def train_return(cfg, ckpt, rb, layout, normalizers, device):
     return J.to(device).eval()
 
 
-def train_diffusion(cfg, ckpt, rb, layout, normalizers, device, J, vaes):
+def train_diffusion(cfg, ckpt, rb, layout, normalization, device, J, vaes):
     """The diffusion model with its EMA, evaluated along training when ``eval.every`` is set:
-    ``(EMA model in eval mode, the normalizers saved with it)``."""
+    ``(EMA model in eval mode, the normalization saved with it)``."""
     import utils
 
     utils.announce_stage("diffusion", ckpt)
@@ -201,29 +201,29 @@ def train_diffusion(cfg, ckpt, rb, layout, normalizers, device, J, vaes):
         )
         ema = utils.make_ema(cfg, loss)
         evaluation = utils.make_training_evaluation(
-            cfg, loss, normalizers, return_predictor=J, vaes=vaes
+            cfg, loss, normalization, return_predictor=J, vaes=vaes
         )
         utils.train_stage(
             cfg,
             "diffusion",
             loss,
             rb,
-            normalizers,
+            normalization,
             cfg.diffusion,
             ema=ema,
             evaluation=evaluation,
             dataset=rb.digest(),
         )
         save_diffusion_checkpoint(
-            ckpt / "diffusion.pt", model, ema_state=loss.ema_state_dict(), normalizers=normalizers
+            ckpt / "diffusion.pt", model, ema_state=loss.ema_state_dict(), normalization=normalization
         )
         utils.save_curve(evaluation)
         utils.finish_stage("diffusion")
-    model, normalizers, _ = load_diffusion_checkpoint(ckpt / "diffusion.pt")
-    return model.to(device).eval(), {k: n.to(device) for k, n in normalizers.items()}
+    model, normalization, _ = load_diffusion_checkpoint(ckpt / "diffusion.pt")
+    return model.to(device).eval(), normalization.to(device)
 
 
-def evaluate_variants(cfg, model, normalizers, layout, J, vaes):
+def evaluate_variants(cfg, model, normalization, layout, J, vaes):
     """Every variant of ``eval.variants`` on the same seeded episodes with the same sampling noise,
     and the simulator check of its plans: ``(rows, E_eval series, plan checks)``."""
     import utils
@@ -240,7 +240,7 @@ def evaluate_variants(cfg, model, normalizers, layout, J, vaes):
     probe.close()
     for variant in cfg.eval.variants:
         planner = utils.make_planner(
-            cfg, variant, model, normalizers, return_predictor=J, vaes=vaes, action_spec=action_spec
+            cfg, variant, model, normalization, return_predictor=J, vaes=vaes, action_spec=action_spec
         )
         start = time.perf_counter()
         summary, first, _ = evaluate_planner(

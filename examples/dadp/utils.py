@@ -119,11 +119,11 @@ def make_replay_buffer(cfg, path, batch_size: int | None = None):
     )
 
 
-def make_normalizers(cfg, data):
+def make_normalization(cfg, data):
     """``data.normalizer`` (``limits`` or ``gaussian``) fitted per field on the transitions."""
     kind = "limits" if cfg.data.normalizer == "limits" else "gaussian"
     fields = ("observation", "action")
-    return dict(zip(fields, fit_normalizers(data, dict.fromkeys(fields, kind))))
+    return fit_normalizers(data, dict.fromkeys(fields, kind))
 
 
 # ====================================================================
@@ -169,7 +169,7 @@ def make_vae(cfg, kind: str, layout):
     )
 
 
-def check_finished_stages(cfg, ckpt: Path, layout, rb, normalizers) -> None:
+def check_finished_stages(cfg, ckpt: Path, layout, rb, normalization) -> None:
     """Before any stage trains: every finished stage in ``ckpt`` must match the config
     (:func:`check_reused`) and today's data ``rb`` (:func:`check_trained_on`), and every
     interrupted stage's trainer state the config and the data's digest."""
@@ -195,7 +195,7 @@ def check_finished_stages(cfg, ckpt: Path, layout, rb, normalizers) -> None:
         model, target, *_ = load_return_checkpoint(path)
         return model, data_statistics({}, target)
 
-    fitted = data_statistics(normalizers)
+    fitted = data_statistics(normalization)
     stages = {  # name: (load -> (module, saved statistics), the config's module, today's statistics)
         "diffusion.pt": (diffusion, lambda: make_diffusion(cfg, layout), lambda: fitted),
         "forward.pt": (vae("forward"), lambda: make_vae(cfg, "forward", layout), lambda: fitted),
@@ -262,7 +262,7 @@ def make_logger(cfg, stage: str):
     return make_stage_logger(cfg.logger.backend, f"{cfg.logger.exp_name}_{stage}")
 
 
-def make_training_evaluation(cfg, loss, normalizers, *, return_predictor=None, vaes=None):
+def make_training_evaluation(cfg, loss, normalization, *, return_predictor=None, vaes=None):
     """Every ``eval.every`` diffusion updates: the EMA model as each planner of ``eval.curve_variants``
     (``diffuser``, ``dadp-f``, ``dadp-i``: a score-vs-updates curve of the ablation), evaluated on
     ``eval.every_episodes`` episodes at once (logged as ``<variant>/score``). ``[]`` when ``eval.every``
@@ -279,7 +279,7 @@ def make_training_evaluation(cfg, loss, normalizers, *, return_predictor=None, v
                 cfg,
                 variant,
                 model.eval(),
-                normalizers,
+                normalization,
                 return_predictor=return_predictor,
                 vaes=vaes,
             )
@@ -343,7 +343,7 @@ def train_stage(
     stage: str,
     loss,
     rb,
-    normalizers,
+    normalization,
     section,
     *,
     ema=None,
@@ -367,7 +367,7 @@ def train_stage(
         horizon=cfg.data.horizon if windows else None,
         steps=section.steps,
         lr=section.lr,
-        normalizers=normalizers,
+        normalization=normalization,
         target_updater=ema,
         logger=make_logger(cfg, stage),
         log_interval=cfg.logger.log_interval,
@@ -474,7 +474,7 @@ def make_planner_spec(cfg) -> PlannerSpec:
 
 
 def make_planner(
-    cfg, variant, model, normalizers, *, return_predictor=None, vaes=None, action_spec=None
+    cfg, variant, model, normalization, *, return_predictor=None, vaes=None, action_spec=None
 ):
     """``variant``'s planner (a variant or a name of ``planners:``) as
     :func:`torchrl_dadp.load_planner` rebuilds it from the run folder (``action_spec``: the env's,
@@ -486,7 +486,7 @@ def make_planner(
     return spec.build(
         variant,
         model,
-        normalizers,
+        normalization,
         return_predictor=return_predictor,
         vaes=vaes,
         action_spec=action_spec,

@@ -6,7 +6,7 @@
 Every process loads the dataset, builds the same model (DDP broadcasts rank 0's weights), samples
 its own windows (seed + rank) and averages gradients with the others through
 ``make_offline_trainer(..., ddp=True)``: the effective batch is ``world_size * --batch-size``.
-Rank 0 writes the diffusion checkpoint (EMA weights, normalizers) that ``examples/dadp/dadp.py``
+Rank 0 writes the diffusion checkpoint (EMA weights, normalization) that ``examples/dadp/dadp.py``
 uses as its ``checkpoints/diffusion.pt``. Backend: NCCL on CUDA, gloo on CPU.
 """
 
@@ -20,7 +20,7 @@ import torch.distributed as dist
 from torchrl.objectives import SoftUpdate
 
 from torchrl_dadp.checkpoints import save_diffusion_checkpoint
-from torchrl_dadp.data import LimitsNormalizer, load_offline_dataset
+from torchrl_dadp.data import fit_normalizers, load_offline_dataset
 from torchrl_dadp.data.generate import cached_dataset
 from torchrl_dadp.envs import MAZES
 from torchrl_dadp.modules import TemporalUnet, TrajectoryDiffusion, TransitionLayout
@@ -63,7 +63,7 @@ def main() -> None:
     )
     rb = load_offline_dataset(source, horizon=args.horizon, maze2d_goal=MAZES[args.maze].eval_goal)
     data = rb.transitions
-    norms = {k: LimitsNormalizer.fit(data[k]) for k in ("observation", "action")}
+    norms = fit_normalizers(data, {"observation": "limits", "action": "limits"})
     layout = TransitionLayout(data["observation"].shape[-1], data["action"].shape[-1])
     torch.manual_seed(args.seed)  # same initial weights everywhere
     device = torch.device("cuda") if cuda else torch.device("cpu")
@@ -84,14 +84,14 @@ def main() -> None:
         horizon=args.horizon,
         steps=args.steps,
         lr=args.lr,
-        normalizers=norms,
+        normalization=norms,
         target_updater=ema,
         ddp=True,
     )
     trainer.train()
     ema_state = loss.ema_state_dict()
     if rank == 0:
-        save_diffusion_checkpoint(args.out, model.cpu(), ema_state=ema_state, normalizers=norms)
+        save_diffusion_checkpoint(args.out, model.cpu(), ema_state=ema_state, normalization=norms)
     if args.save_every_rank:
         torch.save({"model": model.cpu().state_dict(), "ema": ema_state}, f"{args.out}.rank{rank}")
     dist.barrier()

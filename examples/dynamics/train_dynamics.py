@@ -6,9 +6,9 @@
 The VAEs train as the DADP app trains them (:func:`~torchrl_dadp.trainers.train_dynamics_vae`:
 TorchRL's Trainer on i.i.d. transitions of the first 90 % of the dataset, held-out MSE on the last
 10 % every ``dynamics.validation_interval`` updates, the best weights kept), in the app's
-normalized space: the normalizers fitted on the whole dataset, min-max (``limits``) for the mazes
+normalized space: the normalization fitted on the whole dataset, min-max (``limits``) for the mazes
 and Gaussian for MuJoCo, as the app's task configs set them (``data.normalizer``). Each is saved
-as a checkpoint (``forward.pt``, ``inverse.pt``) with its normalizers; the table (normalized and
+as a checkpoint (``forward.pt``, ``inverse.pt``) with its normalization; the table (normalized and
 raw units, with the copy-the-state / mean-action baselines and the paper's value) is printed and
 written to ``table4.md``.
 """
@@ -50,7 +50,7 @@ def run(cfg):
 
     start_process(threads=cfg.threads, seed=cfg.seed)
     data = utils.make_dataset(cfg)
-    normalizers = utils.make_normalizers(cfg, data)
+    normalization = utils.make_normalization(cfg, data)
     train, test = split_transitions(data, cfg.data.test_fraction)
     obs_dim, act_dim = data["observation"].shape[-1], data["action"].shape[-1]
     rows = []
@@ -60,7 +60,7 @@ def run(cfg):
             utils.make_loss(cfg, vae),
             train,
             test,
-            normalizers,
+            normalization,
             batch_size=cfg.optim.batch_size,
             steps=cfg.optim.steps,
             lr=cfg.optim.lr,
@@ -72,7 +72,7 @@ def run(cfg):
         save_dynamics_checkpoint(
             f"{kind}.pt",
             vae,
-            normalizers=normalizers,
+            normalization=normalization,
             extra={"held_out": report, "steps": cfg.optim.steps},
         )
         paper = (

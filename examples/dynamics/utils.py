@@ -56,8 +56,8 @@ def make_dataset(cfg):
     return load_offline_dataset(source).transitions
 
 
-def make_normalizers(cfg, data) -> dict:
-    """The DADP app's normalizers of the task (``data.normalizer``: ``auto`` is ``limits`` for the
+def make_normalization(cfg, data) -> dict:
+    """The DADP app's normalization of the task (``data.normalizer``: ``auto`` is ``limits`` for the
     mazes, ``gaussian`` for MuJoCo), fitted on the whole dataset."""
     kind = cfg.data.normalizer
     if kind == "auto":
@@ -65,7 +65,7 @@ def make_normalizers(cfg, data) -> dict:
     if kind not in ("limits", "gaussian"):
         raise ValueError(f"data.normalizer={kind!r}: expected auto, limits or gaussian")
     fields = ("observation", "action")
-    return dict(zip(fields, fit_normalizers(data, dict.fromkeys(fields, kind))))
+    return fit_normalizers(data, dict.fromkeys(fields, kind))
 
 
 # ====================================================================

@@ -12,11 +12,6 @@ from torchrl_dadp.data.formats import (
     write_d4rl_hdf5,
     write_minari_dataset,
 )
-from torchrl_dadp.data.normalization import (
-    GaussianNormalizer,
-    LimitsNormalizer,
-    fit_normalizers,
-)
 from torchrl_dadp.data.offline import (
     OfflineReplayBuffer,
     load_offline_dataset,
@@ -28,6 +23,12 @@ from torchrl_dadp.data.offline import (
 )
 from torchrl_dadp.data.returns import discounted_returns
 from torchrl_dadp.data.windows import TrajectoryWindowSampler, window_statistics
+from torchrl_dadp.normalization import (
+    GaussianNormalizer,
+    LimitsNormalizer,
+    Normalization,
+    fit_normalizers,
+)
 from torchrl_dadp.scores import (
     ReferenceScore,
     known_reference_scores,
@@ -40,6 +41,7 @@ __all__ = [
     "DatasetError",
     "GaussianNormalizer",
     "LimitsNormalizer",
+    "Normalization",
     "OfflineReplayBuffer",
     "ReferenceScore",
     "TrajectoryWindowSampler",

@@ -31,6 +31,8 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
 
+from torchrl_dadp.normalization import as_normalization
+
 __all__ = [
     "PlanRecorder",
     "MazeSimulator",
@@ -194,8 +196,7 @@ def check_plans(
     simulator,
     layout,
     *,
-    observation_normalizer=None,
-    action_normalizer=None,
+    normalization=None,
     energies: Mapping[str, torch.nn.Module] | None = None,
     episodes: list[dict] | None = None,
     segment_points: int = 8,
@@ -209,8 +210,8 @@ def check_plans(
         layout: the :class:`~torchrl_dadp.modules.TransitionLayout`.
 
     Keyword Args:
-        observation_normalizer, action_normalizer: the planner's; give the normalized-unit
-            inconsistency and the space of the VAEs.
+        normalization (Normalization): the planner's (``planner.normalization``); gives the
+            normalized-unit inconsistency and the space of the VAEs (``None``: raw units).
         energies: ``{"forward": DynamicsEnergy, "inverse": ...}``: E of the same plans under the
             VAEs (normalized units, Eqs. 16–17), for comparison with the simulator's.
         episodes: :attr:`PlanRecorder.episodes`, for the success rate and time to the goal.
@@ -242,8 +243,9 @@ def check_plans(
             reached[i, t] = simulator.step(s[i, t], a[i, t])
     reached_t, target_t = torch.from_numpy(reached), torch.from_numpy(target)
     err_raw = (reached_t - target_t).pow(2).sum(-1)
-    if observation_normalizer is not None:
-        norm = observation_normalizer.normalize
+    normalization = as_normalization(normalization)
+    if "observation" in normalization:
+        norm = normalization["observation"].normalize
         err_n = (norm(reached_t.float()) - norm(target_t.float())).double().pow(2).sum(-1)
     else:
         err_n = err_raw
@@ -259,11 +261,12 @@ def check_plans(
         "sim_e_last_normalized": float(err_n[:, -1].mean()),
     }
     if energies:
-        if observation_normalizer is None or action_normalizer is None:
-            raise ValueError("energies need the observation_normalizer and action_normalizer")
-        normalized = layout.pack(
-            observation_normalizer.normalize(obs.float()), action_normalizer.normalize(act.float())
-        )
+        if not ("observation" in normalization and "action" in normalization):
+            raise ValueError(
+                "check_plans: energies need the normalization of the observation and the action "
+                f"(normalization= holds {list(normalization.fields)})"
+            )
+        normalized = normalization.normalize_plans(plans.float(), layout)
         with torch.no_grad():
             for kind, energy in energies.items():
                 device = next(energy.parameters()).device

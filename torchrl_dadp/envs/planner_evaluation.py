@@ -74,8 +74,7 @@ def evaluate_planner(
             record.plans[:check],
             simulator,
             planner.layout,
-            observation_normalizer=planner.observation_normalizer,
-            action_normalizer=planner.action_normalizer,
+            normalization=planner.normalization,
             energies=energies,
             episodes=record.episodes,
         )

@@ -21,6 +21,7 @@ import torch
 from torch import nn
 
 from torchrl_dadp.modules.layout import TransitionLayout
+from torchrl_dadp.normalization import as_normalization
 
 __all__ = [
     "ACTION_MODES",
@@ -140,7 +141,7 @@ class InverseDynamicsActions(ActionRule):
 
     ``s_t`` is the state the env reports (not the planned one), ``s^{plan}_{k+1}`` the planned
     state after the current plan step ``k``; both are normalized with the planner's
-    normalizers, M_i's action is de-normalized. Past the plan's end the last planned state is
+    normalization, M_i's action is de-normalized. Past the plan's end the last planned state is
     the target. With frequent replanning (``replan_every`` of a few steps, cheap with a warm
     start) this is Decision Diffuser's execution of a state plan.
 
@@ -155,8 +156,8 @@ class InverseDynamicsActions(ActionRule):
         layout (TransitionLayout): how plans are packed.
 
     Keyword Args:
-        observation_normalizer, action_normalizer: the normalizers M_i was trained with
-            (``None``: raw units).
+        normalization (Normalization): the normalization M_i was trained with (``None``: raw
+            units).
         index (str): ``"step"`` (default) or ``"nearest"`` (above).
         lookahead (int): with ``"nearest"``, how many planned states beyond the nearest one the
             target is. Defaults to ``1``.
@@ -169,8 +170,7 @@ class InverseDynamicsActions(ActionRule):
         inverse_vae,
         layout: TransitionLayout,
         *,
-        observation_normalizer=None,
-        action_normalizer=None,
+        normalization=None,
         index: str = "step",
         lookahead: int = 1,
     ):
@@ -182,16 +182,14 @@ class InverseDynamicsActions(ActionRule):
         self.index, self.lookahead = index, lookahead
         layout.check_vae(inverse_vae, kind="inverse", name="InverseDynamicsActions' inverse_vae")
         self.inverse_vae = inverse_vae
-        self.observation_normalizer = observation_normalizer
-        self.action_normalizer = action_normalizer
+        self.normalization = as_normalization(normalization)
 
     def forward(self, observation, plan, step, progress):
         obs, _ = self.layout.unpack(plan)
         horizon = plan.shape[-2]
         idx = torch.arange(plan.shape[0], device=plan.device)
-        if self.observation_normalizer is not None:
-            observation = self.observation_normalizer.normalize(observation)
-            obs = self.observation_normalizer.normalize(obs)
+        observation = self.normalization.normalize("observation", observation)
+        obs = self.normalization.normalize("observation", obs)
         if self.index == "nearest":
             dist = (obs - observation[:, None]).norm(dim=-1)
             behind = torch.arange(horizon, device=plan.device)[None] < progress[:, None]
@@ -202,9 +200,7 @@ class InverseDynamicsActions(ActionRule):
         target = obs[idx, (k + 1).clamp_max(horizon - 1)]
         with torch.no_grad():
             action = self.inverse_vae.predict(observation, target)
-        if self.action_normalizer is not None:
-            action = self.action_normalizer.denormalize(action)
-        return action, progress
+        return self.normalization.denormalize("action", action), progress
 
 
 def make_action_rule(
@@ -215,8 +211,7 @@ def make_action_rule(
     lookahead: float = 0.25,
     inverse_vae=None,
     inverse_index: str = "step",
-    observation_normalizer=None,
-    action_normalizer=None,
+    normalization=None,
 ) -> ActionRule:
     """The rule an ``action_mode`` names (``"plan"``, ``"track"``, ``"follow"``, ``"inverse"``),
     checked against ``layout``; an :class:`ActionRule` is checked and returned as is.
@@ -245,8 +240,7 @@ def make_action_rule(
         rule = InverseDynamicsActions(
             inverse_vae,
             layout,
-            observation_normalizer=observation_normalizer,
-            action_normalizer=action_normalizer,
+            normalization=normalization,
             index=inverse_index,
         )
     else:

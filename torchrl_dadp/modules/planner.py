@@ -67,7 +67,7 @@ class DADPPlanner(TensorDictModuleBase):
             without one ``action_low`` and ``action_high`` (floats or tensors; ``-1`` and ``1``).
         observation_key, action_key, plan_key: TensorDict keys.
         **settings: the proposal's keywords (``horizon``, ``guide``, ``return_predictor``,
-            ``num_candidates``, ``warm_start``, the normalizers, ``sampler``, ``seed``, ...) when
+            ``num_candidates``, ``warm_start``, ``normalization``, ``sampler``, ``seed``, ...) when
             ``proposal`` is a model, and the action rule's.
 
     Examples:
@@ -108,11 +108,9 @@ class DADPPlanner(TensorDictModuleBase):
             raise TypeError(f"DADPPlanner: {sorted(settings)} are settings of a PlanProposal")
         _check_replan_every(replan_every, proposal.horizon)
         self.proposal, self.replan_every, self.goal_key = proposal, replan_every, goal_key
-        norms = {
-            "observation_normalizer": proposal.observation_normalizer,
-            "action_normalizer": proposal.action_normalizer,
-        }
-        self.action_rule = make_action_rule(action_mode, self.layout, **norms, **rule_settings)
+        self.action_rule = make_action_rule(
+            action_mode, self.layout, normalization=proposal.normalization, **rule_settings
+        )
         if action_spec is not None:
             action_low, action_high = action_spec.space.low, action_spec.space.high
         for name, bound in (("action_low", action_low), ("action_high", action_high)):
@@ -128,8 +126,7 @@ class DADPPlanner(TensorDictModuleBase):
     layout = property(lambda self: self.proposal.layout)
     horizon = property(lambda self: self.proposal.horizon)
     guide = property(lambda self: self.proposal.guide)
-    observation_normalizer = property(lambda self: self.proposal.observation_normalizer)
-    action_normalizer = property(lambda self: self.proposal.action_normalizer)
+    normalization = property(lambda self: self.proposal.normalization)
     action_mode = property(lambda self: self.action_rule.mode)
 
     def make_tensordict_primer(self):

@@ -16,6 +16,7 @@ from torchrl_dadp.modules.action_rules import make_action_rule
 from torchrl_dadp.modules.diffusion.model import TrajectoryDiffusion
 from torchrl_dadp.modules.planner import DADPPlanner
 from torchrl_dadp.modules.proposal import PlanProposal
+from torchrl_dadp.normalization import as_normalization
 
 __all__ = ["PlannerSpec"]
 
@@ -173,7 +174,7 @@ class PlannerSpec:
         self,
         variant: str,
         diffusion_model: TrajectoryDiffusion,
-        normalizers: dict,
+        normalization=None,
         *,
         return_predictor=None,
         vaes: dict | None = None,
@@ -183,15 +184,17 @@ class PlannerSpec:
         its :class:`~torchrl_dadp.modules.PlanProposal`, its action rule and the
         :class:`~torchrl_dadp.modules.DADPPlanner` that executes them.
 
-        ``normalizers``: ``{"observation": ..., "action": ...}``; ``vaes``: ``{"forward": ...,
+        ``normalization``: the :class:`~torchrl_dadp.normalization.Normalization` the parts were
+        trained with (or a ``{field: normalizer}`` mapping); ``vaes``: ``{"forward": ...,
         "inverse": ...}`` (the variants that need one); ``return_predictor`` ranks candidates
         (without it, or a rollout ranker, one plan is sampled)."""
         from torchrl_dadp.modules.guidance import DynamicsEnergy, make_guide
 
         layout = diffusion_model.layout
+        normalization = as_normalization(normalization)
         dtype = None if self.energy_dtype is None else getattr(torch, self.energy_dtype)
         energies = {k: DynamicsEnergy(v, layout, dtype=dtype) for k, v in (vaes or {}).items()}
-        options = self._alignment(variant, layout, vaes or {}, energies, normalizers, action_spec)
+        options = self._alignment(variant, layout, vaes or {}, energies, normalization, action_spec)
         guide, pre_guide = make_guide(
             variant,
             return_predictor=return_predictor,
@@ -210,10 +213,6 @@ class PlannerSpec:
             raise ValueError(
                 "action_mode='inverse' needs the run's inverse dynamics VAE (vaes['inverse'])"
             )
-        normalize = {
-            "observation_normalizer": normalizers.get("observation"),
-            "action_normalizer": normalizers.get("action"),
-        }
         proposal = PlanProposal(
             diffusion_model,
             horizon=self.horizon,
@@ -229,7 +228,7 @@ class PlannerSpec:
             num_sample_steps=self.num_sample_steps,
             eta=self.eta,
             seed=self.seed,
-            **normalize,
+            normalization=normalization,
         )
         rule = make_action_rule(
             self.action_mode,
@@ -238,7 +237,7 @@ class PlannerSpec:
             lookahead=self.lookahead,
             inverse_vae=(vaes or {}).get("inverse") if self.action_mode == "inverse" else None,
             inverse_index=self.inverse_index,
-            **normalize,
+            normalization=normalization,
         )
         return DADPPlanner(
             proposal,
@@ -248,7 +247,7 @@ class PlannerSpec:
             action_spec=action_spec,
         )
 
-    def _alignment(self, variant, layout, vaes, energies, normalizers, action_spec) -> dict:
+    def _alignment(self, variant, layout, vaes, energies, normalization, action_spec) -> dict:
         """The guide options and feasibility objects of the alignment settings; all ``None`` for
         ``"diffuser"`` / ``"diffuser-value"``, which stay the paper's ablation."""
         from torchrl_dadp.modules.feasibility import (
@@ -274,7 +273,7 @@ class PlannerSpec:
         if variant in ("diffuser", "diffuser-value"):
             return out
         out["guide"] = guide
-        low, high = _normalized_action_bounds(layout, normalizers.get("action"), action_spec)
+        low, high = _normalized_action_bounds(layout, normalization, action_spec)
         if self.rollout is not None:
             out["x0_hook"] = ModelRollout(
                 need("forward", f"rollout={self.rollout!r}"),
@@ -320,7 +319,7 @@ class PlannerSpec:
         return out
 
 
-def _normalized_action_bounds(layout, action_normalizer, action_spec):
+def _normalized_action_bounds(layout, normalization, action_spec):
     """The env's action bounds (``[-1, 1]`` without a spec) in the planner's normalized units."""
     if action_spec is not None:
         low, high = action_spec.space.low, action_spec.space.high
@@ -328,8 +327,7 @@ def _normalized_action_bounds(layout, action_normalizer, action_spec):
         low, high = -1.0, 1.0
     low = torch.as_tensor(low, dtype=torch.float32).expand(layout.action_dim).clone()
     high = torch.as_tensor(high, dtype=torch.float32).expand(layout.action_dim).clone()
-    if action_normalizer is not None:
-        low, high = action_normalizer.normalize(low), action_normalizer.normalize(high)
+    low, high = normalization.normalize("action", low), normalization.normalize("action", high)
     return torch.minimum(low, high), torch.maximum(low, high)
 
 

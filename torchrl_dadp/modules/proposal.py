@@ -16,6 +16,7 @@ from torch import nn
 from torchrl.envs.utils import ExplorationType, exploration_type
 
 from torchrl_dadp.modules.diffusion.model import TrajectoryDiffusion
+from torchrl_dadp.normalization import as_normalization
 
 __all__ = ["PlanProposal"]
 
@@ -42,7 +43,9 @@ class PlanProposal(nn.Module):
             :class:`~torchrl_dadp.modules.ConsistencyProjection`).
         warm_start (int, optional): the diffusion step a warm-started plan is noised to
             (``warm_start + 1`` of the N steps instead of N). ``None``: every plan from noise.
-        observation_normalizer, action_normalizer: the normalizers the model was trained with.
+        normalization (Normalization): the normalization the model was trained with (a
+            :class:`~torchrl_dadp.normalization.Normalization`, a ``{field: normalizer}`` mapping,
+            or ``None``: raw units).
         sampler, num_sample_steps, eta: forwarded to :meth:`TrajectoryDiffusion.sample`.
         seed (int): the noise seed under deterministic exploration types (TorchRL's
             ``DETERMINISTIC``, ``MODE``, ``MEAN``): the same states give the same plans. Under
@@ -71,8 +74,7 @@ class PlanProposal(nn.Module):
         x0_hook=None,
         refine=None,
         warm_start: int | None = None,
-        observation_normalizer=None,
-        action_normalizer=None,
+        normalization=None,
         sampler: str = "ddpm",
         num_sample_steps: int | None = None,
         eta: float = 0.0,
@@ -95,29 +97,19 @@ class PlanProposal(nn.Module):
         ranked = return_predictor is not None or ranker is not None
         self.num_candidates = num_candidates if ranked else 1
         self.x0_hook, self.refine, self.warm_start = x0_hook, refine, warm_start
-        self.observation_normalizer = observation_normalizer
-        self.action_normalizer = action_normalizer
+        self.normalization = as_normalization(normalization)
         self.sample_kwargs = {"sampler": sampler, "num_sample_steps": num_sample_steps, "eta": eta}
         self.seed = int(seed)
 
     def normalize_observation(self, x: torch.Tensor) -> torch.Tensor:
-        norm = self.observation_normalizer
-        return x if norm is None else norm.normalize(x)
+        return self.normalization.normalize("observation", x)
 
     def normalize_plans(self, plans: torch.Tensor) -> torch.Tensor:
         """Raw plans ``[..., H, D]`` in the model's normalized units."""
-        return self._each_part(plans, "normalize")
+        return self.normalization.normalize_plans(plans, self.layout)
 
     def denormalize_plans(self, plans: torch.Tensor) -> torch.Tensor:
-        return self._each_part(plans, "denormalize")
-
-    def _each_part(self, plans: torch.Tensor, how: str) -> torch.Tensor:
-        obs, act = self.layout.unpack(plans)
-        if self.observation_normalizer is not None:
-            obs = getattr(self.observation_normalizer, how)(obs)
-        if self.action_normalizer is not None:
-            act = getattr(self.action_normalizer, how)(act)
-        return self.layout.pack(obs, act)
+        return self.normalization.denormalize_plans(plans, self.layout)
 
     def shift(self, plans: torch.Tensor, steps: torch.Tensor) -> torch.Tensor:
         """Raw ``plans [n, H, D]`` advanced by their executed ``steps [n]`` (the last state held),

@@ -2,7 +2,7 @@
 
 :func:`make_vae_world_model` builds a :class:`~torchrl.modules.WorldModelWrapper`
 whose transition model is M_f (in raw units: it normalizes the observation and
-action, predicts, and un-normalizes), and whose reward model is a known reward
+action, predicts, and un-normalizes, through one :class:`~torchrl_dadp.normalization.Normalization`), and whose reward model is a known reward
 function of the state (e.g. Maze2D's goal reward). :class:`VAEWorldModelEnv`
 is a :class:`~torchrl.envs.model_based.ModelBasedEnvBase` over it.
 """
@@ -18,6 +18,7 @@ from torchrl.envs.model_based import ModelBasedEnvBase
 from torchrl.modules import WorldModelWrapper
 
 from torchrl_dadp.modules.models.dynamics_vae import ForwardDynamicsVAE
+from torchrl_dadp.normalization import as_normalization
 
 __all__ = [
     "ForwardModelStep",
@@ -29,30 +30,21 @@ __all__ = [
 
 
 class ForwardModelStep(nn.Module):
-    """``s_{t+1} = M_f(s_t, a_t)`` in raw units, wrapping normalizers around the VAE.
+    """``s_{t+1} = M_f(s_t, a_t)`` in raw units: the state and action normalized, M_f's prediction
+    de-normalized by ``normalization`` (a :class:`~torchrl_dadp.normalization.Normalization`, a
+    ``{field: normalizer}`` mapping, or ``None``: raw units)."""
 
-    ``observation_normalizer`` / ``action_normalizer`` expose ``normalize`` and
-    ``denormalize`` (e.g. :class:`~torchrl_dadp.data.GaussianNormalizer`); ``None`` means identity.
-    """
-
-    def __init__(
-        self, vae: ForwardDynamicsVAE, observation_normalizer=None, action_normalizer=None
-    ):
+    def __init__(self, vae: ForwardDynamicsVAE, normalization=None):
         super().__init__()
         self.vae = vae
-        self.observation_normalizer = observation_normalizer
-        self.action_normalizer = action_normalizer
+        self.normalization = as_normalization(normalization)
 
     def forward(self, observation: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        obs_n, act_n = observation, action
-        if self.observation_normalizer is not None:
-            obs_n = self.observation_normalizer.normalize(observation)
-        if self.action_normalizer is not None:
-            act_n = self.action_normalizer.normalize(action)
-        nxt = self.vae.predict(obs_n, act_n)
-        if self.observation_normalizer is not None:
-            nxt = self.observation_normalizer.denormalize(nxt)
-        return nxt
+        norm = self.normalization
+        nxt = self.vae.predict(
+            norm.normalize("observation", observation), norm.normalize("action", action)
+        )
+        return norm.denormalize("observation", nxt)
 
 
 class GoalReward(nn.Module):
@@ -94,12 +86,11 @@ def make_vae_world_model(
     vae: ForwardDynamicsVAE,
     reward: nn.Module,
     *,
-    observation_normalizer=None,
-    action_normalizer=None,
+    normalization=None,
 ) -> WorldModelWrapper:
     """A TorchRL world model: ``(observation, action) → observation`` by M_f, then ``observation → reward``."""
     transition = TensorDictModule(
-        ForwardModelStep(vae, observation_normalizer, action_normalizer),
+        ForwardModelStep(vae, normalization),
         in_keys=["observation", "action"],
         out_keys=["observation"],
     )

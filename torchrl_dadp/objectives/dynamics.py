@@ -10,6 +10,7 @@ from tensordict.nn import dispatch
 from tensordict.utils import NestedKey
 
 from torchrl_dadp.modules.models.dynamics_vae import DynamicsVAE
+from torchrl_dadp.normalization import as_normalization
 from torchrl_dadp.objectives.common import KeyedLossModule, reduce_loss
 
 __all__ = ["DynamicsVAELoss", "dynamics_test_mse"]
@@ -129,40 +130,33 @@ def dynamics_test_mse(
     action: torch.Tensor,
     next_observation: torch.Tensor,
     *,
-    observation_normalizer=None,
-    action_normalizer=None,
+    normalization=None,
 ) -> dict[str, float]:
     """Held-out MSE of the mean predictor, per element, in normalized and raw units (Table 4).
 
-    Inputs are raw; the VAE works in the normalized space given by the
-    normalizers (identity when ``None``). Also returns the baselines the
-    predictor must beat: copying the state (forward) or predicting the mean
+    Inputs are raw; the VAE works in the units of ``normalization`` (a
+    :class:`~torchrl_dadp.normalization.Normalization`; ``None``: raw units). Also returns the
+    baselines the predictor must beat: copying the state (forward) or predicting the mean
     action of the held-out set (inverse).
     """
-
-    def norm(n, x):
-        return x if n is None else n.normalize(x)
-
-    def denorm(n, x):
-        return x if n is None else n.denormalize(x)
-
+    norm = as_normalization(normalization)
     device = next(vae.parameters()).device
     observation, action, next_observation = (
         x.to(device) for x in (observation, action, next_observation)
     )
     obs_n, act_n, nxt_n = (
-        norm(observation_normalizer, observation),
-        norm(action_normalizer, action),
-        norm(observation_normalizer, next_observation),
+        norm.normalize("observation", observation),
+        norm.normalize("action", action),
+        norm.normalize("observation", next_observation),
     )
     if vae.kind == "forward":
         pred_n = vae.predict(obs_n, act_n)
-        target_n, target, pred = nxt_n, next_observation, denorm(observation_normalizer, pred_n)
+        target_n, target, pred = nxt_n, next_observation, norm.denormalize("observation", pred_n)
         base_n, base = obs_n, observation
         baseline = "copy the state"
     else:
         pred_n = vae.predict(obs_n, nxt_n)
-        target_n, target, pred = act_n, action, denorm(action_normalizer, pred_n)
+        target_n, target, pred = act_n, action, norm.denormalize("action", pred_n)
         base_n = act_n.mean(0, keepdim=True).expand_as(act_n)
         base = action.mean(0, keepdim=True).expand_as(action)
         baseline = "mean action"

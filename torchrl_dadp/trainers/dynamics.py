@@ -4,9 +4,6 @@ every ``validation_interval`` updates, the best weights restored at the end."""
 
 from __future__ import annotations
 
-from collections.abc import Mapping
-from typing import Any
-
 from torchrl.data import RandomSampler, TensorDictReplayBuffer, TensorStorage
 
 from torchrl_dadp.objectives import dynamics_test_mse
@@ -44,7 +41,7 @@ def transition_buffer(data) -> TensorDictReplayBuffer:
     return TensorDictReplayBuffer(storage=TensorStorage(data), sampler=RandomSampler())
 
 
-def dynamics_held_out(vae, held_out, normalizers: Mapping[str, Any]) -> dict:
+def dynamics_held_out(vae, held_out, normalization) -> dict:
     """Held-out MSE of the mean predictor in normalized and raw units, with its baseline (Table 4)."""
     was_training = vae.training
     vae.eval()
@@ -54,26 +51,25 @@ def dynamics_held_out(vae, held_out, normalizers: Mapping[str, Any]) -> dict:
             held_out["observation"],
             held_out["action"],
             held_out["next", "observation"],
-            observation_normalizer=normalizers["observation"],
-            action_normalizer=normalizers["action"],
+            normalization=normalization,
         )
     finally:
         vae.train(was_training)
 
 
-def dynamics_validation(vae, held_out, normalizers: Mapping[str, Any], *, interval: int):
+def dynamics_validation(vae, held_out, normalization, *, interval: int):
     """The :class:`BestValidationHook` of a dynamics VAE: its held-out report every ``interval``
     updates (and at the last), keeping the weights of the lowest MSE."""
     return BestValidationHook(
-        lambda: dynamics_held_out(vae, held_out, normalizers), vae, interval=interval
+        lambda: dynamics_held_out(vae, held_out, normalization), vae, interval=interval
     )
 
 
-def restored_report(validation, held_out, normalizers: Mapping[str, Any]) -> dict:
+def restored_report(validation, held_out, normalization) -> dict:
     """After training: the best-by-validation weights restored into the VAE (App. C.3), and their
     held-out report with ``best_step``."""
     validation.restore()
-    report = dynamics_held_out(validation.module, held_out, normalizers)
+    report = dynamics_held_out(validation.module, held_out, normalization)
     return {**report, "best_step": validation.best_step}
 
 
@@ -81,7 +77,7 @@ def train_dynamics_vae(
     loss,
     train,
     held_out,
-    normalizers: Mapping[str, Any],
+    normalization,
     *,
     batch_size: int,
     steps: int,
@@ -94,7 +90,7 @@ def train_dynamics_vae(
     logger, save file, settings, ...), keep the weights of the best held-out MSE (evaluated every
     ``validation_interval`` updates and at the end) and restore them. Returns the restored VAE's
     held-out report (:func:`dynamics_held_out`) with ``best_step``."""
-    validation = dynamics_validation(loss.vae, held_out, normalizers, interval=validation_interval)
+    validation = dynamics_validation(loss.vae, held_out, normalization, interval=validation_interval)
     trainer = make_offline_trainer(
         loss,
         transition_buffer(train),
@@ -102,9 +98,9 @@ def train_dynamics_vae(
         horizon=None,
         steps=steps,
         lr=lr,
-        normalizers=normalizers,
+        normalization=normalization,
         validation=validation,
         **trainer_kwargs,
     )
     trainer.train()
-    return restored_report(validation, held_out, normalizers)
+    return restored_report(validation, held_out, normalization)

@@ -11,6 +11,8 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.trainers import Trainer, TrainerHookBase
 
+from torchrl_dadp.normalization import as_normalization
+
 __all__ = ["BestValidationHook", "OfflineUpdates", "PlannerEvaluationHook", "WindowBatchHook"]
 
 
@@ -66,10 +68,12 @@ class WindowBatchHook(TrainerHookBase):
         horizon (int or None): window length (the buffer's sampler must use the same);
             ``None`` samples ``batch_size`` single transitions (a buffer built without a horizon,
             e.g. for TorchRL's IQL / CQL / TD3+BC losses).
-        normalizers (dict, optional): ``{"observation": ..., "action": ...}``: the normalizer
-            transforms (:class:`~torchrl_dadp.data.LimitsNormalizer`, ...), applied to each batch
-            as TorchRL transforms on their ``in_keys`` (observation and next observation,
-            action), as a transform on a replay buffer would.
+        normalization (Normalization, optional): the normalization of the batches (a
+            :class:`~torchrl_dadp.normalization.Normalization`, e.g. from
+            :func:`~torchrl_dadp.data.fit_normalizers`, or a ``{field: normalizer}`` mapping),
+            applied to each batch as a TorchRL transform on its own ``in_keys`` (e.g.
+            observation and next observation, action), as a transform on a replay buffer
+            would; an entry a batch lacks (the next observation of a plain window) is skipped.
         device: where the batch goes (defaults to where it is).
     """
 
@@ -79,7 +83,7 @@ class WindowBatchHook(TrainerHookBase):
         *,
         batch_size: int,
         horizon: int | None,
-        normalizers: Mapping[str, Any] | None = None,
+        normalization=None,
         device: torch.device | str | None = None,
     ):
         if batch_size < 1 or (horizon is not None and horizon < 1):
@@ -87,20 +91,9 @@ class WindowBatchHook(TrainerHookBase):
         self.replay_buffer = replay_buffer
         self.batch_size = batch_size
         self.horizon = horizon
-        self.normalizers = dict(normalizers or {})
+        self.normalization = as_normalization(normalization)
         self.device = device
-        # applied as transforms on the sampled TensorDict (their own in_keys; an entry a batch
-        # lacks, e.g. ("next", "observation") of a plain window, is skipped)
-        keys = {"observation": ["observation", ("next", "observation")], "action": ["action"]}
-        self._transforms = []
-        for role, normalizer in self.normalizers.items():
-            if role not in keys:
-                raise ValueError(
-                    f"normalizers: unknown entry {role!r}; expected 'observation', 'action'"
-                )
-            transform = normalizer.to_transform(in_keys=keys[role])
-            transform.set_missing_tolerance(True)
-            self._transforms.append(transform)
+        self._transform = self.normalization.tolerant()
 
     def __call__(self, batch: TensorDictBase | None = None) -> TensorDictBase:
         if self.horizon is None:
@@ -109,8 +102,7 @@ class WindowBatchHook(TrainerHookBase):
             sample = self.replay_buffer.sample(self.batch_size * self.horizon)
             if sample.batch_size != torch.Size([self.batch_size, self.horizon]):
                 sample = sample.reshape(self.batch_size, self.horizon)
-        for transform in self._transforms:  # the normalizers are TorchRL transforms
-            sample = transform(sample)
+        sample = self._transform(sample)
         return sample.to(self.device) if self.device is not None else sample
 
     def state_dict(self) -> dict[str, Any]:

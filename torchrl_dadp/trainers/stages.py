@@ -60,11 +60,11 @@ def check_reused(path, loaded, wanted) -> None:
         )
 
 
-def data_statistics(normalizers, returns=None) -> dict:
-    """What a trained stage saved of its training data, by name: each normalizer's statistics
+def data_statistics(normalization, returns=None) -> dict:
+    """What a trained stage saved of its training data, by name: each field normalizer's statistics
     and, for J (``returns``: the data's returns-to-go), its target's mean and std."""
     out = {}
-    for field, norm in normalizers.items():
+    for field, norm in normalization.items():
         out[f"{field} normalizer ({norm.kind}) loc"] = norm.loc.detach().cpu().reshape(-1)
         out[f"{field} normalizer ({norm.kind}) scale"] = norm.scale.detach().cpu().reshape(-1)
     if returns is not None:

@@ -49,7 +49,7 @@ def make_offline_trainer(
     horizon: int | None,
     steps: int,
     lr: float,
-    normalizers: Mapping[str, Any] | None = None,
+    normalization=None,
     target_updater=None,
     logger=None,
     log_interval: int = 50,
@@ -177,7 +177,7 @@ def make_offline_trainer(
         replay_buffer,
         batch_size=batch_size,
         horizon=horizon,
-        normalizers=normalizers,
+        normalization=normalization,
         device=device,
     ).register(trainer)
     if target_updater is not None:
