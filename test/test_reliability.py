@@ -204,7 +204,7 @@ def test_check_reused_names_every_differing_setting():
         )
 
 
-def test_stages_trained_on_other_data_are_refused(tmp_path):
+def test_stages_trained_on_other_data_are_refused(tmp_path, monkeypatch):
     """A finished stage (or an interrupted one's trainer state) of an earlier file of the same name
     is not reused: its saved statistics or the state's data digest must match today's data."""
     import numpy as np
@@ -232,11 +232,12 @@ def test_stages_trained_on_other_data_are_refused(tmp_path):
 
     def load(a):
         rb = load_offline_dataset(a, horizon=16, discount=cfg.return_model.discount)
-        return rb, utils.make_normalizers(cfg, rb.transitions)
+        return rb, utils.make_normalization(cfg, rb.transitions)
 
     rb, norms = load(arrays)
     layout = utils.make_layout(rb.transitions)
-    ckpt = tmp_path / "checkpoints"
+    monkeypatch.chdir(tmp_path)  # the app's stages live in the run folder's checkpoints/
+    ckpt = Path("checkpoints")
     ckpt.mkdir()
     save_dynamics_checkpoint(
         ckpt / "forward.pt", utils.make_vae(cfg, "forward", layout), normalization=norms
@@ -248,11 +249,11 @@ def test_stages_trained_on_other_data_are_refused(tmp_path):
     state.mkdir()
     settings = utils.stage_settings(cfg, "diffusion", rb.digest())
     _write_record(state, {"config": settings}, {})
-    utils.check_finished_stages(cfg, ckpt, layout, *load(dict(arrays)))  # same data: reused
+    utils.check_finished_stages(cfg, layout, *load(dict(arrays)))  # same data: reused
 
     other = {**arrays, "observations": arrays["observations"] + 0.5}  # other states
     with pytest.raises(CheckpointError) as err:
-        utils.check_finished_stages(cfg, ckpt, layout, *load(other))
+        utils.check_finished_stages(cfg, layout, *load(other))
     assert f"{ckpt / 'forward.pt'} was trained on other data than" in str(err.value)
     assert "observation normalizer (limits) loc[0]" in str(err.value) and "delete it" in str(
         err.value
@@ -261,7 +262,7 @@ def test_stages_trained_on_other_data_are_refused(tmp_path):
     (ckpt / "forward.pt").unlink()
     other = {**arrays, "rewards": arrays["rewards"] * 2}  # same states and actions: J's target
     with pytest.raises(CheckpointError, match=r"return\.pt was trained on other data .*J's return"):
-        utils.check_finished_stages(cfg, ckpt, layout, *load(other))
+        utils.check_finished_stages(cfg, layout, *load(other))
 
     (ckpt / "return.pt").unlink()
     with pytest.raises(
@@ -269,7 +270,7 @@ def test_stages_trained_on_other_data_are_refused(tmp_path):
         match=r"diffusion_trainer holds trainer state saved with "
         r"other settings \(config\.data\.digest=",
     ):
-        utils.check_finished_stages(cfg, ckpt, layout, *load(other))
+        utils.check_finished_stages(cfg, layout, *load(other))
 
 
 def test_leftover_trainer_state_is_checked_before_any_training(tmp_path):

@@ -23,6 +23,7 @@ from torchrl_dadp.trainers import (
     BestValidationHook,
     OfflineUpdates,
     PlannerEvaluationHook,
+    ResumableStage,
     WindowBatchHook,
     make_adam,
     make_offline_trainer,
@@ -147,6 +148,41 @@ def test_trainer_checkpoint_resumes_remaining_updates(maze_buffer, tmp_path):
     assert resumed._optim_count == 6  # only the two remaining updates ran
 
 
+def test_resumable_stage_lifecycle(maze_buffer, tmp_path, caplog):
+    """new -> interrupted (trainer state, resumed where it stopped) -> finished; a state saved
+    with other settings is refused by check() before anything trains."""
+    import logging
+
+    from torchrl_dadp.checkpoints import CheckpointError
+
+    rb, normalizers = maze_buffer
+    kwargs = dict(batch_size=4, horizon=8, lr=1e-3, normalization=normalizers, progress_bar=False)
+    log = logging.getLogger("stage-test")
+    stage = ResumableStage(tmp_path, "diffusion", settings={"lr": 1e-3}, title="model", log=log)
+    with caplog.at_level(logging.INFO, logger="stage-test"):
+        assert stage.announce() == "new"
+        stage.train(_diffusion_loss(), rb, steps=2, save_interval=1, **kwargs)
+        assert stage.status == "interrupted"  # trainer state, no component checkpoint yet
+        assert stage.announce() == "interrupted"
+        resumed = stage.train(_diffusion_loss(), rb, steps=3, **kwargs)
+    assert resumed._optim_count == 3 and resumed.collected_frames == 3
+    lines = [r.getMessage() for r in caplog.records]
+    assert lines[0] == "model: training"
+    assert lines[1] == f"model: resuming from the trainer state in {tmp_path / 'diffusion_trainer'}"
+    assert lines[2] == "model: resumed at update 2 of 3"
+
+    other = ResumableStage(tmp_path, "diffusion", settings={"lr": 2e-3})
+    with pytest.raises(CheckpointError, match=r"config\.lr"):
+        other.check()
+    stage.check()  # its own settings: nothing to refuse
+
+    stage.checkpoint.write_bytes(b"")  # the app writes the component, then finishes the stage
+    stage.finish()
+    assert stage.status == "finished"
+    assert not stage.trainer_state.exists()
+    assert not (tmp_path / "diffusion_trainer.settings.json").exists()
+
+
 def test_resuming_with_other_settings_names_each_difference(maze_buffer, tmp_path):
     from torchrl_dadp.checkpoints import CheckpointError
 
@@ -194,7 +230,9 @@ def _maze_planner(trainer, normalizers, action_mode):
         num_candidates=1,
         replan_every=None,
         action_mode=action_mode,
-        normalization=Normalization(observation=normalizers["observation"], action=normalizers["action"]),
+        normalization=Normalization(
+            observation=normalizers["observation"], action=normalizers["action"]
+        ),
         goal_key="desired_goal",
     )
 
@@ -469,7 +507,9 @@ def test_best_validation_hook_restores_the_best_weights(maze_buffer, tmp_path):
         return {"mse_normalized": next(scripted), "note": "x"}
 
     hook = BestValidationHook(metric, vae, interval=2)
-    kwargs = dict(batch_size=8, horizon=None, lr=1e-2, normalization=normalizers, progress_bar=False)
+    kwargs = dict(
+        batch_size=8, horizon=None, lr=1e-2, normalization=normalizers, progress_bar=False
+    )
     flat = load_offline_dataset(rb.transitions, horizon=None)
     trainer = make_offline_trainer(
         loss, flat, steps=5, validation=hook, save_file=tmp_path / "t", save_interval=100, **kwargs

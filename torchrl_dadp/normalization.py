@@ -329,7 +329,10 @@ class Normalization(Compose):
         """A copy (same statistics, same keys) that skips a key a TensorDict lacks, e.g.
         ``("next", "observation")`` of a plain window."""
         out = Normalization(
-            {f: n.to_transform(in_keys=n.in_keys, in_keys_inv=n.in_keys_inv) for f, n in self.items()}
+            {
+                f: n.to_transform(in_keys=n.in_keys, in_keys_inv=n.in_keys_inv)
+                for f, n in self.items()
+            }
         )
         out.set_missing_tolerance(True)
         return out

@@ -20,6 +20,7 @@ policy) on a GPU, the simulator staying on the CPU; MPPI plans on the CPU.
 from __future__ import annotations
 
 import json
+import logging
 from pathlib import Path
 
 import hydra
@@ -30,7 +31,7 @@ from torchrl_dadp.data import normalized_score
 from torchrl_dadp.envs import EvalTask, evaluate_policy
 from torchrl_dadp.loggers import make_stage_logger
 from torchrl_dadp.runtime import run_app, start_process
-from torchrl_dadp.trainers import make_offline_trainer
+from torchrl_dadp.trainers import ResumableStage
 
 
 @hydra.main(config_path="", config_name="config", version_base="1.3")
@@ -53,8 +54,18 @@ def run(cfg):
     rb = utils.make_replay_buffer(cfg)
     env = task.make_env(cfg.eval.seed)
 
-    def train(loss, steps, batch_size, lr, target_updater=None, normalization=None, groups=(None, 1)):
-        trainer = make_offline_trainer(
+    def train(
+        loss, steps, batch_size, lr, target_updater=None, normalization=None, groups=(None, 1)
+    ):
+        # resumable: the trainer state in <run folder>/<algo>_trainer, checked against the settings
+        stage = ResumableStage(
+            Path("."),
+            cfg.algo.name,
+            settings=utils.trainer_settings(cfg, rb),
+            log=logging.getLogger("offline"),
+        )
+        stage.announce()
+        stage.train(
             loss.to(device),
             rb,
             device=device,
@@ -68,11 +79,8 @@ def run(cfg):
             target_every=groups[1],
             logger=logger,
             log_interval=cfg.logger.log_interval,
-            save_file=Path(f"{cfg.algo.name}_trainer"),
             save_interval=cfg.checkpoint_interval,
-            settings=utils.trainer_settings(cfg, rb),
         )
-        trainer.train()
 
     if cfg.algo.name == "mppi":
         policy = utils.make_mppi(

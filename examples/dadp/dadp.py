@@ -93,11 +93,11 @@ def run(cfg):
     ckpt.mkdir(exist_ok=True)
     rb, layout, normalization = load_data(cfg, device)
     # finished stages are skipped: refuse any built with other settings before training anything
-    utils.check_finished_stages(cfg, ckpt, layout, rb, normalization)
-    vaes, held_out = train_dynamics(cfg, ckpt, rb, layout, normalization, device)
-    J = train_return(cfg, ckpt, rb, layout, normalization, device)
+    utils.check_finished_stages(cfg, layout, rb, normalization)
+    vaes, held_out = train_dynamics(cfg, rb, layout, normalization, device)
+    J = train_return(cfg, rb, layout, normalization, device)
     # the diffusion model last: evaluating it along training needs J and the VAEs
-    model, normalization = train_diffusion(cfg, ckpt, rb, layout, normalization, device, J, vaes)
+    model, normalization = train_diffusion(cfg, rb, layout, normalization, device, J, vaes)
     # the settings load_planner(run folder, variant) rebuilds this evaluation's planners from
     suffix = f"_{cfg.eval.tag}" if cfg.eval.tag else ""
     save_planner_spec(
@@ -127,7 +127,7 @@ def load_data(cfg, device):
     return rb, utils.make_layout(data), utils.make_normalization(cfg, data)
 
 
-def train_dynamics(cfg, ckpt, rb, layout, normalization, device):
+def train_dynamics(cfg, rb, layout, normalization, device):
     """Both dynamics VAEs on the first transitions, best by validation on the held-out rest
     (App. C.3): ``({kind: VAE}, {kind: held-out report})``."""
     import utils
@@ -136,8 +136,8 @@ def train_dynamics(cfg, ckpt, rb, layout, normalization, device):
     train_part, test_part = split_transitions(rb.transitions, cfg.dynamics.validation_fraction)
     transitions = transition_buffer(train_part)
     for kind in ("forward", "inverse"):
-        utils.announce_stage(kind, ckpt)
-        if not (ckpt / f"{kind}.pt").exists():
+        stage = utils.make_stage(cfg, kind, rb.digest())
+        if stage.announce() != "finished":
             vae = utils.make_vae(cfg, kind, layout).to(device)
             loss = DynamicsVAELoss(vae, kl_weight=cfg.dynamics.kl_weight)
             validation = dynamics_validation(
@@ -145,54 +145,51 @@ def train_dynamics(cfg, ckpt, rb, layout, normalization, device):
             )
             utils.train_stage(
                 cfg,
-                kind,
+                stage,
                 loss,
                 transitions,
                 normalization,
                 cfg.dynamics,
                 windows=False,
                 validation=validation,
-                dataset=rb.digest(),
             )
             report = restored_report(validation, test_part, normalization)  # App. C.3
             save_dynamics_checkpoint(
-                ckpt / f"{kind}.pt", vae, normalization=normalization, extra={"held_out": report}
+                stage.checkpoint, vae, normalization=normalization, extra={"held_out": report}
             )
-            utils.finish_stage(kind)
-        vaes[kind], _, saved = load_dynamics_checkpoint(ckpt / f"{kind}.pt", kind=kind)
+            stage.finish()
+        vaes[kind], _, saved = load_dynamics_checkpoint(stage.checkpoint, kind=kind)
         vaes[kind] = vaes[kind].to(device).eval()
         held_out[kind] = saved["extra"].get("held_out")
     return vaes, held_out
 
 
-def train_return(cfg, ckpt, rb, layout, normalization, device):
+def train_return(cfg, rb, layout, normalization, device):
     """The return predictor J on noised windows (``None`` when ``return_model.enabled`` is off)."""
     import utils
 
     if not cfg.return_model.enabled:
         return None
-    utils.announce_stage("return", ckpt)
-    if not (ckpt / "return.pt").exists():
+    stage = utils.make_stage(cfg, "return", rb.digest())
+    if stage.announce() != "finished":
         J = utils.make_return_predictor(cfg, layout).to(device)
         loc, scale = ReturnLoss.fit_target(rb.transitions["return_to_go"])
         process = utils.make_diffusion(cfg, layout).process  # the schedule J is trained on
         loss = ReturnLoss(J, process, layout, target_loc=loc, target_scale=scale)
-        utils.train_stage(
-            cfg, "return", loss, rb, normalization, cfg.return_model, dataset=rb.digest()
-        )
-        save_return_checkpoint(ckpt / "return.pt", J, target_loc=loc, target_scale=scale)
-        utils.finish_stage("return")
-    J, _, _, _ = load_return_checkpoint(ckpt / "return.pt")
+        utils.train_stage(cfg, stage, loss, rb, normalization, cfg.return_model)
+        save_return_checkpoint(stage.checkpoint, J, target_loc=loc, target_scale=scale)
+        stage.finish()
+    J, _, _, _ = load_return_checkpoint(stage.checkpoint)
     return J.to(device).eval()
 
 
-def train_diffusion(cfg, ckpt, rb, layout, normalization, device, J, vaes):
+def train_diffusion(cfg, rb, layout, normalization, device, J, vaes):
     """The diffusion model with its EMA, evaluated along training when ``eval.every`` is set:
     ``(EMA model in eval mode, the normalization saved with it)``."""
     import utils
 
-    utils.announce_stage("diffusion", ckpt)
-    if not (ckpt / "diffusion.pt").exists():
+    stage = utils.make_stage(cfg, "diffusion", rb.digest())
+    if stage.announce() != "finished":
         model = utils.make_diffusion(cfg, layout).to(device)
         loss = DiffusionLoss(
             model,
@@ -205,21 +202,20 @@ def train_diffusion(cfg, ckpt, rb, layout, normalization, device, J, vaes):
         )
         utils.train_stage(
             cfg,
-            "diffusion",
+            stage,
             loss,
             rb,
             normalization,
             cfg.diffusion,
             ema=ema,
             evaluation=evaluation,
-            dataset=rb.digest(),
         )
         save_diffusion_checkpoint(
-            ckpt / "diffusion.pt", model, ema_state=loss.ema_state_dict(), normalization=normalization
+            stage.checkpoint, model, ema_state=loss.ema_state_dict(), normalization=normalization
         )
         utils.save_curve(evaluation)
-        utils.finish_stage("diffusion")
-    model, normalization, _ = load_diffusion_checkpoint(ckpt / "diffusion.pt")
+        stage.finish()
+    model, normalization, _ = load_diffusion_checkpoint(stage.checkpoint)
     return model.to(device).eval(), normalization.to(device)
 
 
@@ -240,7 +236,13 @@ def evaluate_variants(cfg, model, normalization, layout, J, vaes):
     probe.close()
     for variant in cfg.eval.variants:
         planner = utils.make_planner(
-            cfg, variant, model, normalization, return_predictor=J, vaes=vaes, action_spec=action_spec
+            cfg,
+            variant,
+            model,
+            normalization,
+            return_predictor=J,
+            vaes=vaes,
+            action_spec=action_spec,
         )
         start = time.perf_counter()
         summary, first, _ = evaluate_planner(

@@ -7,7 +7,6 @@ import functools
 import json
 import logging
 import math
-import shutil
 from pathlib import Path
 
 import torch
@@ -33,11 +32,8 @@ from torchrl_dadp.objectives import DiffuserEMA
 from torchrl_dadp.runtime import resolve_device
 from torchrl_dadp.trainers import (
     PlannerEvaluationHook,
-    check_reused,
-    check_trained_on,
-    check_trainer_state,
+    ResumableStage,
     data_statistics,
-    make_offline_trainer,
     settings_record,
 )
 
@@ -169,9 +165,9 @@ def make_vae(cfg, kind: str, layout):
     )
 
 
-def check_finished_stages(cfg, ckpt: Path, layout, rb, normalization) -> None:
-    """Before any stage trains: every finished stage in ``ckpt`` must match the config
-    (:func:`check_reused`) and today's data ``rb`` (:func:`check_trained_on`), and every
+def check_finished_stages(cfg, layout, rb, normalization) -> None:
+    """Before any stage trains: every finished stage must match the config
+    (``check_reused``) and today's data ``rb`` (``check_trained_on``), and every
     interrupted stage's trainer state the config and the data's digest."""
     from torchrl_dadp.checkpoints import (
         load_diffusion_checkpoint,
@@ -196,26 +192,22 @@ def check_finished_stages(cfg, ckpt: Path, layout, rb, normalization) -> None:
         return model, data_statistics({}, target)
 
     fitted = data_statistics(normalization)
-    stages = {  # name: (load -> (module, saved statistics), the config's module, today's statistics)
-        "diffusion.pt": (diffusion, lambda: make_diffusion(cfg, layout), lambda: fitted),
-        "forward.pt": (vae("forward"), lambda: make_vae(cfg, "forward", layout), lambda: fitted),
-        "inverse.pt": (vae("inverse"), lambda: make_vae(cfg, "inverse", layout), lambda: fitted),
+    checks = {  # stage: (load -> (module, saved statistics), the config's module, today's statistics)
+        "diffusion": (diffusion, lambda: make_diffusion(cfg, layout), lambda: fitted),
+        "forward": (vae("forward"), lambda: make_vae(cfg, "forward", layout), lambda: fitted),
+        "inverse": (vae("inverse"), lambda: make_vae(cfg, "inverse", layout), lambda: fitted),
     }
     if cfg.return_model.enabled:
-        stages["return.pt"] = (
+        checks["return"] = (
             return_model,
             lambda: make_return_predictor(cfg, layout),
             lambda: data_statistics({}, ReturnLoss.fit_target(rb.transitions["return_to_go"])),
         )
-    for name, (load, build, today) in stages.items():
-        if (ckpt / name).exists():
-            module, saved = load(ckpt / name)
-            check_reused(ckpt / name, module, build())
-            check_trained_on(ckpt / name, saved, today(), rb.metadata["source"])
-    # and every interrupted stage's trainer state (resumed when its stage runs)
     for stage in ("forward", "inverse", "return", "diffusion"):
-        settings = stage_settings(cfg, stage, rb.digest())
-        check_trainer_state(ckpt / f"{stage}_trainer", {"config": settings})
+        load, build, today = checks.get(stage, (None, None, None))
+        make_stage(cfg, stage, rb.digest()).check(
+            load=load, build=build, today=today, dataset=rb.metadata["source"]
+        )
 
 
 STAGE_SECTIONS = {
@@ -338,9 +330,29 @@ def plot_curve(curve: dict, path) -> None:
     tmp.replace(path)
 
 
+STAGE_NAMES = {
+    "forward": "forward VAE",
+    "inverse": "inverse VAE",
+    "return": "return predictor J",
+    "diffusion": "diffusion model",
+}
+
+
+def make_stage(cfg, stage: str, dataset: str) -> ResumableStage:
+    """The resumable ``stage`` of this run (``checkpoints/<stage>.pt``, its trainer state beside
+    it); ``dataset`` is the training data's digest, recorded with the state (:func:`stage_settings`)."""
+    return ResumableStage(
+        Path("checkpoints"),
+        stage,
+        settings=stage_settings(cfg, stage, dataset),
+        title=STAGE_NAMES[stage],
+        log=logging.getLogger("dadp"),
+    )
+
+
 def train_stage(
     cfg,
-    stage: str,
+    stage: ResumableStage,
     loss,
     rb,
     normalization,
@@ -350,16 +362,14 @@ def train_stage(
     windows=True,
     evaluation=None,
     validation=None,
-    dataset: str,
 ):
     """Train ``loss`` in a TorchRL Trainer; its state is saved every ``checkpoint_interval``
-    updates under ``checkpoints/<stage>_trainer`` and resumed from there after an interruption.
+    updates and resumed from there after an interruption (:meth:`ResumableStage.train`).
     ``section`` is the stage's config (``batch_size``, ``steps``, ``lr``, optionally
     ``gradient_accumulate_every`` and ``autocast``); ``batch_size`` counts windows of
-    ``data.horizon`` steps, or transitions with ``windows=False``. ``dataset`` is the training
-    data's digest, recorded with the state (:func:`stage_settings`)."""
+    ``data.horizon`` steps, or transitions with ``windows=False``."""
     autocast = section.get("autocast")
-    trainer = make_offline_trainer(
+    return stage.train(
         loss,
         rb,
         device=next(loss.parameters()).device,
@@ -369,50 +379,15 @@ def train_stage(
         lr=section.lr,
         normalization=normalization,
         target_updater=ema,
-        logger=make_logger(cfg, stage),
+        logger=make_logger(cfg, stage.name),
         log_interval=cfg.logger.log_interval,
-        save_file=Path("checkpoints") / f"{stage}_trainer",
         save_interval=cfg.checkpoint_interval,
         clip_norm=cfg.optim.clip_norm,
         gradient_accumulate_every=int(section.get("gradient_accumulate_every", 1)),
         autocast_dtype=None if autocast is None else getattr(torch, autocast),
         evaluation=evaluation,
         validation=validation,
-        settings=stage_settings(cfg, stage, dataset),
-        progress_desc=STAGE_NAMES[stage],
     )
-    if trainer.collected_frames:
-        logging.getLogger("dadp").info(
-            f"{STAGE_NAMES[stage]}: resumed at update {trainer.collected_frames} of {section.steps}"
-        )
-    trainer.train()
-    return trainer
-
-
-STAGE_NAMES = {
-    "forward": "forward VAE",
-    "inverse": "inverse VAE",
-    "return": "return predictor J",
-    "diffusion": "diffusion model",
-}
-
-
-def announce_stage(stage: str, ckpt: Path) -> None:
-    """One line per stage: skipped (its checkpoint exists), resumed, or trained from the start."""
-    log = logging.getLogger("dadp")
-    name = STAGE_NAMES[stage]
-    if (ckpt / f"{stage}.pt").exists():
-        log.info(f"{name}: {ckpt / f'{stage}.pt'} exists, skipped")
-    elif (ckpt / f"{stage}_trainer").exists():
-        log.info(f"{name}: resuming from the trainer state in {ckpt / f'{stage}_trainer'}")
-    else:
-        log.info(f"{name}: training")
-
-
-def finish_stage(stage: str) -> None:
-    """Drop the trainer state once the stage's component checkpoint is written."""
-    shutil.rmtree(Path("checkpoints") / f"{stage}_trainer", ignore_errors=True)
-    (Path("checkpoints") / f"{stage}_trainer.settings.json").unlink(missing_ok=True)
 
 
 # ====================================================================

@@ -58,6 +58,7 @@ from torchrl_dadp.trainers.hooks import (
 )
 from torchrl_dadp.trainers.resume import RNGState, check_trainer_state
 from torchrl_dadp.trainers.stages import (
+    ResumableStage,
     architecture,
     check_reused,
     check_trained_on,
@@ -78,6 +79,7 @@ __all__ = [
     "make_offline_trainer",
     "make_adam",
     "check_trainer_state",
+    "ResumableStage",
     "architecture",
     "check_reused",
     "check_trained_on",

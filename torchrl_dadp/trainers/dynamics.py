@@ -90,7 +90,9 @@ def train_dynamics_vae(
     logger, save file, settings, ...), keep the weights of the best held-out MSE (evaluated every
     ``validation_interval`` updates and at the end) and restore them. Returns the restored VAE's
     held-out report (:func:`dynamics_held_out`) with ``best_step``."""
-    validation = dynamics_validation(loss.vae, held_out, normalization, interval=validation_interval)
+    validation = dynamics_validation(
+        loss.vae, held_out, normalization, interval=validation_interval
+    )
     trainer = make_offline_trainer(
         loss,
         transition_buffer(train),

@@ -1,8 +1,12 @@
-"""Resumable stages: what the apps check before they skip or resume a stage.
+"""Resumable stages: an app's training run as stages that are skipped when done, resumed when
+interrupted, and checked before either.
 
-A stage whose checkpoint exists is skipped and an interrupted one resumes from its trainer state,
-so without checks a changed setting or another dataset of the same file name would be used
-silently. :func:`check_reused` refuses a finished stage built with other settings,
+:class:`ResumableStage` is one stage in a run folder: its component checkpoint (``<name>.pt``,
+written when the stage finishes) and, while it trains, TorchRL's trainer state
+(``<name>_trainer``, saved every few updates by :func:`~torchrl_dadp.trainers.make_offline_trainer`
+and resumed from). A stage whose checkpoint exists is skipped and an interrupted one resumes, so
+without checks a changed setting or another dataset of the same file name would be used
+silently: :func:`check_reused` refuses a finished stage built with other settings,
 :func:`check_trained_on` one trained on other data (by :func:`data_statistics`), and
 :func:`settings_record` is what a trainer state is recorded with (checked by
 :func:`~torchrl_dadp.trainers.check_trainer_state` before it resumes).
@@ -10,7 +14,9 @@ silently. :func:`check_reused` refuses a finished stage built with other setting
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import logging
+import shutil
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -18,8 +24,17 @@ import torch
 
 from torchrl_dadp.checkpoints import CheckpointError
 from torchrl_dadp.modules import TrajectoryDiffusion
+from torchrl_dadp.trainers.resume import _record_path, check_trainer_state
+from torchrl_dadp.trainers.trainer import make_offline_trainer
 
-__all__ = ["architecture", "check_reused", "check_trained_on", "data_statistics", "settings_record"]
+__all__ = [
+    "ResumableStage",
+    "architecture",
+    "check_reused",
+    "check_trained_on",
+    "data_statistics",
+    "settings_record",
+]
 
 
 def architecture(module) -> dict:
@@ -105,3 +120,120 @@ def settings_record(
     data.pop("cache", None)  # where the generated file lives, not what it holds
     data["digest"] = digest
     return {**sections, "data": data, "env": dict(env)}
+
+
+class ResumableStage:
+    """One training stage of a run: skipped when finished, resumed when interrupted.
+
+    Args:
+        folder: where the stage's files live (e.g. the run's ``checkpoints/``).
+        name (str): the stage, naming its files: ``<name>.pt`` (the component checkpoint the
+            app writes when the stage is done), ``<name>_trainer`` (the trainer state while it
+            trains) and ``<name>_trainer.settings.json`` (what that state was saved with).
+
+    Keyword Args:
+        settings (dict): what the trainer state depends on (:func:`settings_record`): a state
+            saved with other settings is refused before it resumes.
+        title (str, optional): the stage's name in the log and on its progress bar.
+        log (logging.Logger, optional): where :meth:`announce` and :meth:`train` write.
+
+    Examples:
+        >>> import tempfile
+        >>> stage = ResumableStage(tempfile.mkdtemp(), "forward", settings={"lr": 1e-3})
+        >>> stage.status
+        'new'
+        >>> stage.checkpoint.name, stage.trainer_state.name
+        ('forward.pt', 'forward_trainer')
+    """
+
+    def __init__(
+        self,
+        folder,
+        name: str,
+        *,
+        settings: Mapping[str, Any],
+        title: str | None = None,
+        log: logging.Logger | None = None,
+    ):
+        self.folder, self.name = Path(folder), name
+        self.settings = dict(settings)
+        self.title = title or name
+        self.log = log or logging.getLogger(__name__)
+
+    @property
+    def checkpoint(self) -> Path:
+        return self.folder / f"{self.name}.pt"
+
+    @property
+    def trainer_state(self) -> Path:
+        return self.folder / f"{self.name}_trainer"
+
+    @property
+    def finished(self) -> bool:
+        return self.checkpoint.exists()
+
+    @property
+    def status(self) -> str:
+        """``"finished"`` (its checkpoint exists), ``"interrupted"`` (a trainer state exists) or
+        ``"new"``."""
+        if self.finished:
+            return "finished"
+        return "interrupted" if self.trainer_state.exists() else "new"
+
+    def announce(self) -> str:
+        """Log one line (skipped, resuming, or training) and return :attr:`status`."""
+        status = self.status
+        if status == "finished":
+            self.log.info(f"{self.title}: {self.checkpoint} exists, skipped")
+        elif status == "interrupted":
+            self.log.info(f"{self.title}: resuming from the trainer state in {self.trainer_state}")
+        else:
+            self.log.info(f"{self.title}: training")
+        return status
+
+    def check(
+        self,
+        *,
+        load: Callable[[Path], tuple[Any, dict]] | None = None,
+        build: Callable[[], Any] | None = None,
+        today: Callable[[], dict] | None = None,
+        dataset: str | None = None,
+    ) -> None:
+        """Refuse, before anything trains, what this stage would reuse from other settings.
+
+        A finished stage: ``load(checkpoint) -> (module, saved data_statistics)`` is compared
+        with the module the config builds (``build()``, :func:`check_reused`) and today's data
+        (``today()``, :func:`check_trained_on`, ``dataset`` naming it). An interrupted stage: its
+        trainer state's record against :attr:`settings` (:func:`check_trainer_state`)."""
+        if self.finished and load is not None:
+            module, saved = load(self.checkpoint)
+            if build is not None:
+                check_reused(self.checkpoint, module, build())
+            if today is not None:
+                check_trained_on(self.checkpoint, saved, today(), dataset)
+        check_trainer_state(self.trainer_state, {"config": self.settings})
+
+    def train(self, loss, replay_buffer, **trainer_kwargs):
+        """Train ``loss`` in :func:`~torchrl_dadp.trainers.make_offline_trainer` (the keywords
+        passed on), its state saved under :attr:`trainer_state` and resumed from there; returns
+        the trainer."""
+        trainer = make_offline_trainer(
+            loss,
+            replay_buffer,
+            save_file=self.trainer_state,
+            settings=self.settings,
+            progress_desc=self.title,
+            **trainer_kwargs,
+        )
+        if trainer.collected_frames:
+            self.log.info(
+                f"{self.title}: resumed at update {trainer.collected_frames} of "
+                f"{trainer.total_frames}"
+            )
+        trainer.train()
+        return trainer
+
+    def finish(self) -> None:
+        """Drop the trainer state once the component checkpoint is written."""
+        shutil.rmtree(self.trainer_state, ignore_errors=True)
+        _record_path(self.trainer_state).unlink(missing_ok=True)
