@@ -203,18 +203,18 @@ def check_finished_stages(cfg, layout, rb, normalization) -> None:
             lambda: make_return_predictor(cfg, layout),
             lambda: data_statistics({}, ReturnLoss.fit_target(rb.transitions["return_to_go"])),
         )
-    for stage in ("forward", "inverse", "return", "diffusion"):
+    for stage in STAGES:
         load, build, today = checks.get(stage, (None, None, None))
         make_stage(cfg, stage, rb.digest()).check(
             load=load, build=build, today=today, dataset=rb.metadata["source"]
         )
 
 
-STAGE_SECTIONS = {
-    "forward": "dynamics",
-    "inverse": "dynamics",
-    "return": "return_model",
-    "diffusion": "diffusion",
+STAGES = {  # stage: (its config section, its name in the log and on its progress bar)
+    "forward": ("dynamics", "forward VAE"),
+    "inverse": ("dynamics", "inverse VAE"),
+    "return": ("return_model", "return predictor J"),
+    "diffusion": ("diffusion", "diffusion model"),
 }
 
 
@@ -222,7 +222,7 @@ def stage_settings(cfg, stage: str, dataset: str) -> dict:
     """What a stage's trainer state depends on: its config section, the data (its settings and
     ``dataset``, the transitions' :meth:`~torchrl_dadp.data.OfflineReplayBuffer.digest`) and the task."""
     out = settings_record(
-        _plain(cfg[STAGE_SECTIONS[stage]]), _plain(cfg.data), _plain(cfg.env), dataset
+        _plain(cfg[STAGES[stage][0]]), _plain(cfg.data), _plain(cfg.env), dataset
     )
     if stage == "return":  # J is trained on the diffusion process's noise levels
         out["diffusion_num_steps"] = cfg.diffusion.num_steps
@@ -330,14 +330,6 @@ def plot_curve(curve: dict, path) -> None:
     tmp.replace(path)
 
 
-STAGE_NAMES = {
-    "forward": "forward VAE",
-    "inverse": "inverse VAE",
-    "return": "return predictor J",
-    "diffusion": "diffusion model",
-}
-
-
 def make_stage(cfg, stage: str, dataset: str) -> ResumableStage:
     """The resumable ``stage`` of this run (``checkpoints/<stage>.pt``, its trainer state beside
     it); ``dataset`` is the training data's digest, recorded with the state (:func:`stage_settings`)."""
@@ -345,7 +337,7 @@ def make_stage(cfg, stage: str, dataset: str) -> ResumableStage:
         Path("checkpoints"),
         stage,
         settings=stage_settings(cfg, stage, dataset),
-        title=STAGE_NAMES[stage],
+        title=STAGES[stage][1],
         log=logging.getLogger("dadp"),
     )
 
