@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import glob
+import hashlib
 import importlib.util
 import os
+import random
 from pathlib import Path
 
 # One OpenMP thread per process, set before torch loads its runtime and inherited by every app the
@@ -18,6 +20,15 @@ import pytest  # noqa: E402
 import torch  # noqa: E402
 
 torch.set_num_threads(1)  # tiny models gain nothing from threads; avoids oversubscription
+
+# Packages whose first import changes process-wide state (gymnasium_robotics registers its envs,
+# pettingzoo, imported by TorchRL's env checks, sets SDL_AUDIODRIVER): imported once here, so
+# that the state fixture below sees only what a test itself leaves changed.
+for _name in ("gymnasium_robotics", "pettingzoo"):
+    try:
+        importlib.import_module(_name)
+    except ImportError:
+        pass
 
 
 def example_utils(example: str):
@@ -214,9 +225,11 @@ def umaze_20k(_umaze_20k_cache):
 
 
 def _process_state() -> dict:
-    """Process-wide settings a test could leave changed for the tests after it (the suite must
-    pass in any order: ``pytest -p random_order --random-order-bucket=global``)."""
+    """Process-wide settings a test could leave changed for the tests after it (the suite runs in
+    random order: ``--random-order-bucket=global`` in pyproject.toml)."""
     from tensordict.nn import interaction_type
+
+    from torchrl_dadp.scores import known_reference_scores
 
     return {
         "exploration/interaction type": interaction_type(),
@@ -225,14 +238,66 @@ def _process_state() -> dict:
         "grad mode": torch.is_grad_enabled(),
         "deterministic algorithms": torch.are_deterministic_algorithms_enabled(),
         "working directory": os.getcwd(),
+        "environment variables": {
+            k: v for k, v in os.environ.items() if k != "PYTEST_CURRENT_TEST"
+        },
+        "gymnasium registry": sorted(gym.envs.registry),
+        "reference scores": sorted(known_reference_scores()),
     }
 
 
+def _seed_from(nodeid: str) -> int:
+    return int.from_bytes(hashlib.sha256(nodeid.encode()).digest()[:4], "little")
+
+
 @pytest.fixture(autouse=True)
-def _no_leaked_process_state():
-    """Fails the test that leaves a process-wide setting changed (an order-dependence source)."""
+def _no_leaked_process_state(request):
+    """Fails the test that leaves a process-wide setting changed (an order-dependence source).
+
+    The global random streams (torch, NumPy, Python's ``random``) are set before each test from
+    its own name, so what a test draws never depends on the tests that ran before it, in any
+    order; they are put back afterwards."""
+    rng = (torch.random.get_rng_state(), np.random.get_state(), random.getstate())
+    seed = _seed_from(request.node.nodeid)
+    torch.manual_seed(seed)
+    np.random.seed(seed)
+    random.seed(seed)
     before = _process_state()
     yield
     after = _process_state()
+    torch.random.set_rng_state(rng[0])
+    np.random.set_state(rng[1])
+    random.setstate(rng[2])
     changed = {k: (before[k], after[k]) for k in before if before[k] != after[k]}
+    if "environment variables" in changed:  # only the variables that differ
+        b, a = changed["environment variables"]
+        changed["environment variables"] = {
+            k: (b.get(k), a.get(k)) for k in sorted(b.keys() | a.keys()) if b.get(k) != a.get(k)
+        }
     assert not changed, f"the test changed process-wide state (before, after): {changed}"
+
+
+def _random_order(config) -> str | None:
+    """The random-order options of this run as a command line would give them (``None``: off)."""
+    from random_order.config import Config
+
+    order = Config(config)
+    if not order.is_enabled:
+        return None
+    return f"--random-order-bucket={order.bucket_type} --random-order-seed={order.seed}"
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_sessionstart(session):
+    """Print the random-order seed first (``-q`` hides pytest's header, where the plugin prints
+    it): ``-p random_order --random-order-seed=<seed>`` reruns that order."""
+    reporter = session.config.pluginmanager.get_plugin("terminalreporter")
+    order = _random_order(session.config)
+    if reporter is not None and order and not hasattr(session.config, "workerinput"):
+        reporter.write_line(f"random order: {order}")
+
+
+def pytest_terminal_summary(terminalreporter, config):
+    order = _random_order(config)
+    if order:
+        terminalreporter.write_line(f"random order: {order}")

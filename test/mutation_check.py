@@ -6,9 +6,17 @@
 
 Each mutation replaces one exact piece of source text (the script refuses a mutation whose text is
 not found, so it cannot silently test nothing) in a copy of the working tree, then runs the default
-suite there (``pytest -x -q``, the core test modules first so that a caught bug fails fast, then the
-rest). A mutation is *caught* when the suite fails. The report is one line per mutation and a summary;
-the exit status is 1 when any mutation survives. The tree itself is never modified.
+suite there (the core test modules first, in order, so that a caught bug fails fast, then the rest;
+it stops after ``--maxfail`` failing tests). First the unmutated copy runs the whole suite and must
+pass: a copy that fails already would count every mutation as caught.
+
+A mutation is *caught* only when a test **fails an assertion** (an ``AssertionError``, or pytest's
+``Failed``: ``pytest.raises`` that saw nothing, ``pytest.fail``), read from the run's JUnit XML
+report. A collection or import error, an error in a fixture's setup, a test that raises some other
+exception, the suite's time limit and the process-state fixture of ``conftest.py`` do not count:
+each of them can fail on a copy without the bug being seen. The report is one line per mutation
+with the test that caught it (or why it did not count) and a summary; the exit status is 1 when
+any mutation survives. The tree itself is never modified.
 """
 
 from __future__ import annotations
@@ -48,9 +56,9 @@ MUTATIONS = [
     Mutation(
         "ranking",
         "best-of-K keeps the candidate J ranks lowest",
-        "torchrl_dadp/modules/planner.py",
-        "best = values.argmax(-1)",
-        "best = values.argmin(-1)",
+        "torchrl_dadp/modules/proposal.py",
+        "best = self.return_predictor(plans, level).argmax(-1)",
+        "best = self.return_predictor(plans, level).argmin(-1)",
     ),
     Mutation(
         "ddpm-mean",
@@ -91,8 +99,8 @@ MUTATIONS = [
         "guidance-sign",
         "the guided mean descends λJ − βE instead of ascending it",
         "torchrl_dadp/modules/guidance.py",
-        "return mean + self.alpha * variance * self.gradient(mean, t)",
-        "return mean - self.alpha * variance * self.gradient(mean, t)",
+        "guided = project(guided + step * grad)",
+        "guided = project(guided - step * grad)",
     ),
     Mutation(
         "energy",
@@ -118,7 +126,7 @@ MUTATIONS = [
     Mutation(
         "normalizer",
         "limits normalizer scale is the full range instead of half of it",
-        "torchrl_dadp/data/normalization.py",
+        "torchrl_dadp/normalization.py",
         "return (high + low) / 2, (high - low) / 2",
         "return (high + low) / 2, (high - low)",
     ),
@@ -165,11 +173,14 @@ def _copy_tree(dest: Path) -> None:
         shutil.copytree(ROOT / ".ci", dest / ".ci")
 
 
-def run(mutation: Mutation, timeout: int) -> tuple[bool, str, float]:
-    """``(caught, first failing test or reason, seconds)`` for one mutation."""
-    with tempfile.TemporaryDirectory(prefix=f"mutation-{mutation.name}-") as tmp:
-        tree = Path(tmp)
-        _copy_tree(tree)
+# failures that show the bug was seen: an assert, or pytest's own Failed (pytest.raises, fail)
+ASSERTION_TYPES = ("AssertionError", "Failed")
+STATE_FIXTURE = "the test changed process-wide state"
+
+
+def _prepare(tree: Path, mutation: Mutation | None) -> dict:
+    _copy_tree(tree)
+    if mutation is not None:
         target = tree / mutation.path
         source = target.read_text()
         if source.count(mutation.old) != 1:
@@ -178,24 +189,56 @@ def run(mutation: Mutation, timeout: int) -> tuple[bool, str, float]:
                 f"{source.count(mutation.old)} times (expected once); update the mutation"
             )
         target.write_text(source.replace(mutation.old, mutation.new))
+    env = {
+        **os.environ,
+        "PYTHONPATH": str(tree),
+        "MPLBACKEND": "Agg",
+        "PYTHONDONTWRITEBYTECODE": "1",
+    }
+    where = subprocess.run(
+        [sys.executable, "-c", "import torchrl_dadp; print(torchrl_dadp.__file__)"],
+        cwd=tree,
+        env=env,
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.strip()
+    if not Path(where).is_relative_to(tree):
+        raise SystemExit(f"the copy imports torchrl_dadp from {where}, not from {tree}")
+    return env
+
+
+def assertion_failures(report: Path) -> tuple[list[str], list[str]]:
+    """``(tests that failed an assertion, other failures and errors)`` of a JUnit XML report."""
+    import xml.etree.ElementTree as ET
+
+    caught, other = [], []
+    for case in ET.parse(report).getroot().iter("testcase"):
+        name = f"{case.get('classname', '')}::{case.get('name', '')}"
+        for failure in case.findall("failure"):
+            kind = (failure.get("type") or "").rsplit(".", 1)[-1]
+            message = (failure.get("message") or "") + (failure.text or "")
+            if kind in ASSERTION_TYPES and STATE_FIXTURE not in message:
+                caught.append(name)
+            else:
+                other.append(f"{name} ({kind or 'failure'})")
+        for error in case.findall("error"):  # setup / teardown: not the test's assertion
+            other.append(f"{name} (error in {error.get('message', 'setup')[:60]!r})")
+    return caught, other
+
+
+def run_suite(
+    mutation: Mutation | None, timeout: int, maxfail: int, workers: int = 0
+) -> tuple[list, list, float]:
+    """Run the suite on a copy of the tree (mutated, or not with ``None``): ``(tests that failed an
+    assertion, other failures, seconds)``."""
+    label = mutation.name if mutation is not None else "unmutated"
+    with tempfile.TemporaryDirectory(prefix=f"mutation-{label}-") as tmp:
+        tree = Path(tmp)
+        env = _prepare(tree, mutation)
         rest = sorted(str(p.relative_to(tree)) for p in (tree / "test").glob("test_*.py"))
         order = CORE_FIRST + [p for p in rest if p not in CORE_FIRST]
-        env = {
-            **os.environ,
-            "PYTHONPATH": str(tree),
-            "MPLBACKEND": "Agg",
-            "PYTHONDONTWRITEBYTECODE": "1",
-        }
-        where = subprocess.run(
-            [sys.executable, "-c", "import torchrl_dadp; print(torchrl_dadp.__file__)"],
-            cwd=tree,
-            env=env,
-            capture_output=True,
-            text=True,
-            check=True,
-        ).stdout.strip()
-        if not Path(where).is_relative_to(tree):
-            raise SystemExit(f"the copy imports torchrl_dadp from {where}, not from {tree}")
+        report = tree / "report.xml"
         start = time.perf_counter()
         try:
             out = subprocess.run(
@@ -203,10 +246,17 @@ def run(mutation: Mutation, timeout: int) -> tuple[bool, str, float]:
                     sys.executable,
                     "-m",
                     "pytest",
-                    "-x",
                     "-q",
                     "-p",
                     "no:cacheprovider",
+                    # the suite's own addopts without random order: the core modules run first
+                    "-o",
+                    "addopts=--strict-markers -m 'not slow'",
+                    "-p",
+                    "no:random_order",
+                    f"--maxfail={maxfail}",
+                    *(["-n", str(workers)] if workers else []),
+                    f"--junitxml={report}",
                     *order,
                     "torchrl_dadp",
                     "--doctest-modules",
@@ -218,12 +268,14 @@ def run(mutation: Mutation, timeout: int) -> tuple[bool, str, float]:
                 timeout=timeout,
             )
         except subprocess.TimeoutExpired:
-            return False, f"suite did not finish within {timeout} s", time.perf_counter() - start
+            return [], [f"the suite did not finish within {timeout} s"], time.perf_counter() - start
         seconds = time.perf_counter() - start
-        failed = [line for line in out.stdout.splitlines() if line.startswith(("FAILED", "ERROR"))]
-        if out.returncode == 0:
-            return False, "the suite passed", seconds
-        return True, (failed[0] if failed else out.stdout.strip().splitlines()[-1]), seconds
+        if not report.exists():
+            return [], [f"no test report (exit status {out.returncode})"], seconds
+        caught, other = assertion_failures(report)
+        if out.returncode not in (0, 1):  # 2: interrupted or collection errors, 3+: internal
+            other.append(f"pytest exit status {out.returncode}")
+        return caught, other, seconds
 
 
 def main(argv=None) -> int:
@@ -233,6 +285,15 @@ def main(argv=None) -> int:
     parser.add_argument("--only", nargs="*", help="mutation names to run (default: all)")
     parser.add_argument("--list", action="store_true", help="list the mutations and exit")
     parser.add_argument("--timeout", type=int, default=1500, help="seconds per suite run")
+    parser.add_argument(
+        "--workers",
+        type=int,
+        default=0,
+        help="pytest-xdist workers (default 0: one process, in order)",
+    )
+    parser.add_argument(
+        "--maxfail", type=int, default=3, help="failing tests after which a run stops (default 3)"
+    )
     args = parser.parse_args(argv)
     if args.list:
         for m in MUTATIONS:
@@ -242,17 +303,26 @@ def main(argv=None) -> int:
     unknown = set(args.only or []) - {m.name for m in MUTATIONS}
     if unknown:
         parser.error(f"unknown mutation(s) {sorted(unknown)}; --list shows them")
+    caught, other, seconds = run_suite(None, args.timeout, args.maxfail, args.workers)
+    if caught or other:
+        print(f"the unmutated copy fails ({seconds:.0f} s): {(caught + other)[:5]}")
+        print("fix the suite first: every mutation would count as caught")
+        return 2
+    print(f"unmutated copy: the suite passes ({seconds:.0f} s)", flush=True)
     survived = []
     for m in chosen:
-        caught, detail, seconds = run(m, args.timeout)
+        caught, other, seconds = run_suite(m, args.timeout, args.maxfail, args.workers)
+        if caught:
+            detail = f"by {caught[0]}"
+        else:
+            detail = "no test failed an assertion" + (f" ({'; '.join(other[:3])})" if other else "")
+            survived.append(m.name)
         print(
-            f"{'caught  ' if caught else 'SURVIVED'} {m.name:16s} ({seconds:5.0f} s) {detail}",
+            f"{'caught  ' if caught else 'SURVIVED'} {m.name:18s} ({seconds:5.0f} s) {detail}",
             flush=True,
         )
-        if not caught:
-            survived.append(m.name)
     print(
-        f"{len(chosen) - len(survived)} of {len(chosen)} planted bugs caught"
+        f"{len(chosen) - len(survived)} of {len(chosen)} planted bugs caught by a failing assertion"
         + (f"; survived: {survived}" if survived else "")
     )
     return 1 if survived else 0

@@ -153,8 +153,8 @@ def test_sac_run_is_reproducible_and_medium_replay_is_checked(tmp_path, monkeypa
     for key in ("observations", "actions", "rewards", "next_observations", "terminals", "timeouts"):
         assert (ra[key] == rb[key]).all(), key
     for name in ("actor_0000600.pt", "actor_0000900.pt"):
-        wa = torch.load(a / "checkpoints" / name, weights_only=False)["state_dict"]
-        wb = torch.load(b / "checkpoints" / name, weights_only=False)["state_dict"]
+        wa = torch.load(a / "checkpoints" / name, weights_only=True)["state_dict"]
+        wb = torch.load(b / "checkpoints" / name, weights_only=True)["state_dict"]
         assert all(torch.equal(wa[k], wb[k]) for k in wa)
 
     shipped = tmp_path / "assets"
@@ -237,8 +237,8 @@ def test_sac_run_does_not_depend_on_its_total_frames(tmp_path):
     assert [e["frames"] for e in b] == [600, 1200, 1800]
     for x, y in zip(a, b[:2]):
         assert x["eval_returns"] == y["eval_returns"]
-        wa = torch.load(short / x["path"], weights_only=False)
-        wb = torch.load(long / y["path"], weights_only=False)
+        wa = torch.load(short / x["path"], weights_only=True)
+        wb = torch.load(long / y["path"], weights_only=True)
         assert all(torch.equal(v, wb["state_dict"][k]) for k, v in wa["state_dict"].items())
     ra = load_offline_dataset(short / "replay.hdf5").transitions
     rb = load_offline_dataset(long / "replay.hdf5").transitions[:1200]
@@ -352,6 +352,8 @@ def test_dadp_pipeline_stages_and_skip(tmp_path, task):
             "+planners.dadp-f-track={variant: dadp-f, rollout: track, action_mode: inverse}",
             "eval.variants=[diffuser,dadp-f,dadp-i,dadp-f-track]",
         ]
+    else:  # both energies at once (the paper's combined form), evaluated by the app
+        args += ["eval.variants=[diffuser,dadp-f,dadp-i,dadp-fi]"]
     out = _run(args, tmp_path)
     for variant in ("diffuser", "dadp-f", "dadp-i"):
         assert f"| {variant} |" in out
@@ -360,6 +362,14 @@ def test_dadp_pipeline_stages_and_skip(tmp_path, task):
         from torchrl_dadp.modules import InverseDynamicsActions, ModelRollout
 
         assert "| dadp-f-track |" in out
+    else:
+        from torchrl_dadp import load_planner
+
+        assert "| dadp-fi |" in out
+        fi = load_planner(run, "dadp-fi")
+        assert fi.guide.forward_energy is not None and fi.guide.inverse_energy is not None
+        assert fi.guide.beta_f > 0 and fi.guide.beta_i > 0
+    if task == "maze2d-umaze":
         named = load_planner(run, "dadp-f-track")
         assert isinstance(named.proposal.x0_hook, ModelRollout) and isinstance(
             named.action_rule, InverseDynamicsActions
@@ -750,8 +760,10 @@ def test_dadp_resumes_after_sigkill_with_identical_results(tmp_path):
                 yield from tensors(v, f"{prefix}/{k}")
 
     for name in ("diffusion.pt", "forward.pt", "inverse.pt"):
-        a = dict(tensors(torch.load(tmp_path / "straight" / "checkpoints" / name)))
-        b = dict(tensors(torch.load(killed / "checkpoints" / name)))
+        a = dict(
+            tensors(torch.load(tmp_path / "straight" / "checkpoints" / name, weights_only=True))
+        )
+        b = dict(tensors(torch.load(killed / "checkpoints" / name, weights_only=True)))
         assert a.keys() == b.keys() and any("ema" in k for k in a) == (name == "diffusion.pt")
         for k, v in a.items():
             assert torch.equal(v, b[k]), (name, k)
@@ -803,7 +815,7 @@ def test_ddp_training_with_gloo_keeps_ranks_in_sync(tmp_path):
     from torchrl_dadp.checkpoints import load_diffusion_checkpoint
 
     load_diffusion_checkpoint(out)  # rank 0's checkpoint is a normal diffusion checkpoint
-    ranks = [torch.load(f"{out}.rank{r}") for r in (0, 1)]
+    ranks = [torch.load(f"{out}.rank{r}", weights_only=True) for r in (0, 1)]
     for part in ("model", "ema"):
         for k, v in ranks[0][part].items():
             assert torch.equal(v, ranks[1][part][k]), (part, k)

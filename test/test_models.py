@@ -144,9 +144,17 @@ class TestDiffusionProcess:
         xt = p.q_sample(x0, t, noise)
         out = DDPMSampler(p).step(noise if prediction_type == "epsilon" else x0, xt, t, 6)
         torch.testing.assert_close(out.x0, x0, atol=1e-4, rtol=1e-4)
-        mean, _, log_var = p.q_posterior(x0, xt, t)
-        torch.testing.assert_close(out.mean, mean, atol=1e-4, rtol=1e-4)
-        torch.testing.assert_close(out.variance, log_var.exp())
+        # the posterior q(τ^{t-1} | τ^t, τ^0) in closed form from the betas (Ho et al. Eq. 7),
+        # not through q_posterior, which the sampler itself calls
+        b = p.betas.double()
+        ab = torch.cumprod(1 - b, 0)
+        bt, abt, ab_prev = b[7], ab[7], ab[6]
+        mean = (ab_prev.sqrt() * bt / (1 - abt)) * x0.double() + (
+            (1 - bt).sqrt() * (1 - ab_prev) / (1 - abt)
+        ) * xt.double()
+        torch.testing.assert_close(out.mean.double(), mean, atol=1e-4, rtol=1e-4)
+        variance = (bt * (1 - ab_prev) / (1 - abt)).expand_as(out.variance)
+        torch.testing.assert_close(out.variance.double(), variance, atol=1e-7, rtol=1e-5)
 
     @pytest.mark.parametrize("prediction_type", ["epsilon", "sample"])
     def test_clip_denoised_clamps_the_predicted_start_in_every_step(self, prediction_type):
@@ -661,15 +669,32 @@ class TestTrainedDynamics:
         start = goal + torch.tensor([0.6, 0.0])  # east of the goal, in the open top corridor
         with torch.no_grad():
             td = planner(TensorDict({"observation": torch.cat([start, torch.zeros(2)])}, []))
-        action = td["action"]
-        assert action.abs().max() <= 1.0
-        assert action[0] < 0  # heads west, towards the goal
         from torchrl.modules import CEMPlanner
 
         cem = CEMPlanner(env, planning_horizon=10, optim_steps=3, num_candidates=64, top_k=8)
         with torch.no_grad():
-            td = cem(TensorDict({"observation": torch.cat([start, torch.zeros(2)])}, []))
-        assert td["action"][0] < 0
+            cem_action = cem(TensorDict({"observation": torch.cat([start, torch.zeros(2)])}, []))
+        west = torch.tensor([-1.0, 0.0])  # towards the goal, 0.6 west in the open corridor
+        for name, action in (("mppi", td["action"]), ("cem", cem_action["action"])):
+            assert action.abs().max() <= 1.0, name
+            cosine = torch.nn.functional.cosine_similarity(action, west, dim=0)
+            assert cosine > 0.7, (name, action)  # heads towards the goal, not just west-ish
+            # and in the model the planned action brings the point nearer than doing nothing
+            # or than the opposite action, over the planning horizon
+            def distance_after(a):
+                state = torch.cat([start, torch.zeros(2)])
+                rollout = env.rollout(
+                    10,
+                    policy=lambda observation, a=a: a.clone(),  # one action, held
+                    tensordict=env.reset(TensorDict({"observation": state}, [])),
+                    auto_reset=False,
+                )
+                return (rollout["next", "observation"][-1, :2] - goal).norm()
+
+            with torch.no_grad():
+                near = distance_after(action)
+                assert near < distance_after(torch.zeros(2)), name
+                assert near < distance_after(-action), name
 
 
 # --- fast paths: Mish, cached step projections -------------------------------------------------

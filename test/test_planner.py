@@ -136,6 +136,8 @@ def test_parallel_env_batch():
 
 
 def test_collector():
+    """Batches of 5 frames, a plan every 2 steps: plans run on across batch edges (steps 4 -> 5,
+    14 -> 15 are inside one plan), and a new episode starts its own plan at once."""
     from torchrl.collectors import Collector
 
     model, _, _ = _parts(11, 3)
@@ -143,17 +145,26 @@ def test_collector():
     collector = Collector(
         lambda: make_locomotion_env("Hopper-v5"),
         planner,
-        frames_per_batch=6,
-        total_frames=12,
+        frames_per_batch=5,
+        total_frames=20,
         auto_register_policy_transforms=True,  # the planner's primer on the collector's env
     )
     batches = [b for b in collector]
     collector.shutdown()
-    assert len(batches) == 2 and batches[0]["action"].shape[-1] == 3
-    steps = torch.cat([b["planner", "step"].reshape(-1) for b in batches])
-    starts = torch.cat([b["is_init"].reshape(-1) for b in batches])
-    if not starts[1:].any():  # one episode: a new plan every 2 steps, across batches
-        assert steps.tolist() == [0, 1] * 6
+    assert len(batches) == 4 and batches[0]["action"].shape[-1] == 3
+    steps = torch.cat([b["planner", "step"].reshape(-1) for b in batches]).tolist()
+    starts = torch.cat([b["is_init"].reshape(-1) for b in batches]).tolist()
+    plans = torch.cat([b["planner", "trajectory"] for b in batches])
+    want, k = [], 0
+    for start in starts:  # every 2 steps, and at once at each episode start
+        k = 0 if start or k == 2 else k
+        want.append(k)
+        k += 1
+    assert steps == want
+    continued = [i for i in (5, 15) if steps[i] == 1]  # a batch's first step inside a plan
+    assert continued, "no plan ran across a batch edge"
+    for i in continued:
+        assert torch.equal(plans[i], plans[i - 1])  # the plan came with the collector's state
 
 
 def test_diverged_model_falls_back_within_bounds():
@@ -218,12 +229,16 @@ def test_evaluator_scores_and_inconsistency(tmp_path):
         env, planner, num_episodes=3, max_steps=20, score_name="maze2d-umaze-pointmaze", seed=0
     )
     assert summary["episodes"] == 3 and episodes["episode_length"].tolist() == [20, 20, 20]
-    from torchrl_dadp.data import normalized_score
+    # the summary recomputed by hand from the episode returns and our env's reference returns
+    from torchrl_dadp.data import reference_score
 
-    want = normalized_score(
-        "maze2d-umaze-pointmaze", episodes["episode_reward"].reshape(-1).double().mean().item()
-    )
-    assert summary["score_mean"] == pytest.approx(want)
+    rewards = episodes["episode_reward"].reshape(-1).double()
+    ref = reference_score("maze2d-umaze-pointmaze")
+    by_hand = 100 * (rewards - ref.min) / (ref.max - ref.min)
+    assert summary["scores"] == pytest.approx(by_hand.tolist())
+    assert summary["score_mean"] == pytest.approx(by_hand.mean().item())
+    assert summary["score_se"] == pytest.approx(by_hand.std().item() / 3**0.5)
+    assert summary["return_mean"] == pytest.approx(rewards.mean().item())
     # E_eval: planned vs executed next states (executed actions are the planned ones)
     rollout = with_policy_state(env, planner).rollout(8, policy=planner)
     err = plan_inconsistency(rollout, model.layout)
@@ -422,11 +437,12 @@ def test_evaluation_sharded_over_evaluator_processes():
     )
     assert out["episodes"] == 3 and out["workers"] == 2
     assert out["score_se"] > 0  # dense exp(-d): the three starts differ
-    # the pooled score is the normalized pooled return (our env's references)
-    from torchrl_dadp.data import normalized_score
+    # the pooled score: the three episodes' scores by hand (our env's references), pooled
+    from torchrl_dadp.data import reference_score
 
+    ref = reference_score("maze2d-umaze-pointmaze")
     assert out["score_mean"] == pytest.approx(
-        normalized_score("maze2d-umaze-pointmaze", out["return_mean"])
+        100 * (out["return_mean"] - ref.min) / (ref.max - ref.min)
     )
     with pytest.raises(ValueError, match="num_workers <= num_episodes"):
         evaluate_policy_sharded(
@@ -656,3 +672,97 @@ def test_spec_from_an_app_config():
         PlannerSpec.from_config({**cfg, "alignment": {"depth": 3}})
     with pytest.raises(KeyError, match="no 'guidance' section"):
         PlannerSpec.from_config({k: v for k, v in cfg.items() if k != "guidance"})
+
+
+def test_actions_goals_and_ranking_against_an_independent_computation():
+    """The planner's plan, action and ranking, recomputed by hand under normalizers that are not
+    the identity (a Gaussian one with non-zero means for the states, a limits one for the
+    actions): normalize s_0 and the zero-padded goal, sample K guided plans with the planner's
+    seed, rank them by J, de-normalize the best, execute its first action within the bounds."""
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    from torchrl_dadp.data import LimitsNormalizer
+
+    model, J, energy = _parts(4, 2)
+    layout = model.layout
+    obs_loc, obs_scale = torch.tensor([1.0, -2.0, 0.5, 0.3]), torch.tensor([2.0, 3.0, 0.5, 1.5])
+    act_loc, act_scale = torch.tensor([0.1, -0.2]), torch.tensor([0.5, 0.8])
+    norm = Normalization(
+        observation=GaussianNormalizer(obs_loc, obs_scale),
+        action=LimitsNormalizer(act_loc, act_scale),
+    )
+    guide, _ = make_guide("dadp-f", return_predictor=J, forward_energy=energy, lam=1.0, beta=0.5)
+    k, seed = 3, 11
+    planner = DADPPlanner(
+        model,
+        horizon=8,
+        guide=guide,
+        return_predictor=J,
+        num_candidates=k,
+        normalization=norm,
+        goal_key="desired_goal",
+        action_low=-0.4,
+        action_high=0.4,
+        seed=seed,
+    )
+    g = torch.Generator().manual_seed(3)
+    obs = torch.randn(4, 4, generator=g) * 2
+    goal = torch.randn(4, 2, generator=g)
+    td = TensorDict(
+        {"observation": obs, "desired_goal": goal, "is_init": torch.ones(4, 1, dtype=torch.bool)},
+        [4],
+    )
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        out = planner(td)
+
+    # by hand
+    obs_n = (obs - obs_loc) / obs_scale
+    full = torch.zeros(4, 4)
+    full[:, :2] = goal
+    goal_n = (full - obs_loc) / obs_scale
+    sampled = model.sample(
+        horizon=8,
+        observation=obs_n.repeat_interleave(k, 0),
+        goal=goal_n.repeat_interleave(k, 0),
+        guide=guide,
+        generator=torch.Generator().manual_seed(seed),
+    ).trajectory.reshape(4, k, 8, layout.transition_dim)
+    with torch.no_grad():
+        best = J(sampled, torch.zeros(4, k, dtype=torch.long)).argmax(-1)
+    assert (best != 0).any(), "the ranking chose the first candidate everywhere: not exercised"
+    s, a = layout.unpack(sampled[torch.arange(4), best])
+    plan = layout.pack(s * obs_scale + obs_loc, a.clamp(-1, 1) * act_scale + act_loc)
+    torch.testing.assert_close(out["planner", "trajectory"], plan, rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(
+        out["action"], (a[:, 0].clamp(-1, 1) * act_scale + act_loc).clamp(-0.4, 0.4)
+    )
+    planned_states, _ = layout.unpack(out["planner", "trajectory"])
+    torch.testing.assert_close(planned_states[:, 0], obs, rtol=0, atol=1e-5)  # s_0: the agent's
+    torch.testing.assert_close(planned_states[:, -1, :2], goal, rtol=0, atol=1e-5)  # s_T: goal
+    torch.testing.assert_close(planned_states[:, -1, 2:], torch.zeros(4, 2), rtol=0, atol=1e-5)
+
+
+def test_dadp_fi_through_the_spec_guides_with_both_energies():
+    """``dadp-fi`` built by PlannerSpec: λJ − β_F E^F − β_I E^I with both VAEs, and its plans
+    differ from dadp-f's and dadp-i's from the same noise."""
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    from torchrl_dadp.modules import InverseDynamicsVAE, PlannerSpec
+
+    model, J, energy = _parts(4, 2)
+    vaes = {
+        "forward": energy.vae,
+        "inverse": InverseDynamicsVAE(4, 2, hidden_dim=32, latent_dim=8),
+    }
+    spec = PlannerSpec(horizon=8, beta_forward=0.3, beta_inverse=0.2, alpha=1.0)
+    planners = {v: spec.build(v, model, None, vaes=vaes) for v in ("dadp-f", "dadp-i", "dadp-fi")}
+    guide = planners["dadp-fi"].guide
+    assert guide.forward_energy is not None and guide.inverse_energy is not None
+    assert (guide.beta_f, guide.beta_i) == (0.3, 0.2)
+    td = TensorDict(
+        {"observation": torch.randn(2, 4), "is_init": torch.ones(2, 1, dtype=torch.bool)}, [2]
+    )
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        plans = {v: p(td.clone())["planner", "trajectory"] for v, p in planners.items()}
+    assert not torch.allclose(plans["dadp-fi"], plans["dadp-f"])
+    assert not torch.allclose(plans["dadp-fi"], plans["dadp-i"])

@@ -89,7 +89,10 @@ def test_unknown_name_lists_known():
         normalized_score("ant-medium-v2", 1.0)
 
 
-def test_register_reference_score():
+def test_register_reference_score(monkeypatch):
+    from torchrl_dadp import scores
+
+    monkeypatch.setattr(scores, "_REFERENCES", dict(scores._REFERENCES))  # left as it was
     register_reference_score("my-maze-v0", 1.0, 11.0, source="test")
     assert normalized_score("my-maze-v0", 6.0) == 50.0
     with pytest.raises(ValueError, match="exist"):

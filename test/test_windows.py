@@ -111,7 +111,8 @@ class TestWindows:
         first_episode = rb.sample()["episode"][:, 0]
         frac_short = (first_episode == 0).double().mean().item()
         expected = (10 - horizon + 1) / ((10 - horizon + 1) + (100 - horizon + 1))
-        assert abs(frac_short - expected) < 0.02  # episode-uniform would give 0.5
+        se = (expected * (1 - expected) / 4000) ** 0.5  # binomial s.e. of 4000 windows: 0.0037
+        assert abs(frac_short - expected) < 4 * se  # episode-uniform would give 0.5
         episode_uniform = TrajectoryWindowSampler(horizon, weighting="episode")
         rb.set_sampler(episode_uniform)
         frac = (rb.sample()["episode"][:, 0] == 0).double().mean().item()

@@ -21,7 +21,7 @@ from typing import Any
 
 import torch
 
-from torchrl_dadp.files import atomic_path
+from torchrl_dadp.files import atomic_path, check_file_name
 from torchrl_dadp.modules import (
     ForwardDynamicsVAE,
     InverseDynamicsVAE,
@@ -400,7 +400,7 @@ def read_run_planner(source, *, tag: str = "", use_ema: bool = True):
     """``(origin, payload, build)`` of a DADP run folder (or its ``checkpoints/``): the planner
     settings of evaluation ``tag`` and a function that builds its components, for
     :func:`build_planner`."""
-    name = f"planner_{tag}.json" if tag else PLANNER_FILE
+    name = f"planner_{check_file_name(tag, 'tag')}.json" if tag else PLANNER_FILE
     folder = _planner_folder(source, name)
     payload = _read_planner_payload(folder / name, tag)
     payloads = {

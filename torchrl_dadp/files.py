@@ -3,17 +3,40 @@
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import os
+import re
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
-__all__ = ["atomic_path"]
+__all__ = ["atomic_path", "check_file_name", "sha256_of"]
+
+_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")
+
+
+def _fsync(path: Path, *, directory: bool = False) -> None:
+    flags = os.O_RDONLY | (getattr(os, "O_DIRECTORY", 0) if directory else 0)
+    try:
+        fd = os.open(path, flags)
+    except OSError:  # a folder cannot be opened on some systems (Windows): nothing to sync
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
 
 
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike, *, overwrite: bool = False) -> Iterator[Path]:
-    """Yield a temporary path next to ``path``; rename it onto ``path`` on success.
+    """Yield a temporary path next to ``path``; move it onto ``path`` on success.
+
+    The file is complete or absent: the temporary file is flushed to disk (``fsync``) before it
+    takes ``path``'s name in one step, and the folder entry is synced after. With
+    ``overwrite=False`` the name is taken by ``os.link``, which fails when ``path`` appeared in
+    the meantime, so two writers cannot replace each other's file.
 
     Raises:
         FileExistsError: ``path`` exists and ``overwrite`` is False.
@@ -32,7 +55,53 @@ def atomic_path(path: str | os.PathLike, *, overwrite: bool = False) -> Iterator
             umask = os.umask(0)
             os.umask(umask)
             os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
+            _fsync(tmp)
+        if overwrite:
+            os.replace(tmp, path)
+        else:
+            try:
+                os.link(tmp, path)
+            except FileExistsError:
+                raise FileExistsError(f"{path} exists; pass overwrite=True to replace it") from None
+            except OSError:  # no hard links on this file system: check, then rename
+                if path.exists():
+                    raise FileExistsError(
+                        f"{path} exists; pass overwrite=True to replace it"
+                    ) from None
+                os.replace(tmp, path)
+        _fsync(path.parent, directory=True)
     finally:
         if tmp.exists():
             tmp.unlink()
+
+
+def check_file_name(value: str, what: str) -> str:
+    """``value`` if it can name a file inside a folder (letters, digits, ``.``, ``_``, ``-``, not
+    starting with a dot: no ``/``, no ``..``), else a ``ValueError`` naming ``what``.
+
+    Names that become paths (a pretrained bundle's name, an evaluation's tag) go through this
+    before any path is built from them.
+
+    Examples:
+        >>> check_file_name("maze2d-umaze", "pretrained name")
+        'maze2d-umaze'
+        >>> check_file_name("../secrets", "eval.tag")
+        Traceback (most recent call last):
+        ...
+        ValueError: eval.tag='../secrets': expected a plain name (letters, digits, '.', '_', '-'; not starting with '.'), not a path
+    """
+    if not isinstance(value, str) or not _NAME.fullmatch(value):
+        raise ValueError(
+            f"{what}={value!r}: expected a plain name (letters, digits, '.', '_', '-'; not "
+            "starting with '.'), not a path"
+        )
+    return value
+
+
+def sha256_of(path: str | os.PathLike, *, chunk: int = 1 << 20) -> str:
+    """The SHA-256 of a file's bytes, hex."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        while block := f.read(chunk):
+            digest.update(block)
+    return digest.hexdigest()

@@ -48,10 +48,15 @@ from torchrl_dadp.checkpoints import (
     checked_payload,
     read_checkpoint_payload,
 )
+from torchrl_dadp.files import check_file_name, sha256_of
 
 __all__ = [
+    "DIGESTS_FILE",
     "PRETRAINED_DIR",
     "PretrainedBundle",
+    "check_shipped_digest",
+    "record_digest",
+    "recorded_digests",
     "available_pretrained",
     "export_pretrained",
     "read_pretrained",
@@ -63,8 +68,19 @@ __all__ = [
 ]
 
 PRETRAINED_DIR = Path(__file__).resolve().parent / "assets" / "pretrained"
+# the SHA-256 of every shipped bundle (sha256sum's format), checked when one is read
+DIGESTS_FILE = PRETRAINED_DIR / "SHA256SUMS"
 BUNDLE_FORMAT = "torchrl_dadp.pretrained"
 BUNDLE_VERSION = 1
+BUNDLE_ENTRIES = (
+    "format_version",
+    "code_version",
+    "storage",
+    "components",
+    "architecture",
+    "planners",
+    "card",
+)
 PREFIX = "pretrained:"
 PARTS = ("diffusion", "return", "forward", "inverse")
 DTYPES = ("float16", "bfloat16", "float32")
@@ -88,7 +104,7 @@ def is_bundle_source(source) -> bool:
 
 def _resolve(source) -> Path:
     if isinstance(source, str) and source.startswith(PREFIX):
-        name = source[len(PREFIX) :]
+        name = check_file_name(source[len(PREFIX) :], "pretrained name")
         path = PRETRAINED_DIR / f"{name}.pt"
         if not path.is_file():
             raise FileNotFoundError(
@@ -97,6 +113,49 @@ def _resolve(source) -> Path:
             )
         return path
     return Path(source).expanduser()
+
+
+def recorded_digests() -> dict[str, str]:
+    """``{file name: SHA-256}`` of the shipped bundles (:data:`DIGESTS_FILE`)."""
+    if not DIGESTS_FILE.is_file():
+        return {}
+    out = {}
+    for line in DIGESTS_FILE.read_text().splitlines():
+        if line.strip():
+            digest, name = line.split(maxsplit=1)
+            out[name.lstrip("*")] = digest
+    return out
+
+
+def check_shipped_digest(path: Path) -> None:
+    """Refuse a shipped bundle whose bytes are not the ones recorded in the package (a corrupted
+    download, a truncated file or a replaced one)."""
+    recorded = recorded_digests().get(path.name)
+    if recorded is None:
+        raise CheckpointError(
+            f"{path}: a shipped bundle without a recorded SHA-256 in {DIGESTS_FILE}; record it "
+            "with record_digest(path) when shipping it"
+        )
+    actual = sha256_of(path)
+    if actual != recorded:
+        raise CheckpointError(
+            f"{path}: SHA-256 {actual} is not the {recorded} recorded in {DIGESTS_FILE}: the file "
+            "is corrupted or was replaced; reinstall the package"
+        )
+
+
+def record_digest(path: str | os.PathLike) -> str:
+    """Record a bundle's SHA-256 in :data:`DIGESTS_FILE` (shipping it: the bundle must lie in
+    :data:`PRETRAINED_DIR`); returns the digest."""
+    from torchrl_dadp.files import atomic_path
+
+    path = Path(path)
+    if path.resolve().parent != PRETRAINED_DIR:
+        raise ValueError(f"{path}: only bundles in {PRETRAINED_DIR} are shipped")
+    digests = {**recorded_digests(), path.name: sha256_of(path)}
+    with atomic_path(DIGESTS_FILE, overwrite=True) as tmp:
+        tmp.write_text("".join(f"{d}  {n}\n" for n, d in sorted(digests.items())))
+    return digests[path.name]
 
 
 # ---------------------------------------------------------------------------
@@ -209,6 +268,8 @@ def export_pretrained(
     path = Path(path)
     with atomic_path(path, overwrite=overwrite) as tmp:
         torch.save(bundle, tmp)
+    if path.resolve().parent == PRETRAINED_DIR:  # shipped: its digest goes with the package
+        record_digest(path)
     return path
 
 
@@ -346,30 +407,52 @@ def read_pretrained(source) -> PretrainedBundle:
         return source
     path = _resolve(source)
     origin = f"{source} ({path})" if str(source).startswith(PREFIX) else str(path)
+    shipped = isinstance(source, str) and source.startswith(PREFIX)
+    if shipped:
+        check_shipped_digest(path)
     raw = read_checkpoint_payload(path)
     if not isinstance(raw, dict) or raw.get("format") != BUNDLE_FORMAT:
         raise CheckpointError(
             f"{origin}: not a pretrained planner bundle (a component checkpoint loads with "
             "load_checkpoint; a run folder with load_planner(folder))"
         )
-    if int(raw["format_version"]) > BUNDLE_VERSION:
+    missing = [k for k in BUNDLE_ENTRIES if k not in raw]
+    if missing:
+        raise CheckpointError(
+            f"{origin}: a malformed bundle, without {missing} (a bundle holds {list(BUNDLE_ENTRIES)})"
+        )
+    try:
+        version = int(raw["format_version"])
+    except (TypeError, ValueError):
+        raise CheckpointError(
+            f"{origin}: a malformed bundle, format_version={raw['format_version']!r} (expected an int)"
+        ) from None
+    if version > BUNDLE_VERSION:
         from torchrl_dadp._version import __version__
 
         raise CheckpointError(
-            f"{origin}: bundle format {raw['format_version']} (torchrl_dadp {raw['code_version']}) "
+            f"{origin}: bundle format {version} (torchrl_dadp {raw['code_version']}) "
             f"is newer than this torchrl_dadp {__version__} reads (format {BUNDLE_VERSION}); upgrade"
         )
+    if not isinstance(raw["components"], dict) or "diffusion" not in raw["components"]:
+        raise CheckpointError(f"{origin}: a malformed bundle, no 'diffusion' among its components")
     components = {}
     for part, payload in raw["components"].items():
-        state = {
-            key: {k: dequantize(v) for k, v in weights.items()}
-            for key, weights in payload["state"].items()
-        }
+        try:
+            state = {
+                key: {k: dequantize(v) for k, v in weights.items()}
+                for key, weights in payload["state"].items()
+            }
+        except (KeyError, TypeError, AttributeError) as err:
+            raise CheckpointError(
+                f"{origin}: a malformed bundle, component {part!r} has no readable weights "
+                f"({type(err).__name__}: {err})"
+            ) from err
         components[part] = {**payload, "state": state}
     return PretrainedBundle(
         origin=origin,
         code_version=raw["code_version"],
-        format_version=int(raw["format_version"]),
+        format_version=version,
         storage=raw["storage"],
         components=components,
         architecture=raw["architecture"],

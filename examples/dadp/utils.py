@@ -17,6 +17,7 @@ from torchrl_dadp.checkpoints import check_named_planners
 from torchrl_dadp.data import fit_normalizers, load_offline_dataset
 from torchrl_dadp.data.generate import dataset_from_config
 from torchrl_dadp.envs import MAZES, EvalTask
+from torchrl_dadp.files import check_file_name
 from torchrl_dadp.loggers import check_logger_backend, make_stage_logger
 from torchrl_dadp.modules import (
     VARIANTS,
@@ -60,6 +61,8 @@ def check_config(cfg) -> None:
         value = OmegaConf.select(cfg, key)
         if value not in allowed:
             raise ValueError(f"{key}={value!r}: expected one of {list(allowed)}")
+    if cfg.eval.tag:  # it names files: planner_<tag>.json, results_<tag>.md
+        check_file_name(str(cfg.eval.tag), "eval.tag")
     named = named_planners(cfg)  # raises on a bad entry of planners:
     for key in ("eval.variants", "eval.curve_variants"):
         unknown = [

@@ -96,7 +96,9 @@ def save_state(path, *, loss, optimizer, history, **progress) -> None:
         "loss": loss.state_dict(),
         "optimizer": optimizer.state_dict(),
         "rng": torch.get_rng_state(),
-        "history": history,
+        # plain tensors and containers only: it loads without unpickling code
+        "history": history.to_dict(),
+        "history_size": history.numel(),
         **progress,
     }
     with atomic_path(path, overwrite=True) as tmp:
@@ -104,8 +106,19 @@ def save_state(path, *, loss, optimizer, history, **progress) -> None:
 
 
 def load_state(path, cfg, loss, optimizer) -> dict:
-    """Restore :func:`save_state`'s networks, optimizer and RNG into ``loss`` / ``optimizer``."""
-    state = torch.load(path, weights_only=False)
+    """Restore :func:`save_state`'s networks, optimizer and RNG into ``loss`` / ``optimizer``.
+
+    The file is read with ``weights_only=True``: a crafted file in a run folder cannot run code."""
+    from tensordict import TensorDict
+
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as err:  # an older state held pickled objects; a foreign file anything
+        raise ValueError(
+            f"{path}: not a SAC training state this version can read ({type(err).__name__}); "
+            "use another run folder, or checkpoint.resume=false to start over"
+        ) from err
+    state["history"] = TensorDict(state["history"], batch_size=[state.pop("history_size")])
     saved = (state["env_name"], list(state["hidden_sizes"]))
     asked = (cfg.env.name, list(cfg.network.hidden_sizes))
     if saved != asked:

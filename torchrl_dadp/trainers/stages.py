@@ -204,7 +204,10 @@ class ResumableStage:
         A finished stage: ``load(checkpoint) -> (module, saved data_statistics)`` is compared
         with the module the config builds (``build()``, :func:`check_reused`) and today's data
         (``today()``, :func:`check_trained_on`, ``dataset`` naming it). An interrupted stage: its
-        trainer state's record against :attr:`settings` (:func:`check_trainer_state`)."""
+        trainer state's record against :attr:`settings` (:func:`check_trainer_state`). A write of
+        the checkpoint killed mid-way leaves a hidden temporary beside it: it is dropped."""
+        for partial in self.folder.glob(f".{self.checkpoint.name}.*.tmp"):
+            partial.unlink(missing_ok=True)
         if self.finished and load is not None:
             module, saved = load(self.checkpoint)
             if build is not None:

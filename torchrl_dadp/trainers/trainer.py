@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import pathlib
 import shutil
 from collections.abc import Mapping, Sequence
@@ -25,6 +26,24 @@ from torchrl_dadp.trainers.steppers import (
 )
 
 __all__ = ["make_offline_trainer"]
+
+
+def _recover_interrupted_save(save_file: pathlib.Path) -> None:
+    """Leave ``save_file`` holding the last complete trainer state after a killed save.
+
+    TorchRL's ``Checkpoint`` stages a save in ``.<name>.stage-*`` (a kill there leaves the last
+    state in place: the staging folder is dropped), then moves the last state aside to
+    ``.<name>.backup-*`` and the new one into its place: a kill between the two renames leaves
+    no state under the name, and the backup is put back."""
+    parent, name = save_file.parent, save_file.name
+    backups = sorted(parent.glob(f".{name}.backup-*"), key=lambda p: p.stat().st_mtime)
+    if backups and not (save_file.exists() or save_file.is_symlink()):
+        os.replace(backups.pop(), save_file)
+    for stale in [*parent.glob(f".{name}.stage-*"), *parent.glob(f".{name}.archive-*"), *backups]:
+        if stale.is_dir():
+            shutil.rmtree(stale, ignore_errors=True)
+        else:
+            stale.unlink(missing_ok=True)
 
 
 class _OfflineTrainer(Trainer):
@@ -191,10 +210,7 @@ def make_offline_trainer(
         validation.register(trainer)
     if save_file is not None:
         RNGState().register(trainer)
-        # a save killed mid-way leaves only its staging folder (the checkpoint itself is
-        # published atomically): drop those, then resume from the last complete checkpoint
-        for stale in save_file.parent.glob(f".{save_file.name}.stage-*"):
-            shutil.rmtree(stale, ignore_errors=True)
+        _recover_interrupted_save(save_file)
         # the state there must come from the same settings and loss (check_trainer_state)
         record = {
             "batch_size": batch_size,
