@@ -99,8 +99,8 @@ MUTATIONS = [
         "guidance-sign",
         "the guided mean descends λJ − βE instead of ascending it",
         "torchrl_dadp/modules/guidance.py",
-        "guided = project(guided + step * grad)",
-        "guided = project(guided - step * grad)",
+        "delta = step * grad\n",
+        "delta = -step * grad\n",
     ),
     Mutation(
         "energy",

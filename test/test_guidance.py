@@ -436,3 +436,29 @@ def test_variance_weights_are_the_normalized_inverse_predictive_variance():
     xg2 = x.clone().requires_grad_(True)
     (want,) = torch.autograd.grad((gamma.detach() * fwd.per_step(xg2)).sum(), xg2)
     torch.testing.assert_close(got, want)
+
+
+def test_a_huge_finite_guided_step_is_bounded():
+    """αΣ^i g is bounded entry-wise by ``max_shift`` (normalized units): a finite but huge
+    gradient moves the mean by at most the bound, and within the bound nothing changes."""
+    fwd, _ = _energies()
+    mu = torch.randn(2, 8, 6)
+    t = torch.tensor([3, 3])
+    variance = torch.full((2, 1, 1), 0.1)
+    huge = DADPGuide(forward_energy=fwd, beta_f=1e12)
+    free = DADPGuide(forward_energy=fwd, beta_f=1e12, max_shift=None)
+    bounded = huge(mu, variance, t)
+    unbounded = free(mu, variance, t)
+    assert torch.isfinite(bounded).all()
+    assert (bounded - mu).abs().max() <= 10.0 + 1e-4
+    assert (unbounded - mu).abs().max() > 1e6  # what the bound prevents
+    torch.testing.assert_close(bounded - mu, (unbounded - mu).clamp(-10.0, 10.0))
+    small = DADPGuide(forward_energy=fwd, beta_f=0.1)
+    torch.testing.assert_close(
+        small(mu, variance, t),
+        DADPGuide(forward_energy=fwd, beta_f=0.1, max_shift=None)(mu, variance, t),
+        rtol=0,
+        atol=0,
+    )
+    with pytest.raises(ValueError, match="max_shift must be a positive finite number"):
+        DADPGuide(forward_energy=fwd, beta_f=0.1, max_shift=0.0)

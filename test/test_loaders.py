@@ -278,3 +278,92 @@ class TestD4RLMaze2DFrame:
             load_offline_dataset(arrays, maze="umaze", maze2d_frame="rowcol")
         with pytest.raises(ValueError, match="maze='spiral': expected one of"):
             load_offline_dataset(arrays, maze="spiral")
+
+
+# --- files that would load silently wrong ----------------------------------------------------
+
+
+def _small_arrays(n=20):
+    rng = np.random.default_rng(0)
+    return {
+        "observations": rng.normal(size=(n, 3)).astype(np.float32),
+        "actions": rng.uniform(-1, 1, size=(n, 2)).astype(np.float32),
+        "rewards": rng.normal(size=n).astype(np.float32),
+        "terminals": np.zeros(n, np.float32),
+        "timeouts": (np.arange(n) % 10 == 9).astype(np.float32),
+    }
+
+
+@pytest.mark.parametrize("key", ["terminals", "timeouts"])
+@pytest.mark.parametrize("bad", [float("nan"), 0.5, 2.0, -1.0])
+def test_flags_that_are_not_zero_or_one_are_refused(tmp_path, key, bad):
+    import h5py
+
+    arrays = _small_arrays()
+    arrays[key][7] = bad
+    path = tmp_path / "bad.hdf5"
+    with h5py.File(path, "w") as f:
+        for k, v in arrays.items():
+            f.create_dataset(k, data=v)
+    with pytest.raises(
+        Exception,
+        match=rf"{path}: '{key}' holds 1 value\(s\) that are not 0 or 1, first (nan|{bad}|np\.float32\({bad}\)) at step 7",
+    ) as err:
+        load_offline_dataset(path)
+    from torchrl_dadp.data import DatasetError
+
+    assert isinstance(err.value, DatasetError)
+
+
+def test_flags_of_another_type_or_length_are_refused():
+    from torchrl_dadp.data import DatasetError
+
+    arrays = _small_arrays()
+    arrays["terminals"] = np.array(["no"] * 20)
+    with pytest.raises(DatasetError, match=r"'terminals' holds <U2 values; expected booleans"):
+        load_offline_dataset(arrays)
+    arrays = _small_arrays()
+    arrays["timeouts"] = np.zeros((20, 2))
+    with pytest.raises(DatasetError, match=r"'timeouts' has (20 rows|shape \[20, 2\])"):
+        load_offline_dataset(arrays)
+    ok = _small_arrays()  # 0 / 1 floats and booleans both load, as the same flags
+    ok_bool = {**ok, "timeouts": ok["timeouts"].astype(bool)}
+    a, b = load_offline_dataset(ok).transitions, load_offline_dataset(ok_bool).transitions
+    assert torch.equal(a["next", "truncated"], b["next", "truncated"])
+    assert int(a["next", "truncated"].sum()) == 2
+
+
+def test_next_observations_of_another_width_are_refused():
+    from torchrl_dadp.data import DatasetError
+
+    arrays = _small_arrays()
+    arrays["next_observations"] = np.zeros((20, 4), np.float32)
+    with pytest.raises(
+        DatasetError,
+        match=r"'next_observations' has shape \[20, 4\] but 'observations' has \[20, 3\]",
+    ):
+        load_offline_dataset(arrays)
+    arrays["next_observations"] = np.zeros((60,), np.float32)  # same size, another layout
+    with pytest.raises(DatasetError, match=r"'next_observations' has (60 rows|shape \[60)"):
+        load_offline_dataset(arrays)
+
+
+def test_unused_and_string_fields_are_not_read(tmp_path):
+    import h5py
+
+    from torchrl_dadp.data import read_d4rl_hdf5
+
+    arrays = _small_arrays()
+    path = tmp_path / "extra.hdf5"
+    with h5py.File(path, "w") as f:
+        for k, v in arrays.items():
+            f.create_dataset(k, data=v)
+        f.create_dataset("infos/qpos", data=np.ones((20, 2), np.float32))
+        f.create_dataset("infos/note", data=np.array([b"text"] * 20))  # a string field
+        f.create_dataset("logits_of_another_tool", data=np.ones((20, 1000), np.float32))
+    used = read_d4rl_hdf5(path, used_only=True)
+    assert sorted(used) == sorted([*arrays, "infos/qpos"])
+    assert "logits_of_another_tool" in read_d4rl_hdf5(path)  # everything, when asked
+    data = load_offline_dataset(path).transitions
+    assert data["info", "qpos"].shape == (data.shape[0], 2) and (data["info", "qpos"] == 1).all()
+    assert "note" not in data["info"].keys()

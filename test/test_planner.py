@@ -766,3 +766,31 @@ def test_dadp_fi_through_the_spec_guides_with_both_energies():
         plans = {v: p(td.clone())["planner", "trajectory"] for v, p in planners.items()}
     assert not torch.allclose(plans["dadp-fi"], plans["dadp-f"])
     assert not torch.allclose(plans["dadp-fi"], plans["dadp-i"])
+
+
+def test_a_state_outside_the_data_range_is_planned_from_as_it_is():
+    """A ``limits`` normalizer clamps when it de-normalizes: without care a state beyond the
+    data's range comes back as another s_0. The plan keeps the agent's s_0 and goal; entries
+    inside the range are unchanged bit for bit."""
+    from torchrl_dadp.data import LimitsNormalizer
+
+    model, _, _ = _parts(4, 2)
+    limits = LimitsNormalizer(torch.zeros(4), torch.ones(4))  # the data spans [-1, 1]
+    planner = DADPPlanner(
+        model,
+        horizon=8,
+        normalization=Normalization(observation=limits),
+        goal_key="desired_goal",
+    )
+    obs = torch.tensor([[0.5, 3.0, -0.2, -7.0], [0.1, 0.2, 0.3, 0.4]])  # row 0 partly outside
+    goal = torch.tensor([[2.5, 0.3], [0.5, -0.5]])
+    td = TensorDict(
+        {"observation": obs, "desired_goal": goal, "is_init": torch.ones(2, 1, dtype=torch.bool)},
+        [2],
+    )
+    torch.manual_seed(0)
+    plan = planner(td)["planner", "trajectory"]
+    states, _ = model.layout.unpack(plan)
+    assert torch.equal(states[:, 0], obs)  # s_0: the agent's, also at 3.0 and -7.0
+    assert torch.equal(states[:, -1, :2], goal)  # the goal, also at 2.5
+    assert states[:, 1:-1].abs().max() <= 1.0  # the model's own states stay in the data's range

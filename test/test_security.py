@@ -174,3 +174,59 @@ def test_atomic_path_never_replaces_a_file_that_appeared_meanwhile(tmp_path):
     with atomic_path(target, overwrite=True) as tmp:
         tmp.write_text("mine")
     assert target.read_text() == "mine"
+
+
+def test_a_second_app_in_a_busy_run_folder_stops_with_one_line(tmp_path):
+    """Two apps in one run folder would train into each other's trainer states: the second ends
+    at once with one ``error:`` line (exit status 2) and writes nothing."""
+    import os
+    import subprocess
+    import sys
+
+    from filelock import FileLock
+
+    from torchrl_dadp.runtime import RUN_LOCK
+
+    run = tmp_path / "run"
+    run.mkdir()
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "MPLBACKEND": "Agg"}
+    env.pop("PYTEST_CURRENT_TEST", None)
+    with FileLock(str(run / RUN_LOCK), timeout=0):  # the first app, still running
+        out = subprocess.run(
+            [
+                sys.executable,
+                str(ROOT / "examples" / "dadp" / "dadp.py"),
+                "preset=smoke",
+                "threads=1",
+                f"data.cache={tmp_path / 'cache'}",
+                f"hydra.run.dir={run}",
+            ],
+            cwd=tmp_path,
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+    assert out.returncode == 2, out.stderr[-2000:]
+    errors = [line for line in out.stderr.splitlines() if line.startswith("error:")]
+    assert len(errors) == 1 and f"{run} is in use by another run" in errors[0], out.stderr[-2000:]
+    assert not (run / "checkpoints").exists() and not (tmp_path / "cache").exists()
+
+
+def test_results_are_written_whole(tmp_path):
+    from torchrl_dadp.files import write_text_atomic
+
+    target = tmp_path / "results.json"
+    write_text_atomic(target, "old\n")
+
+    class Interrupted(Exception):
+        pass
+
+    with pytest.raises(Interrupted):
+        with atomic_path(target, overwrite=True) as tmp:
+            tmp.write_text("half of a new fi")
+            raise Interrupted  # a crash mid-write
+    assert target.read_text() == "old\n"
+    assert [p.name for p in tmp_path.iterdir()] == ["results.json"]
+    write_text_atomic(target, "new\n")
+    assert target.read_text() == "new\n"

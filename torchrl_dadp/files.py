@@ -10,7 +10,7 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
-__all__ = ["atomic_path", "check_file_name", "sha256_of"]
+__all__ = ["atomic_path", "check_file_name", "sha256_of", "write_text_atomic"]
 
 _NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")
 
@@ -73,6 +73,14 @@ def atomic_path(path: str | os.PathLike, *, overwrite: bool = False) -> Iterator
     finally:
         if tmp.exists():
             tmp.unlink()
+
+
+def write_text_atomic(path: str | os.PathLike, text: str) -> Path:
+    """Write ``text`` to ``path`` whole or not at all (:func:`atomic_path`, replacing a previous
+    file): a reader, or a run killed mid-write, never sees half a results file."""
+    with atomic_path(path, overwrite=True) as tmp:
+        tmp.write_text(text)
+    return Path(path)
 
 
 def check_file_name(value: str, what: str) -> str:

@@ -18,7 +18,14 @@ import ctypes.util
 
 import torch
 
-__all__ = ["keep_freed_memory", "resolve_device", "run_app", "start_process"]
+__all__ = [
+    "RUN_LOCK",
+    "RunFolderInUse",
+    "keep_freed_memory",
+    "resolve_device",
+    "run_app",
+    "start_process",
+]
 
 _M_TRIM_THRESHOLD = -1  # <malloc.h>
 _M_MMAP_THRESHOLD = -3
@@ -103,14 +110,40 @@ def start_process(
     return resolve_device(device)
 
 
-def run_app(run, *args) -> None:
+class RunFolderInUse(RuntimeError):
+    """Another process holds the run folder (two apps would share their trainer states)."""
+
+
+RUN_LOCK = ".run.lock"
+
+
+def run_app(run, *args, lock: bool = True) -> None:
     """``run(*args)``, where bad input (a ``ValueError``: a bad setting, a dataset or checkpoint
     error; a missing file) ends the process with one line naming it on stderr and exit status 2;
-    anything else is a bug and keeps its traceback. The apps' ``main``."""
+    anything else is a bug and keeps its traceback. The apps' ``main``.
+
+    With ``lock`` the run folder (the working directory, Hydra's ``hydra.run.dir``) is held for
+    the whole run through a lock file there (:data:`RUN_LOCK`, released when the process ends,
+    also by a kill): a second app started in the same folder ends at once with one ``error:``
+    line instead of training into the first one's trainer states."""
+    import contextlib
+    import os
     import sys
 
+    from filelock import FileLock, Timeout
+
     try:
-        run(*args)
-    except (ValueError, FileNotFoundError) as err:  # DatasetError, CheckpointError included
+        with contextlib.ExitStack() as stack:
+            if lock:
+                path = os.path.join(os.getcwd(), RUN_LOCK)
+                try:
+                    stack.enter_context(FileLock(path, timeout=0))
+                except Timeout:
+                    raise RunFolderInUse(
+                        f"{os.getcwd()} is in use by another run (it holds {path}); wait for it "
+                        "to end, or use another run folder (hydra.run.dir=...)"
+                    ) from None
+            run(*args)
+    except (ValueError, FileNotFoundError, RunFolderInUse) as err:  # DatasetError, CheckpointError
         print(f"error: {err}", file=sys.stderr)
         sys.exit(2)

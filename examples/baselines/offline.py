@@ -29,6 +29,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from torchrl_dadp.data import normalized_score
 from torchrl_dadp.envs import EvalTask, evaluate_policy
+from torchrl_dadp.files import write_text_atomic
 from torchrl_dadp.loggers import make_stage_logger
 from torchrl_dadp.runtime import run_app, start_process
 from torchrl_dadp.trainers import ResumableStage
@@ -124,9 +125,9 @@ def run(cfg):
     )
     header = f"| algorithm | score ({task.score_name}) mean ± s.e. | D4RL-constant score | episodes |\n|---|---|---|---|"
     print(header + "\n" + row)
-    Path("results.md").write_text(header + "\n" + row + "\n")
+    write_text_atomic("results.md", header + "\n" + row + "\n")
     record = {"algo": cfg.algo.name, "score_name": task.score_name, "d4rl_score": d4rl, **summary}
-    Path("results.json").write_text(json.dumps(record, indent=1) + "\n")
+    write_text_atomic("results.json", json.dumps(record, indent=1) + "\n")
 
 
 if __name__ == "__main__":

@@ -57,6 +57,7 @@ from torchrl_dadp.envs import (
     plot_plan_check,
     with_policy_state,
 )
+from torchrl_dadp.files import write_text_atomic
 from torchrl_dadp.modules import DynamicsEnergy
 from torchrl_dadp.objectives import DiffusionLoss, DynamicsVAELoss, ReturnLoss
 from torchrl_dadp.runtime import run_app, start_process
@@ -312,7 +313,7 @@ def write_results(cfg, rows, series, checks, held_out, suffix):
     log.info(
         f"results ({cfg.eval.episodes} episodes per variant, eval.seed={cfg.eval.seed}):\n{table}"
     )
-    Path(f"results{suffix}.md").write_text(table + "\n")
+    write_text_atomic(f"results{suffix}.md", table + "\n")
     record = {
         "task": HydraConfig.get().runtime.choices.task,
         "preset": HydraConfig.get().runtime.choices.preset,
@@ -321,7 +322,7 @@ def write_results(cfg, rows, series, checks, held_out, suffix):
         "dynamics_held_out": held_out,
         "config": OmegaConf.to_container(cfg, resolve=True),
     }
-    Path(f"results{suffix}.json").write_text(json.dumps(record, indent=1) + "\n")
+    write_text_atomic(f"results{suffix}.json", json.dumps(record, indent=1) + "\n")
     written = [f"results{suffix}.md", f"results{suffix}.json", "e_eval.png", "plan_check.png"]
     written += [f"plans_{v}.png" for v in series if cfg.env.kind == "maze2d"]
     written += ["curve.json", "curve.png"] if Path("curve.json").exists() else []

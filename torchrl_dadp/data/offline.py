@@ -72,6 +72,7 @@ __all__ = [
     "resolve_d4rl_path",
     "resolve_minari_path",
     "D4RL_REQUIRED_KEYS",
+    "D4RL_USED_KEYS",
 ]
 
 D4RL_REQUIRED_KEYS = ("observations", "actions", "rewards", "terminals")
@@ -209,8 +210,22 @@ def resolve_minari_path(dataset_id: str, root: str | os.PathLike | None = None) 
 # ---------------------------------------------------------------------------
 
 
-def read_d4rl_hdf5(path: str | os.PathLike) -> dict[str, np.ndarray]:
+# the fields load_offline_dataset uses of a D4RL file (besides numeric ``infos/*``, kept)
+D4RL_USED_KEYS = (
+    *D4RL_REQUIRED_KEYS,
+    "timeouts",
+    "next_observations",
+    *GOAL_KEYS,
+    *(f"next_{k}" for k in GOAL_KEYS),
+)
+
+
+def read_d4rl_hdf5(path: str | os.PathLike, *, used_only: bool = False) -> dict[str, np.ndarray]:
     """Read a D4RL-format HDF5 file into a dict of arrays (``"infos/qpos"``-style keys).
+
+    ``used_only=True`` (what :func:`load_offline_dataset` reads) reads only the fields the loader
+    uses (:data:`D4RL_USED_KEYS` and the numeric ``infos/*``, which travel with the transitions);
+    any other field, a string ``infos/`` field included, is not read into memory.
 
     Raises:
         FileNotFoundError: no such file.
@@ -222,12 +237,19 @@ def read_d4rl_hdf5(path: str | os.PathLike) -> dict[str, np.ndarray]:
     if not path.is_file():
         raise FileNotFoundError(f"D4RL dataset file not found: {path}")
     arrays: dict[str, np.ndarray] = {}
+    present: list[str] = []
     try:
         with h5py.File(path, "r") as f:
 
             def visit(name, node):
-                if isinstance(node, h5py.Dataset) and not name.startswith("metadata"):
-                    arrays[name] = node[()] if node.shape == () else node[:]
+                if not isinstance(node, h5py.Dataset) or name.startswith("metadata"):
+                    return
+                present.append(name)
+                if used_only:
+                    numeric_info = name.startswith("infos/") and node.dtype.kind in "biuf"
+                    if name not in D4RL_USED_KEYS and not numeric_info:
+                        return
+                arrays[name] = node[()] if node.shape == () else node[:]
 
             f.visititems(visit)
     except OSError as err:
@@ -236,7 +258,7 @@ def read_d4rl_hdf5(path: str | os.PathLike) -> dict[str, np.ndarray]:
     if missing:
         raise DatasetError(
             f"{path}: missing required key(s) {missing}; a D4RL file needs "
-            f"{list(D4RL_REQUIRED_KEYS)} (found {sorted(arrays)})"
+            f"{list(D4RL_REQUIRED_KEYS)} (found {sorted(present)})"
         )
     return arrays
 
@@ -350,6 +372,30 @@ def _as_tensor(origin: str, key: str, value, dtype) -> torch.Tensor:
         raise DatasetError(f"{origin}: {key!r} cannot be read as numbers ({err})") from err
 
 
+def _as_flags(origin: str, key: str, value, n: int) -> torch.Tensor:
+    """A terminal / timeout column as booleans: bool, or numbers that are all 0 or 1."""
+    array = np.asarray(value)
+    if array.size != n:
+        raise DatasetError(
+            f"{origin}: {key!r} has shape {list(array.shape)}; expected [{n}] or [{n}, 1]"
+        )
+    array = array.reshape(n)
+    if array.dtype.kind == "b":
+        return torch.as_tensor(array)
+    if array.dtype.kind not in "iuf":
+        raise DatasetError(
+            f"{origin}: {key!r} holds {array.dtype} values; expected booleans (or 0 / 1)"
+        )
+    bad = ~np.isin(array, (0, 1))  # NaN, 0.5, 2.0, -1 would all read as True
+    if bad.any():
+        first = int(np.flatnonzero(bad)[0])
+        raise DatasetError(
+            f"{origin}: {key!r} holds {int(bad.sum())} value(s) that are not 0 or 1, first "
+            f"{array[first]!r} at step {first}; expected booleans"
+        )
+    return torch.as_tensor(array != 0)
+
+
 def _assemble(
     origin: str,
     arrays: Mapping[str, Any],
@@ -391,9 +437,9 @@ def _assemble(
             f"{origin}: 'rewards' has shape {list(rew.shape)}; expected [{n}] or [{n}, 1]"
         )
     rew = rew.reshape(n)
-    term = _as_tensor(origin, "terminals", arrays["terminals"], torch.bool).reshape(n)
+    term = _as_flags(origin, "terminals", arrays["terminals"], n)
     trunc = (
-        _as_tensor(origin, "timeouts", arrays["timeouts"], torch.bool).reshape(n)
+        _as_flags(origin, "timeouts", arrays["timeouts"], n)
         if "timeouts" in arrays
         else torch.zeros(n, dtype=torch.bool)
     )
@@ -402,7 +448,13 @@ def _assemble(
         next_obs = _as_tensor(
             origin, "next_observations", arrays["next_observations"], torch.float32
         )
-        next_obs = next_obs.reshape(obs.shape)
+        if next_obs.ndim == 1:
+            next_obs = next_obs.unsqueeze(-1)
+        if next_obs.shape != obs.shape:
+            raise DatasetError(
+                f"{origin}: 'next_observations' has shape {list(next_obs.shape)} but "
+                f"'observations' has {list(obs.shape)}; expected the same shape"
+            )
     for key, value in (("observations", obs), ("actions", act), ("rewards", rew)):
         _check_finite(origin, key, value)
     if next_obs is not None:
@@ -423,6 +475,8 @@ def _assemble(
     extras: dict[str, torch.Tensor] = {}
     for key, value in arrays.items():
         if key.startswith("infos/"):
+            if np.asarray(value).dtype.kind not in "biuf":  # strings, objects: not numbers
+                continue  # unused by the package: left out (read_d4rl_hdf5 does not read them)
             if lengths[key] != n:
                 raise DatasetError(
                     f"{origin}: {key!r} has {lengths[key]} rows but 'observations' has {n}"
@@ -579,7 +633,7 @@ def _read_source(source, root) -> tuple[dict, str]:
         prefix, name = match.group(1).lower(), match.group(2)
         if prefix == "d4rl":
             path = resolve_d4rl_path(name, root)
-            return read_d4rl_hdf5(path), str(path)
+            return read_d4rl_hdf5(path, used_only=True), str(path)
         if prefix == "minari":
             arrays = read_minari(name, root)
             return arrays, f"minari:{name} ({arrays['_origin']})"
@@ -592,7 +646,7 @@ def _read_source(source, root) -> tuple[dict, str]:
     if path.is_dir():
         arrays = read_minari(path)
         return arrays, str(path)
-    return read_d4rl_hdf5(path), str(path)
+    return read_d4rl_hdf5(path, used_only=True), str(path)
 
 
 def _to_pointmaze_frame(arrays, origin: str, maze: str, frame: str):

@@ -173,6 +173,11 @@ class DADPGuide(nn.Module):
         final_step (str): ``"zero"`` (default): the last step's variance is 0, so the finished
             plan is not guided. ``"clipped"``: the last step is guided with improved DDPM's clipped
             variance (Σ of step 1; :func:`~torchrl_dadp.modules.diffusion.final_step_variance`).
+        max_shift (float or None): a bound on each entry of one guided step αΣ^i g, in the
+            model's normalized units (``None``: unbounded). The default ``10.0`` (ten standard
+            deviations, or five times the ``limits`` range) never binds at the paper's settings;
+            it keeps a finite but huge gradient (an untrained VAE, a large α·β) from throwing the
+            plan to values the next denoising step turns into inf or NaN.
 
     Examples:
         >>> from torchrl_dadp.modules import ForwardDynamicsVAE, TransitionLayout
@@ -201,8 +206,16 @@ class DADPGuide(nn.Module):
         target: Literal["mean", "x0", "x0-denoiser"] = "mean",
         n_guide_steps: int = 1,
         final_step: Literal["zero", "clipped"] = "zero",
+        max_shift: float | None = 10.0,
     ):
         super().__init__()
+        if max_shift is not None and not (
+            isinstance(max_shift, (int, float)) and 0 < max_shift < float("inf")
+        ):
+            raise ValueError(
+                f"max_shift must be a positive finite number or None, got {max_shift!r}"
+            )
+        self.max_shift = max_shift
         if schedule not in SCHEDULES:
             raise ValueError(f"schedule must be one of {list(SCHEDULES)}, got {schedule!r}")
         if schedule == "gated" and not (isinstance(gate_steps, int) and gate_steps >= 1):
@@ -416,7 +429,10 @@ class DADPGuide(nn.Module):
                 grad = self.gradient(context.x0 + shift, t, clean=True)
             else:
                 grad = self.gradient_through_denoiser(context.x + shift, t, context.predict_x0)
-            guided = project(guided + step * grad)
+            delta = step * grad
+            if self.max_shift is not None:  # a no-op on every entry within the bound
+                delta = delta.clamp(-self.max_shift, self.max_shift)
+            guided = project(guided + delta)
         return guided
 
 

@@ -167,4 +167,27 @@ class PlanProposal(nn.Module):
                 level = torch.zeros(n, k, dtype=torch.long, device=observation.device)
                 best = self.return_predictor(plans, level).argmax(-1)
         chosen = plans[torch.arange(n, device=observation.device), best]
-        return self.denormalize_plans(chosen)
+        return self._keep_conditions(self.denormalize_plans(chosen), observation, goal)
+
+    def _keep_conditions(self, plans, observation, goal):
+        """The plan's s_0 (and goal) are the agent's, in raw units, also outside the data's range.
+
+        A ``limits`` normalizer clamps to its fitted range when it de-normalizes (Diffuser's
+        ``unnormalize``), so a state beyond the data's range would come back as another s_0 than
+        the agent's. Entries the normalizer would clamp are put back from the input; every other
+        entry is left as it is (bit for bit)."""
+        norm = self.normalization.get("observation")
+        if not getattr(norm, "clip", False):
+            return plans
+        obs = self.layout.observation_slice
+        outside = self.normalize_observation(observation).abs() > 1
+        plans[:, 0, obs] = torch.where(outside, observation.to(plans.dtype), plans[:, 0, obs])
+        if goal is not None:
+            g = goal.shape[-1]
+            full = torch.zeros_like(observation)
+            full[:, :g] = goal
+            outside = self.normalize_observation(full)[:, :g].abs() > 1
+            start = obs.start
+            last = plans[:, -1, start : start + g]
+            plans[:, -1, start : start + g] = torch.where(outside, goal.to(plans.dtype), last)
+        return plans
