@@ -282,7 +282,10 @@ def _random_order(config) -> str | None:
     from random_order.config import Config
 
     order = Config(config)
-    if not order.is_enabled:
+    try:
+        if not order.is_enabled:
+            return None
+    except ValueError:  # the plugin is not loaded (-p no:random_order): no options of its own
         return None
     return f"--random-order-bucket={order.bucket_type} --random-order-seed={order.seed}"
 

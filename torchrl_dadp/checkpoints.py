@@ -352,6 +352,9 @@ def build_planner(
     *,
     device: torch.device | str | None = None,
     action_spec=None,
+    keys: Mapping | None = None,
+    env=None,
+    task: str | None = None,
     **overrides,
 ):
     """The planner ``variant`` of a planner settings ``payload`` (a ``planner.json``'s entries)
@@ -385,6 +388,11 @@ def build_planner(
             stacklevel=3,
         )
     model, normalization, return_predictor, vaes = build()
+    if env is not None:  # before the env's specs are used: one error naming both sizes
+        from torchrl_dadp.modules.planner import check_env_sizes
+
+        check_env_sizes(model.layout, env, goal_key=spec.goal_key, task=task, **dict(keys or {}))
+        action_spec = env.action_spec if action_spec is None else action_spec
     planner = spec.build(
         variant,
         model.eval(),
@@ -392,7 +400,9 @@ def build_planner(
         return_predictor=None if return_predictor is None else return_predictor.eval(),
         vaes={k: v.eval() for k, v in vaes.items()},
         action_spec=action_spec,
+        **dict(keys or {}),
     )
+    planner.task = task
     return planner.to(torch.device("cpu") if device is None else device).eval()
 
 

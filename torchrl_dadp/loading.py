@@ -8,10 +8,15 @@ settings payload and a function that builds the components, and
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
+
 import torch
+from tensordict.utils import NestedKey
 
 from torchrl_dadp.checkpoints import build_planner, read_run_planner
-from torchrl_dadp.pretrained import is_bundle_source, read_pretrained
+from torchrl_dadp.pretrained import PREFIX, is_bundle_source, read_pretrained
+from torchrl_dadp.runtime import resolve_device
 
 __all__ = ["load_planner"]
 
@@ -21,9 +26,12 @@ def load_planner(
     variant: str = "dadp-f",
     *,
     device: torch.device | str | None = None,
+    env=None,
     action_spec=None,
     use_ema: bool = True,
     tag: str = "",
+    observation_key: NestedKey = "observation",
+    action_key: NestedKey = "action",
     **overrides,
 ):
     """The trained planner of a DADP run: the one ``examples/dadp/dadp.py`` evaluated.
@@ -40,11 +48,20 @@ def load_planner(
             alignment option; ``planners:`` of the app's config).
 
     Keyword Args:
-        device: where the planner runs (its plans, guidance and normalization). Defaults to the CPU.
-        action_spec: the env's action spec, whose bounds clamp the actions (default: ``[-1, 1]``).
+        device: where the planner runs (its plans, guidance and normalization): ``"cpu"``
+            (default), ``"cuda"``, ``"cuda:1"``, ``"mps"`` or ``"auto"``
+            (:func:`~torchrl_dadp.runtime.resolve_device`; a device this machine lacks is a
+            ``ValueError`` naming it).
+        env: the env the planner will act in: its specs are checked against the planner's sizes
+            (:meth:`~torchrl_dadp.modules.DADPPlanner.check_env`: one error naming both) and its
+            action spec bounds the actions.
+        action_spec: the env's action spec, whose bounds clamp the actions (default: ``env``'s, or
+            ``[-1, 1]``).
         use_ema (bool): the EMA weights of the diffusion model (the ones the app evaluates;
             a pretrained bundle holds only those).
         tag (str): the settings of an ``eval.tag=...`` evaluation (``planner_<tag>.json``).
+        observation_key, action_key: the TensorDict entries the planner reads and writes (the
+            goal's is the ``goal_key`` setting, among ``overrides``).
         **overrides: :class:`~torchrl_dadp.modules.PlannerSpec` fields to change (``horizon``,
             ``replan_every``, ``sampler``, ``beta_forward``, ...). A horizon other than the
             training horizon warns: the model has seen windows of that length only.
@@ -53,6 +70,15 @@ def load_planner(
         A :class:`~torchrl_dadp.modules.DADPPlanner` in eval mode; use it in an env with
         ``InitTracker`` and ``env.append_transform(planner.make_tensordict_primer())``.
     """
+    device = resolve_device(device)
+    if isinstance(source, (str, os.PathLike)) and not str(source).startswith(PREFIX):
+        path = Path(source).expanduser()
+        if not path.exists():
+            raise FileNotFoundError(
+                f"{path}: file not found (expected a DADP run folder, its checkpoints/, a bundle "
+                "file or 'pretrained:<name>')"
+            )
+    keys = {"observation_key": observation_key, "action_key": action_key}
     if is_bundle_source(source):
         if not use_ema:
             raise ValueError(
@@ -60,8 +86,19 @@ def load_planner(
             )
         bundle = read_pretrained(source)
         origin, payload, build = bundle.origin, bundle.planner_payload(tag), bundle.build_components
+        task = bundle.card.get("task_name")
     else:
         origin, payload, build = read_run_planner(source, tag=tag, use_ema=use_ema)
+        task = str(origin)
     return build_planner(
-        origin, payload, build, variant, device=device, action_spec=action_spec, **overrides
+        origin,
+        payload,
+        build,
+        variant,
+        device=device,
+        action_spec=action_spec,
+        keys=keys,
+        env=env,
+        task=task,
+        **overrides,
     )

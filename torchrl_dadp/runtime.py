@@ -64,7 +64,8 @@ def keep_freed_memory(
 
 def resolve_device(name: str | None) -> torch.device:
     """A ``device`` setting as a torch device: ``auto`` (CUDA when available, else the CPU), ``cpu``,
-    ``cuda``, ``cuda:1``, ... A device this machine does not have is a ``ValueError`` naming it.
+    ``cuda``, ``cuda:1``, ..., ``mps`` (Apple silicon). A device this machine does not have is a
+    ``ValueError`` naming it.
 
     Examples:
         >>> resolve_device("cpu")
@@ -72,7 +73,7 @@ def resolve_device(name: str | None) -> torch.device:
         >>> resolve_device("tpu9")
         Traceback (most recent call last):
         ...
-        ValueError: device='tpu9': not a torch device (expected auto, cpu, cuda or cuda:<index>)
+        ValueError: device='tpu9': not a torch device (expected auto, cpu, cuda, cuda:<index> or mps)
     """
     name = str(name or "cpu")
     if name == "auto":
@@ -81,7 +82,7 @@ def resolve_device(name: str | None) -> torch.device:
         device = torch.device(name)
     except RuntimeError as err:
         raise ValueError(
-            f"device={name!r}: not a torch device (expected auto, cpu, cuda or cuda:<index>)"
+            f"device={name!r}: not a torch device (expected auto, cpu, cuda, cuda:<index> or mps)"
         ) from err
     if device.type == "cuda":
         if not torch.cuda.is_available():
@@ -92,8 +93,13 @@ def resolve_device(name: str | None) -> torch.device:
             raise ValueError(
                 f"device={name!r}: this machine has {torch.cuda.device_count()} CUDA devices"
             )
+    elif device.type == "mps":
+        if not (getattr(torch.backends, "mps", None) and torch.backends.mps.is_available()):
+            raise ValueError(
+                f"device={name!r}: Apple's MPS is not available on this machine (use device=cpu)"
+            )
     elif device.type != "cpu":
-        raise ValueError(f"device={name!r}: only cpu and cuda devices are supported")
+        raise ValueError(f"device={name!r}: only cpu, cuda and mps devices are supported")
     return device
 
 

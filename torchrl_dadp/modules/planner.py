@@ -135,16 +135,26 @@ class DADPPlanner(TensorDictModuleBase):
         (``-1``: no plan yet) and the ``"follow"`` progress, reset with the env."""
         return _primer(self.state_keys, self.horizon, self.layout.transition_dim)
 
+    task: str | None = None  # the task it was trained on (load_planner sets it), named in errors
+
+    def check_env(self, env) -> DADPPlanner:
+        """Refuse an env whose observation, goal or action sizes are not the planner's."""
+        keys = {"observation_key": self.observation_key, "action_key": self.action_key}
+        check_env_sizes(self.layout, env, goal_key=self.goal_key, task=self.task, **keys)
+        return self
+
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        obs = tensordict.get(self.observation_key)
+        obs = _entry(tensordict, self.observation_key)
+        _check_size(self, "an observation", obs.shape[-1], self.layout.observation_dim)
         batch, home = obs.shape[:-1], obs.device  # outputs go back to the input's device
         device = self.action_low.device
         obs = obs.reshape(-1, obs.shape[-1]).to(device=device, dtype=self.action_low.dtype)
         n = obs.shape[0]
         goal = None
         if self.goal_key is not None:
-            goal = tensordict.get(self.goal_key).reshape(n, -1).to(obs)
-        plans, steps, progress, fresh = self._state(tensordict, n, device)
+            goal = _entry(tensordict, self.goal_key).reshape(n, -1).to(obs)
+            _check_size(self, "a goal", goal.shape[-1], self.layout.observation_dim, at_most=True)
+        plans, steps, progress, fresh = _state(self, tensordict, n, device)
         need = fresh if self.replan_every is None else fresh | (steps >= self.replan_every)
         cold = need if self.proposal.warm_start is None else fresh
         for group in (need & cold, need & ~cold):  # from noise, then warm-started
@@ -175,22 +185,79 @@ class DADPPlanner(TensorDictModuleBase):
         }
         return tensordict.update({key: value.to(home) for key, value in out.items()})
 
-    def _state(self, tensordict, n, device):
-        """``(plans [n, H, D], steps [n], progress [n], fresh [n])`` from the input; ``fresh``:
-        no plan yet (``steps = -1``, or no state entries) or a new episode (``is_init``)."""
-        shape = (n, self.horizon, self.layout.transition_dim)
-        plans, steps, progress, is_init, missing = _read_state(tensordict, self.state_keys, shape)
-        if missing and self.replan_every != 1 and (is_init is None or not bool(is_init.all())):
-            self._warn_once("state", _NO_STATE.format(self.state_keys, self.replan_every))
-        elif is_init is None and bool((steps >= 0).any()):
-            self._warn_once("is_init", _NO_INIT)
-        fresh = steps < 0 if is_init is None else (steps < 0) | is_init.reshape(n).bool()
-        return plans.to(device), steps.to(device), progress.to(device), fresh.to(device)
 
-    def _warn_once(self, what: str, message: str) -> None:
-        if what not in self._warned:
-            self._warned.add(what)
-            warnings.warn(f"DADPPlanner: {message}", UserWarning, stacklevel=4)
+def _state(planner, tensordict, n, device):
+    """``(plans [n, H, D], steps [n], progress [n], fresh [n])`` from the input; ``fresh``:
+    no plan yet (``steps = -1``, or no state entries) or a new episode (``is_init``)."""
+    shape = (n, planner.horizon, planner.layout.transition_dim)
+    plans, steps, progress, is_init, missing = _read_state(tensordict, planner.state_keys, shape)
+    if missing and planner.replan_every != 1 and (is_init is None or not bool(is_init.all())):
+        raise RuntimeError(
+            "DADPPlanner: " + _NO_STATE.format(planner.state_keys, planner.replan_every)
+        )
+    if is_init is None and bool((steps >= 0).any()) and "is_init" not in planner._warned:
+        planner._warned.add("is_init")
+        warnings.warn(f"DADPPlanner: {_NO_INIT}", UserWarning, stacklevel=3)
+    fresh = steps < 0 if is_init is None else (steps < 0) | is_init.reshape(n).bool()
+    return plans.to(device), steps.to(device), progress.to(device), fresh.to(device)
+
+
+def _entry(tensordict, key: NestedKey):
+    """``tensordict[key]``, or a ``KeyError`` naming the key and the keys the input has."""
+    value = tensordict.get(key, None)
+    if value is None:
+        have = sorted(map(str, tensordict.keys(include_nested=True, leaves_only=True)))
+        raise KeyError(
+            f"DADPPlanner: the input has no {key!r} entry (it has {have}); name the entries "
+            "with observation_key= / goal_key= / action_key="
+        )
+    return value
+
+
+def _describe(layout, task) -> str:
+    task = f" of {task!r}" if task else ""
+    return (
+        f"the planner{task} (observation size {layout.observation_dim}, action size "
+        f"{layout.action_dim})"
+    )
+
+
+def _check_size(planner, what: str, size: int, expected: int, *, at_most: bool = False) -> None:
+    if size > expected if at_most else size != expected:
+        bound = "at most " if at_most else ""
+        raise ValueError(
+            f"{_describe(planner.layout, planner.task)} got {what} of size {size}; expected "
+            f"{bound}{expected} (a planner trained on another task?)"
+        )
+
+
+def check_env_sizes(
+    layout, env, *, observation_key="observation", action_key="action", goal_key=None, task=None
+) -> None:
+    """Refuse an env whose observation, goal or action sizes are not those of a planner over
+    ``layout``: one ``ValueError`` naming the planner's task and sizes and the env's."""
+
+    def size(spec, key):
+        entry = spec.get(key, None) if hasattr(spec, "get") else None
+        return None if entry is None else int(entry.shape[-1])
+
+    sizes = {
+        "observation": size(env.observation_spec, observation_key),
+        "action": size(env.full_action_spec, action_key),
+    }
+    if goal_key is not None:
+        sizes["goal"] = size(env.observation_spec, goal_key)
+    fits = (
+        sizes["observation"] == layout.observation_dim
+        and sizes["action"] == layout.action_dim
+        and (goal_key is None or (sizes["goal"] or 10**9) <= layout.observation_dim)
+    )
+    if not fits:
+        name = getattr(env, "env_name", None) or type(env).__name__
+        shown = ", ".join(
+            f"{k} {'missing' if v is None else f'size {v}'}" for k, v in sizes.items()
+        )
+        raise ValueError(f"{_describe(layout, task)} does not fit the env {name!r} ({shown})")
 
 
 def _next(key: NestedKey) -> tuple:
@@ -234,9 +301,9 @@ def _primer(keys: dict, horizon: int, transition_dim: int):
 
 _NON_FINITE = "DADPPlanner: non-finite action for {} env(s); emitting zeros instead"
 _NO_STATE = (
-    "the input has no {0[plan]} / {0[step]} entries, so every call plans anew; add "
-    "env.append_transform(planner.make_tensordict_primer()) to execute plans over several "
-    "steps (replan_every={1})"
+    "the input has no {0[plan]} / {0[step]} entries, so the plan in execution would be lost "
+    "at every step (replan_every={1}); add env.append_transform(planner.make_tensordict_primer()), "
+    "or pass auto_register_policy_transforms=True to TorchRL's Collector"
 )
 _NO_INIT = (
     "the input has no 'is_init' entry: add TorchRL's InitTracker() to the env so that a new "

@@ -179,6 +179,7 @@ class PlannerSpec:
         return_predictor=None,
         vaes: dict | None = None,
         action_spec=None,
+        **keys,
     ) -> DADPPlanner:
         """The planner of ``variant`` (``"diffuser"``, ``"dadp-f"``, ...) over the trained parts:
         its :class:`~torchrl_dadp.modules.PlanProposal`, its action rule and the
@@ -245,6 +246,7 @@ class PlannerSpec:
             replan_every=self.replan_every,
             goal_key=self.goal_key,
             action_spec=action_spec,
+            **keys,  # observation_key, action_key, plan_key
         )
 
     def _alignment(self, variant, layout, vaes, energies, normalization, action_spec) -> dict:

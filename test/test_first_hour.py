@@ -1,0 +1,117 @@
+"""A researcher's first hour: wrong usages give one error that says what is wrong and what to do."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from tensordict import TensorDict
+
+from torchrl_dadp.envs import make_locomotion_env, make_maze2d_env
+from torchrl_dadp.modules import DADPPlanner, TemporalUnet, TrajectoryDiffusion, TransitionLayout
+
+
+def _planner(obs_dim=4, act_dim=2, **kwargs):
+    torch.manual_seed(0)
+    layout = TransitionLayout(obs_dim, act_dim)
+    model = TrajectoryDiffusion(
+        TemporalUnet(layout.transition_dim, dim=8, dim_mults=(1, 2)), layout, num_steps=3
+    )
+    return DADPPlanner(model, horizon=8, **kwargs)
+
+
+def test_a_missing_key_is_a_key_error_naming_it_and_the_keys_present():
+    planner = _planner(goal_key="goal")
+    td = TensorDict({"obs": torch.zeros(2, 4), "is_init": torch.ones(2, 1, dtype=torch.bool)}, [2])
+    with pytest.raises(KeyError, match=r"no 'observation' entry \(it has \['is_init', 'obs'\]\)"):
+        planner(td)
+    td["observation"] = torch.zeros(2, 4)
+    with pytest.raises(KeyError, match=r"no 'goal' entry"):
+        planner(td)
+
+
+def test_a_planner_of_another_task_is_refused_with_both_sizes():
+    hopper = _planner(11, 3)
+    hopper.task = "hopper-medium"
+    env = make_maze2d_env("umaze", seed=0)
+    try:
+        with pytest.raises(
+            ValueError,
+            match=r"the planner of 'hopper-medium' \(observation size 11, action size 3\) does not "
+            r"fit the env .*\(observation size 4, action size 2\)",
+        ):
+            hopper.check_env(env)
+        with pytest.raises(ValueError, match=r"got an observation of size 4; expected 11"):
+            hopper(env.reset())
+        maze = _planner(4, 2, goal_key="desired_goal")
+        assert maze.check_env(env) is maze  # fits: returned, to chain
+    finally:
+        env.close()
+
+
+def test_executing_plans_over_steps_without_the_primer_is_an_error_that_says_how():
+    from torchrl.collectors import Collector
+
+    planner = _planner(11, 3, replan_every=4)
+    collector = Collector(
+        lambda: make_locomotion_env("Hopper-v5"), planner, frames_per_batch=4, total_frames=4
+    )
+    try:
+        with pytest.raises(
+            RuntimeError,
+            match=r"make_tensordict_primer\(\)\), or pass auto_register_policy_transforms=True",
+        ):
+            next(iter(collector))
+    finally:
+        collector.shutdown()
+    # with the primer registered by the collector, the plans run over 4 steps
+    collector = Collector(
+        lambda: make_locomotion_env("Hopper-v5"),
+        planner,
+        frames_per_batch=4,
+        total_frames=4,
+        auto_register_policy_transforms=True,
+    )
+    batch = next(iter(collector))
+    collector.shutdown()
+    assert batch["planner", "step"].reshape(-1).tolist()[:2] == [0, 1]
+
+
+def test_load_planner_paths_devices_keys_and_env(tmp_path):
+    from torchrl_dadp import load_planner
+
+    with pytest.raises(FileNotFoundError, match=r"missing\.pt: file not found"):
+        load_planner(tmp_path / "missing.pt")
+    if not torch.cuda.is_available():
+        with pytest.raises(ValueError, match=r"device='cuda:0': CUDA is not available"):
+            load_planner("pretrained:maze2d-umaze", device="cuda:0")
+    if not torch.backends.mps.is_available():
+        with pytest.raises(ValueError, match=r"device='mps': Apple's MPS is not available"):
+            load_planner("pretrained:maze2d-umaze", device="mps")
+    auto = load_planner("pretrained:maze2d-umaze", "diffuser", device="auto")
+    assert auto.action_low.device.type == ("cuda" if torch.cuda.is_available() else "cpu")
+    # the entries it reads and writes can be renamed, as DADPPlanner's own keywords
+    renamed = load_planner(
+        "pretrained:maze2d-umaze", "diffuser", observation_key="obs", action_key="act", goal_key="g"
+    )
+    td = TensorDict(
+        {
+            "obs": torch.zeros(1, 4),
+            "g": torch.ones(1, 2),
+            "is_init": torch.ones(1, 1, dtype=torch.bool),
+        },
+        [1],
+    )
+    out = renamed(td)
+    assert out["act"].shape == (1, 2) and "action" not in out.keys()
+    # a planner of another task, given the env: one error with the task and both sizes
+    env = make_maze2d_env("umaze", seed=0)
+    try:
+        with pytest.raises(
+            ValueError,
+            match=r"planner of 'hopper-medium' \(observation size 11, action size 3\) does not fit",
+        ):
+            load_planner("pretrained:hopper-medium", env=env)
+        fits = load_planner("pretrained:maze2d-umaze", env=env)
+        assert fits.task == "maze2d-umaze"
+    finally:
+        env.close()
