@@ -1,7 +1,7 @@
 """Installation script for torchrl_dadp.
 
-Install torch first (``pip install torch==2.13.0`` gives the CPU wheel); an
-unpinned torch pulled in by torchrl would be a multi-GB CUDA build.
+Install torch first (the README's table: PyTorch's CPU index for the CPU wheel, its CUDA index for
+a GPU); an unpinned torch pulled in by torchrl from PyPI would be a multi-GB CUDA build.
 """
 
 from pathlib import Path
@@ -15,7 +15,7 @@ exec((ROOT / "torchrl_dadp" / "_version.py").read_text(), version)
 EXTRAS_ALL = [
     "gymnasium[mujoco]>=1.2",
     "gymnasium-robotics>=1.4",
-    "mujoco>=3.2",
+    "mujoco>=3.2,<4.3",  # the simulator the reference scores were computed with (envs.SIMULATOR)
     "minari>=0.5.3",
     "hydra-core>=1.3,<1.4",
     "matplotlib",
@@ -47,7 +47,7 @@ setup(
     ],
     extras_require={
         # MuJoCo locomotion and PointMaze envs, and the datasets generated from them
-        "envs": ["gymnasium[mujoco]>=1.2", "gymnasium-robotics>=1.4", "mujoco>=3.2"],
+        "envs": ["gymnasium[mujoco]>=1.2", "gymnasium-robotics>=1.4", "mujoco>=3.2,<4.3"],
         "minari": ["minari>=0.5.3"],
         # the example apps: Hydra configs, plots, progress bars
         "examples": ["hydra-core>=1.3,<1.4", "matplotlib", "tqdm"],

@@ -115,3 +115,92 @@ def test_load_planner_paths_devices_keys_and_env(tmp_path):
         assert fits.task == "maze2d-umaze"
     finally:
         env.close()
+
+
+def test_a_window_buffer_counts_windows_in_sample_as_in_its_constructor():
+    import warnings
+
+    from torchrl_dadp.data import load_offline_dataset
+    from torchrl_dadp.data.generation.maze2d import generate_maze2d
+
+    arrays, _ = generate_maze2d("umaze", steps=3000, seed=0, progress=False)
+    rb = load_offline_dataset(arrays, horizon=16, batch_size=8)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no "conflicting batch sizes" warning
+        assert rb.sample().shape == (8, 16)
+        assert rb.sample(8).shape == (8, 16)
+        assert rb.sample(3).shape == (3, 16)
+    flat = load_offline_dataset(arrays, batch_size=8)  # single transitions: the same count
+    assert flat.sample(5).shape == (5,)
+    with pytest.raises(ValueError, match="batch_size must be a positive int"):
+        rb.sample(0)
+
+
+def test_one_named_progress_bar_per_stage(capsys):
+    """Every frame of a stage's bar after its creation carries the stage's name (TorchRL's own
+    description update drew an unnamed twin at each update)."""
+    from torchrl_dadp.data import load_offline_dataset
+    from torchrl_dadp.modules import ForwardDynamicsVAE
+    from torchrl_dadp.objectives import DynamicsVAELoss
+    from torchrl_dadp.trainers import make_offline_trainer
+
+    g = torch.Generator().manual_seed(0)
+    arrays = {
+        "observations": torch.randn(200, 4, generator=g).numpy(),
+        "actions": torch.rand(200, 2, generator=g).numpy(),
+        "rewards": torch.zeros(200).numpy(),
+        "terminals": torch.zeros(200).numpy(),
+        "timeouts": (torch.arange(200) % 50 == 49).numpy(),
+    }
+    rb = load_offline_dataset(arrays)
+    loss = DynamicsVAELoss(ForwardDynamicsVAE(4, 2, hidden_dim=16, latent_dim=4))
+    trainer = make_offline_trainer(
+        loss,
+        rb,
+        batch_size=8,
+        horizon=None,
+        steps=5,
+        lr=1e-3,
+        progress_desc="forward VAE",
+        log_interval=1,
+    )
+    trainer.train()
+    frames = [f for f in capsys.readouterr().err.replace("\r", "\n").splitlines() if "%|" in f]
+    assert len(frames) >= 5
+    assert all(f.startswith("forward VAE") for f in frames[1:]), frames
+
+
+def test_every_loss_names_a_missing_key_and_lists_the_mask_it_reads():
+    from tensordict import TensorDict
+
+    from torchrl_dadp.modules import (
+        DADPGuide,
+        DiffusionProcess,
+        DynamicsEnergy,
+        ForwardDynamicsVAE,
+        ReturnPredictor,
+    )
+    from torchrl_dadp.objectives import DADPGuidanceLoss, DiffusionLoss, DynamicsVAELoss, ReturnLoss
+
+    layout = TransitionLayout(4, 2)
+    model = TrajectoryDiffusion(TemporalUnet(6, dim=8, dim_mults=(1, 2)), layout, num_steps=3)
+    energy = DynamicsEnergy(ForwardDynamicsVAE(4, 2, hidden_dim=8, latent_dim=2), layout)
+    losses = {
+        "DiffusionLoss": DiffusionLoss(model),
+        "ReturnLoss": ReturnLoss(
+            ReturnPredictor(6, 8, dim=8, dim_mults=(1, 4)), DiffusionProcess(num_steps=3), layout
+        ),
+        "DynamicsVAELoss": DynamicsVAELoss(ForwardDynamicsVAE(4, 2, hidden_dim=8, latent_dim=2)),
+        "DADPGuidanceLoss": DADPGuidanceLoss(DADPGuide(forward_energy=energy, beta_f=0.1), layout),
+    }
+    batch = TensorDict({"obs": torch.zeros(2, 8, 4)}, [2, 8])
+    for name, loss in losses.items():
+        assert ("collector", "mask") in loss.in_keys, name  # the step mask it honours
+        with pytest.raises(
+            KeyError, match=rf"{name}: the input has no 'observation' entry .*\['obs'\]"
+        ):
+            loss(batch)
+        loss.set_keys(observation="obs")
+        assert "obs" in loss.in_keys and "observation" not in loss.in_keys
+        with pytest.raises(KeyError, match=rf"{name}: the input has no 'action' entry"):
+            loss(batch)

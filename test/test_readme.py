@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import re
 import subprocess
+import warnings
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -150,4 +151,97 @@ def test_readme_bring_your_own_data_block_runs(tmp_path, monkeypatch):
     exec(compile(code, "README.md", "exec"), namespace)
     rb = namespace["rb"]
     assert rb.metadata["maze2d_frame"] == "d4rl (row, col) converted to pointmaze (detected)"
-    assert rb.sample(4 * 128).shape == (4, 128)  # the batch counts steps, as TorchRL's
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no conflicting-batch-size warning either
+        assert rb.sample(4).shape == (4, 128)  # the batch counts windows, as batch_size= does
+
+
+def _install_lines() -> list[str]:
+    text = (ROOT / "README.md").read_text()
+    return re.findall(r"`(python -m pip install torch==[^`]+)`", text)
+
+
+def test_the_install_lines_agree_with_setup_py():
+    """Every install line of the README pins the Quickstart's torch, which setup.py accepts; the
+    CPU line uses PyTorch's CPU index and the GPU line a CUDA one; the simulator bound is setup.py's;
+    the LICENSE file is the license setup.py declares."""
+    setup = (ROOT / "setup.py").read_text()
+    lines = _install_lines()
+    quickstart = _quickstart_commands()[0]
+    pinned = re.search(r"torch==(\S+)", quickstart).group(1)
+    assert {re.search(r"torch==(\S+)", line).group(1) for line in lines} == {pinned}
+    minimum = re.search(r'"torch>=([\d.]+)"', setup).group(1)
+    as_tuple = lambda v: tuple(int(x) for x in v.split(".")[:2])  # noqa: E731
+    assert as_tuple(pinned) >= as_tuple(minimum)
+    assert any("--index-url https://download.pytorch.org/whl/cpu" in line for line in lines)
+    assert any(
+        re.search(r"--index-url https://download.pytorch.org/whl/cu\d+", line) for line in lines
+    )
+    bound = re.search(r'"mujoco(>=[\d.]+,<[\d.]+)"', setup).group(1)
+    assert f"`mujoco{bound}`" in (ROOT / "README.md").read_text()
+    assert re.search(r'license="MIT"', setup) and (ROOT / "LICENSE").read_text().startswith(
+        "MIT License"
+    )
+
+
+def test_the_cpu_install_line_resolves_torch_to_a_cpu_build(tmp_path):
+    """pip resolves the README's CPU line (a dry run: nothing is installed) to torch 2.13.0's
+    CPU build, from PyTorch's CPU index where it can be reached, or a local wheel folder."""
+    import json
+    import shlex
+    import sys
+
+    (line,) = [x for x in _install_lines() if "/whl/cpu" in x]
+    args = shlex.split(line)[4:]  # after "python -m pip install"
+    report = tmp_path / "report.json"
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "install",
+            "--dry-run",
+            "--no-deps",
+            "--ignore-installed",
+            "--quiet",
+            "--retries",
+            "0",
+            "--timeout",
+            "5",
+            "--report",
+            str(report),
+            *args,
+        ],
+        capture_output=True,
+        text=True,
+        timeout=180,
+    )
+    if out.returncode != 0 or not report.exists():
+        import pytest
+
+        pytest.skip(f"no package index reachable for a dry run: {out.stderr.strip()[-200:]}")
+    (torch_entry,) = [
+        i for i in json.loads(report.read_text())["install"] if i["metadata"]["name"] == "torch"
+    ]
+    version, url = torch_entry["metadata"]["version"], torch_entry["download_info"]["url"]
+    assert version.startswith("2.13.0") and ("+cpu" in version or "cpu" in url), (version, url)
+
+
+def test_another_simulator_warns_once(monkeypatch):
+    import warnings
+
+    import pytest
+
+    from torchrl_dadp.envs import simulator
+
+    monkeypatch.setattr(simulator, "_warned", False)
+    monkeypatch.setattr(simulator, "simulator_versions", lambda: {"mujoco": "3.1.6"})
+    with pytest.warns(
+        UserWarning, match=r"mujoco 3\.1\.6 is installed; .* measured with mujoco 4\.2\.0"
+    ):
+        assert simulator.check_simulator() is False
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        simulator.check_simulator()  # once per process
+    monkeypatch.setattr(simulator, "simulator_versions", lambda: {"mujoco": "4.2.3"})
+    assert simulator.check_simulator() is True  # another patch release: the same dynamics

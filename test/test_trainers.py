@@ -421,6 +421,8 @@ def test_gradient_accumulation_and_ema_counter_resume(maze_buffer, tmp_path):
     sample = rb.sample
 
     class Counting:
+        horizon = rb.horizon  # a window buffer: sample(n) draws n windows
+
         def sample(self, n):
             drawn.append(n)
             return sample(n)
@@ -440,7 +442,7 @@ def test_gradient_accumulation_and_ema_counter_resume(maze_buffer, tmp_path):
     )
     trainer = make_offline_trainer(loss, Counting(), steps=3, target_updater=ema, **kwargs)
     trainer.train()
-    assert drawn == [32] * 6  # 3 updates x 2 batches of 4 windows x 8 steps
+    assert drawn == [4] * 6  # 3 updates x 2 batches of 4 windows
     adam_steps = {int(s["step"]) for s in trainer.optimizer.state.values()}
     assert adam_steps == {3}
     assert ema.counter == 3

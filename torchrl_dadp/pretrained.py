@@ -463,7 +463,10 @@ def read_pretrained(source) -> PretrainedBundle:
 
 def card_summary(source) -> dict:
     """What a bundle's card must state about it (the JSON block of ``docs/pretrained/<name>.md``,
-    checked by the tests): size, versions, storage, task, planner settings, evaluation, scores."""
+    checked by the tests): size, versions (the package's, the bundle format's, the simulator's),
+    storage, task, planner settings, evaluation, scores."""
+    from torchrl_dadp.envs.simulator import SIMULATOR
+
     path = _resolve(source)
     bundle = read_pretrained(source)
     main = bundle.planner_payload("" if "" in bundle.planners else sorted(bundle.planners)[0])
@@ -488,6 +491,8 @@ def card_summary(source) -> dict:
             if isinstance(entry, dict) and "score_mean" in entry
         },
         "settings_tags": sorted(bundle.planners),
+        # the simulator its scores were measured with (a run on another mujoco warns)
+        "simulator": dict(SIMULATOR),
     }
 
 

@@ -98,6 +98,26 @@ class OfflineReplayBuffer(TensorDictReplayBuffer):
         """The stored transitions ``[N]``, untransformed."""
         return self._transitions
 
+    @property
+    def horizon(self) -> int | None:
+        """The window length of a buffer built with ``horizon=H`` (``None``: single transitions)."""
+        return self.metadata.get("windows", {}).get("horizon")
+
+    def sample(self, batch_size: int | None = None, *args, **kwargs):
+        """``batch_size`` windows ``[batch_size, H]`` of a window buffer (single transitions
+        ``[batch_size]`` otherwise): the count means what
+        ``load_offline_dataset(..., batch_size=...)`` means. Without it, the buffer's own.
+
+        TorchRL's samplers count transitions; this buffer converts, so ``rb.sample(8)`` on
+        windows of 128 steps draws 8 windows (1024 transitions)."""
+        if batch_size is None or self.horizon is None:
+            return super().sample(batch_size, *args, **kwargs)
+        if not isinstance(batch_size, int) or batch_size < 1:
+            raise ValueError(f"batch_size must be a positive int (windows), got {batch_size!r}")
+        with warnings.catch_warnings():  # windows, not TorchRL's transitions: no conflict
+            warnings.filterwarnings("ignore", message="Got conflicting batch_sizes")
+            return super().sample(batch_size * self.horizon, *args, **kwargs)
+
     def digest(self) -> str:
         """SHA-256 of the stored transitions (every entry in key order: name, dtype, shape, bytes).
 

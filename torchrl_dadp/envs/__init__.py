@@ -35,9 +35,13 @@ from torchrl_dadp.envs.plan_check import (
     plot_plan_check,
 )
 from torchrl_dadp.envs.planner_evaluation import evaluate_planner
+from torchrl_dadp.envs.simulator import SIMULATOR, check_simulator, simulator_versions
 from torchrl_dadp.envs.tasks import EvalTask
 
 __all__ = [
+    "SIMULATOR",
+    "check_simulator",
+    "simulator_versions",
     "evaluate_planner",
     "claim_verdict",
     "mean_se",

@@ -22,6 +22,9 @@ def make_locomotion_env(name: str = "Hopper-v5", *, seed: int | None = None, dev
         >>> env.rollout(3)["observation"].dtype
         torch.float32
     """
+    from torchrl_dadp.envs.simulator import check_simulator
+
+    check_simulator()
     from torchrl.envs import (
         Compose,
         DoubleToFloat,

@@ -196,7 +196,8 @@ def make_maze2d_env(
     """A TorchRL env for Maze2D (single task) or Multi2D (``multi_goal=True``).
 
     Keys: ``observation`` (x, y, vx, vy), ``achieved_goal``, ``desired_goal``
-    (the goal, also in Multi2D), ``("next", "success")``, ``step_count`` and
+    (the goal, also in Multi2D), ``("next", "success")`` (a bool of shape ``[]`` per step, where
+    TorchRL's ``done`` has ``[1]``: it is read from the env's ``info``), ``step_count`` and
     ``episode_reward``; float32 throughout.
 
     Examples:
@@ -206,6 +207,9 @@ def make_maze2d_env(
         (torch.Size([5, 4]), torch.bool)
         >>> env.close()
     """
+    from torchrl_dadp.envs.simulator import check_simulator
+
+    check_simulator()
     from torchrl.envs import (
         Compose,
         DoubleToFloat,

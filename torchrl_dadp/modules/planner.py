@@ -191,10 +191,13 @@ def _state(planner, tensordict, n, device):
     no plan yet (``steps = -1``, or no state entries) or a new episode (``is_init``)."""
     shape = (n, planner.horizon, planner.layout.transition_dim)
     plans, steps, progress, is_init, missing = _read_state(tensordict, planner.state_keys, shape)
-    if missing and planner.replan_every != 1 and (is_init is None or not bool(is_init.all())):
-        raise RuntimeError(
-            "DADPPlanner: " + _NO_STATE.format(planner.state_keys, planner.replan_every)
-        )
+    if missing and planner.replan_every != 1:
+        message = _NO_STATE.format(planner.state_keys, planner.replan_every)
+        if is_init is not None and not bool(is_init.all()):  # mid-episode: the plan was lost
+            raise RuntimeError(f"DADPPlanner: {message}")
+        if is_init is None and "state" not in planner._warned:  # one call, or no InitTracker
+            planner._warned.add("state")
+            warnings.warn(f"DADPPlanner: {message}", UserWarning, stacklevel=3)
     if is_init is None and bool((steps >= 0).any()) and "is_init" not in planner._warned:
         planner._warned.add("is_init")
         warnings.warn(f"DADPPlanner: {_NO_INIT}", UserWarning, stacklevel=3)

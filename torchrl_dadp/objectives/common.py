@@ -41,7 +41,23 @@ class KeyedLossModule(LossModule):
         super().__init__()
 
     def _set_in_keys(self) -> None:
-        self._in_keys = [getattr(self.tensor_keys, name) for name in self._in_key_fields]
+        # the entries it reads: its tensor keys, then the step masks it honours when present
+        keys = [getattr(self.tensor_keys, name) for name in self._in_key_fields]
+        self._in_keys = keys + [k for k in self._loss_mask_keys() if k not in keys]
+
+    def _get(self, tensordict: TensorDictBase, field: str) -> torch.Tensor:
+        """The input entry of ``tensor_keys.<field>``, or a ``KeyError`` naming the key, the
+        field and the keys the input has."""
+        key = getattr(self.tensor_keys, field)
+        value = tensordict.get(key, None)
+        if value is None:
+            have = sorted(map(str, tensordict.keys(include_nested=True, leaves_only=True)))
+            raise KeyError(
+                f"{type(self).__name__}: the input has no {key!r} entry (its {field!r} key; the "
+                f"input has {have}); point the loss at another with "
+                f"loss.set_keys({field}=...)"
+            )
+        return value
 
     @property
     def in_keys(self):

@@ -109,8 +109,8 @@ class DiffusionLoss(KeyedLossModule):
 
     @dispatch
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
-        obs = tensordict.get(self.tensor_keys.observation)
-        act = tensordict.get(self.tensor_keys.action)
+        obs = self._get(tensordict, "observation")
+        act = self._get(tensordict, "action")
         valid = self._input_mask(tensordict, obs.shape[:-1])
         obs, act = self._masked_input(obs, valid), self._masked_input(act, valid)
         x0 = self.layout.pack(obs, act)

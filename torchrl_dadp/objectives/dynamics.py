@@ -90,13 +90,12 @@ class DynamicsVAELoss(KeyedLossModule):
 
     @dispatch
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
-        k = self.tensor_keys
-        obs = tensordict.get(k.observation)
+        obs = self._get(tensordict, "observation")
         valid = self._input_mask(tensordict, obs.shape[:-1])
         obs, act, nxt = (
             self._masked_input(obs, valid),
-            self._masked_input(tensordict.get(k.action), valid),
-            self._masked_input(tensordict.get(k.next_observation), valid),
+            self._masked_input(self._get(tensordict, "action"), valid),
+            self._masked_input(self._get(tensordict, "next_observation"), valid),
         )
         with self.vae_params.to_module(self.vae):
             x, y = self.vae.inputs_targets(obs, act, nxt)

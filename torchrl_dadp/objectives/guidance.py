@@ -73,9 +73,9 @@ class DADPGuidanceLoss(KeyedLossModule):
 
     @dispatch
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
-        obs = tensordict.get(self.tensor_keys.observation)
+        obs = self._get(tensordict, "observation")
         valid = self._input_mask(tensordict, obs.shape[:-1])
-        act = self._masked_input(tensordict.get(self.tensor_keys.action), valid)
+        act = self._masked_input(self._get(tensordict, "action"), valid)
         x = self.layout.pack(self._masked_input(obs, valid), act)
         g = self.guide
         pair = None if valid is None else valid[..., :-1] & valid[..., 1:]  # both ends valid

@@ -101,13 +101,13 @@ class ReturnLoss(KeyedLossModule):
 
     @dispatch
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
-        obs = tensordict.get(self.tensor_keys.observation)
+        obs = self._get(tensordict, "observation")
         valid = self._input_mask(tensordict, obs.shape[:-1])
         obs = self._masked_input(obs, valid)
         x0 = self.layout.pack(
-            obs, self._masked_input(tensordict.get(self.tensor_keys.action), valid)
+            obs, self._masked_input(self._get(tensordict, "action"), valid)
         )
-        rtg = tensordict.get(self.tensor_keys.return_to_go)
+        rtg = self._get(tensordict, "return_to_go")
         returns = rtg[..., 0, 0] if rtg.ndim == x0.ndim else rtg[..., 0]
         if valid is not None:
             returns = torch.where(valid[..., 0], returns, torch.zeros_like(returns))

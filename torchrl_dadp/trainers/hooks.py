@@ -98,7 +98,9 @@ class WindowBatchHook(TrainerHookBase):
     def __call__(self, batch: TensorDictBase | None = None) -> TensorDictBase:
         if self.horizon is None:
             sample = self.replay_buffer.sample(self.batch_size)
-        else:
+        elif getattr(self.replay_buffer, "horizon", None) == self.horizon:  # counts windows
+            sample = self.replay_buffer.sample(self.batch_size)
+        else:  # a TorchRL buffer with a slice sampler: counts transitions
             sample = self.replay_buffer.sample(self.batch_size * self.horizon)
             if sample.batch_size != torch.Size([self.batch_size, self.horizon]):
                 sample = sample.reshape(self.batch_size, self.horizon)

@@ -52,12 +52,19 @@ class _OfflineTrainer(Trainer):
     progress_desc: str | None = None
 
     def _pbar_description(self) -> None:
-        super()._pbar_description()
-        if self.progress_bar and self.progress_desc:
-            metrics = self._pbar.desc.rstrip(": ")
-            self._pbar.set_description(
-                self.progress_desc + (f" ({metrics})" if metrics else ""), refresh=False
-            )
+        """One bar per stage: the stage's name, then the metrics TorchRL shows (``log_pbar``).
+
+        TorchRL's own version sets the metrics alone, with a refresh, so each update drew an
+        unnamed twin of the bar in a log file."""
+        if not self.progress_bar:
+            return
+        metrics = ", ".join(
+            f"{key}: {value:{'' if isinstance(value, int) else '4.4f'}}"
+            for key, value in sorted(self._pbar_str.items())
+        )
+        if self.progress_desc:
+            metrics = self.progress_desc + (f" ({metrics})" if metrics else "")
+        self._pbar.set_description(metrics)
 
 
 def make_offline_trainer(
