@@ -245,3 +245,13 @@ def test_another_simulator_warns_once(monkeypatch):
         simulator.check_simulator()  # once per process
     monkeypatch.setattr(simulator, "simulator_versions", lambda: {"mujoco": "4.2.3"})
     assert simulator.check_simulator() is True  # another patch release: the same dynamics
+
+
+def test_readme_and_docs_tell_their_history_by_date_or_commit():
+    """No "session N": the project's history is told by date, version or commit."""
+    offenders = []
+    for path in [ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md"))]:
+        for number, line in enumerate(path.read_text().splitlines(), 1):
+            if re.search(r"\b[Ss]essions?\b(?! ?-?scoped)(?!\")", line) and 'scope="session"' not in line:
+                offenders.append(f"{path.relative_to(ROOT)}:{number}: {line.strip()[:80]}")
+    assert not offenders, "\n".join(offenders)

@@ -67,11 +67,16 @@ _REFERENCES: dict[str, ReferenceScore] = {
     "pointmaze-open-v2": ReferenceScore(7.20, 229.86, _MINARI),
     "pointmaze-open-dense-v2": ReferenceScore(70.73, 229.43, _MINARI),
 }
+# the simulator our PointMaze references were measured with (the test suite recomputes the U-Maze
+# ones to the last digit with it); torchrl_dadp.envs.check_simulator warns on another one
+SIMULATOR = {"mujoco": "4.2.0"}
 _ASSET = Path(__file__).resolve().parent / "assets" / "maze2d_reference_scores.json"
 if _ASSET.is_file():
     for _name, _entry in json.loads(_ASSET.read_text()).items():
         _REFERENCES[_name] = ReferenceScore(
-            _entry["ref_min"], _entry["ref_max"], "torchrl_dadp PointMaze eval env (measured)"
+            _entry["ref_min"],
+            _entry["ref_max"],
+            f"torchrl_dadp PointMaze eval env (measured with mujoco {SIMULATOR['mujoco']})",
         )
 
 # Locomotion names match by env prefix: "hopper-medium-v2", "Hopper-v5", ...

@@ -11,9 +11,10 @@ from __future__ import annotations
 
 import warnings
 
+from torchrl_dadp.scores import SIMULATOR
+
 __all__ = ["SIMULATOR", "check_simulator", "simulator_versions"]
 
-SIMULATOR = {"mujoco": "4.2.0"}
 
 _warned = False
 
