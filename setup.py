@@ -15,7 +15,7 @@ exec((ROOT / "torchrl_dadp" / "_version.py").read_text(), version)
 EXTRAS_ALL = [
     "gymnasium[mujoco]>=1.2",
     "gymnasium-robotics>=1.4",
-    "mujoco>=3.2,<4.3",  # the simulator the reference scores were computed with (envs.SIMULATOR)
+    "mujoco>=4.1,<4.3",  # the simulator the reference scores were computed with (envs.SIMULATOR)
     "minari>=0.5.3",
     "hydra-core>=1.3,<1.4",
     "matplotlib",
@@ -47,7 +47,7 @@ setup(
     ],
     extras_require={
         # MuJoCo locomotion and PointMaze envs, and the datasets generated from them
-        "envs": ["gymnasium[mujoco]>=1.2", "gymnasium-robotics>=1.4", "mujoco>=3.2,<4.3"],
+        "envs": ["gymnasium[mujoco]>=1.2", "gymnasium-robotics>=1.4", "mujoco>=4.1,<4.3"],
         "minari": ["minari>=0.5.3"],
         # the example apps: Hydra configs, plots, progress bars
         "examples": ["hydra-core>=1.3,<1.4", "matplotlib", "tqdm"],
