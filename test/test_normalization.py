@@ -21,9 +21,18 @@ from torchrl_dadp.normalization import as_normalization
 
 @pytest.mark.parametrize("cls", [GaussianNormalizer, LimitsNormalizer])
 def test_round_trip(cls):
+    """The fitted statistics do what their kind promises on the data they were fitted on (zero
+    mean and unit population std; the range onto [-1, 1]), and the inverse gives the data back."""
     x = torch.randn(500, 5) * torch.tensor([1.0, 10.0, 0.1, 3.0, 100.0]) + 7.0
     norm = cls.fit(x)
-    assert torch.allclose(norm.denormalize(norm.normalize(x)), x, rtol=1e-5, atol=1e-4)
+    z = norm.normalize(x)
+    if cls is GaussianNormalizer:
+        torch.testing.assert_close(z.mean(0), torch.zeros(5), atol=1e-5, rtol=0)
+        torch.testing.assert_close(z.std(0, correction=0), torch.ones(5), atol=1e-5, rtol=0)
+    else:
+        torch.testing.assert_close(z.min(0).values, -torch.ones(5), atol=1e-6, rtol=0)
+        torch.testing.assert_close(z.max(0).values, torch.ones(5), atol=1e-6, rtol=0)
+    assert torch.allclose(norm.denormalize(z), x, rtol=1e-5, atol=1e-4)
 
 
 def test_gaussian_closed_form():

@@ -79,6 +79,12 @@ def test_hopper_closed_loop_with_guidance_and_ranking(variant):
     planner = DADPPlanner(
         model, horizon=8, guide=guide, pre_guide=pre, return_predictor=J, num_candidates=4
     )
+    # guided (dadp-f: β_F > 0 on E^F) and ranked (J ranks 4 candidates; diffuser: J alone)
+    assert planner.proposal.num_candidates == 4 and planner.proposal.return_predictor is J
+    if variant == "dadp-f":
+        assert planner.guide is not None and planner.guide.beta_f == 0.1
+    else:
+        assert planner.guide is None or planner.guide.beta_f == 0.0
     env = make_locomotion_env("Hopper-v5", seed=0)
     td = env.rollout(6, policy=planner)
     env.close()
