@@ -167,14 +167,12 @@ def _copy_tree(dest: Path) -> None:
     )
     for entry in ("torchrl_dadp", "test", "examples", "benchmarks", "sota-check", "docs"):
         shutil.copytree(ROOT / entry, dest / entry, ignore=ignore)
-    for entry in ("README.md", "setup.py", "pyproject.toml"):
+    for entry in ("README.md", "setup.py", "pyproject.toml", "LICENSE"):
         shutil.copy2(ROOT / entry, dest / entry)
     if (ROOT / ".ci").exists():
         shutil.copytree(ROOT / ".ci", dest / ".ci")
 
 
-# failures that show the bug was seen: an assert, or pytest's own Failed (pytest.raises, fail)
-ASSERTION_TYPES = ("AssertionError", "Failed")
 STATE_FIXTURE = "the test changed process-wide state"
 
 
@@ -208,6 +206,15 @@ def _prepare(tree: Path, mutation: Mutation | None) -> dict:
     return env
 
 
+def _is_assertion(message: str) -> bool:
+    """Whether a JUnit failure message is a failed assertion: pytest writes a rewritten
+    ``assert ...``, an ``AssertionError: ...`` (``torch.testing``, an assert with a message) or
+    ``Failed: ...`` (``pytest.raises`` that saw nothing, ``pytest.fail``); any other exception
+    is written as ``SomeError: ...``."""
+    first = message.strip()
+    return first.startswith(("assert ", "AssertionError", "Failed:")) or first == "assert"
+
+
 def assertion_failures(report: Path) -> tuple[list[str], list[str]]:
     """``(tests that failed an assertion, other failures and errors)`` of a JUnit XML report."""
     import xml.etree.ElementTree as ET
@@ -216,14 +223,13 @@ def assertion_failures(report: Path) -> tuple[list[str], list[str]]:
     for case in ET.parse(report).getroot().iter("testcase"):
         name = f"{case.get('classname', '')}::{case.get('name', '')}"
         for failure in case.findall("failure"):
-            kind = (failure.get("type") or "").rsplit(".", 1)[-1]
-            message = (failure.get("message") or "") + (failure.text or "")
-            if kind in ASSERTION_TYPES and STATE_FIXTURE not in message:
+            message = failure.get("message") or ""
+            if _is_assertion(message) and STATE_FIXTURE not in message + (failure.text or ""):
                 caught.append(name)
             else:
-                other.append(f"{name} ({kind or 'failure'})")
+                other.append(f"{name} ({message.strip()[:60] or 'failure'})")
         for error in case.findall("error"):  # setup / teardown: not the test's assertion
-            other.append(f"{name} (error in {error.get('message', 'setup')[:60]!r})")
+            other.append(f"{name} (error: {(error.get('message') or 'setup')[:60]})")
     return caught, other
 
 
