@@ -292,6 +292,11 @@ def main(argv=None) -> int:
     parser.add_argument("--list", action="store_true", help="list the mutations and exit")
     parser.add_argument("--timeout", type=int, default=1500, help="seconds per suite run")
     parser.add_argument(
+        "--no-baseline",
+        action="store_true",
+        help="skip the unmutated run (only right after one passed on the same tree)",
+    )
+    parser.add_argument(
         "--workers",
         type=int,
         default=0,
@@ -309,12 +314,19 @@ def main(argv=None) -> int:
     unknown = set(args.only or []) - {m.name for m in MUTATIONS}
     if unknown:
         parser.error(f"unknown mutation(s) {sorted(unknown)}; --list shows them")
-    caught, other, seconds = run_suite(None, args.timeout, args.maxfail, args.workers)
+    caught, other, seconds = (
+        ([], [], 0.0)
+        if args.no_baseline
+        else run_suite(None, args.timeout, args.maxfail, args.workers)
+    )
     if caught or other:
         print(f"the unmutated copy fails ({seconds:.0f} s): {(caught + other)[:5]}")
         print("fix the suite first: every mutation would count as caught")
         return 2
-    print(f"unmutated copy: the suite passes ({seconds:.0f} s)", flush=True)
+    if args.no_baseline:
+        print("unmutated copy: not run (--no-baseline)", flush=True)
+    else:
+        print(f"unmutated copy: the suite passes ({seconds:.0f} s)", flush=True)
     survived = []
     for m in chosen:
         caught, other, seconds = run_suite(m, args.timeout, args.maxfail, args.workers)
