@@ -35,6 +35,17 @@ def _parts(obs_dim, act_dim, horizon=8, num_steps=4):
     return model, J, energy
 
 
+def _replan_steps(starts, every):
+    """The plan step of each env step: a new plan every ``every`` steps, and at once at each
+    episode start."""
+    want, k = [], 0
+    for start in starts:
+        k = 0 if start or k == every else k
+        want.append(k)
+        k += 1
+    return want
+
+
 def test_pointmaze_rollout_tracks_goal_conditioned_plan():
     model, _, _ = _parts(4, 2)
     obs_norm = GaussianNormalizer(torch.zeros(4), torch.full((4,), 2.0))
@@ -104,12 +115,7 @@ def test_open_loop_every_k_steps_and_reset_at_episode_start():
     steps = td["planner", "step"].squeeze(-1).tolist()
     starts = td["is_init"].squeeze(-1).tolist()
     assert sum(starts) >= 2  # Hopper falls within 30 random-plan steps: a reset mid-rollout
-    want, k = [], 0
-    for start in starts:  # every 4 steps, and at once at each episode start
-        k = 0 if start or k == 4 else k
-        want.append(k)
-        k += 1
-    assert steps == want
+    assert steps == _replan_steps(starts, 4)
     plans = td["planner", "trajectory"]
     assert torch.equal(plans[1], plans[0]) and not torch.equal(plans[4], plans[0])
     # the plan travels in the TensorDict: mid-plan it continues, at is_init it is replaced
@@ -161,12 +167,7 @@ def test_collector():
     steps = torch.cat([b["planner", "step"].reshape(-1) for b in batches]).tolist()
     starts = torch.cat([b["is_init"].reshape(-1) for b in batches]).tolist()
     plans = torch.cat([b["planner", "trajectory"] for b in batches])
-    want, k = [], 0
-    for start in starts:  # every 2 steps, and at once at each episode start
-        k = 0 if start or k == 2 else k
-        want.append(k)
-        k += 1
-    assert steps == want
+    assert steps == _replan_steps(starts, 2)
     continued = [i for i in (5, 15) if steps[i] == 1]  # a batch's first step inside a plan
     assert continued, "no plan ran across a batch edge"
     for i in continued:
