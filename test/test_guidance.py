@@ -439,24 +439,26 @@ def test_variance_weights_are_the_normalized_inverse_predictive_variance():
 
 
 def test_a_huge_finite_guided_step_is_bounded():
-    """αΣ^i g is bounded entry-wise by ``max_shift`` (normalized units): a finite but huge
-    gradient moves the mean by at most the bound, and within the bound nothing changes."""
+    """With ``max_shift``, αΣ^i g is bounded entry-wise (normalized units): a finite but huge
+    gradient moves the mean by at most the bound, and within the bound nothing changes. The
+    default (``None``) is the paper's unbounded step."""
     fwd, _ = _energies()
     mu = torch.randn(2, 8, 6)
     t = torch.tensor([3, 3])
     variance = torch.full((2, 1, 1), 0.1)
-    huge = DADPGuide(forward_energy=fwd, beta_f=1e12)
-    free = DADPGuide(forward_energy=fwd, beta_f=1e12, max_shift=None)
+    huge = DADPGuide(forward_energy=fwd, beta_f=1e12, max_shift=10.0)
+    free = DADPGuide(forward_energy=fwd, beta_f=1e12)
+    assert free.max_shift is None
     bounded = huge(mu, variance, t)
     unbounded = free(mu, variance, t)
     assert torch.isfinite(bounded).all()
     assert (bounded - mu).abs().max() <= 10.0 + 1e-4
     assert (unbounded - mu).abs().max() > 1e6  # what the bound prevents
     torch.testing.assert_close(bounded - mu, (unbounded - mu).clamp(-10.0, 10.0))
-    small = DADPGuide(forward_energy=fwd, beta_f=0.1)
+    small = DADPGuide(forward_energy=fwd, beta_f=0.1, max_shift=10.0)
     torch.testing.assert_close(
         small(mu, variance, t),
-        DADPGuide(forward_energy=fwd, beta_f=0.1, max_shift=None)(mu, variance, t),
+        DADPGuide(forward_energy=fwd, beta_f=0.1)(mu, variance, t),
         rtol=0,
         atol=0,
     )

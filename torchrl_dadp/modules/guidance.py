@@ -174,10 +174,11 @@ class DADPGuide(nn.Module):
             plan is not guided. ``"clipped"``: the last step is guided with improved DDPM's clipped
             variance (Σ of step 1; :func:`~torchrl_dadp.modules.diffusion.final_step_variance`).
         max_shift (float or None): a bound on each entry of one guided step αΣ^i g, in the
-            model's normalized units (``None``: unbounded). The default ``10.0`` (ten standard
-            deviations, or five times the ``limits`` range) never binds at the paper's settings;
-            it keeps a finite but huge gradient (an untrained VAE, a large α·β) from throwing the
-            plan to values the next denoising step turns into inf or NaN.
+            model's normalized units. ``None`` (default: the paper's form, Eq. 19) leaves it
+            unbounded. A bound keeps a finite but huge gradient (an untrained VAE, a large α·β)
+            from throwing the plan to values the next denoising step turns into inf or NaN; it
+            is an option because it can bind at ordinary settings: 10 units changed the main
+            job's ``dadp-i`` score (docs/reliability.md).
 
     Examples:
         >>> from torchrl_dadp.modules import ForwardDynamicsVAE, TransitionLayout
@@ -206,7 +207,7 @@ class DADPGuide(nn.Module):
         target: Literal["mean", "x0", "x0-denoiser"] = "mean",
         n_guide_steps: int = 1,
         final_step: Literal["zero", "clipped"] = "zero",
-        max_shift: float | None = 10.0,
+        max_shift: float | None = None,
     ):
         super().__init__()
         if max_shift is not None and not (
