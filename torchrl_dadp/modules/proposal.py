@@ -131,7 +131,8 @@ class PlanProposal(nn.Module):
 
         ``init`` (normalized ``[n, H, D]``, :meth:`shift`) warm-starts the sampler at ``warm_start``."""
         n, k = observation.shape[0], self.num_candidates
-        obs_n = self.normalize_observation(observation).repeat_interleave(k, 0)
+        state_n = self.normalize_observation(observation)
+        obs_n = state_n.repeat_interleave(k, 0)
         goal_n = goal_full = None
         if goal is not None:
             full = torch.zeros(
@@ -167,9 +168,10 @@ class PlanProposal(nn.Module):
                 level = torch.zeros(n, k, dtype=torch.long, device=observation.device)
                 best = self.return_predictor(plans, level).argmax(-1)
         chosen = plans[torch.arange(n, device=observation.device), best]
-        return self._keep_conditions(self.denormalize_plans(chosen), observation, goal)
+        plans = self.denormalize_plans(chosen)
+        return self._keep_conditions(plans, observation, goal, state_n, goal_full)
 
-    def _keep_conditions(self, plans, observation, goal):
+    def _keep_conditions(self, plans, observation, goal, state_n, goal_n):
         """The plan's s_0 (and goal) are the agent's, in raw units, also outside the data's range.
 
         A ``limits`` normalizer clamps to its fitted range when it de-normalizes (Diffuser's
@@ -180,13 +182,11 @@ class PlanProposal(nn.Module):
         if not getattr(norm, "clip", False):
             return plans
         obs = self.layout.observation_slice
-        outside = self.normalize_observation(observation).abs() > 1
+        outside = state_n.abs() > 1
         plans[:, 0, obs] = torch.where(outside, observation.to(plans.dtype), plans[:, 0, obs])
         if goal is not None:
             g = goal.shape[-1]
-            full = torch.zeros_like(observation)
-            full[:, :g] = goal
-            outside = self.normalize_observation(full)[:, :g].abs() > 1
+            outside = goal_n[:, :g].abs() > 1
             start = obs.start
             last = plans[:, -1, start : start + g]
             plans[:, -1, start : start + g] = torch.where(outside, goal.to(plans.dtype), last)
