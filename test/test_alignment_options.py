@@ -403,6 +403,43 @@ def _trained_parts():
     return model, vaes
 
 
+def test_guided_step_bound_from_the_config_and_old_planner_files():
+    """``alignment.max_shift`` reaches the guide; a planner file written before the setting
+    existed (no ``max_shift`` entry) builds the paper's unbounded step."""
+    model, vaes = _trained_parts()
+    old = PlannerSpec(horizon=8).to_dict()
+    del old["max_shift"]
+    assert PlannerSpec.from_dict(old).build("dadp-i", model, {}, vaes=vaes).guide.max_shift is None
+    cfg = {
+        "data": {"horizon": 8},
+        "env": {"kind": "locomotion"},
+        "eval": {"seed": 0},
+        "planner": {
+            "num_candidates": 1,
+            "replan_every": 1,
+            "action_mode": "plan",
+            "follow_gains": [10.0, 1.0],
+            "lookahead": 0.25,
+            "warm_start": None,
+            "sampler": "ddpm",
+            "num_sample_steps": None,
+        },
+        "guidance": {
+            "alpha": 1.0,
+            "lam": 0.0,
+            "beta": 0.1,
+            "beta_forward": None,
+            "beta_inverse": None,
+        },
+        "alignment": {"max_shift": 2.5},
+    }
+    spec = PlannerSpec.from_config(cfg)
+    assert spec.max_shift == 2.5
+    assert spec.build("dadp-f", model, {}, vaes=vaes).guide.max_shift == 2.5
+    with pytest.raises(ValueError, match="max_shift must be a positive finite number"):
+        spec.replace(max_shift=-1.0).build("dadp-f", model, {}, vaes=vaes)
+
+
 def test_spec_builds_the_options_for_aligned_variants_only():
     model, vaes = _trained_parts()
     spec = PlannerSpec(
@@ -412,6 +449,7 @@ def test_spec_builds_the_options_for_aligned_variants_only():
         guide_target="x0",
         n_guide_steps=2,
         final_step="clipped",
+        max_shift=5.0,
         rollout="track",
         rollout_steps=2,
         projection_steps=5,
@@ -424,12 +462,13 @@ def test_spec_builds_the_options_for_aligned_variants_only():
     assert PlannerSpec.from_dict(spec.to_dict()) == spec
     aligned = spec.build("dadp-f", model, {}, vaes=vaes)
     g = aligned.guide
-    assert (g.schedule, g.gate_steps, g.target, g.n_guide_steps, g.final_step) == (
+    assert (g.schedule, g.gate_steps, g.target, g.n_guide_steps, g.final_step, g.max_shift) == (
         "gated",
         2,
         "x0",
         2,
         "clipped",
+        5.0,
     )
     assert (
         isinstance(aligned.proposal.x0_hook, ModelRollout)

@@ -86,6 +86,7 @@ alignment:
   guide_target: mean    # mean (Algorithm 1) | x0 (the predicted clean plan) | x0-denoiser (through the denoiser)
   n_guide_steps: 1      # gradient steps per denoising step
   final_step: zero      # zero (the last step unguided) | clipped (guided with Sigma of step 1)
+  max_shift: null       # a bound on each entry of one guided step alpha Sigma^i g (normalized units)
   rollout: null         # null | actions | track: tau^0's states replaced by a rollout through M_f
   rollout_steps: 1      #   at the last rollout_steps diffusion steps
   rollout_mix: 1.0

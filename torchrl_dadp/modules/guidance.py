@@ -176,9 +176,11 @@ class DADPGuide(nn.Module):
         max_shift (float or None): a bound on each entry of one guided step αΣ^i g, in the
             model's normalized units. ``None`` (default: the paper's form, Eq. 19) leaves it
             unbounded. A bound keeps a finite but huge gradient (an untrained VAE, a large α·β)
-            from throwing the plan to values the next denoising step turns into inf or NaN; it
-            is an option because it can bind at ordinary settings: 10 units changed the main
-            job's ``dadp-i`` score (docs/reliability.md).
+            from throwing the plan to values the next denoising step turns into inf or NaN. It
+            is an option, not the default: at the shipped settings the largest entry is 0.1–3.4
+            units (it never binds), and where steps grow larger the plan has already diverged
+            and no bound from 10 to 1000 restored its score (docs/reliability.md,
+            ``benchmarks/guided_step_size.py``).
 
     Examples:
         >>> from torchrl_dadp.modules import ForwardDynamicsVAE, TransitionLayout
@@ -532,7 +534,7 @@ def make_guide(
 
     J is optional for the DADP variants (λ is then 0, e.g. Maze2D with goal inpainting only).
     ``compile`` and ``guide_options`` (``schedule``, ``gate_steps``, ``max_variance``, ``target``,
-    ``n_guide_steps``, ``final_step``) are :class:`DADPGuide`'s (the DADP variants).
+    ``n_guide_steps``, ``final_step``, ``max_shift``) are :class:`DADPGuide`'s (the DADP variants).
     """
     if variant not in VARIANTS:
         raise ValueError(f"unknown variant {variant!r}; expected one of {list(VARIANTS)}")

@@ -32,8 +32,8 @@ class PlannerSpec:
 
     Alignment options beyond Eq. 19, used by the aligned variants only (``"diffuser"`` stays the
     paper's ablation, with the same sampler and action rule): the guide's ``schedule``,
-    ``gate_steps``, ``max_variance``, ``guide_target`` (its ``target``), ``n_guide_steps`` and
-    ``final_step`` (:class:`~torchrl_dadp.modules.DADPGuide`); ``rollout`` (``"actions"`` or
+    ``gate_steps``, ``max_variance``, ``guide_target`` (its ``target``), ``n_guide_steps``,
+    ``final_step`` and ``max_shift`` (:class:`~torchrl_dadp.modules.DADPGuide`); ``rollout`` (``"actions"`` or
     ``"track"``) with ``rollout_steps`` / ``rollout_mix`` (:class:`~torchrl_dadp.modules.ModelRollout`);
     ``projection_steps`` > 0 with ``projection_lr``, ``projection_beta`` (the weight of the
     variant's E), ``projection_proximity`` and ``projection_hold`` (``"positions"``: the planned
@@ -76,6 +76,7 @@ class PlannerSpec:
     guide_target: str = "mean"
     n_guide_steps: int = 1
     final_step: str = "zero"
+    max_shift: float | None = None
     rollout: str | None = None
     rollout_steps: int = 1
     rollout_mix: float = 1.0
@@ -270,6 +271,7 @@ class PlannerSpec:
             "target": self.guide_target,
             "n_guide_steps": self.n_guide_steps,
             "final_step": self.final_step,
+            "max_shift": self.max_shift,
         }
         out = {"guide": None, "x0_hook": None, "refine": None, "ranker": None}
         if variant in ("diffuser", "diffuser-value"):
