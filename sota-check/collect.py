@@ -8,9 +8,15 @@
     python sota-check/collect.py seeds RUNS_DIR OUT.md       # the ablation seed by seed, paired
 
 RUNS_DIR holds ``<task>/seed<k>/results*.json`` written by ``examples/dadp/dadp.py`` and
-``<task>/<algo>/seed<k>/results.json`` written by ``examples/baselines/offline.py``. Seeds are pooled:
-the table reports the mean over seeds of each seed's mean score, ± the standard error over
-seeds (over episodes when there is one seed). Missing runs are shown as "—".
+``<task>/<algo>/seed<k>/results.json`` written by ``examples/baselines/offline.py``: the layout of
+the apps' sweeps (``-m ... hydra.sweep.dir=RUNS_DIR``, one folder per job), on any launcher. Seeds
+are pooled: the table reports the mean over seeds of each seed's mean score, ± the standard error
+over seeds (over episodes when there is one seed). Missing runs are shown as "—".
+
+A job that started (Hydra recorded it: ``.hydra/``) but wrote no results failed or is still
+running; a Slurm / submitit job that never finished left its logs in ``.submitit/<job id>/``.
+Each is named with its log under "Jobs without results", on stderr and at the end of the table,
+and the table is written for the rest.
 """
 
 from __future__ import annotations
@@ -113,6 +119,50 @@ BASELINES = {"iql": "IQL", "cql": "CQL", "td3bc": "TD3+BC", "bc": "BC", "mppi": 
 
 def _load(path: Path) -> dict:
     return json.loads(path.read_text())
+
+
+# what each app writes when a job ends well (Hydra's job name -> the file, per evaluation tag)
+DONE = {
+    "dadp": lambda tag: f"results_{tag}.json" if tag else "results.json",
+    "offline": lambda tag: "results.json",
+    "train_dynamics": lambda tag: "table4.md",
+}
+
+
+def _last_error(log: Path) -> str:
+    lines = [ln.strip() for ln in log.read_text(errors="replace").splitlines() if ln.strip()]
+    for line in reversed(lines):
+        if "error" in line.lower() or "Traceback" in line:
+            return line[:300]
+    return lines[-1][:300] if lines else "(empty log)"
+
+
+def unfinished_jobs(runs: Path) -> list[str]:
+    """One line per job of ``runs`` without its results: the job's folder, its log and the last
+    error line there; and per submitit job that did not finish, its log."""
+    import yaml
+
+    out = []
+    for record in sorted(runs.rglob(".hydra/**/hydra.yaml")):
+        meta = record.parent
+        folder = next(p for p in (meta, *meta.parents) if p.name == ".hydra").parent
+        tag = "" if meta.name == ".hydra" else meta.relative_to(folder / ".hydra").as_posix()
+        name = yaml.safe_load(record.read_text())["hydra"]["job"]["name"]
+        done = DONE.get(name)
+        if done is None or (folder / done(tag)).exists():
+            continue
+        log = folder / f"{name}.log"
+        where = folder.relative_to(runs).as_posix() + (f" (eval.tag={tag})" if tag else "")
+        if log.exists():
+            out.append(f"{where}: no {done(tag)}; log {log}: {_last_error(log)}")
+        else:
+            out.append(f"{where}: no {done(tag)} and no log")
+    for job in sorted(p for p in runs.glob(".submitit/*") if p.is_dir()):
+        if any(job.glob("*_result.pkl")) or not any(job.glob("*_log.*")):
+            continue  # ended (its job folder tells how), or never submitted
+        log = next(iter(sorted(job.glob("*_log.err"))), None) or next(iter(job.glob("*_log.out")))
+        out.append(f"submitit job {job.name}: did not finish; log {log}: {_last_error(log)}")
+    return out
 
 
 def _pool(means: list[float], ses: list[float]) -> str:
@@ -369,6 +419,13 @@ def main(argv: list[str]) -> int:
         text = {"sweep": sweep, "curve": curve}[kind](runs, out.with_suffix(".png"))
     else:
         text = {"table1": table1, "table2": table2, "table3": table3, "seeds": seeds}[kind](runs)
+    unfinished = unfinished_jobs(runs)
+    if unfinished:
+        text += "\n\nJobs without results (failed, or still running):\n\n" + "\n".join(
+            f"- {line}" for line in unfinished
+        )
+        for line in unfinished:
+            print(f"collect: {line}", file=sys.stderr)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_suffix(".tmp")
     tmp.write_text(text + "\n")

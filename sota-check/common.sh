@@ -1,93 +1,75 @@
 # Shared settings of the sota-check scripts (sourced, not run).
-# PRESET: paper (default, GPU-sized) | cpu; SEEDS: training seeds; RUNS: where run folders go.
+# Every training is a job of a Hydra sweep (`-m`) of one app into $RUNS (hydra.sweep.dir), one folder
+# per job (<task>/seed<k>, <task>/<algo>/seed<k>: what collect.py reads), on the launcher LAUNCHER:
+#   local           Hydra's joblib launcher (the default): JOBS jobs at once on this machine, each app
+#                   at (its CPUs / JOBS) threads; JOBS=1 runs them one after the other at the apps'
+#                   own threads
+#   slurm           one Slurm job per run (examples/hydra/launcher/slurm.yaml; PARTITION, ACCOUNT);
+#                   a preempted or timed-out job is requeued and resumes from its stage checkpoints
+#   submitit_local  the Slurm path (submitit) on this machine, every job at once (set THREADS=1)
+# PRESET: paper (default, GPU-sized) | cpu; SEEDS: training seeds; RUNS, RESULTS: where runs and
+# tables go; DATA_STEPS: the dataset size instead of the preset's (D4RL's at paper, 200k at cpu);
+# THREADS: every app's thread count. A failed job does not stop the others: the tables are written
+# for the rest, collect.py names it with its log, and the script exits with status 1.
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 PRESET=${PRESET:-paper}
 SEEDS=${SEEDS:-"0 1 2"}
 RUNS=${RUNS:-sota-check/runs/$PRESET}
 RESULTS=${RESULTS:-sota-check/results}
+LAUNCHER=${LAUNCHER:-local}
+JOBS=${JOBS:-1}
+THREADS=${THREADS:-}
 mkdir -p "$RUNS" "$RESULTS"
 export MPLBACKEND=Agg
-# JOBS: how many task chains `spawn` runs at once (1: in order, in this shell). THREADS: the threads
-# of every DADP and baseline app (threads=, and OMP_NUM_THREADS, which torch reads at import); its
-# default is one per job when JOBS > 1, else each app's own.
-JOBS=${JOBS:-1}
-if [ "$JOBS" -gt 1 ]; then THREADS=${THREADS:-1}; fi
-THREADS=${THREADS:-}
 if [ -n "$THREADS" ]; then export OMP_NUM_THREADS=$THREADS; fi
+FAILED=0
 
-# D4RL dataset sizes (the paper's data); the cpu preset uses 200k steps everywhere.
-# DATA_STEPS (when set) overrides both.
-data_steps() {
-  if [ -n "${DATA_STEPS:-}" ]; then echo "$DATA_STEPS"; return; fi
-  if [ "$PRESET" = cpu ]; then echo 200000; return; fi
-  case "$1" in
-    *-umaze) echo 1000000 ;;
-    *-medium) case "$1" in maze2d-*|multi2d-*) echo 2000000 ;; *) echo 1000000 ;; esac ;;
-    *-large) echo 4000000 ;;
-    *-medium-expert) echo 1000000 ;;  # per half (medium, then expert): 2M transitions, as D4RL's
-    *) echo 1000000 ;;
+# csv A B C -> A,B,C (a Hydra sweep over the values)
+csv() { local IFS=,; echo "$*"; }
+
+# the overrides every app call gets: launcher, threads, dataset size
+common_args() {
+  echo "hydra/launcher=$LAUNCHER"
+  case "$LAUNCHER" in
+    local) echo "hydra.launcher.n_jobs=$JOBS" ;;
+    slurm)
+      if [ -n "${PARTITION:-}" ]; then echo "hydra.launcher.partition=$PARTITION"; fi
+      if [ -n "${ACCOUNT:-}" ]; then echo "hydra.launcher.account=$ACCOUNT"; fi ;;
   esac
-}
-
-# pretrained:hopper-medium's recipe (sota-check/pretrained.sh; the alignment comparison's models):
-# the D4RL-level 1M-step file, 8000 diffusion updates, J and both VAEs, DDIM-3 replanning every step
-HOPPER_DATA_STEPS=1000000
-HOPPER_RECIPE=(diffusion.steps=8000 return_model.steps=2000 dynamics.steps=5000
-  planner.sampler=ddim planner.num_sample_steps=3 planner.replan_every=1)
-
-# dadp TASK SEED [overrides...]: train (or reuse) and evaluate diffuser, dadp-f, dadp-i
-dadp() {
-  local task=$1 seed=$2
-  shift 2
-  set -- $(replay_run "$task") "$@"
-  python examples/dadp/dadp.py preset="$PRESET" task="$task" seed="$seed" \
-    eval.seed=$((1000 * seed)) data.steps="$(data_steps "$task")" $(threads_arg) \
-    hydra.run.dir="$RUNS/$task/seed$seed" "$@"
-}
-
-# threads_arg: "threads=$THREADS" when THREADS is set (nothing otherwise)
-threads_arg() {
   if [ -n "$THREADS" ]; then echo "threads=$THREADS"; fi
+  if [ -n "${DATA_STEPS:-}" ]; then echo "data.steps=$DATA_STEPS"; fi
 }
 
-# spawn NAME CMD...: run CMD (a function or command) as one job. JOBS=1: now, in this shell. JOBS > 1:
-# in the background once fewer than JOBS run, its output in $RUNS/logs/NAME.log; `join` waits for
-# all. A failed job stops the script (its status) at the next spawn or join, and the other jobs with it.
-SPAWNED=()
-spawn() {
-  local name=$1
-  shift
-  if [ "$JOBS" -le 1 ]; then "$@"; return; fi
-  reap $((JOBS - 1))
-  mkdir -p "$RUNS/logs"
-  echo "spawn: $name (log: $RUNS/logs/$name.log)" >&2
-  "$@" > "$RUNS/logs/$name.log" 2>&1 &
-  SPAWNED+=($!)
+# dadp_sweep OVERRIDES...: examples/dadp/dadp.py over every seed of SEEDS and every list of
+# OVERRIDES (task=a,b: both tasks); each job trains (or reuses its stages) and evaluates diffuser,
+# dadp-f and dadp-i on eval.seed = 1000 * seed
+dadp_sweep() {
+  # shellcheck disable=SC2046,SC2086
+  python examples/dadp/dadp.py -m preset="$PRESET" seed="$(csv $SEEDS)" $(common_args) \
+    hydra.sweep.dir="$RUNS" "$@" || FAILED=1
 }
-join() { reap 0; }
-# reap N: wait until at most N spawned jobs run; `wait PID` returns a finished job's status (set -e)
-reap() {
-  local pid alive
-  while :; do
-    alive=()
-    for pid in "${SPAWNED[@]}"; do
-      if kill -0 "$pid" 2>/dev/null; then alive+=("$pid"); else wait "$pid"; fi
-    done
-    SPAWNED=("${alive[@]}")
-    if [ "${#SPAWNED[@]}" -le "$1" ]; then return; fi
-    sleep 0.1
-  done
-}
-# on exit (a failed job, Ctrl-C): the jobs still running, with the apps they started
-kill_tree() {
-  local child
-  for child in $(pgrep -P "$1" || true); do kill_tree "$child"; done
-  kill "$1" 2>/dev/null || true
-}
-trap 'for pid in "${SPAWNED[@]}"; do kill_tree "$pid"; done' EXIT
 
-# dadp_episodes TASK: how many episodes `dadp TASK` evaluates (its composed config)
+# baseline_sweep OVERRIDES...: examples/baselines/offline.py over SEEDS and OVERRIDES' lists, at the
+# preset of DADP's data (cpu's 200k-step files, or the paper's sizes) and the same episodes
+baseline_sweep() {
+  local preset=cpu
+  if [ "$PRESET" = paper ]; then preset=paper; fi
+  # shellcheck disable=SC2046,SC2086
+  python examples/baselines/offline.py -m preset="$preset" seed="$(csv $SEEDS)" $(common_args) \
+    hydra.sweep.dir="$RUNS" "$@" || FAILED=1
+}
+
+# collect KIND OUT: a table of the runs (collect.py; jobs without results are named in it)
+collect() { python sota-check/collect.py "$1" "$RUNS" "$2"; }
+
+# finish: the script's status: 1 when a job of a sweep failed
+finish() {
+  if [ "$FAILED" != 0 ]; then echo "sota-check: a job failed (named above and in the tables)" >&2; fi
+  exit "$FAILED"
+}
+
+# dadp_episodes TASK: how many episodes DADP evaluates on TASK at PRESET (its composed config)
 dadp_episodes() {
   python - "$PRESET" "$1" <<'EOF'
 import sys
@@ -100,15 +82,21 @@ with initialize_config_dir(str(Path("examples/dadp").resolve()), version_base="1
 EOF
 }
 
-# baseline TASK ALGO SEED [overrides...]: a TorchRL offline baseline on the same data and the same
-# episodes as `dadp TASK SEED` (training seed SEED, evaluation seed 1000 * SEED, as many episodes)
-baseline() {
-  local task=$1 algo=$2 seed=$3
-  shift 3
-  set -- $(replay_run "$task") "$@"
-  python examples/baselines/offline.py task="$task" algo="$algo" seed="$seed" \
-    eval.seed=$((1000 * seed)) eval.episodes="$(dadp_episodes "$task")" \
-    data.steps="$(data_steps "$task")" $(threads_arg) hydra.run.dir="$RUNS/$task/$algo/seed$seed" "$@"
+# pretrained:hopper-medium's recipe (sota-check/pretrained.sh; the alignment comparison's models):
+# the D4RL-level 1M-step file, 8000 diffusion updates, J and both VAEs, DDIM-3 replanning every step
+HOPPER_DATA_STEPS=1000000
+HOPPER_RECIPE=(diffusion.steps=8000 return_model.steps=2000 dynamics.steps=5000
+  planner.sampler=ddim planner.num_sample_steps=3 planner.replan_every=1)
+
+# dadp TASK SEED [overrides...]: one run (not a sweep) in $RUNS/TASK/seedSEED: a recipe's training
+dadp() {
+  local task=$1 seed=$2
+  shift 2
+  # shellcheck disable=SC2046
+  python examples/dadp/dadp.py preset="$PRESET" task="$task" seed="$seed" \
+    $(if [ -n "$THREADS" ]; then echo "threads=$THREADS"; fi) \
+    $(if [ -n "${DATA_STEPS:-}" ]; then echo "data.steps=$DATA_STEPS"; fi) \
+    hydra.run.dir="$RUNS/$task/seed$seed" "$@"
 }
 
 # sac_run ENV_ID: a SAC run folder holding ENV_ID's medium-replay buffer. $SAC_RUN_<Env> when set;
@@ -133,11 +121,16 @@ print(*r.get('resumed_at', []), r['frames'])" "$env_id")
   echo "$dir"
 }
 
-# replay_run TASK: "data.run=<folder>" for a locomotion medium-replay task (nothing otherwise)
-replay_run() {
+# export_sac_runs TASK...: SAC_RUN_<Env> for every medium-replay task among TASK... (the task
+# configs read their data.run from it; sac_run re-runs SAC where it is not set)
+export_sac_runs() {
   declare -A ids=([hopper]=Hopper-v5 [walker2d]=Walker2d-v5 [halfcheetah]=HalfCheetah-v5)
-  case "$1" in
-    hopper-medium-replay|walker2d-medium-replay|halfcheetah-medium-replay)
-      echo "data.run=$(sac_run "${ids[${1%%-*}]}")" ;;
-  esac
+  local task id
+  for task in "$@"; do
+    case "$task" in
+      *-medium-replay)
+        id=${ids[${task%%-*}]}
+        export "SAC_RUN_${id%%-*}=$(sac_run "$id")" ;;
+    esac
+  done
 }

@@ -6,13 +6,13 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 from conftest import example_config, example_utils
+from omegaconf import OmegaConf
 
 ROOT = Path(__file__).resolve().parents[1]
 SHIM = f"""#!{sys.executable}
@@ -24,8 +24,9 @@ if args and (
     or args[0] == "sota-check/collect.py"
     or args[:2] == ["-m", "torchrl_dadp.pretrained"]
 ):
+    env = {{k: v for k, v in os.environ.items() if k.startswith("SAC_RUN_")}}
     with open(os.environ["SHIM_CALLS"], "a") as f:
-        f.write(json.dumps(args) + "\\n")
+        f.write(json.dumps({{"args": args, "env": env}}) + "\\n")
     sys.exit(0)
 os.execv(sys.executable, [sys.executable, *args])
 """
@@ -39,7 +40,19 @@ SHARED = ("env.name", "env.max_episode_steps", "data.level", "data.steps", "data
 SHARED_EVAL = ("eval.seed", "eval.episodes")
 
 
-def dry_run(script: str, tmp_path: Path, *args: str, **env) -> tuple[list[list[str]], str]:
+class Call(list):
+    """One recorded command line, with the ``SAC_RUN_*`` variables it ran with (``.env``)."""
+
+    env: dict
+
+
+def _call(record: dict) -> Call:
+    call = Call(record["args"])
+    call.env = record["env"]
+    return call
+
+
+def dry_run(script: str, tmp_path: Path, *args: str, **env) -> tuple[list[Call], str]:
     """The app calls ``sota-check/<script> args...`` makes, in order (nothing is trained), and its
     stderr."""
     shim_dir = tmp_path / "bin"
@@ -64,16 +77,55 @@ def dry_run(script: str, tmp_path: Path, *args: str, **env) -> tuple[list[list[s
         timeout=900,  # a hang guard: table2.sh starts ~80 Pythons, minutes on a loaded machine
     )
     assert out.returncode == 0, out.stderr
-    return [json.loads(line) for line in calls.read_text().splitlines()], out.stderr
+    return [_call(json.loads(line)) for line in calls.read_text().splitlines()], out.stderr
 
 
-def compose(call: list[str]):
+def jobs(call: Call) -> list[Call]:
+    """The jobs of one app call: a sweep (``-m``) expanded as Hydra's basic sweeper expands it
+    (every combination of the comma lists), or the one run."""
+    if "-m" not in call:
+        return [call]
+    from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    overrides = OverridesParser.create().parse_overrides([a for a in call[1:] if a != "-m"])
+    out = []
+    for batch in BasicSweeper.split_arguments(overrides, None):
+        for job in batch:
+            one = Call([call[0], *job])
+            one.env = call.env
+            out.append(one)
+    return out
+
+
+def compose(call: Call):
+    """``(app, composed config)`` of one job, resolved in the environment it ran with."""
+    assert "-m" not in call, "a sweep: compose each of jobs(call)"
     app = APPS[call[0]]
-    overrides = [a for a in call[1:] if not a.startswith("hydra.")]
-    cfg = example_config(app, overrides)
-    if app == "dadp":
-        example_utils("dadp").check_config(cfg)
+    overrides = [a for a in call[1:] if not a.startswith(("hydra.", "hydra/"))]
+    saved = dict(os.environ)
+    os.environ.update(getattr(call, "env", {}))
+    try:
+        cfg = example_config(app, overrides)
+        if app == "dadp":
+            example_utils("dadp").check_config(cfg)
+        OmegaConf.resolve(cfg)  # the environment's SAC runs, eval.tag=lambda_${guidance.lam}
+    finally:
+        os.environ.clear()
+        os.environ.update(saved)
+    if "eval" in cfg and cfg.eval.get("seed", 0) is None:  # the apps' rule: null is 1000 * seed
+        cfg.eval.seed = 1000 * cfg.seed
     return app, cfg
+
+
+def app_jobs(calls: list[Call], app: str | None = None) -> list:
+    """The composed config of every job of ``calls`` (of ``app``'s, when given), in order."""
+    return [
+        compose(job)[1]
+        for call in calls
+        if call[0] in APPS and (app is None or APPS[call[0]] == app)
+        for job in jobs(call)
+    ]
 
 
 def select(cfg, key):
@@ -99,7 +151,7 @@ def test_sota_scripts_compose_and_pair_baselines_with_dadp(script, tmp_path):
     # medium-replay tasks need a SAC run folder: a recorded one, so no SAC re-run is planned
     sac = {f"SAC_RUN_{e}": str(tmp_path / e) for e in ("Hopper", "Walker2d", "HalfCheetah")}
     calls, _ = dry_run(script, tmp_path, SEEDS="1", **SCRIPTS[script], **sac)
-    composed = [compose(c) for c in calls if c[0] in APPS]
+    composed = [compose(job) for c in calls if c[0] in APPS for job in jobs(c)]
     dadp = {}
     for app, cfg in composed:
         if app == "dadp":
@@ -120,18 +172,15 @@ def test_sota_scripts_compose_and_pair_baselines_with_dadp(script, tmp_path):
 
 def test_locomotion_minis_run_the_protocol_of_docs_locomotion(tmp_path):
     """table3_mini.sh: hopper-medium at 1M steps, training seeds 0 and 1 (SEEDS="0 1 2": the reported
-    table), evaluation seed 1000·s, full-length episodes, 3-step DDIM replanning every step, each seed's
-    baselines a job of its own; table2_mini.sh skips envs without SAC actors."""
+    table), evaluation seed 1000·s, full-length episodes, 3-step DDIM replanning every step; each app
+    one sweep (two jobs at once: JOBS=2), the baselines on the same data and episodes;
+    table2_mini.sh skips envs without SAC actors."""
     calls, stderr = dry_run("table3_mini.sh", tmp_path)
-    runs = sorted(
-        (compose(c)[1] for c in calls if c[0] == "examples/dadp/dadp.py"), key=lambda c: c.seed
-    )
+    sweeps = [c for c in calls if c[0] in APPS]
+    assert all("-m" in c and "hydra.launcher.n_jobs=2" in c for c in sweeps)
+    assert all(f"hydra.sweep.dir={tmp_path / 'runs'}" in c for c in sweeps)
+    runs = app_jobs(calls, "dadp")
     assert [(c.seed, c.eval.seed) for c in runs] == [(0, 0), (1, 1000)]
-    # two jobs at once (JOBS=2, the default), each app at one thread; every job has its log
-    assert {c.threads for c in runs} == {1}
-    for job in ("seed0", "seed1", "baselines-seed0", "baselines-seed1"):
-        assert f"spawn: hopper-medium-{job}" in stderr
-        assert (tmp_path / "runs" / "logs" / f"hopper-medium-{job}.log").is_file()
     for c in runs:
         assert (c.env.name, c.data.level, c.data.steps) == ("Hopper-v5", "medium", 1_000_000)
         assert c.env.max_episode_steps is None  # Hopper-v5's own 1000-step limit
@@ -145,28 +194,32 @@ def test_locomotion_minis_run_the_protocol_of_docs_locomotion(tmp_path):
             10,
             ["diffuser", "dadp-f", "dadp-i"],
         )
-    baselines = [compose(c)[1] for c in calls if c[0] == "examples/baselines/offline.py"]
+    baselines = app_jobs(calls, "baselines")
     assert sorted((c.algo.name, c.seed) for c in baselines) == [
         (algo, seed) for algo in ("bc", "iql", "td3bc") for seed in (0, 1)
     ]
-    assert {c.threads for c in baselines} == {1}
-    # the reported table: three seeds, JOBS=1: in order, in the foreground, at the apps' own threads
+    # the reported table: three seeds, JOBS=1: one job after the other, at the apps' own threads
     calls, stderr = dry_run(
         "table3_mini.sh", tmp_path, SEEDS="0 1 2", JOBS="1", RUNS=str(tmp_path / "runs1")
     )
-    in_order = [compose(c)[1] for c in calls if c[0] in APPS]
-    assert [c.seed for c in in_order] == [0, 1, 2] + [0] * 3 + [1] * 3 + [2] * 3
-    assert {c.threads for c in in_order} == {2} and "spawn:" not in stderr
+    assert all("hydra.launcher.n_jobs=1" in c for c in calls if c[0] in APPS)
+    in_order = app_jobs(calls)
+    # planners, then IQL / TD3+BC (each seed's two), then BC
+    assert [c.seed for c in in_order] == [0, 1, 2, 0, 0, 1, 1, 2, 2, 0, 1, 2]
+    assert {c.threads for c in in_order} == {2}
     assert [c[1] for c in calls if c[0] == "sota-check/collect.py"] == ["table3", "table2", "seeds"]
     # ALGOS="": the planners only
     calls, _ = dry_run("table3_mini.sh", tmp_path, ALGOS="", RUNS=str(tmp_path / "runs3"))
-    assert [c[0] for c in calls if c[0] in APPS] == ["examples/dadp/dadp.py"] * 2
+    assert [c[0] for c in calls if c[0] in APPS] == ["examples/dadp/dadp.py"]
 
     table2_calls, stderr = dry_run("table2_mini.sh", tmp_path, RUNS=str(tmp_path / "runs2"))
     shipped = {p.name for p in (ROOT / "torchrl_dadp" / "assets" / "sac").iterdir()}
-    envs = {compose(c)[1].env.name for c in table2_calls if c[0] == "examples/dadp/dadp.py"}
-    assert envs == shipped & {"Hopper-v5", "Walker2d-v5", "HalfCheetah-v5"}
-    planners = [compose(c)[1] for c in table2_calls if c[0] == "examples/dadp/dadp.py"]
+    planners = app_jobs(table2_calls, "dadp")
+    assert {c.env.name for c in planners} == shipped & {
+        "Hopper-v5",
+        "Walker2d-v5",
+        "HalfCheetah-v5",
+    }
     assert {c.data.level for c in planners} == {"medium"}  # LEVELS' default
     assert {(c.diffusion.steps, c.eval.episodes, c.data.steps) for c in planners} == {
         (4000, 10, 200_000)
@@ -174,11 +227,46 @@ def test_locomotion_minis_run_the_protocol_of_docs_locomotion(tmp_path):
     both, _ = dry_run(
         "table2_mini.sh", tmp_path, LEVELS="medium medium-expert", RUNS=str(tmp_path / "runs4")
     )
-    levels = {compose(c)[1].data.level for c in both if c[0] == "examples/dadp/dadp.py"}
-    assert levels == {"medium", "medium-expert"}
+    assert {c.data.level for c in app_jobs(both, "dadp")} == {"medium", "medium-expert"}
     if "Walker2d-v5" not in shipped:
         assert "skipping walker2d: no SAC actors ship for Walker2d-v5" in stderr
     assert "skipping hopper-medium-replay: set SAC_RUN_Hopper" in stderr
+
+
+def test_every_table_script_sweeps_on_the_chosen_launcher(tmp_path):
+    """Every training of the table scripts is a job of an app's sweep (``-m``) into RUNS on
+    LAUNCHER (local: n_jobs=JOBS; slurm: the partition); nothing runs outside a sweep."""
+    for script in ("table1.sh", "table2.sh", "table3.sh", "mini.sh", "fig5.sh", "fig6.sh"):
+        calls, _ = dry_run(
+            script,
+            tmp_path,
+            SEEDS="0 1",
+            PRESET="cpu",
+            LAUNCHER="slurm",
+            PARTITION="gpu",
+            RUNS=str(tmp_path / script),
+            **{f"SAC_RUN_{e}": str(tmp_path / e) for e in ("Hopper", "Walker2d", "HalfCheetah")},
+        )
+        apps = [
+            c for c in calls if c[0] in ("examples/dadp/dadp.py", "examples/baselines/offline.py")
+        ]
+        assert apps, script
+        for c in apps:
+            assert c[1] == "-m", (script, c)
+            assert "hydra/launcher=slurm" in c and "hydra.launcher.partition=gpu" in c, script
+            assert any(a.startswith("hydra.sweep.dir=") for a in c), script
+    # fig5: one training per task, its evaluations tagged by the swept value
+    calls, _ = dry_run(
+        "fig5.sh",
+        tmp_path,
+        PRESET="cpu",
+        ENVS="hopper",
+        RUNS=str(tmp_path / "f5"),
+        SAC_RUN_Hopper=str(tmp_path / "Hopper"),
+    )
+    tags = [(c.env.name, c.data.level, c.eval.tag, c.seed) for c in app_jobs(calls, "dadp")]
+    assert ("Hopper-v5", "medium", "lambda_0.5", 0) in tags
+    assert ("Hopper-v5", "medium-replay", "beta_0.01", 0) in tags and len(tags) == 9
 
 
 def test_collect_seeds_pairs_each_seed_and_pools_the_differences(tmp_path):
@@ -314,17 +402,16 @@ def test_pretrained_recipes_are_the_runs_of_their_tables(tmp_path):
     at one thread (maze2d-umaze: validated on eval.seed=100, reported on the main job's episodes),
     then exports and evaluates the bundle with its card's entries."""
     calls, _ = dry_run("table3_mini.sh", tmp_path, SEEDS="0", ALGOS="", JOBS="1")
-    (table3_seed0,) = [compose(c)[1] for c in calls if c[0] == "examples/dadp/dadp.py"]
+    (table3_seed0,) = app_jobs(calls, "dadp")
     umaze = ["diffusion.steps=8000", "eval.every=8000", "eval.every_episodes=20", "threads=1"]
+    app = "examples/dadp/dadp.py"
     umaze_runs = [
-        example_config(
-            "dadp", [*umaze, "eval.seed=100", "eval.episodes=20", "eval.tag=validation"]
-        ),
-        example_config("dadp", umaze),  # the main job's 50 episodes
+        compose(Call([app, *umaze, "eval.seed=100", "eval.episodes=20", "eval.tag=validation"]))[1],
+        compose(Call([app, *umaze]))[1],  # the main job's 50 episodes
     ]
     for name, reference in (("hopper-medium", [table3_seed0]), ("maze2d-umaze", umaze_runs)):
         calls, _ = dry_run("pretrained.sh", tmp_path, name, RUNS=str(tmp_path / "pre"))
-        train = [compose(c)[1] for c in calls if c[0] == "examples/dadp/dadp.py"]
+        train = app_jobs(calls, "dadp")
         assert train == reference, name
         export, evaluate = [c for c in calls if c[0] == "-m"]
         assert export[2:4] == ["export", str(tmp_path / "pre" / name / "seed0")]
@@ -378,48 +465,6 @@ def test_sac_run_replays_a_resumed_run_in_its_segments(tmp_path):
     ]
 
 
-def test_spawn_runs_jobs_side_by_side_and_stops_on_a_failed_one(tmp_path):
-    """common.sh's spawn / join: at most JOBS jobs at once, each logged; a failed job fails the script
-    (its status) and stops the jobs still running; JOBS=1 runs in the foreground, in order."""
-
-    def script(jobs: int, fail: str, spawns: str) -> subprocess.CompletedProcess:
-        body = (
-            f"source {ROOT / 'sota-check' / 'common.sh'}\n"
-            'job() { echo "start $1 $(date +%s.%N)" >> ' + str(tmp_path / "trace") + "; "
-            'sleep "$2"; if [ "$1" = "$FAIL" ]; then return 7; fi; echo "done $1"; }\n'
-            f"{spawns}\njoin\necho finished\n"
-        )
-        (tmp_path / "trace").unlink(missing_ok=True)
-        shutil.rmtree(tmp_path / "runs", ignore_errors=True)
-        return subprocess.run(
-            ["bash", "-c", body],
-            env={**os.environ, "JOBS": str(jobs), "FAIL": fail, "RUNS": str(tmp_path / "runs")},
-            capture_output=True,
-            text=True,
-            timeout=60,
-        )
-
-    four = "spawn a job a 0.6\nspawn b job b 0.2\nspawn c job c 0.2\nspawn d job d 0.2"
-    out = script(2, "none", four)
-    assert out.returncode == 0 and out.stdout.strip() == "finished", out.stderr
-    starts = dict(line.split()[1:] for line in (tmp_path / "trace").read_text().splitlines())
-    # b starts while a (0.6 s) runs; c waits for b (two at once), d for a slot too
-    assert float(starts["b"]) - float(starts["a"]) < 0.5
-    assert float(starts["c"]) - float(starts["b"]) >= 0.2
-    assert float(starts["d"]) - float(starts["b"]) >= 0.2
-    assert (tmp_path / "runs" / "logs" / "a.log").read_text() == "done a\n"
-
-    # a fails while b still runs (both started at once): b and its sleep are stopped
-    out = script(2, "a", "spawn a job a 0.3\nspawn b job b 7\nsleep 1")
-    assert out.returncode == 7 and "finished" not in out.stdout
-    assert "done b" not in (tmp_path / "runs" / "logs" / "b.log").read_text()
-    assert subprocess.run(["pgrep", "-f", "sleep 7"], capture_output=True).returncode == 1
-
-    out = script(1, "none", four)
-    assert out.returncode == 0
-    assert out.stdout.split() == ["done", "a", "done", "b", "done", "c", "done", "d", "finished"]
-
-
 def test_walker2d_medium_replay_re_runs_the_shipped_sac_run_in_its_segments(tmp_path):
     """Without SAC_RUN_Walker2d, walker2d-medium-replay is trained on the shipped Walker2d run re-run
     by sac_run: from scratch to its resume point, then resumed to the medium frames (selection.json)."""
@@ -438,5 +483,5 @@ def test_walker2d_medium_replay_re_runs_the_shipped_sac_run_in_its_segments(tmp_
         (stop, f"checkpoint.resume={'true' if i else 'false'}") for i, stop in enumerate(stops)
     ]
     assert all(c[-1] == f"hydra.run.dir={run}" for c in sac)
-    (dadp,) = [compose(c)[1] for c in calls if c[0] == "examples/dadp/dadp.py"]
+    (dadp,) = app_jobs(calls, "dadp")
     assert (dadp.env.name, dadp.data.level, dadp.data.run) == ("Walker2d-v5", "medium-replay", run)

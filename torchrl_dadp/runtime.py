@@ -25,6 +25,8 @@ __all__ = [
     "resolve_device",
     "run_app",
     "start_process",
+    "sweep_jobs",
+    "threads_per_job",
 ]
 
 _M_TRIM_THRESHOLD = -1  # <malloc.h>
@@ -103,13 +105,61 @@ def resolve_device(name: str | None) -> torch.device:
     return device
 
 
+def usable_cpus() -> int:
+    """The CPUs this process may run on (its affinity: a Slurm allocation's, a ``taskset``'s)."""
+    import os
+
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # macOS, Windows
+        return os.cpu_count() or 1
+
+
+def sweep_jobs(launcher=None) -> int:
+    """How many jobs of a sweep run at once on this machine: a local launcher's ``n_jobs``
+    (Hydra's joblib launcher; joblib's negative values count back from the CPUs: -1 all of
+    them), 1 for a launcher with no ``n_jobs`` (a Slurm job has its own CPUs) or a single run.
+
+    Examples:
+        >>> sweep_jobs({"n_jobs": 2}), sweep_jobs({"partition": "gpu"}), sweep_jobs(None)
+        (2, 1, 1)
+    """
+    n_jobs = None if launcher is None else launcher.get("n_jobs")
+    if n_jobs is None:
+        return 1
+    n_jobs = int(n_jobs)
+    return max(1, usable_cpus() + 1 + n_jobs if n_jobs < 0 else n_jobs)
+
+
+def threads_per_job(threads: int, jobs: int = 1) -> int:
+    """``threads``, or fewer where ``jobs`` processes at that many threads each would ask for
+    more threads than the CPUs this process may use: two torch processes of two threads on two
+    cores slow small ops down up to 50×, so a sweep of 2 jobs on 2 cores runs each at 1.
+
+    Examples:
+        >>> threads_per_job(2, jobs=1) == min(2, usable_cpus())
+        True
+        >>> threads_per_job(8, jobs=10**6)
+        1
+    """
+    if not (isinstance(threads, int) and threads >= 1):
+        raise ValueError(f"threads must be an int >= 1, got {threads!r}")
+    return max(1, min(threads, usable_cpus() // max(1, jobs)))
+
+
 def start_process(
-    *, threads: int, seed: int, device: str | None = "cpu", keep_memory: bool = True
+    *,
+    threads: int,
+    seed: int,
+    device: str | None = "cpu",
+    keep_memory: bool = True,
+    jobs: int = 1,
 ) -> torch.device:
-    """An app's process settings, in the apps' order: ``threads`` for torch, glibc keeping freed
-    memory (:func:`keep_freed_memory`, faster planning on CPU), the global seed; returns
+    """An app's process settings, in the apps' order: ``threads`` for torch (fewer when ``jobs``
+    processes of a sweep share this machine: :func:`threads_per_job`), glibc keeping freed memory
+    (:func:`keep_freed_memory`, faster planning on CPU), the global seed; returns
     :func:`resolve_device` of ``device``."""
-    torch.set_num_threads(threads)
+    torch.set_num_threads(threads if jobs <= 1 else threads_per_job(threads, jobs))
     if keep_memory:
         keep_freed_memory()  # benchmarks/bench_allocator.py
     torch.manual_seed(seed)
@@ -123,7 +173,7 @@ class RunFolderInUse(RuntimeError):
 RUN_LOCK = ".run.lock"
 
 
-def run_app(run, *args, lock: bool = True) -> None:
+def run_app(run, *args, lock: bool = True, sweep: bool = False, logger=None) -> None:
     """``run(*args)``, where bad input (a ``ValueError``: a bad setting, a dataset or checkpoint
     error; a missing file) ends the process with one line naming it on stderr and exit status 2;
     anything else is a bug and keeps its traceback. The apps' ``main``.
@@ -131,7 +181,13 @@ def run_app(run, *args, lock: bool = True) -> None:
     With ``lock`` the run folder (the working directory, Hydra's ``hydra.run.dir``) is held for
     the whole run through a lock file there (:data:`RUN_LOCK`, released when the process ends,
     also by a kill): a second app started in the same folder ends at once with one ``error:``
-    line instead of training into the first one's trainer states."""
+    line instead of training into the first one's trainer states.
+
+    ``sweep=True`` (a job of a Hydra multirun): the process is the launcher's, so nothing exits
+    it. A job that finds its folder held waits for it (jobs of one sweep that share a run folder,
+    e.g. evaluations of one training, run one after the other); an error is written to
+    ``logger`` (the job's log file in its folder: the traceback, or the one line of bad input)
+    and raised, so that the launcher records the job as failed and the sweep goes on."""
     import contextlib
     import os
     import sys
@@ -145,11 +201,23 @@ def run_app(run, *args, lock: bool = True) -> None:
                 try:
                     stack.enter_context(FileLock(path, timeout=0))
                 except Timeout:
-                    raise RunFolderInUse(
-                        f"{os.getcwd()} is in use by another run (it holds {path}); wait for it "
-                        "to end, or use another run folder (hydra.run.dir=...)"
-                    ) from None
+                    if not sweep:
+                        raise RunFolderInUse(
+                            f"{os.getcwd()} is in use by another run (it holds {path}); wait "
+                            "for it to end, or use another run folder (hydra.run.dir=...)"
+                        ) from None
+                    if logger is not None:
+                        logger.info(f"waiting for {os.getcwd()}: another job of the sweep holds it")
+                    stack.enter_context(FileLock(path))
             run(*args)
     except (ValueError, FileNotFoundError, RunFolderInUse) as err:  # DatasetError, CheckpointError
+        if sweep:
+            if logger is not None:
+                logger.error(f"error: {err}")
+            raise
         print(f"error: {err}", file=sys.stderr)
         sys.exit(2)
+    except Exception:
+        if sweep and logger is not None:
+            logger.exception("the job failed")
+        raise

@@ -3,6 +3,8 @@ defaults:
   - _self_
   - task: maze2d-umaze
   - algo: iql
+  - preset: cpu         # cpu: 200k-step files, 20 episodes; paper: D4RL's sizes, 100 episodes
+  - override hydra/launcher: local   # sweeps (-m): local processes; slurm, submitit_local
 
 env:
   kind: maze2d
@@ -32,7 +34,7 @@ optim:
 
 eval:
   episodes: 20
-  seed: 0
+  seed: null            # the episodes' seed; null: 1000 * seed (each training seed its own episodes)
 
 logger:
   backend: csv          # csv | tensorboard | wandb | none
@@ -48,5 +50,8 @@ keep_freed_memory: true   # keep freed memory in the process (glibc): faster pla
 hydra:
   run:
     dir: outputs/baselines/${hydra:runtime.choices.task}/${algo.name}
+  sweep:                # -m: <dir>/<subdir> per job (the layout sota-check/collect.py reads)
+    dir: multirun/baselines/${hydra:runtime.choices.preset}/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra:runtime.choices.task}/${algo.name}/seed${seed}
   job:
     chdir: true

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import json
 import logging
+import sys
 from pathlib import Path
 
 import hydra
@@ -34,18 +35,27 @@ from torchrl_dadp.loggers import make_stage_logger
 from torchrl_dadp.runtime import run_app, start_process
 from torchrl_dadp.trainers import ResumableStage
 
+APP_DIR = str(Path(__file__).resolve().parent)  # this app's utils.py
+
 
 @hydra.main(config_path="", config_name="config", version_base="1.3")
 def main(cfg):
-    """Bad input ends the run with one line naming it and exit status 2."""
-    run_app(run, cfg)
+    """Bad input ends the run with one line naming it and exit status 2 (in a sweep: in the job's
+    log, and the sweep goes on)."""
+    if APP_DIR not in sys.path:  # a launcher's worker process (submitit) runs main alone
+        sys.path.insert(0, APP_DIR)
+    import utils
+
+    run_app(run, cfg, sweep=utils.in_sweep(), logger=logging.getLogger("offline"))
 
 
 def run(cfg):
     import utils
 
+    utils.resolve_eval_seed(cfg)
     device = start_process(
         threads=cfg.threads,
+        jobs=utils.sweep_jobs(),
         seed=cfg.seed,
         device=cfg.get("device", "cpu"),
         keep_memory=cfg.get("keep_freed_memory", True),

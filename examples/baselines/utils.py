@@ -17,6 +17,7 @@ from torch import nn
 from torchrl.modules import MLP, ProbabilisticActor, TanhModule, TanhNormal, ValueOperator
 from torchrl.objectives import BCLoss, CQLLoss, IQLLoss, SoftUpdate, TD3BCLoss
 
+from torchrl_dadp import runtime
 from torchrl_dadp.data import fit_normalizers, load_offline_dataset
 from torchrl_dadp.data.generate import dataset_from_config
 from torchrl_dadp.envs import MAZES
@@ -264,3 +265,26 @@ def make_mppi(cfg, rb, vae_steps_fn, real_env):
         top_k=cfg.algo.top_k,
     )
     return planner
+
+
+def in_sweep() -> bool:
+    """Whether this run is a job of a Hydra multirun (``-m``)."""
+    from hydra.core.hydra_config import HydraConfig
+    from hydra.types import RunMode
+
+    return HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN
+
+
+def sweep_jobs() -> int:
+    """How many jobs of this sweep share the machine (the local launcher's ``n_jobs``; 1 outside
+    a sweep or on Slurm): the app's threads are divided among them."""
+    from hydra.core.hydra_config import HydraConfig
+
+    return runtime.sweep_jobs(HydraConfig.get().launcher) if in_sweep() else 1
+
+
+def resolve_eval_seed(cfg) -> None:
+    """``eval.seed: null`` becomes ``1000 * seed``: each training seed its own episodes (the
+    protocol of the sweeps, docs/protocol.md); training seed 0 evaluates on ``eval.seed=0``."""
+    if cfg.eval.seed is None:
+        cfg.eval.seed = 1000 * int(cfg.seed)

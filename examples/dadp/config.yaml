@@ -8,6 +8,7 @@ defaults:
   - task: maze2d-umaze
   - preset: cpu
   - optional preset_task: ${preset}_${task}
+  - override hydra/launcher: local   # sweeps (-m): local processes; slurm, submitit_local
 
 env:
   kind: maze2d          # maze2d | locomotion (set by the task)
@@ -115,7 +116,7 @@ planner:
 
 eval:
   episodes: 20
-  seed: 0
+  seed: null            # the episodes' seed; null: 1000 * seed (each training seed its own episodes)
   tag: ""               # results_<tag>.md/json (sweeps of planner settings in one run folder)
   every: 0              # >0: evaluate the EMA diffusion model every this many updates as each
   every_episodes: 5     #     planner of curve_variants, on this many episodes (<variant>/score,
@@ -143,5 +144,9 @@ keep_freed_memory: true   # keep freed memory in the process (glibc): faster pla
 hydra:
   run:
     dir: outputs/dadp/${hydra:runtime.choices.task}/${hydra:runtime.choices.preset}
+  sweep:                # -m: <dir>/<subdir> per job (the layout sota-check/collect.py reads)
+    dir: multirun/dadp/${hydra:runtime.choices.preset}/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra:runtime.choices.task}/seed${seed}
+  output_subdir: .hydra/${eval.tag}   # tagged evaluations of one run folder keep their own
   job:
     chdir: true

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import json
 import logging
+import sys
 import time
 from pathlib import Path
 
@@ -71,11 +72,19 @@ from torchrl_dadp.trainers import (
 log = logging.getLogger("dadp")  # Hydra: the console and <run folder>/dadp.log
 
 
+APP_DIR = str(Path(__file__).resolve().parent)  # this app's utils.py
+
+
 @hydra.main(config_path="", config_name="config", version_base="1.3")
 def main(cfg):
     """Bad input (a missing dataset, a checkpoint of another env, a bad setting) ends the run with
-    one line naming it and exit status 2; anything else is a bug and keeps its traceback."""
-    run_app(run, cfg)
+    one line naming it and exit status 2; anything else is a bug and keeps its traceback. In a
+    sweep (``-m``) the job's error goes to its log (``dadp.log``) and the sweep goes on."""
+    if APP_DIR not in sys.path:  # a launcher's worker process (submitit) runs main alone
+        sys.path.insert(0, APP_DIR)
+    import utils
+
+    run_app(run, cfg, sweep=utils.in_sweep(), logger=log)
 
 
 def run(cfg):
@@ -83,9 +92,11 @@ def run(cfg):
     settings), then the evaluation of every variant."""
     import utils
 
+    utils.resolve_eval_seed(cfg)
     utils.check_config(cfg)
     device = start_process(
         threads=cfg.threads,
+        jobs=utils.sweep_jobs(),
         seed=cfg.seed,
         device=cfg.get("device", "cpu"),
         keep_memory=cfg.get("keep_freed_memory", True),

@@ -13,6 +13,7 @@ import torch
 from hydra.utils import get_original_cwd
 from omegaconf import OmegaConf
 
+from torchrl_dadp import runtime
 from torchrl_dadp.checkpoints import check_named_planners
 from torchrl_dadp.data import fit_normalizers, load_offline_dataset
 from torchrl_dadp.data.generate import dataset_from_config
@@ -224,9 +225,7 @@ STAGES = {  # stage: (its config section, its name in the log and on its progres
 def stage_settings(cfg, stage: str, dataset: str) -> dict:
     """What a stage's trainer state depends on: its config section, the data (its settings and
     ``dataset``, the transitions' :meth:`~torchrl_dadp.data.OfflineReplayBuffer.digest`) and the task."""
-    out = settings_record(
-        _plain(cfg[STAGES[stage][0]]), _plain(cfg.data), _plain(cfg.env), dataset
-    )
+    out = settings_record(_plain(cfg[STAGES[stage][0]]), _plain(cfg.data), _plain(cfg.env), dataset)
     if stage == "return":  # J is trained on the diffusion process's noise levels
         out["diffusion_num_steps"] = cfg.diffusion.num_steps
     return out
@@ -461,3 +460,26 @@ def make_planner(
         vaes=vaes,
         action_spec=action_spec,
     )
+
+
+def in_sweep() -> bool:
+    """Whether this run is a job of a Hydra multirun (``-m``)."""
+    from hydra.core.hydra_config import HydraConfig
+    from hydra.types import RunMode
+
+    return HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN
+
+
+def sweep_jobs() -> int:
+    """How many jobs of this sweep share the machine (the local launcher's ``n_jobs``; 1 outside
+    a sweep or on Slurm): the app's threads are divided among them."""
+    from hydra.core.hydra_config import HydraConfig
+
+    return runtime.sweep_jobs(HydraConfig.get().launcher) if in_sweep() else 1
+
+
+def resolve_eval_seed(cfg) -> None:
+    """``eval.seed: null`` becomes ``1000 * seed``: each training seed its own episodes (the
+    protocol of the sweeps, docs/protocol.md); training seed 0 evaluates on ``eval.seed=0``."""
+    if cfg.eval.seed is None:
+        cfg.eval.seed = 1000 * int(cfg.seed)

@@ -1,4 +1,8 @@
 # Train the forward and inverse dynamics VAEs (paper §3.4, App. C.3) and report held-out MSE (Table 4).
+defaults:
+  - _self_
+  - override hydra/launcher: local   # sweeps (-m): local processes; slurm, submitit_local
+
 data:
   source: null          # a dataset source for load_offline_dataset; null generates data.task
   maze: umaze
@@ -34,5 +38,8 @@ threads: 2
 hydra:
   run:
     dir: outputs/dynamics/${data.task}
+  sweep:                # -m: <dir>/<subdir> per job (the layout sota-check/collect.py reads)
+    dir: multirun/dynamics/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${data.task}
   job:
     chdir: true

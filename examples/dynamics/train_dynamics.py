@@ -15,6 +15,10 @@ written to ``table4.md``.
 
 from __future__ import annotations
 
+import logging
+import sys
+from pathlib import Path
+
 import hydra
 
 from torchrl_dadp.checkpoints import save_dynamics_checkpoint
@@ -39,16 +43,24 @@ PAPER_TABLE4 = {  # (forward, inverse) held-out MSE, paper Table 4
 }
 
 
+APP_DIR = str(Path(__file__).resolve().parent)  # this app's utils.py
+
+
 @hydra.main(config_path="", config_name="config", version_base="1.3")
 def main(cfg):
-    """Bad input ends the run with one line naming it and exit status 2."""
-    run_app(run, cfg)
+    """Bad input ends the run with one line naming it and exit status 2 (in a sweep: in the job's
+    log, and the sweep goes on)."""
+    if APP_DIR not in sys.path:  # a launcher's worker process (submitit) runs main alone
+        sys.path.insert(0, APP_DIR)
+    import utils
+
+    run_app(run, cfg, sweep=utils.in_sweep(), logger=logging.getLogger("train_dynamics"))
 
 
 def run(cfg):
     import utils
 
-    start_process(threads=cfg.threads, seed=cfg.seed)
+    start_process(threads=cfg.threads, seed=cfg.seed, jobs=utils.sweep_jobs())
     data = utils.make_dataset(cfg)
     normalization = utils.make_normalization(cfg, data)
     train, test = split_transitions(data, cfg.data.test_fraction)

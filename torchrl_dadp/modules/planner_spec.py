@@ -107,7 +107,7 @@ class PlannerSpec:
             inverse_index=p.get("inverse_index", "step"),
             sampler=p["sampler"],
             num_sample_steps=p["num_sample_steps"],
-            seed=_section(cfg, "eval")["seed"],
+            seed=_eval_seed(cfg),
             alpha=g["alpha"],
             lam=g["lam"],
             beta=g["beta"],
@@ -333,6 +333,12 @@ def _normalized_action_bounds(layout, normalization, action_spec):
     high = torch.as_tensor(high, dtype=torch.float32).expand(layout.action_dim).clone()
     low, high = normalization.normalize("action", low), normalization.normalize("action", high)
     return torch.minimum(low, high), torch.maximum(low, high)
+
+
+def _eval_seed(cfg) -> int:
+    """``eval.seed``; ``null``: ``1000 * seed`` (the apps' rule)."""
+    seed = _section(cfg, "eval")["seed"]
+    return 1000 * int(cfg["seed"]) if seed is None else int(seed)
 
 
 def _section(cfg, name: str) -> dict:

@@ -1,3 +1,4 @@
 # @package _global_
 env: {kind: locomotion, name: HalfCheetah-v5}
-data: {level: medium-expert}
+data: {level: medium-expert, steps: 1_000_000}
+eval: {episodes: 100}   # the paper's; the cpu preset: 20

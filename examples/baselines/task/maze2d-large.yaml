@@ -1,2 +1,4 @@
 # @package _global_
 env: {kind: maze2d, name: large, multi_goal: false}
+data: {steps: 4_000_000}
+eval: {episodes: 100}   # the paper's; the cpu preset: 20

@@ -7,7 +7,8 @@
 # The U-Net predicts tau^0, as Diffuser's locomotion config (predict_epsilon=False): with epsilon and
 # N = 20 the first reverse step multiplies the epsilon error by 31.6 (README, "Models and losses").
 env: {kind: locomotion, name: Hopper-v5}
-data: {level: medium-replay, steps: 1_000_000, horizon: 32, pad: true, normalizer: gaussian, goal_segmentation: false}
+# data.run: the SAC run folder whose replay buffer is the data, from $SAC_RUN_Hopper when set
+data: {level: medium-replay, run: '${oc.env:SAC_RUN_Hopper,null}', steps: 1_000_000, horizon: 32, pad: true, normalizer: gaussian, goal_segmentation: false}
 diffusion: {dim: 32, dim_mults: [1, 2, 4, 8], num_steps: 20, prediction_type: sample, clip_denoised: false, action_weight: 10.0, condition_on_goal: false, steps: 1_000_000}
 return_model: {enabled: true, discount: 0.997, terminal_penalty: -100.0, steps: 200_000}
 dynamics: {steps: 200_000}

@@ -1,0 +1,17 @@
+# A Slurm cluster through submitit (hydra-submitit-launcher): one Slurm job per job of the sweep,
+# its logs in <sweep dir>/.submitit/<job id>/. Set the partition (and account) of your cluster:
+#   python examples/dadp/dadp.py -m hydra/launcher=slurm hydra.launcher.partition=gpu preset=paper ...
+# A preempted or timed-out job is requeued (max_num_timeout times) and resumes from its stage
+# checkpoints in the same run folder; finished stages are not redone.
+defaults:
+  - submitit_slurm
+
+partition: null       # the cluster's default partition
+account: null
+gpus_per_node: 1      # the paper preset trains on one GPU per job
+tasks_per_node: 1
+cpus_per_task: 8      # env workers, evaluation, data loading; pass threads=8 for torch to use them
+mem_gb: 64            # the largest D4RL files (4M-step Maze2D Large) and the replay buffer
+timeout_min: 1440     # 24 h; longer runs are requeued and resume
+signal_delay_s: 120   # SIGUSR2 this long before the time limit: submitit requeues the job
+max_num_timeout: 3
