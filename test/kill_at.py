@@ -9,9 +9,14 @@ POINT is one of
                        aside under a backup name, the new one not yet in its place
   write:<file>         during an atomic write of ``<file>`` (e.g. ``diffusion.pt``): its
                        temporary written in full, not yet renamed
+  preempt:<stage>:<n>  after update round n of that trainer, SIGUSR2 instead of SIGKILL: the
+                       signal Slurm (and submitit's local executor) sends a job before its end,
+                       on which submitit requeues it; once (``KILL_AT_ONCE``: a marker file)
 
 The app then runs as ``python APP ARGS...`` would run it. The process dies by SIGKILL (no
 cleanup, no ``finally``), as a machine that loses power or an OOM kill would end it.
+``test/preempt/sitecustomize.py`` installs the point ``$KILL_AT`` in a submitit job's process
+instead (the launcher starts it, not this script).
 """
 
 from __future__ import annotations
@@ -28,18 +33,28 @@ def _die() -> None:
     os.kill(os.getpid(), signal.SIGKILL)
 
 
+def _preempt() -> None:
+    marker = os.environ.get("KILL_AT_ONCE")
+    if marker:
+        if os.path.exists(marker):
+            return
+        pathlib.Path(marker).write_text(str(os.getpid()))
+    os.kill(os.getpid(), signal.SIGUSR2)
+
+
 def install(point: str) -> None:
     kind, *rest = point.split(":")
-    if kind == "update":
+    if kind in ("update", "preempt"):
         stage, n = rest[0], int(rest[1])
         from torchrl_dadp.trainers import trainer as module
 
         original = module._OfflineTrainer.train
+        act = _die if kind == "update" else _preempt
 
         def train(self):
             if pathlib.Path(self.save_trainer_file or "").name == f"{stage}_trainer":
                 self.register_op(
-                    "post_steps", lambda: _die() if self.collected_frames == n else None
+                    "post_steps", lambda: act() if self.collected_frames == n else None
                 )
             return original(self)
 

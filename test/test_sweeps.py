@@ -1,0 +1,188 @@
+"""Sweeps on real launchers, end to end on this machine: the apps' Hydra multiruns on submitit's
+local executor (the Slurm path without Slurm) and on the local joblib launcher, collected into a
+table by ``sota-check/collect.py``; a failed job named with its log while the rest is tabled; a
+preempted submitit job requeued, resuming from its stage checkpoints to the weights and returns of
+a run never interrupted."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import torch
+
+ROOT = Path(__file__).resolve().parents[1]
+SMOKE = ["preset=smoke", "threads=1", "eval.variants=[diffuser,dadp-f]", "eval.check_plans=2"]
+
+
+def _env(**extra) -> dict:
+    env = {**os.environ, "PYTHONUNBUFFERED": "1", "MPLBACKEND": "Agg", "OMP_NUM_THREADS": "1"}
+    env.pop("PYTEST_CURRENT_TEST", None)
+    return {**env, **extra}
+
+
+def _app(args, cwd, env=None, check=True) -> subprocess.CompletedProcess:
+    out = subprocess.run(
+        [sys.executable, str(ROOT / "examples" / "dadp" / "dadp.py"), *args],
+        cwd=cwd,
+        env=env or _env(),
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    if check:
+        assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
+    return out
+
+
+def _collect(kind: str, runs: Path, out: Path) -> str:
+    done = subprocess.run(
+        [sys.executable, str(ROOT / "sota-check" / "collect.py"), kind, str(runs), str(out)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert done.returncode == 0, done.stderr
+    assert out.read_text() == done.stdout
+    return done.stdout
+
+
+def _pooled(runs: Path, task: str, variant: str) -> str:
+    """The cell collect.py must print: the mean over seeds of each seed's score, ± s.e. over seeds."""
+    means = [
+        json.loads(f.read_text())["variants"][variant]["score_mean"]
+        for f in sorted((runs / task).glob("seed*/results.json"))
+    ]
+    m = sum(means) / len(means)
+    se = (sum((x - m) ** 2 for x in means) / (len(means) - 1) / len(means)) ** 0.5
+    return f"{m:.1f} ± {se:.1f} ({len(means)} seeds)"
+
+
+def test_a_2x2_sweep_on_submitit_local_is_collected_into_a_table(tmp_path):
+    runs = tmp_path / "runs"
+    _app(
+        [
+            "-m",
+            *SMOKE,
+            "task=maze2d-umaze,hopper-medium",
+            "seed=0,1",
+            "hydra/launcher=submitit_local",
+            f"hydra.sweep.dir={runs}",
+            f"data.cache={tmp_path / 'cache'}",
+        ],
+        tmp_path,
+    )
+    jobs = sorted(p.parent.relative_to(runs).as_posix() for p in runs.glob("*/seed*/results.json"))
+    assert jobs == [
+        "hopper-medium/seed0",
+        "hopper-medium/seed1",
+        "maze2d-umaze/seed0",
+        "maze2d-umaze/seed1",
+    ]
+    submitted = [p for p in (runs / ".submitit").iterdir() if any(p.glob("*_result.pkl"))]
+    assert len(submitted) == 4  # one submitit job per run, each finished
+    for job in jobs:
+        config = json.loads((runs / job / "results.json").read_text())["config"]
+        seed = int(job[-1])
+        assert (config["seed"], config["eval"]["seed"]) == (seed, 1000 * seed)
+    table = _collect("table3", runs, tmp_path / "table3.md")
+    for task in ("maze2d-umaze", "hopper-medium"):
+        (row,) = [line for line in table.splitlines() if line.startswith(f"| {task} |")]
+        for variant in ("diffuser", "dadp-f"):
+            assert _pooled(runs, task, variant) in row, (task, variant, row)
+    assert "Jobs without results" not in table
+
+
+def test_a_local_sweep_goes_on_past_a_failed_job_and_names_it(tmp_path):
+    """joblib, two jobs at once: the job that cannot make its checkpoints folder fails, with its
+    traceback in its log; the other three finish; the multirun exits non-zero; collect.py tables
+    the three and names the fourth with its log and error."""
+    runs = tmp_path / "runs"
+    (runs / "hopper-medium" / "seed1").mkdir(parents=True)
+    (runs / "hopper-medium" / "seed1" / "checkpoints").write_text("a file where a folder goes")
+    out = _app(
+        [
+            "-m",
+            *SMOKE,
+            "task=maze2d-umaze,hopper-medium",
+            "seed=0,1",
+            "hydra/launcher=local",
+            "hydra.launcher.n_jobs=2",
+            f"hydra.sweep.dir={runs}",
+            f"data.cache={tmp_path / 'cache'}",
+        ],
+        tmp_path,
+        check=False,
+    )
+    assert out.returncode != 0
+    done = sorted(p.parent.relative_to(runs).as_posix() for p in runs.glob("*/seed*/results.json"))
+    assert done == ["hopper-medium/seed0", "maze2d-umaze/seed0", "maze2d-umaze/seed1"]
+    log = runs / "hopper-medium" / "seed1" / "dadp.log"
+    assert "FileExistsError" in log.read_text()
+    table = _collect("table3", runs, tmp_path / "table3.md")
+    (row,) = [line for line in table.splitlines() if line.startswith("| hopper-medium |")]
+    assert "seeds)" not in row  # seed 0 alone
+    assert _pooled(runs, "maze2d-umaze", "dadp-f") in table
+    assert f"- hopper-medium/seed1: no results.json; log {log}: FileExistsError" in table
+
+
+def _tensors(path: Path) -> dict:
+    def walk(tree, prefix=""):
+        if isinstance(tree, torch.Tensor):
+            yield prefix, tree
+        elif isinstance(tree, dict):
+            for k, v in tree.items():
+                yield from walk(v, f"{prefix}/{k}")
+
+    return dict(walk(torch.load(path, weights_only=True)))
+
+
+def test_a_preempted_submitit_job_is_requeued_and_resumes_from_its_checkpoints(tmp_path):
+    """SIGUSR2 in the middle of the diffusion stage (the signal Slurm sends before a job's time
+    limit or a preemption): submitit requeues the job, which resumes in its run folder from the
+    stage checkpoints (finished stages not redone) and ends with the weights and returns of a run
+    never interrupted."""
+    common = [
+        *SMOKE,
+        "return_model.enabled=true",
+        "diffusion.steps=8",
+        "checkpoint_interval=2",
+        f"data.cache={tmp_path / 'cache'}",
+    ]
+    straight = tmp_path / "straight"
+    _app([*common, f"hydra.run.dir={straight}"], tmp_path)
+    runs, marker = tmp_path / "runs", tmp_path / "preempted"
+    env = _env(
+        PYTHONPATH=os.pathsep.join(
+            [str(ROOT / "test" / "preempt"), os.environ.get("PYTHONPATH", "")]
+        ),
+        KILL_AT="preempt:diffusion:5",
+        KILL_AT_ONCE=str(marker),
+    )
+    _app(
+        ["-m", *common, "seed=0", "hydra/launcher=submitit_local", f"hydra.sweep.dir={runs}"],
+        tmp_path,
+        env=env,
+    )
+    assert marker.exists()  # the job was signalled once, mid-stage
+    job = runs / "maze2d-umaze" / "seed0"
+    logs = "".join(p.read_text() for p in (runs / ".submitit").glob("*/*_log.*"))
+    assert "Requeued job" in logs, logs[-3000:]
+    stages = (job / "dadp.log").read_text()
+    assert "this job is preempted" in stages and "diffusion model: resuming" in stages
+    assert stages.count("forward VAE: training") == 1  # finished stages are not redone
+    assert "forward VAE: checkpoints/forward.pt exists, skipped" in stages
+    for name in ("forward.pt", "inverse.pt", "return.pt", "diffusion.pt"):
+        a, b = _tensors(straight / "checkpoints" / name), _tensors(job / "checkpoints" / name)
+        assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a), name
+    returns = [
+        {
+            v: s["return_mean"]
+            for v, s in json.loads((d / "results.json").read_text())["variants"].items()
+        }
+        for d in (straight, job)
+    ]
+    assert returns[0] == returns[1]
