@@ -123,3 +123,46 @@ def test_a_baseline_survives_sigkill_mid_training_and_mid_save(tmp_path):
     b = json.loads((killed / "results.json").read_text())
     assert a["return_mean"] == b["return_mean"] and a["scores"] == b["scores"]
     assert not sorted(p.name for p in killed.iterdir() if p.name.startswith(".iql_trainer"))
+
+
+def test_ddp_training_resumes_under_torchrun_after_a_kill(tmp_path):
+    """torchrun, 2 gloo processes: both ranks SIGKILLed after update 5 (a lost node ends the whole
+    group), the same command again resumes every rank from rank 0's trainer state (each rank's
+    own RNG streams) and ends with the weights of a run never killed."""
+
+    def args(folder, point=None):
+        script = str(ROOT / "examples" / "ddp" / "train_diffusion_ddp.py")
+        return [
+            "-m",
+            "torch.distributed.run",
+            "--standalone",
+            "--nproc_per_node",
+            "2",
+            *([str(KILL_AT), point] if point else []),
+            script,
+            *["--data-steps", "3000", "--cache", str(tmp_path / "cache"), "--horizon", "16"],
+            *["--dim", "8", "--dim-mults", "1", "2", "--num-steps", "4", "--steps", "9"],
+            *["--batch-size", "4", "--save-interval", "2", "--out", str(folder / "diffusion.pt")],
+            "--save-every-rank",
+        ]
+
+    def torchrun(folder, point=None):
+        folder.mkdir(exist_ok=True)
+        env = {**os.environ, "PYTHONUNBUFFERED": "1", "OMP_NUM_THREADS": "1"}
+        env.pop("PYTEST_CURRENT_TEST", None)
+        command = [sys.executable, *args(folder, point)]
+        return subprocess.run(
+            command, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300
+        )
+
+    straight, killed = tmp_path / "straight", tmp_path / "killed"
+    out = torchrun(straight)
+    assert out.returncode == 0, out.stderr[-3000:]
+    out = torchrun(killed, "update:diffusion:5")
+    assert out.returncode != 0 and not (killed / "diffusion.pt").exists(), out.stderr[-3000:]
+    assert (killed / "diffusion_trainer").exists()  # saved before the kill
+    out = torchrun(killed)
+    assert out.returncode == 0, out.stderr[-3000:]
+    _same_weights(straight / "diffusion.pt", killed / "diffusion.pt")
+    for rank in (0, 1):
+        _same_weights(straight / f"diffusion.pt.rank{rank}", killed / f"diffusion.pt.rank{rank}")

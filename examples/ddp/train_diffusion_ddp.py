@@ -8,12 +8,18 @@ its own windows (seed + rank) and averages gradients with the others through
 ``make_offline_trainer(..., ddp=True)``: the effective batch is ``world_size * --batch-size``.
 Rank 0 writes the diffusion checkpoint (EMA weights, normalization) that ``examples/dadp/dadp.py``
 uses as its ``checkpoints/diffusion.pt``. Backend: NCCL on CUDA, gloo on CPU.
+
+Resumable: every ``--save-interval`` updates rank 0 writes the trainer state (``--state``: weights,
+EMA, optimizer, every rank's RNG streams); the same command started again (after a kill, a
+preemption, or by ``torchrun --max-restarts``) resumes there and ends with the weights of a run
+never interrupted. The state stays beside ``--out`` when training ends (delete it to start over).
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+from pathlib import Path
 
 import torch
 import torch.distributed as dist
@@ -44,6 +50,10 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--out", default="diffusion.pt")
+    parser.add_argument(
+        "--state", default=None, help="trainer state (default: diffusion_trainer beside --out)"
+    )
+    parser.add_argument("--save-interval", type=int, default=500, help="updates between states")
     parser.add_argument(
         "--save-every-rank", action="store_true", help="also write <out>.rank<k> (sync checks)"
     )
@@ -87,6 +97,9 @@ def main() -> None:
         normalization=norms,
         target_updater=ema,
         ddp=True,
+        save_file=args.state or Path(args.out).with_name("diffusion_trainer"),
+        save_interval=args.save_interval,
+        settings={"data_steps": args.data_steps, "seed": args.seed, "maze": args.maze},
     )
     trainer.train()
     ema_state = loss.ema_state_dict()

@@ -56,7 +56,7 @@ from torchrl_dadp.trainers.hooks import (
     PlannerEvaluationHook,
     WindowBatchHook,
 )
-from torchrl_dadp.trainers.resume import RNGState, check_trainer_state
+from torchrl_dadp.trainers.resume import DistributedRNGState, RNGState, check_trainer_state
 from torchrl_dadp.trainers.stages import (
     ResumableStage,
     architecture,
@@ -69,6 +69,7 @@ from torchrl_dadp.trainers.steppers import OptimizerGroup, PerNetworkStepper, ma
 from torchrl_dadp.trainers.trainer import make_offline_trainer
 
 __all__ = [
+    "DistributedRNGState",
     "RNGState",
     "OfflineUpdates",
     "WindowBatchHook",

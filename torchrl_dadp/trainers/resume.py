@@ -131,3 +131,42 @@ class RNGState(TrainerHookBase):
 
     def register(self, trainer: Trainer, name: str = "rng") -> None:
         trainer.register_module(name, self)
+
+
+class DistributedRNGState(RNGState):
+    """:class:`RNGState` of every process of a ``torch.distributed`` group in one checkpoint.
+
+    Each rank draws its own windows and noise (seeded differently), so a resumed DDP run needs
+    each rank's streams back. ``state_dict`` gathers them (a collective: every rank calls it at
+    the same save; rank 0 writes the file) and ``load_state_dict`` restores this rank's.
+    TorchRL's trainer restores its own global RNG component (rank 0's, the one process that
+    wrote it) after every module: :meth:`restore` sets this rank's streams again after
+    ``load_from_file``."""
+
+    _loaded: Mapping[str, Any] | None = None
+
+    def restore(self) -> None:
+        """This rank's RNG streams of the last :meth:`load_state_dict` (after TorchRL's own)."""
+        if self._loaded is not None:
+            super().load_state_dict(self._loaded)
+
+    def state_dict(self) -> dict[str, Any]:
+        import torch.distributed as dist
+
+        states = [None] * dist.get_world_size()
+        dist.all_gather_object(states, super().state_dict())
+        return {f"rank{rank}": state for rank, state in enumerate(states)}
+
+    def load_state_dict(self, state_dict: Mapping[str, Any]) -> None:
+        import torch.distributed as dist
+
+        key = f"rank{dist.get_rank()}"
+        if key not in state_dict:
+            from torchrl_dadp.checkpoints import CheckpointError
+
+            raise CheckpointError(
+                f"the trainer state holds the RNG states of {sorted(state_dict)}, not of {key}: "
+                f"it was saved by a run of another world size (this one: {dist.get_world_size()})"
+            )
+        self._loaded = state_dict[key]
+        super().load_state_dict(self._loaded)

@@ -17,7 +17,12 @@ from torchrl_dadp.trainers.hooks import (
     PlannerEvaluationHook,
     WindowBatchHook,
 )
-from torchrl_dadp.trainers.resume import RNGState, _write_record, check_trainer_state
+from torchrl_dadp.trainers.resume import (
+    DistributedRNGState,
+    RNGState,
+    _write_record,
+    check_trainer_state,
+)
 from torchrl_dadp.trainers.steppers import (
     OptimizerGroup,
     PerNetworkStepper,
@@ -50,6 +55,16 @@ class _OfflineTrainer(Trainer):
     """TorchRL's ``Trainer`` whose progress bar keeps a name (the stage) before its metrics."""
 
     progress_desc: str | None = None
+    # DDP with a trainer state: this process's rank and the RNG hook whose state_dict gathers
+    # every rank's (rank 0 alone writes the file; the others join the gather)
+    ddp_rank: int | None = None
+    rng_state: RNGState | None = None
+
+    def _save_trainer(self) -> None:
+        if self.ddp_rank not in (None, 0):
+            self.rng_state.state_dict()  # this rank's part of the collective; rank 0 writes
+            return
+        super()._save_trainer()
 
     def _pbar_description(self) -> None:
         """One bar per stage: the stage's name, then the metrics TorchRL shows (``log_pbar``).
@@ -121,7 +136,10 @@ def make_offline_trainer(
     wraps the loss in PyTorch's ``DistributedDataParallel``: every process samples
     its own windows (seed each rank differently), gradients are averaged across
     processes, so the weights stay identical and the effective batch is
-    ``world_size * batch_size``; only rank 0 logs. (No ``save_file`` with DDP yet.)
+    ``world_size * batch_size``; only rank 0 logs. With ``save_file`` rank 0 writes the trainer
+    state, with every rank's RNG states (:class:`DistributedRNGState`), and every rank resumes
+    from it: a DDP run killed and started again under ``torchrun`` ends with the weights of one
+    never interrupted.
 
     ``settings`` (e.g. the app's config of the stage) is recorded with the saved state, with
     this call's hyperparameters and the shapes of the loss module's entries; resuming a state
@@ -176,8 +194,6 @@ def make_offline_trainer(
             raise RuntimeError(
                 "ddp=True needs torch.distributed.init_process_group() first (run under torchrun)"
             )
-        if save_file is not None:
-            raise ValueError("save_file (resumable checkpoints) is not supported with ddp=True yet")
         module = DistributedDataParallel(loss)
         if dist.get_rank() != 0:
             logger, progress_bar = None, False
@@ -216,8 +232,18 @@ def make_offline_trainer(
     if validation is not None:
         validation.register(trainer)
     if save_file is not None:
-        RNGState().register(trainer)
-        _recover_interrupted_save(save_file)
+        rank = None
+        if ddp:
+            import torch.distributed as dist
+
+            rank = dist.get_rank()
+        trainer.ddp_rank = rank
+        trainer.rng_state = DistributedRNGState() if ddp else RNGState()
+        trainer.rng_state.register(trainer)
+        if rank:  # rank 0 recovers an interrupted save and records the settings first
+            dist.barrier()
+        else:
+            _recover_interrupted_save(save_file)
         # the state there must come from the same settings and loss (check_trainer_state)
         record = {
             "batch_size": batch_size,
@@ -234,7 +260,10 @@ def make_offline_trainer(
             k: list(v.shape) for k, v in loss.state_dict().items() if isinstance(v, torch.Tensor)
         }
         check_trainer_state(save_file, record, shapes)
-        _write_record(save_file, record, shapes)
+        if not rank:
+            _write_record(save_file, record, shapes)
+        if rank == 0:
+            dist.barrier()
         if save_file.exists():
             try:
                 trainer.load_from_file(save_file)
@@ -246,4 +275,6 @@ def make_offline_trainer(
                     f"({type(err).__name__}: {str(err).splitlines()[0][:200]}); delete it to train "
                     "from the start, or use another run folder"
                 ) from err
+            if ddp:
+                trainer.rng_state.restore()  # each rank its own streams, not rank 0's
     return trainer
