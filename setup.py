@@ -18,6 +18,10 @@ EXTRAS_ALL = [
     "mujoco>=4.1,<4.3",  # the simulator the reference scores were computed with (envs.SIMULATOR)
     "minari>=0.5.3",
     "hydra-core>=1.3,<1.4",
+    # the apps' sweep launchers (hydra/launcher=local | slurm | submitit_local), as they ran here
+    "hydra-joblib-launcher>=1.2,<1.3",
+    "hydra-submitit-launcher>=1.2,<1.3",
+    "submitit>=1.5,<1.6",
     "matplotlib",
     "tqdm",
 ]
@@ -50,7 +54,14 @@ setup(
         "envs": ["gymnasium[mujoco]>=1.2", "gymnasium-robotics>=1.4", "mujoco>=4.1,<4.3"],
         "minari": ["minari>=0.5.3"],
         # the example apps: Hydra configs, plots, progress bars
-        "examples": ["hydra-core>=1.3,<1.4", "matplotlib", "tqdm"],
+        "examples": [
+            "hydra-core>=1.3,<1.4",
+            "hydra-joblib-launcher>=1.2,<1.3",
+            "hydra-submitit-launcher>=1.2,<1.3",
+            "submitit>=1.5,<1.6",
+            "matplotlib",
+            "tqdm",
+        ],
         "tensorboard": ["tensorboard"],  # logger.backend=tensorboard
         "all": EXTRAS_ALL,
         # the README's commands install ".[test]": everything the suite and the apps use

@@ -110,6 +110,8 @@ def test_core_dependencies_are_torchrls_and_the_rest_are_extras(monkeypatch):
     # the README installs ".[test]": the apps' and the suite's needs are all there
     assert {
         "hydra-core",
+        "hydra-joblib-launcher",  # the apps' default launcher of sweeps (-m)
+        "hydra-submitit-launcher",
         "matplotlib",
         "minari",
         "gymnasium-robotics",

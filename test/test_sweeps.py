@@ -129,6 +129,39 @@ def test_a_local_sweep_goes_on_past_a_failed_job_and_names_it(tmp_path):
     assert f"- hopper-medium/seed1: no results.json; log {log}: FileExistsError" in table
 
 
+def test_jobs_of_one_run_folder_wait_for_it_and_reuse_its_stages(tmp_path):
+    """Fig. 5 / 6's sweeps: evaluations of one training tagged by the swept value, all in one run
+    folder; two jobs at once: the second waits for the folder, then reuses the first one's
+    stages, each evaluation with its own results and Hydra record."""
+    runs = tmp_path / "runs"
+    _app(
+        [
+            "-m",
+            *SMOKE,
+            "planner.replan_every=4,8",
+            "eval.tag=k_${planner.replan_every}",
+            "hydra/launcher=local",
+            "hydra.launcher.n_jobs=2",
+            f"hydra.sweep.dir={runs}",
+            f"data.cache={tmp_path / 'cache'}",
+        ],
+        tmp_path,
+    )
+    job = runs / "maze2d-umaze" / "seed0"
+    for tag, k in (("k_4", 4), ("k_8", 8)):
+        assert (
+            json.loads((job / f"results_{tag}.json").read_text())["config"]["planner"][
+                "replan_every"
+            ]
+            == k
+        )
+        assert (job / ".hydra" / tag / "config.yaml").exists()
+    log = (job / "dadp.log").read_text()
+    assert "another job of the sweep holds it" in log
+    assert log.count("forward VAE: training") == 1 and log.count("diffusion model: training") == 1
+    assert "Jobs without results" not in _collect("sweep", runs, tmp_path / "sweep.md")
+
+
 def _tensors(path: Path) -> dict:
     def walk(tree, prefix=""):
         if isinstance(tree, torch.Tensor):
