@@ -12,18 +12,22 @@ ROOT = Path(__file__).parent
 version = {}
 exec((ROOT / "torchrl_dadp" / "_version.py").read_text(), version)
 
-EXTRAS_ALL = [
-    "gymnasium[mujoco]>=1.2",
-    "gymnasium-robotics>=1.4",
-    "mujoco>=4.1,<4.3",  # the simulator the reference scores were computed with (envs.SIMULATOR)
-    "minari>=0.5.3",
+# the example apps: Hydra configs and the sweep launchers (hydra/launcher=local | slurm |
+# submitit_local, as they ran here), plots, progress bars
+EXAMPLES = [
     "hydra-core>=1.3,<1.4",
-    # the apps' sweep launchers (hydra/launcher=local | slurm | submitit_local), as they ran here
     "hydra-joblib-launcher>=1.2,<1.3",
     "hydra-submitit-launcher>=1.2,<1.3",
     "submitit>=1.5,<1.6",
     "matplotlib",
     "tqdm",
+]
+EXTRAS_ALL = [
+    "gymnasium[mujoco]>=1.2",
+    "gymnasium-robotics>=1.4",
+    "mujoco>=4.1,<4.3",  # the simulator the reference scores were computed with (envs.SIMULATOR)
+    "minari>=0.5.3",
+    *EXAMPLES,
 ]
 TEST_TOOLS = ["pytest>=8", "pytest-random-order>=1.1", "pytest-xdist>=3"]
 
@@ -53,15 +57,7 @@ setup(
         # MuJoCo locomotion and PointMaze envs, and the datasets generated from them
         "envs": ["gymnasium[mujoco]>=1.2", "gymnasium-robotics>=1.4", "mujoco>=4.1,<4.3"],
         "minari": ["minari>=0.5.3"],
-        # the example apps: Hydra configs, plots, progress bars
-        "examples": [
-            "hydra-core>=1.3,<1.4",
-            "hydra-joblib-launcher>=1.2,<1.3",
-            "hydra-submitit-launcher>=1.2,<1.3",
-            "submitit>=1.5,<1.6",
-            "matplotlib",
-            "tqdm",
-        ],
+        "examples": EXAMPLES,
         "tensorboard": ["tensorboard"],  # logger.backend=tensorboard
         "all": EXTRAS_ALL,
         # the README's commands install ".[test]": everything the suite and the apps use

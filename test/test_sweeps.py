@@ -12,7 +12,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-import torch
+from test_kill import _same_weights
 
 ROOT = Path(__file__).resolve().parents[1]
 SMOKE = ["preset=smoke", "threads=1", "eval.variants=[diffuser,dadp-f]", "eval.check_plans=2"]
@@ -162,17 +162,6 @@ def test_jobs_of_one_run_folder_wait_for_it_and_reuse_its_stages(tmp_path):
     assert "Jobs without results" not in _collect("sweep", runs, tmp_path / "sweep.md")
 
 
-def _tensors(path: Path) -> dict:
-    def walk(tree, prefix=""):
-        if isinstance(tree, torch.Tensor):
-            yield prefix, tree
-        elif isinstance(tree, dict):
-            for k, v in tree.items():
-                yield from walk(v, f"{prefix}/{k}")
-
-    return dict(walk(torch.load(path, weights_only=True)))
-
-
 def test_a_preempted_submitit_job_is_requeued_and_resumes_from_its_checkpoints(tmp_path):
     """SIGUSR2 in the middle of the diffusion stage (the signal Slurm sends before a job's time
     limit or a preemption): submitit requeues the job, which resumes in its run folder from the
@@ -209,8 +198,7 @@ def test_a_preempted_submitit_job_is_requeued_and_resumes_from_its_checkpoints(t
     assert stages.count("forward VAE: training") == 1  # finished stages are not redone
     assert "forward VAE: checkpoints/forward.pt exists, skipped" in stages
     for name in ("forward.pt", "inverse.pt", "return.pt", "diffusion.pt"):
-        a, b = _tensors(straight / "checkpoints" / name), _tensors(job / "checkpoints" / name)
-        assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a), name
+        _same_weights(straight / "checkpoints" / name, job / "checkpoints" / name)
     returns = [
         {
             v: s["return_mean"]
