@@ -6,7 +6,7 @@ The U-Maze main job's network (TemporalUnet width 16, dim_mults (1, 4, 8), trans
 N 32, tau^0 prediction) at batch 32, one training step as ``make_offline_trainer`` runs it
 (``autocast_dtype=torch.bfloat16``: the forward under ``torch.autocast("cpu", torch.bfloat16)``,
 the backward and fused Adam in float32). The two cases are interleaved within each repeat;
-prints the medians and the ratio. ``--dim 32`` measures the width-32 network of session 4's job.
+prints the medians and the ratio. ``--dim 32`` measures the width-32 network of the earlier CPU recipe.
 """
 
 from __future__ import annotations

@@ -24,6 +24,7 @@ __all__ = [
     "keep_freed_memory",
     "resolve_device",
     "run_app",
+    "eval_seed",
     "start_process",
     "sweep_jobs",
     "threads_per_job",
@@ -103,6 +104,17 @@ def resolve_device(name: str | None) -> torch.device:
     elif device.type != "cpu":
         raise ValueError(f"device={name!r}: only cpu, cuda and mps devices are supported")
     return device
+
+
+def eval_seed(eval_seed: int | None, seed: int) -> int:
+    """The apps' evaluation seed: ``eval.seed``, or ``1000 * seed`` when it is ``None`` (each
+    training seed its own episodes, docs/protocol.md; training seed 0 evaluates on 0).
+
+    Examples:
+        >>> eval_seed(None, 2), eval_seed(100, 2)
+        (2000, 100)
+    """
+    return 1000 * int(seed) if eval_seed is None else int(eval_seed)
 
 
 def usable_cpus() -> int:

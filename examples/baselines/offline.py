@@ -28,6 +28,7 @@ import hydra
 import torch
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
+from torchrl_dadp import runtime
 from torchrl_dadp.data import normalized_score
 from torchrl_dadp.envs import EvalTask, evaluate_policy
 from torchrl_dadp.files import write_text_atomic
@@ -52,7 +53,7 @@ def main(cfg):
 def run(cfg):
     import utils
 
-    utils.resolve_eval_seed(cfg)
+    cfg.eval.seed = runtime.eval_seed(cfg.eval.seed, cfg.seed)  # null: 1000 * seed
     device = start_process(
         threads=cfg.threads,
         jobs=utils.sweep_jobs(),

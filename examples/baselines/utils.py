@@ -281,10 +281,3 @@ def sweep_jobs() -> int:
     from hydra.core.hydra_config import HydraConfig
 
     return runtime.sweep_jobs(HydraConfig.get().launcher) if in_sweep() else 1
-
-
-def resolve_eval_seed(cfg) -> None:
-    """``eval.seed: null`` becomes ``1000 * seed``: each training seed its own episodes (the
-    protocol of the sweeps, docs/protocol.md); training seed 0 evaluates on ``eval.seed=0``."""
-    if cfg.eval.seed is None:
-        cfg.eval.seed = 1000 * int(cfg.seed)

@@ -36,6 +36,7 @@ import torch
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import OmegaConf
 
+from torchrl_dadp import runtime
 from torchrl_dadp.checkpoints import (
     load_diffusion_checkpoint,
     load_dynamics_checkpoint,
@@ -92,7 +93,7 @@ def run(cfg):
     settings), then the evaluation of every variant."""
     import utils
 
-    utils.resolve_eval_seed(cfg)
+    cfg.eval.seed = runtime.eval_seed(cfg.eval.seed, cfg.seed)  # null: 1000 * seed
     utils.check_config(cfg)
     device = start_process(
         threads=cfg.threads,

@@ -336,9 +336,11 @@ def _normalized_action_bounds(layout, normalization, action_spec):
 
 
 def _eval_seed(cfg) -> int:
-    """``eval.seed``; ``null``: ``1000 * seed`` (the apps' rule)."""
+    """``eval.seed``; ``null``: ``1000 * seed`` (:func:`torchrl_dadp.runtime.eval_seed`)."""
+    from torchrl_dadp.runtime import eval_seed
+
     seed = _section(cfg, "eval")["seed"]
-    return 1000 * int(cfg["seed"]) if seed is None else int(seed)
+    return eval_seed(seed, cfg["seed"] if seed is None else 0)
 
 
 def _section(cfg, name: str) -> dict:
