@@ -6,6 +6,7 @@
     python sota-check/collect.py sweep RUNS_DIR OUT.md       # Fig. 5 / Fig. 6 (tagged results, + PNG)
     python sota-check/collect.py curve RUNS_DIR OUT.md       # score vs diffusion updates (+ PNG)
     python sota-check/collect.py seeds RUNS_DIR OUT.md       # the ablation seed by seed, paired
+    python sota-check/collect.py timeline RUNS_DIR OUT.md    # when each job waited and ran (+ PNG)
 
 RUNS_DIR holds ``<task>/seed<k>/results*.json`` written by ``examples/dadp/dadp.py`` and
 ``<task>/<algo>/seed<k>/results.json`` written by ``examples/baselines/offline.py``: the layout of
@@ -407,16 +408,95 @@ def sweep(runs: Path, out_png: Path) -> str:
     return "\n".join(lines)
 
 
+def _log_times(log: Path) -> tuple[float, float | None, float]:
+    """A job log's first line, the line where it got its job slot (``None``: no slots), and
+    its last line, as epoch seconds (Hydra's ``[%Y-%m-%d %H:%M:%S,%f]`` prefix)."""
+    from datetime import datetime
+
+    times, slot = [], None
+    for line in log.read_text(errors="replace").splitlines():
+        if not line.startswith("[20"):
+            continue
+        try:
+            t = datetime.strptime(line[1:24], "%Y-%m-%d %H:%M:%S,%f").timestamp()
+        except ValueError:
+            continue
+        times.append(t)
+        if slot is None and "] - job slot " in line:
+            slot = t
+    if not times:
+        raise ValueError(f"{log}: no time-stamped lines")
+    return times[0], slot, times[-1]
+
+
+def timeline(runs: Path, out_png: Path) -> str:
+    """When each job of ``runs`` (every folder Hydra recorded) was started, got its job slot
+    (sweeps on the machine's job slots) and wrote its last log line: minutes from the first
+    job's start, and a Gantt chart. Below: the wall clock from the first start to the last end
+    and the jobs' running minutes summed (over the wall clock: how many ran at once on average)."""
+    import yaml
+
+    rows = []
+    for record in sorted(runs.rglob(".hydra/hydra.yaml")):
+        folder = record.parent.parent
+        name = yaml.safe_load(record.read_text())["hydra"]["job"]["name"]
+        log = folder / f"{name}.log"
+        if log.exists():
+            first, slot, last = _log_times(log)
+            rows.append((folder.relative_to(runs).as_posix(), first, slot or first, last))
+    if not rows:
+        return "No job logs under " + str(runs)
+    t0 = min(r[1] for r in rows)
+    rows.sort(key=lambda r: (r[2], r[0]))
+    lines = [
+        "| job | started (min) | running from (min) | ended (min) | ran (min) |",
+        "|---|---|---|---|---|",
+    ]
+    for job, first, start, end in rows:
+        lines.append(
+            f"| {job} | {(first - t0) / 60:.1f} | {(start - t0) / 60:.1f} | {(end - t0) / 60:.1f}"
+            f" | {(end - start) / 60:.1f} |"
+        )
+    wall = max(r[3] for r in rows) - t0
+    busy = sum(r[3] - r[2] for r in rows)
+    lines += [
+        "",
+        f"{len(rows)} jobs, wall clock {wall / 60:.1f} min, running {busy / 60:.1f} job-minutes "
+        f"({busy / wall:.2f} jobs at once on average)",
+    ]
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 0.35 * len(rows) + 1))
+    for i, (_job, first, start, end) in enumerate(rows):
+        ax.barh(i, (start - first) / 60, left=(first - t0) / 60, color="0.85")
+        ax.barh(i, (end - start) / 60, left=(start - t0) / 60, color="C0")
+    ax.set_yticks(range(len(rows)), [r[0] for r in rows], fontsize=7)
+    ax.invert_yaxis()
+    ax.set_xlabel("minutes (grey: waiting for a job slot)")
+    fig.tight_layout()
+    tmp = out_png.with_suffix(".tmp.png")
+    fig.savefig(tmp, dpi=100)
+    os.replace(tmp, out_png)
+    return "\n".join(lines)
+
+
+KINDS = ("table1", "table2", "table3", "sweep", "curve", "seeds", "timeline")
+
+
 def main(argv: list[str]) -> int:
-    if len(argv) != 3 or argv[0] not in ("table1", "table2", "table3", "sweep", "curve", "seeds"):
+    if len(argv) != 3 or argv[0] not in KINDS:
         print(__doc__, file=sys.stderr)
         return 2
     kind, runs, out = argv[0], Path(argv[1]), Path(argv[2])
     if not runs.is_dir():
         print(f"error: runs folder {runs} does not exist", file=sys.stderr)
         return 2
-    if kind in ("sweep", "curve"):
-        text = {"sweep": sweep, "curve": curve}[kind](runs, out.with_suffix(".png"))
+    if kind in ("sweep", "curve", "timeline"):
+        plot = {"sweep": sweep, "curve": curve, "timeline": timeline}[kind]
+        text = plot(runs, out.with_suffix(".png"))
     else:
         text = {"table1": table1, "table2": table2, "table3": table3, "seeds": seeds}[kind](runs)
     unfinished = unfinished_jobs(runs)

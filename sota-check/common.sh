@@ -1,9 +1,13 @@
 # Shared settings of the sota-check scripts (sourced, not run).
 # Every training is a job of a Hydra sweep (`-m`) of one app into $RUNS (hydra.sweep.dir), one folder
 # per job (<task>/seed<k>, <task>/<algo>/seed<k>: what collect.py reads), on the launcher LAUNCHER:
-#   local           Hydra's joblib launcher (the default): JOBS jobs at once on this machine, each app
-#                   at (its CPUs / JOBS) threads; JOBS=1 runs them one after the other at the apps'
-#                   own threads
+#   local           Hydra's joblib launcher (the default). JOBS=1: the sweeps one after the other, each
+#                   job after the last at the apps' own threads. JOBS > 1: every sweep of the script
+#                   starts at once in the background (its output in $RUNS/logs/sweep<k>-<app>.log),
+#                   and their jobs share JOBS job slots of this machine ($RUNS/.slots,
+#                   torchrl_dadp.runtime.JobSlots) in one queue, in the script's order (its first
+#                   sweep's jobs first), each app at (its CPUs / JOBS) threads: no core waits for a
+#                   sweep's last job (SWEEP_PROCS, 8: the most processes a sweep starts at once)
 #   slurm           one Slurm job per run (examples/hydra/launcher/slurm.yaml; PARTITION, ACCOUNT);
 #                   a preempted or timed-out job is requeued and resumes from its stage checkpoints
 #   submitit_local  the Slurm path (submitit) on this machine, every job at once (set THREADS=1)
@@ -22,7 +26,11 @@ JOBS=${JOBS:-1}
 THREADS=${THREADS:-}
 mkdir -p "$RUNS" "$RESULTS"
 export MPLBACKEND=Agg
-if [ -n "$THREADS" ]; then export OMP_NUM_THREADS=$THREADS; fi
+if [ -n "$THREADS" ]; then export OMP_NUM_THREADS=$THREADS
+elif [ "$LAUNCHER" = local ] && [ "$JOBS" -gt 1 ]; then  # the libraries' own thread pools too
+  OMP_NUM_THREADS=$(($(nproc 2>/dev/null || getconf _NPROCESSORS_ONLN) / JOBS))
+  export OMP_NUM_THREADS=$((OMP_NUM_THREADS > 0 ? OMP_NUM_THREADS : 1))
+fi
 FAILED=0
 
 # csv A B C -> A,B,C (a Hydra sweep over the values)
@@ -32,7 +40,6 @@ csv() { local IFS=,; echo "$*"; }
 common_args() {
   echo "hydra/launcher=$LAUNCHER"
   case "$LAUNCHER" in
-    local) echo "hydra.launcher.n_jobs=$JOBS" ;;
     slurm)
       if [ -n "${PARTITION:-}" ]; then echo "hydra.launcher.partition=$PARTITION"; fi
       if [ -n "${ACCOUNT:-}" ]; then echo "hydra.launcher.account=$ACCOUNT"; fi ;;
@@ -41,13 +48,92 @@ common_args() {
   if [ -n "${DATA_STEPS:-}" ]; then echo "data.steps=$DATA_STEPS"; fi
 }
 
+# sweep APP OVERRIDES...: one multirun of APP. On the local launcher with JOBS > 1 it starts in the
+# background, its jobs queued for the machine's JOBS job slots behind those of the sweeps before
+# it (collect and finish wait for it); else it runs now, in this shell.
+SWEEPS=()
+SWEEP_LOGS=()
+SWEEP_COUNT=0
+SWEEP_PROCS=${SWEEP_PROCS:-8}
+sweep() {
+  local app=$1
+  shift
+  if [ "$LAUNCHER" = local ] && [ "$JOBS" -gt 1 ]; then
+    local jobs log slots
+    jobs=$(sweep_size "$@")
+    if [ "$jobs" -gt "$SWEEP_PROCS" ]; then jobs=$((SWEEP_PROCS > JOBS ? SWEEP_PROCS : JOBS)); fi
+    slots="$(cd "$RUNS" && pwd)/.slots"
+    mkdir -p "$RUNS/logs"
+    log="$RUNS/logs/sweep$SWEEP_COUNT-$(basename "$app" .py).log"
+    echo "sweep $SWEEP_COUNT: $app in $jobs processes, $JOBS at a time (log: $log)" >&2
+    if [ "$SWEEP_COUNT" = 0 ]; then rm -f "$slots/registered"; fi
+    TORCHRL_DADP_JOB_SLOTS="$slots:$JOBS" TORCHRL_DADP_JOB_PRIORITY=$SWEEP_COUNT \
+      python "$app" -m "$@" hydra.launcher.n_jobs="$jobs" > "$log" 2>&1 &
+    SWEEPS+=($!)
+    SWEEP_LOGS+=("$log")
+    queued "$SWEEP_COUNT" "$jobs" "$!" "$slots/registered"
+  else
+    local n_jobs=()
+    if [ "$LAUNCHER" = local ]; then n_jobs=(hydra.launcher.n_jobs="$JOBS"); fi
+    python "$app" -m "$@" "${n_jobs[@]}" || FAILED=1
+  fi
+  SWEEP_COUNT=$((SWEEP_COUNT + 1))
+}
+
+# queued K N PID FILE: wait (at most a minute) until N jobs of sweep K are in the slots' queue (FILE
+# has their lines) or its process PID has ended, so that the next sweep's jobs queue behind them.
+# Jobs that wait for a run folder another job of their sweep holds queue later (the minute).
+queued() {
+  local count t=0
+  while [ "$t" -lt 120 ] && kill -0 "$3" 2>/dev/null; do
+    count=$(grep -c "^$1 " "$4" 2>/dev/null || true)
+    if [ "${count:-0}" -ge "$2" ]; then return; fi
+    sleep 0.5
+    t=$((t + 1))
+  done
+}
+
+# wait_sweeps: wait for the sweeps started in the background (a failed one sets the status)
+wait_sweeps() {
+  local i
+  for i in "${!SWEEPS[@]}"; do
+    if ! wait "${SWEEPS[$i]}"; then
+      FAILED=1
+      echo "sota-check: a sweep exited non-zero; its log: ${SWEEP_LOGS[$i]}" >&2
+    fi
+  done
+  SWEEPS=()
+  SWEEP_LOGS=()
+}
+# on exit (a failed step, a kill): the sweeps still running, each with the processes below it (a
+# joblib worker outlives its launcher killed alone, and would go on training)
+kill_tree() {
+  local child
+  for child in $(pgrep -P "$1" || true); do kill_tree "$child"; done
+  kill "$1" 2>/dev/null || true
+}
+trap 'for pid in "${SWEEPS[@]}"; do kill_tree "$pid"; done' EXIT
+
+# sweep_size OVERRIDES...: how many jobs a sweep over OVERRIDES is (Hydra's basic sweeper)
+sweep_size() {
+  python - "$@" <<'EOF'
+import sys
+
+from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
+from hydra.core.override_parser.overrides_parser import OverridesParser
+
+overrides = OverridesParser.create().parse_overrides(sys.argv[1:])
+print(sum(len(batch) for batch in BasicSweeper.split_arguments(overrides, None)))
+EOF
+}
+
 # dadp_sweep OVERRIDES...: examples/dadp/dadp.py over every seed of SEEDS and every list of
 # OVERRIDES (task=a,b: both tasks); each job trains (or reuses its stages) and evaluates diffuser,
 # dadp-f and dadp-i on eval.seed = 1000 * seed
 dadp_sweep() {
   # shellcheck disable=SC2046,SC2086
-  python examples/dadp/dadp.py -m preset="$PRESET" seed="$(csv $SEEDS)" $(common_args) \
-    hydra.sweep.dir="$RUNS" "$@" || FAILED=1
+  sweep examples/dadp/dadp.py preset="$PRESET" seed="$(csv $SEEDS)" $(common_args) \
+    hydra.sweep.dir="$RUNS" "$@"
 }
 
 # baseline_sweep OVERRIDES...: examples/baselines/offline.py over SEEDS and OVERRIDES' lists, at the
@@ -56,15 +142,20 @@ baseline_sweep() {
   local preset=cpu
   if [ "$PRESET" = paper ]; then preset=paper; fi
   # shellcheck disable=SC2046,SC2086
-  python examples/baselines/offline.py -m preset="$preset" seed="$(csv $SEEDS)" $(common_args) \
-    hydra.sweep.dir="$RUNS" "$@" || FAILED=1
+  sweep examples/baselines/offline.py preset="$preset" seed="$(csv $SEEDS)" $(common_args) \
+    hydra.sweep.dir="$RUNS" "$@"
 }
 
-# collect KIND OUT: a table of the runs (collect.py; jobs without results are named in it)
-collect() { python sota-check/collect.py "$1" "$RUNS" "$2"; }
+# collect KIND OUT: a table of the runs (collect.py; jobs without results are named in it), once
+# the sweeps have ended
+collect() {
+  wait_sweeps
+  python sota-check/collect.py "$1" "$RUNS" "$2"
+}
 
 # finish: the script's status: 1 when a job of a sweep failed
 finish() {
+  wait_sweeps
   if [ "$FAILED" != 0 ]; then echo "sota-check: a job failed (named above and in the tables)" >&2; fi
   exit "$FAILED"
 }

@@ -6,11 +6,12 @@
 # Datasets: LEVELS (medium; "medium medium-expert" for both) of every env whose SAC actors ship with the
 # package (torchrl_dadp/assets/sac; an env without them is skipped with a message); medium-replay only
 # when SAC_RUN_<Env> names a SAC run folder (re-running SAC to its medium frames takes hours on a CPU).
-# JOBS=2 (the default) runs two jobs side by side at one thread each: every dataset's planners first
-# (the longest episodes first: HalfCheetah never terminates), then every dataset's baselines.
+# JOBS=2 (the default) runs two jobs at a time at one thread each, from one queue of the three sweeps
+# (common.sh's job slots): every dataset's planners first (the longest episodes first: HalfCheetah
+# never terminates), then every dataset's baselines, each as a slot frees.
 # The run of 2026-12-17 (821dab9) ran the six medium / medium-expert datasets at 2000 updates and 5
 # episodes (about 88 min): only Hopper's planners had learned anything, hence this recipe, measured
-# from a fresh clone in 59 min 37 s on 2026-12-12 (docs/locomotion.md). Medium-expert too (LEVELS)
+# from a fresh clone in 59 min 37 s on 2026-12-18 (docs/locomotion.md). Medium-expert too (LEVELS)
 # doubles the planners' part: not a 90-minute mini here.
 #   bash sota-check/table2_mini.sh   -> sota-check/results/mini_table2.md
 #   LEVELS="medium medium-expert" bash sota-check/table2_mini.sh

@@ -4,16 +4,17 @@
 # TD3+BC and BC (ALGOS) for the same seeds on the same data and the same episodes (evaluation seed
 # 1000 * seed, EPISODES each).
 # The mini is training seeds 0 and 1 (66 min 7 s on a 2-core CPU from a fresh clone, data generation
-# included, measured on 2026-12-12: docs/locomotion.md); the reported table is the same recipe for
+# included, measured on 2026-12-18: docs/locomotion.md); the reported table is the same recipe for
 # three seeds:
 #   SEEDS="0 1 2" JOBS=1 bash sota-check/table3_mini.sh   (about 2 h; docs/locomotion.md)
 # Data: the full 1M-step hopper-medium file generated from the shipped SAC actors (DATA_STEPS).
 # Recipe: the cpu preset with STEPS diffusion updates, 2000 return-model updates, 5000 updates per VAE;
 # the planner replans at every step with 3-step DDIM over 4 J-ranked candidates (chosen against
 # closed-loop DDPM on validation episodes: docs/locomotion.md).
-# JOBS=2 (the default) runs two jobs of each sweep side by side at one thread each, 1.5x the work of
-# one job at two threads on this machine (benchmarks/bench_jobs.py); JOBS=1 runs everything in order
-# at the apps' 2 threads.
+# JOBS=2 (the default) runs two jobs at a time at one thread each, 1.5x the work of one job at two
+# threads on this machine (benchmarks/bench_jobs.py): the three sweeps start at once and their jobs
+# share the machine's two job slots in one queue (the planners first, then each baseline as a slot
+# frees; common.sh); JOBS=1 runs everything in order at the apps' 2 threads.
 #   bash sota-check/table3_mini.sh   -> sota-check/results/mini_loco_table3.md, mini_loco_table2.md, mini_loco_seeds.md
 #   TASK=halfcheetah-medium SEEDS="0 1 2" STEPS=4000 bash sota-check/table3_mini.sh   (the second env)
 PRESET=cpu

@@ -60,3 +60,140 @@ def test_keep_freed_memory_is_a_no_op_without_glibc(monkeypatch):
 
     monkeypatch.setattr(ctypes, "CDLL", no_libc)
     assert runtime.keep_freed_memory() is False
+
+
+_SLOT_WORKER = textwrap.dedent(
+    f"""
+    import importlib.util, sys, time
+
+    # the module alone (the package would import TorchRL: seconds per worker)
+    spec = importlib.util.spec_from_file_location("runtime", {runtime.__file__!r})
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    JobSlots = module.JobSlots
+
+    folder, slots, name, priority, order, hold = sys.argv[1:7]
+    with JobSlots(folder, int(slots), poll=0.05).hold(int(priority), int(order)):
+        with open(folder + "/spans", "a") as f:
+            f.write(name + " start " + repr(time.time()) + "\\n")
+        time.sleep(float(hold))
+        with open(folder + "/spans", "a") as f:
+            f.write(name + " end " + repr(time.time()) + "\\n")
+    """
+)
+
+
+def _spans(folder) -> dict[str, list[float]]:
+    spans: dict[str, list[float]] = {}
+    for line in (folder / "spans").read_text().splitlines():
+        name, _, t = line.split()
+        spans.setdefault(name, []).append(float(t))
+    return spans
+
+
+def test_job_slots_run_at_most_n_jobs_at_once_first_by_priority_then_order(tmp_path):
+    """Two slots held by this process while four jobs queue (sweep 1's first, then sweep 0's
+    second, sweep 0's first, sweep 2's): released, the jobs run sweep 0's two first (by their
+    numbers), then sweep 1's, then sweep 2's, never more than two at once."""
+    import contextlib
+    import time
+
+    slots = runtime.JobSlots(tmp_path, 2, poll=0.05)
+    with contextlib.ExitStack() as held:
+        assert [held.enter_context(slots.hold()) for _ in range(2)] == [0, 1]
+        jobs = [("b", 1, 0), ("a1", 0, 1), ("a0", 0, 0), ("c", 2, 0)]
+        procs = [
+            subprocess.Popen(
+                [
+                    sys.executable,
+                    "-c",
+                    _SLOT_WORKER,
+                    str(tmp_path),
+                    "2",
+                    name,
+                    str(p),
+                    str(o),
+                    "0.8",
+                ]
+            )
+            for name, p, o in jobs
+        ]
+        deadline = time.monotonic() + 120
+        while len((tmp_path / "registered").read_text().splitlines()) < 2 + len(jobs):
+            assert time.monotonic() < deadline, "the jobs did not queue"
+            time.sleep(0.05)
+        assert not (tmp_path / "spans").exists()  # both slots are held: nothing started
+    for proc in procs:
+        assert proc.wait(timeout=120) == 0
+    spans = _spans(tmp_path)
+    starts = sorted(spans, key=lambda name: spans[name][0])
+    assert starts == ["a0", "a1", "b", "c"]
+    for t in {t for start, end in spans.values() for t in (start, end)}:
+        assert sum(start <= t < end for start, end in spans.values()) <= 2
+    assert not list((tmp_path / "queue").iterdir())  # every ticket gone
+
+
+def test_job_slots_skip_the_ticket_of_a_job_that_died(tmp_path):
+    """A ticket left first in the queue by a killed process blocks nothing, and is removed."""
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    (tmp_path / "queue").mkdir()
+    stale = tmp_path / "queue" / f"000000-000000000-0-{dead.pid}"
+    stale.touch()
+    with runtime.JobSlots(tmp_path, 1, poll=0.05).hold(priority=5) as slot:
+        assert slot == 0
+    assert not stale.exists()
+
+
+def test_job_slots_from_the_environment(tmp_path, monkeypatch):
+    env = runtime.JOB_SLOTS_ENV
+    assert runtime.JobSlots.from_env({}) is None
+    slots = runtime.JobSlots.from_env({env: f"{tmp_path}:3"})
+    assert (slots.folder, slots.slots) == (tmp_path, 3)
+    for bad in ("runs", "runs:0", "runs:two", ":2"):
+        with pytest.raises(ValueError, match=rf"{env}='{bad}': expected FOLDER:SLOTS"):
+            runtime.JobSlots.from_env({env: bad})
+    # a sweep's jobs take their threads from the slots, not from the launcher's processes
+    monkeypatch.delenv(env, raising=False)
+    assert runtime.sweep_jobs({"n_jobs": 8}) == 8
+    monkeypatch.setenv(env, f"{tmp_path}:2")
+    assert runtime.sweep_jobs({"n_jobs": 8}) == 2 and runtime.sweep_jobs(None) == 1
+
+
+def test_a_sweep_job_waits_for_a_job_slot_in_run_app(tmp_path, monkeypatch):
+    """run_app of a sweep's job with JOB_SLOTS_ENV set runs only once a slot is free (the slot
+    held by another process here), and logs that it waited; a single run does not wait."""
+    import logging
+    import time
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv(runtime.JOB_SLOTS_ENV, f"{tmp_path / 'slots'}:1")
+    monkeypatch.setenv(runtime.JOB_PRIORITY_ENV, "0")
+    holder = subprocess.Popen(
+        [sys.executable, "-c", _SLOT_WORKER, str(tmp_path / "slots"), "1", "other", "0", "0", "1.5"]
+    )
+    deadline = time.monotonic() + 120
+    while not (tmp_path / "slots" / "spans").exists():
+        assert time.monotonic() < deadline
+        time.sleep(0.05)
+    ran = []
+    runtime.run_app(lambda: ran.append(time.time()), job=None)  # a single run: no slot
+    assert ran and ran[0] < time.time()
+    messages = []
+
+    class Record(logging.Handler):
+        def emit(self, record):
+            messages.append(record.getMessage())
+
+    log = logging.getLogger("test_job_slot")
+    log.addHandler(Record())
+    log.setLevel(logging.INFO)
+    runtime.run_app(lambda: ran.append(time.time()), job=3, logger=log)
+    assert holder.wait(timeout=60) == 0
+    (other,) = _spans(tmp_path / "slots").values()
+    assert ran[1] >= other[1]  # after the other job's end
+    assert any(m.startswith("waiting for one of 1 job slots") for m in messages)
+    assert any(m.startswith("job slot 0 of 1") for m in messages)
+    monkeypatch.setenv(runtime.JOB_PRIORITY_ENV, "first")
+    with pytest.raises(ValueError, match="TORCHRL_DADP_JOB_PRIORITY='first': expected an int"):
+        runtime.run_app(lambda: None, job=0, logger=log)

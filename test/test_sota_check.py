@@ -24,7 +24,7 @@ if args and (
     or args[0] == "sota-check/collect.py"
     or args[:2] == ["-m", "torchrl_dadp.pretrained"]
 ):
-    env = {{k: v for k, v in os.environ.items() if k.startswith("SAC_RUN_")}}
+    env = {{k: v for k, v in os.environ.items() if k.startswith(("SAC_RUN_", "TORCHRL_DADP_"))}}
     with open(os.environ["SHIM_CALLS"], "a") as f:
         f.write(json.dumps({{"args": args, "env": env}}) + "\\n")
     sys.exit(0)
@@ -41,7 +41,8 @@ SHARED_EVAL = ("eval.seed", "eval.episodes")
 
 
 class Call(list):
-    """One recorded command line, with the ``SAC_RUN_*`` variables it ran with (``.env``)."""
+    """One recorded command line, with the ``SAC_RUN_*`` and ``TORCHRL_DADP_*`` variables it ran
+    with (``.env``)."""
 
     env: dict
 
@@ -172,12 +173,17 @@ def test_sota_scripts_compose_and_pair_baselines_with_dadp(script, tmp_path):
 
 def test_locomotion_minis_run_the_protocol_of_docs_locomotion(tmp_path):
     """table3_mini.sh: hopper-medium at 1M steps, training seeds 0 and 1 (SEEDS="0 1 2": the reported
-    table), evaluation seed 1000·s, full-length episodes, 3-step DDIM replanning every step; each app
-    one sweep (two jobs at once: JOBS=2), the baselines on the same data and episodes;
+    table), evaluation seed 1000·s, full-length episodes, 3-step DDIM replanning every step; the
+    baselines on the same data and episodes; JOBS=2: every sweep started at once, each job in a
+    process of its own, queued for the machine's two job slots in the script's order;
     table2_mini.sh skips envs without SAC actors."""
     calls, stderr = dry_run("table3_mini.sh", tmp_path)
     sweeps = [c for c in calls if c[0] in APPS]
-    assert all("-m" in c and "hydra.launcher.n_jobs=2" in c for c in sweeps)
+    assert all("-m" in c and f"hydra.launcher.n_jobs={len(jobs(c))}" in c for c in sweeps)
+    assert [len(jobs(c)) for c in sweeps] == [2, 4, 2]
+    assert [c.env["TORCHRL_DADP_JOB_PRIORITY"] for c in sweeps] == ["0", "1", "2"]
+    slots = {c.env["TORCHRL_DADP_JOB_SLOTS"] for c in sweeps}
+    assert slots == {f"{tmp_path / 'runs' / '.slots'}:2"}
     assert all(f"hydra.sweep.dir={tmp_path / 'runs'}" in c for c in sweeps)
     runs = app_jobs(calls, "dadp")
     assert [(c.seed, c.eval.seed) for c in runs] == [(0, 0), (1, 1000)]
@@ -203,6 +209,8 @@ def test_locomotion_minis_run_the_protocol_of_docs_locomotion(tmp_path):
         "table3_mini.sh", tmp_path, SEEDS="0 1 2", JOBS="1", RUNS=str(tmp_path / "runs1")
     )
     assert all("hydra.launcher.n_jobs=1" in c for c in calls if c[0] in APPS)
+    # no job slots: one sweep after the other
+    assert not any(k.startswith("TORCHRL_DADP_") for c in calls if c[0] in APPS for k in c.env)
     in_order = app_jobs(calls)
     # planners, then IQL / TD3+BC (each seed's two), then BC
     assert [c.seed for c in in_order] == [0, 1, 2, 0, 0, 1, 1, 2, 2, 0, 1, 2]
@@ -235,7 +243,7 @@ def test_locomotion_minis_run_the_protocol_of_docs_locomotion(tmp_path):
 
 def test_every_table_script_sweeps_on_the_chosen_launcher(tmp_path):
     """Every training of the table scripts is a job of an app's sweep (``-m``) into RUNS on
-    LAUNCHER (local: n_jobs=JOBS; slurm: the partition); nothing runs outside a sweep."""
+    LAUNCHER (slurm: the partition); nothing runs outside a sweep."""
     for script in ("table1.sh", "table2.sh", "table3.sh", "mini.sh", "fig5.sh", "fig6.sh"):
         calls, _ = dry_run(
             script,

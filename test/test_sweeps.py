@@ -207,3 +207,126 @@ def test_a_preempted_submitit_job_is_requeued_and_resumes_from_its_checkpoints(t
         for d in (straight, job)
     ]
     assert returns[0] == returns[1]
+
+
+def _log_time(line: str) -> float:
+    """The time of a Hydra log line (``[2026-12-21 20:13:41,156][dadp][INFO] - ...``)."""
+    from datetime import datetime
+
+    stamp = line[1 : line.index("]")]
+    return datetime.strptime(stamp, "%Y-%m-%d %H:%M:%S,%f").timestamp()
+
+
+def test_sweeps_of_two_apps_share_the_machines_job_slots(tmp_path):
+    """sota-check's local launcher with JOBS=2: a DADP sweep and a baseline sweep (two jobs each)
+    start at once in the background and their jobs share the machine's two job slots, in one
+    queue: the DADP jobs first (the script's first sweep), never more than two jobs at a time;
+    the sweeps' output in their logs; collect.py's timeline of the jobs once both ended."""
+    runs, cache = tmp_path / "runs", tmp_path / "cache"
+    smoke = [a for a in SMOKE if not a.startswith(("preset=", "threads="))]
+    script = tmp_path / "two_sweeps.sh"
+    script.write_text(
+        "\n".join(
+            [
+                "PRESET=smoke",
+                'SEEDS="0 1"',
+                "JOBS=2",
+                "DATA_STEPS=5000",
+                f"source {ROOT / 'sota-check' / 'common.sh'}",
+                f"dadp_sweep task=maze2d-umaze {' '.join(smoke)} data.cache={cache}",
+                "baseline_sweep task=maze2d-umaze algo=bc optim.steps=20 optim.batch_size=32 "
+                f"network.layers=1 eval.episodes=2 env.max_episode_steps=30 data.cache={cache}",
+                f'collect timeline "{tmp_path / "timeline.md"}"',
+                "finish",
+            ]
+        )
+        + "\n"
+    )
+    out = subprocess.run(
+        ["bash", str(script)],
+        env=_env(RUNS=str(runs), RESULTS=str(tmp_path / "results")),
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert "sweep 0: examples/dadp/dadp.py in 2 processes, 2 at a time" in out.stderr
+    assert "sweep 1: examples/baselines/offline.py in 2 processes, 2 at a time" in out.stderr
+    spans = {}
+    for job, log in [
+        ("dadp0", "maze2d-umaze/seed0/dadp.log"),
+        ("dadp1", "maze2d-umaze/seed1/dadp.log"),
+        ("bc0", "maze2d-umaze/bc/seed0/offline.log"),
+        ("bc1", "maze2d-umaze/bc/seed1/offline.log"),
+    ]:
+        lines = (runs / log).read_text().splitlines()
+        (held,) = [line for line in lines if "job slot" in line and "of 2" in line]
+        end = (runs / log).parent / "results.json"
+        spans[job] = (_log_time(held), end.stat().st_mtime)
+        config = (runs / log).parent / ".hydra" / "config.yaml"
+        assert f"seed: {job[-1]}\n" in config.read_text()
+    assert max(spans["dadp0"][0], spans["dadp1"][0]) < min(spans["bc0"][0], spans["bc1"][0])
+    for t in {t for span in spans.values() for t in span}:
+        assert sum(start <= t < end for start, end in spans.values()) <= 2, spans
+    for name in ("sweep0-dadp.log", "sweep1-offline.log"):
+        assert (runs / "logs" / name).exists()
+    timeline = (tmp_path / "timeline.md").read_text()  # collected once both sweeps ended
+    assert (tmp_path / "timeline.png").stat().st_size > 0
+    assert "Jobs without results" not in timeline
+    rows = [line for line in timeline.splitlines() if line.startswith("| maze2d-umaze")]
+    assert [row.split(" | ")[0][2:] for row in rows] == [  # by the time each got its slot
+        *sorted(["maze2d-umaze/seed0", "maze2d-umaze/seed1"], key=lambda j: spans[f"dadp{j[-1]}"]),
+        *sorted(
+            ["maze2d-umaze/bc/seed0", "maze2d-umaze/bc/seed1"], key=lambda j: spans[f"bc{j[-1]}"]
+        ),
+    ]
+    assert "4 jobs, wall clock" in timeline
+
+
+def _processes_in(folder: Path) -> list[int]:
+    """The processes whose working directory is in ``folder`` (a sweep's jobs chdir into theirs)."""
+    out = []
+    for proc in Path("/proc").iterdir():
+        try:
+            if proc.name.isdigit() and Path(os.readlink(proc / "cwd")).is_relative_to(folder):
+                out.append(int(proc.name))
+        except OSError:
+            continue
+    return out
+
+
+def test_a_table_script_that_stops_takes_its_background_sweeps_with_it(tmp_path):
+    """A script whose step fails while its sweeps run in the background (JOBS=2) ends them, each
+    with its joblib workers (a worker outlives its launcher killed alone and would go on
+    training): once the script has exited no process is left in the run folders."""
+    runs = tmp_path / "runs"
+    smoke = [a for a in SMOKE if not a.startswith(("preset=", "threads="))]
+    script = tmp_path / "fails.sh"
+    script.write_text(
+        "\n".join(
+            [
+                "PRESET=smoke",
+                'SEEDS="0 1"',
+                "JOBS=2",
+                "DATA_STEPS=5000",
+                f"source {ROOT / 'sota-check' / 'common.sh'}",
+                f"dadp_sweep task=maze2d-umaze {' '.join(smoke)} diffusion.steps=100000 "
+                f"data.cache={tmp_path / 'cache'}",
+                "false  # a failing step: set -e ends the script",
+            ]
+        )
+        + "\n"
+    )
+    out = subprocess.run(
+        ["bash", str(script)], env=_env(RUNS=str(runs)), capture_output=True, text=True, timeout=300
+    )
+    assert out.returncode == 1
+    # the jobs had queued (dadp_sweep returns then): both were running in their folders
+    assert len((runs / ".slots" / "registered").read_text().splitlines()) == 2
+    import time
+
+    deadline = time.monotonic() + 30
+    while _processes_in(runs):
+        assert time.monotonic() < deadline, f"left running: {_processes_in(runs)}"
+        time.sleep(0.2)
+    assert not list(runs.glob("*/seed*/results.json"))

@@ -19,6 +19,9 @@ import ctypes.util
 import torch
 
 __all__ = [
+    "JOB_PRIORITY_ENV",
+    "JOB_SLOTS_ENV",
+    "JobSlots",
     "RUN_LOCK",
     "RunFolderInUse",
     "keep_freed_memory",
@@ -128,14 +131,19 @@ def usable_cpus() -> int:
 
 
 def sweep_jobs(launcher=None) -> int:
-    """How many jobs of a sweep run at once on this machine: a local launcher's ``n_jobs``
-    (Hydra's joblib launcher; joblib's negative values count back from the CPUs: -1 all of
-    them), 1 for a launcher with no ``n_jobs`` (a Slurm job has its own CPUs) or a single run.
+    """How many jobs of a sweep run at once on this machine: the machine's job slots where
+    :data:`JOB_SLOTS_ENV` sets them (:class:`JobSlots`: sweeps that share this machine), else a
+    local launcher's ``n_jobs`` (Hydra's joblib launcher; joblib's negative values count back
+    from the CPUs: -1 all of them), 1 for a launcher with no ``n_jobs`` (a Slurm job has its own
+    CPUs) or a single run.
 
     Examples:
         >>> sweep_jobs({"n_jobs": 2}), sweep_jobs({"partition": "gpu"}), sweep_jobs(None)
         (2, 1, 1)
     """
+    slots = JobSlots.from_env()
+    if slots is not None and launcher is not None:
+        return slots.slots
     n_jobs = None if launcher is None else launcher.get("n_jobs")
     if n_jobs is None:
         return 1
@@ -178,6 +186,117 @@ def start_process(
     return resolve_device(device)
 
 
+JOB_SLOTS_ENV = "TORCHRL_DADP_JOB_SLOTS"
+JOB_PRIORITY_ENV = "TORCHRL_DADP_JOB_PRIORITY"
+
+
+class JobSlots:
+    """``slots`` job slots shared by every process on this machine that uses ``folder``: sweeps
+    of several apps started at once run at most ``slots`` jobs at a time, in one queue, as one
+    would schedule them by hand (the DADP sweep's planners first, then the baselines), with no
+    core left idle while a sweep waits for its last job.
+
+    A job takes a ticket in ``folder/queue`` named by its ``(priority, order)`` (lower first:
+    :data:`JOB_PRIORITY_ENV`, the sweep's place in its table script, then the job's number in
+    its sweep), writes ``priority order pid`` to ``folder/registered`` (the script starts its
+    next sweep once this one's jobs are queued), waits until its ticket is the first, then holds
+    one of the lock files ``folder/slot<k>.lock`` until it ends. A lock is released when its
+    process ends, also by a kill, and the tickets of processes that no longer run are dropped,
+    so a crashed job blocks nothing. One machine only (the tickets name local process ids):
+    Slurm has its own queue.
+
+    :data:`JOB_SLOTS_ENV` (``"FOLDER:SLOTS"``) turns it on for the apps' sweep jobs
+    (:func:`run_app`; ``sota-check/common.sh`` sets it for ``JOBS`` > 1 on the local launcher).
+
+    Examples:
+        >>> import tempfile
+        >>> slots = JobSlots(tempfile.mkdtemp(), 2)
+        >>> with slots.hold() as k:
+        ...     k
+        0
+    """
+
+    def __init__(self, folder, slots: int, poll: float = 0.2):
+        from pathlib import Path
+
+        if not (isinstance(slots, int) and slots >= 1):
+            raise ValueError(f"job slots must be an int >= 1, got {slots!r}")
+        self.folder, self.slots, self.poll = Path(folder), slots, poll
+
+    @classmethod
+    def from_env(cls, environ=None) -> JobSlots | None:
+        """The slots :data:`JOB_SLOTS_ENV` names (``"FOLDER:SLOTS"``), or ``None`` when unset."""
+        import os
+
+        value = (os.environ if environ is None else environ).get(JOB_SLOTS_ENV, "")
+        if not value:
+            return None
+        folder, _, slots = value.rpartition(":")
+        if not folder or not slots.isdigit() or int(slots) < 1:
+            raise ValueError(
+                f"{JOB_SLOTS_ENV}={value!r}: expected FOLDER:SLOTS, e.g. runs/.slots:2"
+            )
+        return cls(folder, int(slots))
+
+    def _first_ticket(self, queue) -> str | None:
+        """The first ticket of a process that still runs (the others are removed)."""
+        import os
+
+        for ticket in sorted(p.name for p in queue.iterdir()):
+            try:
+                os.kill(int(ticket.rsplit("-", 1)[1]), 0)
+                return ticket
+            except ProcessLookupError:
+                (queue / ticket).unlink(missing_ok=True)
+            except (ValueError, IndexError, PermissionError):
+                return ticket  # not ours to judge: a foreign file, another user's process
+        return None
+
+    def hold(self, priority: int = 0, order: int = 0, logger=None):
+        """A context manager: wait for this job's turn and a free slot, hold it inside
+        (yields the slot's number), release it on exit."""
+        import contextlib
+        import os
+        import time
+
+        from filelock import FileLock, Timeout
+
+        @contextlib.contextmanager
+        def held():
+            queue = self.folder / "queue"
+            queue.mkdir(parents=True, exist_ok=True)
+            ticket = queue / f"{int(priority):06d}-{int(order):09d}-{time.time_ns()}-{os.getpid()}"
+            ticket.touch()
+            with open(self.folder / "registered", "a") as log:  # one line: O_APPEND, atomic
+                log.write(f"{int(priority)} {int(order)} {os.getpid()}\n")
+            told = False
+            try:
+                while True:
+                    if self._first_ticket(queue) == ticket.name:
+                        for k in range(self.slots):
+                            lock = FileLock(str(self.folder / f"slot{k}.lock"))
+                            try:
+                                lock.acquire(timeout=0)
+                            except Timeout:
+                                continue
+                            ticket.unlink(missing_ok=True)
+                            if logger is not None:
+                                logger.info(f"job slot {k} of {self.slots} ({self.folder})")
+                            try:
+                                yield k
+                            finally:
+                                lock.release()
+                            return
+                    if logger is not None and not told:
+                        logger.info(f"waiting for one of {self.slots} job slots ({self.folder})")
+                        told = True
+                    time.sleep(self.poll)
+            finally:
+                ticket.unlink(missing_ok=True)
+
+        return held()
+
+
 class RunFolderInUse(RuntimeError):
     """Another process holds the run folder (two apps would share their trainer states)."""
 
@@ -185,7 +304,7 @@ class RunFolderInUse(RuntimeError):
 RUN_LOCK = ".run.lock"
 
 
-def run_app(run, *args, lock: bool = True, sweep: bool = False, logger=None) -> None:
+def run_app(run, *args, lock: bool = True, job: int | None = None, logger=None) -> None:
     """``run(*args)``, where bad input (a ``ValueError``: a bad setting, a dataset or checkpoint
     error; a missing file) ends the process with one line naming it on stderr and exit status 2;
     anything else is a bug and keeps its traceback. The apps' ``main``.
@@ -195,9 +314,11 @@ def run_app(run, *args, lock: bool = True, sweep: bool = False, logger=None) -> 
     also by a kill): a second app started in the same folder ends at once with one ``error:``
     line instead of training into the first one's trainer states.
 
-    ``sweep=True`` (a job of a Hydra multirun): the process is the launcher's, so nothing exits
-    it. A job that finds its folder held waits for it (jobs of one sweep that share a run folder,
-    e.g. evaluations of one training, run one after the other); an error is written to
+    ``job`` (the run's number in its Hydra multirun; ``None``: a single run): the process is
+    the launcher's, so nothing exits it. A job that finds its folder held waits for it (jobs of
+    one sweep that share a run folder, e.g. evaluations of one training, run one after the
+    other); where :data:`JOB_SLOTS_ENV` is set it then waits for a job slot of the machine
+    (:class:`JobSlots`, queued by :data:`JOB_PRIORITY_ENV` and ``job``); an error is written to
     ``logger`` (the job's log file in its folder: the traceback, or the one line of bad input)
     and raised, so that the launcher records the job as failed and the sweep goes on."""
     import contextlib
@@ -206,6 +327,7 @@ def run_app(run, *args, lock: bool = True, sweep: bool = False, logger=None) -> 
 
     from filelock import FileLock, Timeout
 
+    sweep = job is not None
     try:
         with contextlib.ExitStack() as stack:
             if lock:
@@ -221,6 +343,12 @@ def run_app(run, *args, lock: bool = True, sweep: bool = False, logger=None) -> 
                     if logger is not None:
                         logger.info(f"waiting for {os.getcwd()}: another job of the sweep holds it")
                     stack.enter_context(FileLock(path))
+            slots = JobSlots.from_env() if sweep else None
+            if slots is not None:
+                priority = os.environ.get(JOB_PRIORITY_ENV) or "0"
+                if not priority.isdigit():
+                    raise ValueError(f"{JOB_PRIORITY_ENV}={priority!r}: expected an int >= 0")
+                stack.enter_context(slots.hold(priority, job, logger=logger))
             run(*args)
     except (ValueError, FileNotFoundError, RunFolderInUse) as err:  # DatasetError, CheckpointError
         if sweep:

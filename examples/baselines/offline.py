@@ -47,7 +47,7 @@ def main(cfg):
         sys.path.insert(0, APP_DIR)
     import utils
 
-    run_app(run, cfg, sweep=utils.in_sweep(), logger=logging.getLogger("offline"))
+    run_app(run, cfg, job=utils.sweep_job(), logger=logging.getLogger("offline"))
 
 
 def run(cfg):

@@ -85,7 +85,7 @@ def main(cfg):
         sys.path.insert(0, APP_DIR)
     import utils
 
-    run_app(run, cfg, sweep=utils.in_sweep(), logger=log)
+    run_app(run, cfg, job=utils.sweep_job(), logger=log)
 
 
 def run(cfg):

@@ -54,7 +54,7 @@ def main(cfg):
         sys.path.insert(0, APP_DIR)
     import utils
 
-    run_app(run, cfg, sweep=utils.in_sweep(), logger=logging.getLogger("train_dynamics"))
+    run_app(run, cfg, job=utils.sweep_job(), logger=logging.getLogger("train_dynamics"))
 
 
 def run(cfg):

@@ -89,12 +89,15 @@ def make_loss(cfg, vae):
     )
 
 
-def in_sweep() -> bool:
-    """Whether this run is a job of a Hydra multirun (``-m``)."""
+def sweep_job() -> int | None:
+    """This run's number in its Hydra multirun (``-m``; the order of its job slot), or ``None``
+    for a single run."""
     from hydra.core.hydra_config import HydraConfig
     from hydra.types import RunMode
 
-    return HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN
+    if HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN:
+        return int(HydraConfig.get().job.num)
+    return None
 
 
 def sweep_jobs() -> int:
@@ -102,4 +105,4 @@ def sweep_jobs() -> int:
     a sweep or on Slurm): the app's threads are divided among them."""
     from hydra.core.hydra_config import HydraConfig
 
-    return runtime.sweep_jobs(HydraConfig.get().launcher) if in_sweep() else 1
+    return runtime.sweep_jobs(HydraConfig.get().launcher) if sweep_job() is not None else 1
