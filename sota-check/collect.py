@@ -408,12 +408,13 @@ def sweep(runs: Path, out_png: Path) -> str:
     return "\n".join(lines)
 
 
-def _log_times(log: Path) -> tuple[float, float | None, float]:
-    """A job log's first line, the line where it got its job slot (``None``: no slots), and
-    its last line, as epoch seconds (Hydra's ``[%Y-%m-%d %H:%M:%S,%f]`` prefix)."""
+def _log_times(log: Path) -> tuple[float, float | None, float, bool]:
+    """A job log's first line, the line where it got its job slot (``None``: none), its last
+    line, as epoch seconds (Hydra's ``[%Y-%m-%d %H:%M:%S,%f]`` prefix), and whether it waited
+    for a slot."""
     from datetime import datetime
 
-    times, slot = [], None
+    times, slot, waited = [], None, False
     for line in log.read_text(errors="replace").splitlines():
         if not line.startswith("[20"):
             continue
@@ -422,47 +423,57 @@ def _log_times(log: Path) -> tuple[float, float | None, float]:
         except ValueError:
             continue
         times.append(t)
+        waited = waited or "] - waiting for one of " in line
         if slot is None and "] - job slot " in line:
             slot = t
     if not times:
         raise ValueError(f"{log}: no time-stamped lines")
-    return times[0], slot, times[-1]
+    return times[0], slot, times[-1], waited
 
 
 def timeline(runs: Path, out_png: Path) -> str:
     """When each job of ``runs`` (every folder Hydra recorded) was started, got its job slot
-    (sweeps on the machine's job slots) and wrote its last log line: minutes from the first
-    job's start, and a Gantt chart. Below: the wall clock from the first start to the last end
-    and the jobs' running minutes summed (over the wall clock: how many ran at once on average)."""
+    (sweeps on the machine's job slots; "—": it was still waiting) and ended (its last results
+    file; "—": no results, still running or stopped, drawn to its last log line): minutes from
+    the first job's start, and a Gantt chart. Below: the wall clock from the first start to the
+    last line or result, and the jobs' running minutes summed (over the wall clock: how many ran
+    at once on average)."""
     import yaml
 
-    rows = []
+    rows = []  # (job, started, running from or None, ended or None, last seen)
     for record in sorted(runs.rglob(".hydra/hydra.yaml")):
         folder = record.parent.parent
         name = yaml.safe_load(record.read_text())["hydra"]["job"]["name"]
         log = folder / f"{name}.log"
-        if log.exists():
-            first, slot, last = _log_times(log)
-            rows.append((folder.relative_to(runs).as_posix(), first, slot or first, last))
+        if not log.exists():
+            continue
+        first, slot, last, waited = _log_times(log)
+        start = slot if slot is not None else (None if waited else first)
+        results = [f.stat().st_mtime for f in folder.glob("results*.json")]
+        end = max([last, *results]) if results else None
+        rows.append((folder.relative_to(runs).as_posix(), first, start, end, max([last, *results])))
     if not rows:
         return "No job logs under " + str(runs)
     t0 = min(r[1] for r in rows)
-    rows.sort(key=lambda r: (r[2], r[0]))
+
+    def minutes(t):
+        return "—" if t is None else f"{(t - t0) / 60:.1f}"
+
+    rows.sort(key=lambda r: (r[2] is None, r[2] or 0.0, r[0]))
     lines = [
         "| job | started (min) | running from (min) | ended (min) | ran (min) |",
         "|---|---|---|---|---|",
     ]
-    for job, first, start, end in rows:
-        lines.append(
-            f"| {job} | {(first - t0) / 60:.1f} | {(start - t0) / 60:.1f} | {(end - t0) / 60:.1f}"
-            f" | {(end - start) / 60:.1f} |"
-        )
-    wall = max(r[3] for r in rows) - t0
-    busy = sum(r[3] - r[2] for r in rows)
+    for job, first, start, end, _ in rows:
+        ran = "—" if start is None or end is None else f"{(end - start) / 60:.1f}"
+        lines.append(f"| {job} | {minutes(first)} | {minutes(start)} | {minutes(end)} | {ran} |")
+    wall = max(r[4] for r in rows) - t0
+    busy = sum(r[4] - r[2] for r in rows if r[2] is not None)
+    done = sum(r[3] is not None for r in rows)
     lines += [
         "",
-        f"{len(rows)} jobs, wall clock {wall / 60:.1f} min, running {busy / 60:.1f} job-minutes "
-        f"({busy / wall:.2f} jobs at once on average)",
+        f"{len(rows)} jobs ({done} with results), wall clock {wall / 60:.1f} min, running "
+        f"{busy / 60:.1f} job-minutes ({busy / wall:.2f} jobs at once on average)",
     ]
     import matplotlib
 
@@ -470,12 +481,14 @@ def timeline(runs: Path, out_png: Path) -> str:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(8, 0.35 * len(rows) + 1))
-    for i, (_job, first, start, end) in enumerate(rows):
-        ax.barh(i, (start - first) / 60, left=(first - t0) / 60, color="0.85")
-        ax.barh(i, (end - start) / 60, left=(start - t0) / 60, color="C0")
+    for i, (_job, first, start, end, seen) in enumerate(rows):
+        ax.barh(i, ((start or seen) - first) / 60, left=(first - t0) / 60, color="0.85")
+        if start is not None:
+            color = "C0" if end is not None else "C1"
+            ax.barh(i, (seen - start) / 60, left=(start - t0) / 60, color=color)
     ax.set_yticks(range(len(rows)), [r[0] for r in rows], fontsize=7)
     ax.invert_yaxis()
-    ax.set_xlabel("minutes (grey: waiting for a job slot)")
+    ax.set_xlabel("minutes (grey: waiting for a job slot; orange: no results)")
     fig.tight_layout()
     tmp = out_png.with_suffix(".tmp.png")
     fig.savefig(tmp, dpi=100)

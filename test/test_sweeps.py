@@ -280,7 +280,7 @@ def test_sweeps_of_two_apps_share_the_machines_job_slots(tmp_path):
             ["maze2d-umaze/bc/seed0", "maze2d-umaze/bc/seed1"], key=lambda j: spans[f"bc{j[-1]}"]
         ),
     ]
-    assert "4 jobs, wall clock" in timeline
+    assert "4 jobs (4 with results), wall clock" in timeline
 
 
 def _processes_in(folder: Path) -> list[int]:

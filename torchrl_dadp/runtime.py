@@ -205,6 +205,9 @@ class JobSlots:
     so a crashed job blocks nothing. One machine only (the tickets name local process ids):
     Slurm has its own queue.
 
+    A waiting job looks at the queue every ``poll`` seconds (a job starts at most that long
+    after its turn comes; waiting costs a job 0.1–1 % of a core at 0.2 s).
+
     :data:`JOB_SLOTS_ENV` (``"FOLDER:SLOTS"``) turns it on for the apps' sweep jobs
     (:func:`run_app`; ``sota-check/common.sh`` sets it for ``JOBS`` > 1 on the local launcher).
 
@@ -216,7 +219,7 @@ class JobSlots:
         0
     """
 
-    def __init__(self, folder, slots: int, poll: float = 0.2):
+    def __init__(self, folder, slots: int, poll: float = 1.0):
         from pathlib import Path
 
         if not (isinstance(slots, int) and slots >= 1):
