@@ -217,30 +217,32 @@ def _log_time(line: str) -> float:
     return datetime.strptime(stamp, "%Y-%m-%d %H:%M:%S,%f").timestamp()
 
 
+SCRIPT_SMOKE = [a for a in SMOKE if not a.startswith(("preset=", "threads="))]  # common.sh's
+
+
+def _table_script(path: Path, *lines: str) -> Path:
+    """A sota-check script at ``path``: the smoke preset, seeds 0 and 1, ``JOBS=2`` (its sweeps on
+    the machine's two job slots), 5000-step data, then ``lines``."""
+    header = ["PRESET=smoke", 'SEEDS="0 1"', "JOBS=2", "DATA_STEPS=5000"]
+    path.write_text(
+        "\n".join([*header, f"source {ROOT / 'sota-check' / 'common.sh'}", *lines]) + "\n"
+    )
+    return path
+
+
 def test_sweeps_of_two_apps_share_the_machines_job_slots(tmp_path):
     """sota-check's local launcher with JOBS=2: a DADP sweep and a baseline sweep (two jobs each)
     start at once in the background and their jobs share the machine's two job slots, in one
     queue: the DADP jobs first (the script's first sweep), never more than two jobs at a time;
     the sweeps' output in their logs; collect.py's timeline of the jobs once both ended."""
     runs, cache = tmp_path / "runs", tmp_path / "cache"
-    smoke = [a for a in SMOKE if not a.startswith(("preset=", "threads="))]
-    script = tmp_path / "two_sweeps.sh"
-    script.write_text(
-        "\n".join(
-            [
-                "PRESET=smoke",
-                'SEEDS="0 1"',
-                "JOBS=2",
-                "DATA_STEPS=5000",
-                f"source {ROOT / 'sota-check' / 'common.sh'}",
-                f"dadp_sweep task=maze2d-umaze {' '.join(smoke)} data.cache={cache}",
-                "baseline_sweep task=maze2d-umaze algo=bc optim.steps=20 optim.batch_size=32 "
-                f"network.layers=1 eval.episodes=2 env.max_episode_steps=30 data.cache={cache}",
-                f'collect timeline "{tmp_path / "timeline.md"}"',
-                "finish",
-            ]
-        )
-        + "\n"
+    script = _table_script(
+        tmp_path / "two_sweeps.sh",
+        f"dadp_sweep task=maze2d-umaze {' '.join(SCRIPT_SMOKE)} data.cache={cache}",
+        "baseline_sweep task=maze2d-umaze algo=bc optim.steps=20 optim.batch_size=32 "
+        f"network.layers=1 eval.episodes=2 env.max_episode_steps=30 data.cache={cache}",
+        f'collect timeline "{tmp_path / "timeline.md"}"',
+        "finish",
     )
     out = subprocess.run(
         ["bash", str(script)],
@@ -300,22 +302,11 @@ def test_a_table_script_that_stops_takes_its_background_sweeps_with_it(tmp_path)
     with its joblib workers (a worker outlives its launcher killed alone and would go on
     training): once the script has exited no process is left in the run folders."""
     runs = tmp_path / "runs"
-    smoke = [a for a in SMOKE if not a.startswith(("preset=", "threads="))]
-    script = tmp_path / "fails.sh"
-    script.write_text(
-        "\n".join(
-            [
-                "PRESET=smoke",
-                'SEEDS="0 1"',
-                "JOBS=2",
-                "DATA_STEPS=5000",
-                f"source {ROOT / 'sota-check' / 'common.sh'}",
-                f"dadp_sweep task=maze2d-umaze {' '.join(smoke)} diffusion.steps=100000 "
-                f"data.cache={tmp_path / 'cache'}",
-                "false  # a failing step: set -e ends the script",
-            ]
-        )
-        + "\n"
+    script = _table_script(
+        tmp_path / "fails.sh",
+        f"dadp_sweep task=maze2d-umaze {' '.join(SCRIPT_SMOKE)} diffusion.steps=100000 "
+        f"data.cache={tmp_path / 'cache'}",
+        "false  # a failing step: set -e ends the script",
     )
     out = subprocess.run(
         ["bash", str(script)], env=_env(RUNS=str(runs)), capture_output=True, text=True, timeout=300
