@@ -26,8 +26,11 @@ JOBS=${JOBS:-1}
 THREADS=${THREADS:-}
 mkdir -p "$RUNS" "$RESULTS"
 export MPLBACKEND=Agg
+# SLOTS=1: the local launcher with JOBS > 1, where the sweeps share the machine's job slots
+SLOTS=0
+if [ "$LAUNCHER" = local ] && [ "$JOBS" -gt 1 ]; then SLOTS=1; fi
 if [ -n "$THREADS" ]; then export OMP_NUM_THREADS=$THREADS
-elif [ "$LAUNCHER" = local ] && [ "$JOBS" -gt 1 ]; then  # the libraries' own thread pools too
+elif [ "$SLOTS" = 1 ]; then  # the libraries' own thread pools too
   OMP_NUM_THREADS=$(($(nproc 2>/dev/null || getconf _NPROCESSORS_ONLN) / JOBS))
   export OMP_NUM_THREADS=$((OMP_NUM_THREADS > 0 ? OMP_NUM_THREADS : 1))
 fi
@@ -48,6 +51,11 @@ common_args() {
   if [ -n "${DATA_STEPS:-}" ]; then echo "data.steps=$DATA_STEPS"; fi
 }
 
+# n_jobs_arg: a sweep in this shell on the local launcher runs JOBS jobs at once
+n_jobs_arg() {
+  if [ "$LAUNCHER" = local ]; then echo "hydra.launcher.n_jobs=$JOBS"; fi
+}
+
 # sweep APP OVERRIDES...: one multirun of APP. On the local launcher with JOBS > 1 it starts in the
 # background, its jobs queued for the machine's JOBS job slots behind those of the sweeps before
 # it (collect and finish wait for it); else it runs now, in this shell.
@@ -58,7 +66,7 @@ SWEEP_PROCS=${SWEEP_PROCS:-8}
 sweep() {
   local app=$1
   shift
-  if [ "$LAUNCHER" = local ] && [ "$JOBS" -gt 1 ]; then
+  if [ "$SLOTS" = 1 ]; then
     local jobs log slots
     jobs=$(sweep_size "$@")
     if [ "$jobs" -gt "$SWEEP_PROCS" ]; then jobs=$((SWEEP_PROCS > JOBS ? SWEEP_PROCS : JOBS)); fi
@@ -73,9 +81,8 @@ sweep() {
     SWEEP_LOGS+=("$log")
     queued "$SWEEP_COUNT" "$jobs" "$!" "$slots/registered"
   else
-    local n_jobs=()
-    if [ "$LAUNCHER" = local ]; then n_jobs=(hydra.launcher.n_jobs="$JOBS"); fi
-    python "$app" -m "$@" "${n_jobs[@]}" || FAILED=1
+    # shellcheck disable=SC2046
+    python "$app" -m "$@" $(n_jobs_arg) || FAILED=1
   fi
   SWEEP_COUNT=$((SWEEP_COUNT + 1))
 }

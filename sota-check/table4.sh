@@ -41,7 +41,8 @@ for task in $TASKS; do
   fi
   # shellcheck disable=SC2046
   python examples/dynamics/train_dynamics.py -m data.task="$task" data.steps="$(data_steps "$task")" \
-    optim.steps="$STEPS" $(common_args | grep -v '^data.steps=') hydra.sweep.dir="$RUNS/table4" \
+    optim.steps="$STEPS" $(common_args | grep -v '^data.steps=') $(n_jobs_arg) \
+    hydra.sweep.dir="$RUNS/table4" \
     "${extra[@]}" || { FAILED=1; echo "failed $task: see $RUNS/table4/$task/train_dynamics.log" | tee -a "$out.tmp"; continue; }
   { echo "### $task"; echo; cat "$RUNS/table4/$task/table4.md"; echo; } >> "$out.tmp"
 done
