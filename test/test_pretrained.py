@@ -252,6 +252,7 @@ def test_the_card_records_the_task_and_scores_and_evaluation_repeats_them(run, t
         env={**os.environ, "MPLBACKEND": "Agg"},
     )
     assert cli.returncode == 0, cli.stderr
+    assert "RuntimeWarning" not in cli.stderr, cli.stderr  # the package's __main__, run once
     assert f"| dadp-f | {first['score_mean']:.1f} ± {first['score_se']:.1f} | 2 |" in cli.stdout
     assert main(["evaluate", "pretrained:nowhere"]) == 2
     assert "no pretrained planner of that name" in capsys.readouterr().err

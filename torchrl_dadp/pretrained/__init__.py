@@ -67,7 +67,7 @@ __all__ = [
     "dequantize",
 ]
 
-PRETRAINED_DIR = Path(__file__).resolve().parent / "assets" / "pretrained"
+PRETRAINED_DIR = Path(__file__).resolve().parents[1] / "assets" / "pretrained"
 # the SHA-256 of every shipped bundle (sha256sum's format), checked when one is read
 DIGESTS_FILE = PRETRAINED_DIR / "SHA256SUMS"
 BUNDLE_FORMAT = "torchrl_dadp.pretrained"
@@ -628,10 +628,3 @@ def main(argv=None) -> int:
         print(f"error: {err}", file=sys.stderr)
         return 2
 
-
-if __name__ == "__main__":
-    # run as the package's module, not as __main__: a second copy of this file would define a
-    # second PretrainedBundle class beside the one torchrl_dadp.loading imports
-    from torchrl_dadp.pretrained import main as _main
-
-    raise SystemExit(_main())
