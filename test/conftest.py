@@ -31,14 +31,21 @@ for _name in ("gymnasium_robotics", "pettingzoo"):
         pass
 
 
-def example_utils(example: str):
-    """``examples/<example>/utils.py`` as a module of its own name (``<example>_utils``): the examples'
-    factory files are all called ``utils``, so a plain import would return whichever came first."""
-    path = Path(__file__).resolve().parents[1] / "examples" / example / "utils.py"
-    spec = importlib.util.spec_from_file_location(f"{example}_utils", path)
+def module_from_file(path: str | Path, name: str | None = None):
+    """The Python file ``path`` (relative: to the repository root) imported as a module named
+    ``name`` (its stem by default): the scripts of ``benchmarks/`` and ``examples/``, which are
+    not a package."""
+    path = Path(__file__).resolve().parents[1] / path
+    spec = importlib.util.spec_from_file_location(name or path.stem, path)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
+
+
+def example_utils(example: str):
+    """``examples/<example>/utils.py`` as a module of its own name (``<example>_utils``): the examples'
+    factory files are all called ``utils``, so a plain import would return whichever came first."""
+    return module_from_file(Path("examples") / example / "utils.py", f"{example}_utils")
 
 
 def example_config(example: str, overrides=()):

@@ -547,14 +547,9 @@ def test_inverse_rule_from_the_nearest_planned_state():
 
 
 def _bench():
-    import importlib.util
-    from pathlib import Path
+    from conftest import module_from_file
 
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / "alignment_options.py"
-    spec = importlib.util.spec_from_file_location("alignment_options", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return module_from_file("benchmarks/alignment_options.py")
 
 
 def test_pooled_seeds_and_the_claim_rule(tmp_path):

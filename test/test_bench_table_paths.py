@@ -3,21 +3,18 @@ comparison of the two paths' scores and tables."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
 import os
 from pathlib import Path
 
+from conftest import module_from_file
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def _module():
-    path = ROOT / "benchmarks" / "bench_table_paths.py"
-    spec = importlib.util.spec_from_file_location("bench_table_paths", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return module_from_file("benchmarks/bench_table_paths.py")
 
 
 def test_spawner_plan_runs_every_sweep_job_alone_in_the_folder_its_sweep_gives_it(tmp_path):

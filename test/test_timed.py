@@ -2,23 +2,20 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+from conftest import module_from_file
 
 TIMED = Path(__file__).resolve().parents[1] / "benchmarks" / "timed.py"
 pytestmark = pytest.mark.skipif(not Path("/proc/stat").exists(), reason="Linux /proc/stat")
 
 
 def _module():
-    spec = importlib.util.spec_from_file_location("timed", TIMED)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return module_from_file("benchmarks/timed.py")
 
 
 def test_shares_fold_the_states_into_user_system_idle_iowait_steal():
