@@ -37,12 +37,17 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 APPS = ("examples/dadp/dadp.py", "examples/baselines/offline.py", "examples/sac/sac.py")
-# the recorder: app, collect.py and benchmark calls are written down, every other python call runs
+# the recorder: app, collect.py, benchmark and pretrained-CLI calls are written down (with the
+# SAC_RUN_* / TORCHRL_DADP_* variables they ran with); every other python call runs
 SHIM = f"""#!{sys.executable}
 import json, os, sys
 args = sys.argv[1:]
-if args and (args[0].startswith(("examples/", "benchmarks/")) or args[0] == "sota-check/collect.py"):
-    env = {{k: v for k, v in os.environ.items() if k.startswith("SAC_RUN_")}}
+if args and (
+    args[0].startswith(("examples/", "benchmarks/"))
+    or args[0] == "sota-check/collect.py"
+    or args[:2] == ["-m", "torchrl_dadp.pretrained"]
+):
+    env = {{k: v for k, v in os.environ.items() if k.startswith(("SAC_RUN_", "TORCHRL_DADP_"))}}
     with open(os.environ["BENCH_CALLS"], "a") as f:
         f.write(json.dumps({{"args": args, "env": env}}) + "\\n")
     sys.exit(0)
@@ -70,8 +75,12 @@ def script_env(settings: dict, path_dir: Path) -> dict:
     }
 
 
-def record_calls(script: Path, env: dict, work: Path) -> list[dict]:
-    """The app and ``collect.py`` calls ``bash script`` makes in ``env``, in order, nothing run."""
+def record_calls(
+    script: Path, env: dict, work: Path, *args: str, timeout: float | None = None
+) -> tuple[list[dict], str]:
+    """The app, ``collect.py`` and pretrained-CLI calls ``bash script args...`` makes in ``env``,
+    in order (``{"args": argv, "env": its SAC_RUN_* / TORCHRL_DADP_* variables}``), nothing
+    trained; and the script's stderr."""
     bin_dir = work / "bin"
     bin_dir.mkdir(parents=True, exist_ok=True)
     (bin_dir / "python").write_text(SHIM)
@@ -79,10 +88,13 @@ def record_calls(script: Path, env: dict, work: Path) -> list[dict]:
     calls = work / "calls.jsonl"
     calls.unlink(missing_ok=True)
     env = {**env, "PATH": f"{bin_dir}{os.pathsep}{env['PATH']}", "BENCH_CALLS": str(calls)}
-    done = subprocess.run(["bash", str(script)], env=env, capture_output=True, text=True)
+    done = subprocess.run(
+        ["bash", str(script), *args], env=env, capture_output=True, text=True, timeout=timeout
+    )
     if done.returncode:
-        raise SystemExit(f"{script}: the dry run failed:\n{done.stderr[-3000:]}")
-    return [json.loads(line) for line in calls.read_text().splitlines()]
+        raise RuntimeError(f"{script}: the dry run failed:\n{done.stderr[-3000:]}")
+    lines = calls.read_text().splitlines() if calls.exists() else []
+    return [json.loads(line) for line in lines], done.stderr
 
 
 def expand(args: list[str]) -> list[list[str]]:
@@ -125,17 +137,15 @@ def spawner_job(job: list[str], env: dict) -> list[str]:
     (the folder the sweep gives that job)."""
     app, overrides = job[0], job[1:]
     sweep_dir = [o.split("=", 1)[1] for o in overrides if o.startswith("hydra.sweep.dir=")]
-    kept = [o for o in overrides if not o.startswith(("hydra/launcher=", "hydra.launcher."))]
+    kept = [
+        o
+        for o in overrides
+        if not o.startswith(("hydra/launcher=", "hydra.launcher.", "hydra.sweep.dir="))
+    ]
     if not sweep_dir:
         return ["python", app, *kept]
-    cfg = compose(app, [o for o in kept if not o.startswith("hydra.sweep.dir=")], env, True)
-    run_dir = f"{sweep_dir[-1]}/{cfg.hydra.sweep.subdir}"
-    return [
-        "python",
-        app,
-        *(o for o in kept if not o.startswith("hydra.sweep.dir=")),
-        f"hydra.run.dir={run_dir}",
-    ]
+    subdir = compose(app, kept, env, hydra=True).hydra.sweep.subdir
+    return ["python", app, *kept, f"hydra.run.dir={sweep_dir[-1]}/{subdir}"]
 
 
 def spawner_plan(calls: list[dict], settings: dict) -> list[tuple[str, list[str], dict]]:
@@ -149,8 +159,9 @@ def spawner_plan(calls: list[dict], settings: dict) -> list[tuple[str, list[str]
     )
     plan = []
     for call in calls:
-        args, env = call["args"], dict(call["env"])
-        if threads:
+        args = call["args"]
+        env = {k: v for k, v in call["env"].items() if not k.startswith("TORCHRL_DADP_")}
+        if threads:  # the spawner's jobs share no job slots: their threads are set here
             env["OMP_NUM_THREADS"] = threads
         if args[0] in APPS:
             for job in expand(args):
@@ -294,7 +305,7 @@ def main() -> int:
         parser.error(f"--out {out}: holds an earlier run (sweep/, spawner/): give a new folder")
     timed = _timed()
     envs = {p: script_env(settings, out / p) for p in ("sweep", "spawner")}
-    plan = spawner_plan(record_calls(script, envs["spawner"], out / "dry"), settings)
+    plan = spawner_plan(record_calls(script, envs["spawner"], out / "dry")[0], settings)
     print(f"{sum(k == 'job' for k, *_ in plan)} jobs; datasets: {warm_up(plan)}", flush=True)
 
     records = {p: {} for p in ("sweep", "spawner")}

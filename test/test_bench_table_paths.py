@@ -21,7 +21,7 @@ def test_spawner_plan_runs_every_sweep_job_alone_in_the_folder_its_sweep_gives_i
     bench = _module()
     settings = {"THREADS": "1", "SEEDS": "0 1", "ALGOS": "td3bc cql"}
     env = bench.script_env(settings, tmp_path / "spawner")
-    calls = bench.record_calls(ROOT / "sota-check" / "mini.sh", env, tmp_path / "dry")
+    calls, _ = bench.record_calls(ROOT / "sota-check" / "mini.sh", env, tmp_path / "dry")
     plan = bench.spawner_plan(calls, settings)
     kinds = [kind for kind, *_ in plan]
     assert kinds == ["job"] * 6 + ["step"] * 3  # 2 DADP seeds, 2 algorithms x 2 seeds; 3 tables
@@ -52,7 +52,7 @@ def test_spawner_plan_divides_the_cpus_among_jobs_when_no_threads_are_set(tmp_pa
     bench = _module()
     settings = {"JOBS": "2", "SEEDS": "0", "ALGOS": "bc"}
     env = bench.script_env(settings, tmp_path / "spawner")
-    calls = bench.record_calls(ROOT / "sota-check" / "mini.sh", env, tmp_path / "dry")
+    calls, _ = bench.record_calls(ROOT / "sota-check" / "mini.sh", env, tmp_path / "dry")
     threads = str(max(1, (os.cpu_count() or 1) // 2))
     jobs = [
         (argv, extra) for kind, argv, extra in bench.spawner_plan(calls, settings) if kind == "job"

@@ -11,25 +11,13 @@ import sys
 from pathlib import Path
 
 import pytest
-from conftest import example_config, example_utils
+from conftest import example_config, example_utils, module_from_file
 from omegaconf import OmegaConf
 
 ROOT = Path(__file__).resolve().parents[1]
-SHIM = f"""#!{sys.executable}
-import json, os, sys
-args = sys.argv[1:]
-if args and (
-    args[0].startswith("examples/")
-    or args[0].startswith("benchmarks/")
-    or args[0] == "sota-check/collect.py"
-    or args[:2] == ["-m", "torchrl_dadp.pretrained"]
-):
-    env = {{k: v for k, v in os.environ.items() if k.startswith(("SAC_RUN_", "TORCHRL_DADP_"))}}
-    with open(os.environ["SHIM_CALLS"], "a") as f:
-        f.write(json.dumps({{"args": args, "env": env}}) + "\\n")
-    sys.exit(0)
-os.execv(sys.executable, [sys.executable, *args])
-"""
+# the dry runs' recorder and sweep expansion: the ones the two-paths benchmark rebuilds the
+# spawner's calls from
+BENCH = module_from_file("benchmarks/bench_table_paths.py")
 APPS = {
     "examples/dadp/dadp.py": "dadp",
     "examples/baselines/offline.py": "baselines",
@@ -56,46 +44,27 @@ def _call(record: dict) -> Call:
 def dry_run(script: str, tmp_path: Path, *args: str, **env) -> tuple[list[Call], str]:
     """The app calls ``sota-check/<script> args...`` makes, in order (nothing is trained), and its
     stderr."""
-    shim_dir = tmp_path / "bin"
-    shim_dir.mkdir(exist_ok=True)
-    (shim_dir / "python").write_text(SHIM)
-    (shim_dir / "python").chmod(0o755)
-    calls = tmp_path / f"{script}.calls"
-    calls.unlink(missing_ok=True)
     run_env = {
         **os.environ,
-        "PATH": f"{shim_dir}{os.pathsep}{os.environ['PATH']}",
-        "SHIM_CALLS": str(calls),
         "RUNS": str(tmp_path / "runs"),
         "RESULTS": str(tmp_path / "results"),
         **env,
     }
-    out = subprocess.run(
-        ["bash", str(ROOT / "sota-check" / script), *args],
-        env=run_env,
-        capture_output=True,
-        text=True,
-        timeout=900,  # a hang guard: table2.sh starts ~80 Pythons, minutes on a loaded machine
+    # timeout: a hang guard (table2.sh starts ~80 Pythons, minutes on a loaded machine)
+    calls, stderr = BENCH.record_calls(
+        ROOT / "sota-check" / script, run_env, tmp_path, *args, timeout=900
     )
-    assert out.returncode == 0, out.stderr
-    return [_call(json.loads(line)) for line in calls.read_text().splitlines()], out.stderr
+    return [_call(record) for record in calls], stderr
 
 
 def jobs(call: Call) -> list[Call]:
     """The jobs of one app call: a sweep (``-m``) expanded as Hydra's basic sweeper expands it
     (every combination of the comma lists), or the one run."""
-    if "-m" not in call:
-        return [call]
-    from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
-    from hydra.core.override_parser.overrides_parser import OverridesParser
-
-    overrides = OverridesParser.create().parse_overrides([a for a in call[1:] if a != "-m"])
     out = []
-    for batch in BasicSweeper.split_arguments(overrides, None):
-        for job in batch:
-            one = Call([call[0], *job])
-            one.env = call.env
-            out.append(one)
+    for job in BENCH.expand(list(call)):
+        one = Call(job)
+        one.env = call.env
+        out.append(one)
     return out
 
 
