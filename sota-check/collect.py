@@ -17,7 +17,8 @@ over seeds (over episodes when there is one seed). Missing runs are shown as "â€
 A job that started (Hydra recorded it: ``.hydra/``) but wrote no results failed or is still
 running; a Slurm / submitit job that never finished left its logs in ``.submitit/<job id>/``.
 Each is named with its log under "Jobs without results", on stderr and at the end of the table,
-and the table is written for the rest.
+and the table is written for the rest. Where the jobs recorded their machine (``results.json``'s
+``machine``), the tables end with the machines and stacks they ran on ("Ran on: ...").
 """
 
 from __future__ import annotations
@@ -499,6 +500,25 @@ def timeline(runs: Path, out_png: Path) -> str:
 KINDS = ("table1", "table2", "table3", "sweep", "curve", "seeds", "timeline")
 
 
+def machines(runs: Path) -> list[str]:
+    """One line per distinct machine and stack the jobs of ``runs`` ran on (``results*.json``'s
+    ``machine``, written by the apps; older runs without it are not counted): a table's numbers
+    compare with another's to the digit only where these match."""
+    seen: dict[str, int] = {}
+    for path in sorted(runs.rglob("results*.json")):
+        record = _load(path).get("machine")
+        if not isinstance(record, dict):
+            continue
+        packages = record.get("packages", {})
+        flags = ", ".join(record.get("cpu_flags") or []) or "flags unknown"
+        line = (
+            f"{record.get('cpu')} ({flags}; ATen {record.get('cpu_capability')}), "
+            f"torch {packages.get('torch')}, mujoco {packages.get('mujoco')}"
+        )
+        seen[line] = seen.get(line, 0) + 1
+    return [f"{line}: {n} result file{'s' * (n != 1)}" for line, n in seen.items()]
+
+
 def main(argv: list[str]) -> int:
     if len(argv) != 3 or argv[0] not in KINDS:
         print(__doc__, file=sys.stderr)
@@ -519,6 +539,9 @@ def main(argv: list[str]) -> int:
         )
         for line in unfinished:
             print(f"collect: {line}", file=sys.stderr)
+    ran_on = machines(runs) if kind not in ("sweep", "curve", "timeline") else []
+    if ran_on:
+        text += "\n\nRan on: " + "; ".join(ran_on) + "."
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_suffix(".tmp")
     tmp.write_text(text + "\n")

@@ -414,6 +414,11 @@ def test_dadp_pipeline_stages_and_skip(tmp_path, task):
     for kind in ("forward", "inverse"):
         assert list((run / "logs" / f"{exp}_{kind}" / "scalars").rglob("*mse_normalized*"))
     record = json.loads((run / "results.json").read_text())
+    # what produced the numbers: the stack and the kernels torch dispatched to on this CPU
+    import torch
+
+    assert record["machine"]["packages"]["torch"] == torch.__version__
+    assert record["machine"]["cpu_capability"] == torch.backends.cpu.get_cpu_capability()
     # every variant's plans were checked in the simulator and tabled beside E under the VAEs
     assert (run / "plan_check.png").exists() and "sim MSE raw" in out
     for variant in ("diffuser", "dadp-f", "dadp-i"):
@@ -619,6 +624,9 @@ def test_offline_baselines_share_the_dadp_data(tmp_path, algo):
     assert f"| {algo} |" in out
     record = json.loads((tmp_path / "run" / "results.json").read_text())
     assert record["episodes"] == 2 and record["score_name"] == "maze2d-umaze-pointmaze"
+    import mujoco
+
+    assert record["machine"]["packages"]["mujoco"] == mujoco.__version__
     # the score is the episode return normalized by our env's references, D4RL's constants beside it
     from torchrl_dadp.data import normalized_score
 

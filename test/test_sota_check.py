@@ -271,7 +271,13 @@ def test_collect_seeds_pairs_each_seed_and_pools_the_differences(tmp_path):
                 "diffuser": {**base, "scores": base_scores},
                 "dadp-f": aligned,
                 "dadp-i": inverse,
-            }
+            },
+            "machine": {  # runtime.machine_record()'s fields: the two seeds on two hosts
+                "cpu": "AMD EPYC",
+                "cpu_flags": ["avx2", "fma"] + ["avx512f"] * seed,
+                "cpu_capability": ["AVX2", "AVX512"][seed],
+                "packages": {"torch": "2.13.0+cpu", "mujoco": "4.2.0"},
+            },
         }
         (folder / "results.json").write_text(json.dumps(record))
     (runs / "hopper-medium" / "iql" / "seed0").mkdir(parents=True)  # baselines are not seeds
@@ -283,6 +289,10 @@ def test_collect_seeds_pairs_each_seed_and_pools_the_differences(tmp_path):
     )
     text = out.read_text()
     assert "| hopper-medium | 0 | diffuser | 30.0 ± 1.0 (10) | 310 | – | – | – | – |" in text
+    assert text.rstrip().endswith(
+        "Ran on: AMD EPYC (avx2, fma; ATen AVX2), torch 2.13.0+cpu, mujoco 4.2.0: 1 result file; "
+        "AMD EPYC (avx2, fma, avx512f; ATen AVX512), torch 2.13.0+cpu, mujoco 4.2.0: 1 result file."
+    )
     assert (
         "| hopper-medium | 1 | dadp-f | 34.0 ± 1.0 (10) | 310 | +4.0 ± 0.5 | 1.25 | 1.5 | 7 |"
         in text

@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import ctypes
 import ctypes.util
+import platform
+from importlib import metadata
 
 import torch
 
@@ -25,6 +27,7 @@ __all__ = [
     "RUN_LOCK",
     "RunFolderInUse",
     "keep_freed_memory",
+    "machine_record",
     "resolve_device",
     "run_app",
     "eval_seed",
@@ -107,6 +110,66 @@ def resolve_device(name: str | None) -> torch.device:
     elif device.type != "cpu":
         raise ValueError(f"device={name!r}: only cpu, cuda and mps devices are supported")
     return device
+
+
+RECORDED_PACKAGES = ("torch", "torchrl", "tensordict", "numpy", "mujoco", "gymnasium", "h5py")
+# the instruction sets that pick oneDNN's and MKL's kernels (a virtual machine's CPU model name
+# is often only the vendor's family, "AMD EPYC", whichever host it runs on)
+RECORDED_CPU_FLAGS = ("avx2", "fma", "avx512f", "avx512_bf16", "avx512_vnni", "amx_tile", "amx_bf16")
+
+
+def machine_record() -> dict:
+    """What produced a run's numbers: package versions, the CPU and the kernels torch dispatches to.
+
+    One command gives the same scores twice on one machine and stack; on another CPU (or another
+    host under the same virtual CPU's name) float kernels may round differently and the episodes
+    diverge, so the apps write this beside their scores (``results.json``'s ``machine``). ``cpu_capability`` is ATen's dispatch level
+    (``torch.backends.cpu.get_cpu_capability()``: ``"DEFAULT"``, ``"AVX2"``, ``"AVX512"``, ...),
+    ``cpu_flags`` which of :data:`RECORDED_CPU_FLAGS` the CPU has (Linux; ``None`` elsewhere);
+    a package that is not installed is ``None``.
+
+    Examples:
+        >>> record = machine_record()
+        >>> record["packages"]["torch"] == torch.__version__, record["threads"] == torch.get_num_threads()
+        (True, True)
+    """
+    packages = {}
+    for name in RECORDED_PACKAGES:
+        try:
+            packages[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            packages[name] = None
+    packages["torch"] = torch.__version__  # the build string (+cpu, +cu128), not only the release
+    cpu, flags = _cpu_info()
+    return {
+        "python": platform.python_version(),
+        "packages": packages,
+        "platform": platform.platform(),
+        "cpu": cpu,
+        "cpu_flags": flags,
+        "cpu_capability": torch.backends.cpu.get_cpu_capability(),
+        "threads": torch.get_num_threads(),
+    }
+
+
+def _cpu_info() -> tuple[str, list[str] | None]:
+    """The CPU's model name and recorded flags (``/proc/cpuinfo``; elsewhere
+    ``platform.processor()`` and ``None``)."""
+    model, flags = None, None
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                key, _, value = line.partition(":")
+                if key.strip() == "model name" and model is None:
+                    model = value.strip()
+                elif key.strip() == "flags" and flags is None:
+                    have = set(value.split())
+                    flags = [flag for flag in RECORDED_CPU_FLAGS if flag in have]
+                if model is not None and flags is not None:
+                    break
+    except OSError:
+        pass
+    return model or platform.processor() or platform.machine(), flags
 
 
 def eval_seed(eval_seed: int | None, seed: int) -> int:

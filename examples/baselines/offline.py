@@ -138,6 +138,7 @@ def run(cfg):
     print(header + "\n" + row)
     write_text_atomic("results.md", header + "\n" + row + "\n")
     record = {"algo": cfg.algo.name, "score_name": task.score_name, "d4rl_score": d4rl, **summary}
+    record["machine"] = runtime.machine_record()
     write_text_atomic("results.json", json.dumps(record, indent=1) + "\n")
 
 

@@ -333,6 +333,7 @@ def write_results(cfg, rows, series, checks, held_out, suffix):
         "variants": dict(rows),
         "dynamics_held_out": held_out,
         "config": OmegaConf.to_container(cfg, resolve=True),
+        "machine": runtime.machine_record(),
     }
     write_text_atomic(f"results{suffix}.json", json.dumps(record, indent=1) + "\n")
     written = [f"results{suffix}.md", f"results{suffix}.json", "e_eval.png", "plan_check.png"]
