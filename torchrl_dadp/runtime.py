@@ -123,10 +123,11 @@ def machine_record() -> dict:
 
     One command gives the same scores twice on one machine and stack; on another CPU (or another
     host under the same virtual CPU's name) float kernels may round differently and the episodes
-    diverge, so the apps write this beside their scores (``results.json``'s ``machine``). ``cpu_capability`` is ATen's dispatch level
-    (``torch.backends.cpu.get_cpu_capability()``: ``"DEFAULT"``, ``"AVX2"``, ``"AVX512"``, ...),
-    ``cpu_flags`` which of :data:`RECORDED_CPU_FLAGS` the CPU has (Linux; ``None`` elsewhere);
-    a package that is not installed is ``None``.
+    diverge, so the apps write this beside their scores (``results.json``'s ``machine``).
+    ``cpu_capability`` is ATen's dispatch level (``torch.backends.cpu.get_cpu_capability()``:
+    ``"DEFAULT"``, ``"AVX2"``, ``"AVX512"``, ...), ``cpu_flags`` which of
+    :data:`RECORDED_CPU_FLAGS` the CPU has (Linux; ``None`` elsewhere); a package that is not
+    installed is ``None``.
 
     Examples:
         >>> record = machine_record()
