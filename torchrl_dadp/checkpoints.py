@@ -46,6 +46,8 @@ __all__ = [
     "save_planner_spec",
     "build_planner",
     "read_run_planner",
+    "snapshot_path",
+    "snapshots_of",
 ]
 
 FORMAT_VERSION = 1
@@ -274,6 +276,22 @@ def dynamics_from_payload(ckpt, *, kind=None, observation_dim=None, action_dim=N
 # A whole trained planner (the DADP app's run folder)
 
 PLANNER_FILE = "planner.json"
+SNAPSHOTS = "snapshots"  # checkpoints/snapshots/diffusion_<update>.pt: the EMA model along training
+
+
+def snapshot_path(checkpoints, update: int) -> Path:
+    """Where a run's diffusion snapshot at ``update`` lives: ``<checkpoints>/snapshots/diffusion_<update>.pt``
+    (eight digits, so that names sort by update)."""
+    return Path(checkpoints) / SNAPSHOTS / f"diffusion_{int(update):08d}.pt"
+
+
+def snapshots_of(source) -> list[int]:
+    """The update counts of a run's diffusion snapshots (``diffusion.snapshots`` of the app), sorted;
+    ``source`` is the run folder or its ``checkpoints/``."""
+    source = Path(source).expanduser()
+    folder = source / "checkpoints" if (source / "checkpoints").is_dir() else source
+    return sorted(int(p.stem.split("_")[1]) for p in (folder / SNAPSHOTS).glob("diffusion_*.pt"))
+
 
 
 def check_named_planners(spec: PlannerSpec, named: Mapping[str, Mapping] | None) -> dict:
@@ -406,18 +424,25 @@ def build_planner(
     return planner.to(torch.device("cpu") if device is None else device).eval()
 
 
-def read_run_planner(source, *, tag: str = "", use_ema: bool = True):
+def read_run_planner(
+    source, *, tag: str = "", use_ema: bool = True, snapshot: int | None = None
+):
     """``(origin, payload, build)`` of a DADP run folder (or its ``checkpoints/``): the planner
     settings of evaluation ``tag`` and a function that builds its components, for
-    :func:`build_planner`."""
+    :func:`build_planner`. ``snapshot``: the diffusion model saved at that update count
+    (:func:`snapshot_path`) instead of the finished one."""
     name = f"planner_{check_file_name(tag, 'tag')}.json" if tag else PLANNER_FILE
     folder = _planner_folder(source, name)
     payload = _read_planner_payload(folder / name, tag)
-    payloads = {
-        part: load_checkpoint(folder / f"{part}.pt")
-        for part in ("diffusion", "return", "forward", "inverse")
-        if (folder / f"{part}.pt").is_file()
-    }
+    files = {part: folder / f"{part}.pt" for part in ("diffusion", "return", "forward", "inverse")}
+    if snapshot is not None:
+        files["diffusion"] = snapshot_path(folder, snapshot)
+        if not files["diffusion"].is_file():
+            raise FileNotFoundError(
+                f"{files['diffusion'].resolve()}: no snapshot at update {snapshot} (this run has "
+                f"{snapshots_of(folder) or 'none'}; diffusion.snapshots of the app saves them)"
+            )
+    payloads = {part: load_checkpoint(f) for part, f in files.items() if f.is_file()}
     return folder.resolve(), payload, lambda: build_components(payloads, use_ema=use_ema)
 
 

@@ -30,6 +30,7 @@ def load_planner(
     action_spec=None,
     use_ema: bool = True,
     tag: str = "",
+    snapshot: int | None = None,
     observation_key: NestedKey = "observation",
     action_key: NestedKey = "action",
     **overrides,
@@ -60,6 +61,9 @@ def load_planner(
         use_ema (bool): the EMA weights of the diffusion model (the ones the app evaluates;
             a pretrained bundle holds only those).
         tag (str): the settings of an ``eval.tag=...`` evaluation (``planner_<tag>.json``).
+        snapshot (int, optional): a run folder's diffusion model as saved at this update count
+            (the app's ``diffusion.snapshots``; :func:`~torchrl_dadp.checkpoints.snapshots_of`
+            lists them) instead of the finished one: a point of the run's compute curve.
         observation_key, action_key: the TensorDict entries the planner reads and writes (the
             goal's is the ``goal_key`` setting, among ``overrides``).
         **overrides: :class:`~torchrl_dadp.modules.PlannerSpec` fields to change (``horizon``,
@@ -80,6 +84,8 @@ def load_planner(
             )
     keys = {"observation_key": observation_key, "action_key": action_key}
     if is_bundle_source(source):
+        if snapshot is not None:
+            raise ValueError(f"{source}: a pretrained bundle holds no snapshots (snapshot=None)")
         if not use_ema:
             raise ValueError(
                 f"{source}: a pretrained bundle holds the EMA weights only (use_ema=True)"
@@ -88,7 +94,9 @@ def load_planner(
         origin, payload, build = bundle.origin, bundle.planner_payload(tag), bundle.build_components
         task = bundle.card.get("task_name")
     else:
-        origin, payload, build = read_run_planner(source, tag=tag, use_ema=use_ema)
+        origin, payload, build = read_run_planner(
+            source, tag=tag, use_ema=use_ema, snapshot=snapshot
+        )
         task = str(origin)
     return build_planner(
         origin,

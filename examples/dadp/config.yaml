@@ -47,6 +47,8 @@ diffusion:
   ema_update_every: 10  # Diffuser's trainer: EMA every 10 updates,
   ema_start_step: 2000  # a copy of the model before update 2000
   autocast: null        # bfloat16: forward passes under torch.autocast (null: float32)
+  snapshots: []         # update counts at which the EMA model is also saved as
+                        # checkpoints/snapshots/diffusion_<count>.pt (a compute curve from one run)
 
 return_model:
   enabled: false

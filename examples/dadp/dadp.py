@@ -213,6 +213,7 @@ def train_diffusion(cfg, rb, layout, normalization, device, J, vaes):
         evaluation = utils.make_training_evaluation(
             cfg, loss, normalization, return_predictor=J, vaes=vaes
         )
+        snapshots = utils.make_snapshots(cfg, loss, normalization)
         utils.train_stage(
             cfg,
             stage,
@@ -221,7 +222,7 @@ def train_diffusion(cfg, rb, layout, normalization, device, J, vaes):
             normalization,
             cfg.diffusion,
             ema=ema,
-            evaluation=evaluation,
+            evaluation=evaluation + snapshots,
         )
         save_diffusion_checkpoint(
             stage.checkpoint, model, ema_state=loss.ema_state_dict(), normalization=normalization

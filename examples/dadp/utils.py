@@ -14,7 +14,12 @@ from hydra.utils import get_original_cwd
 from omegaconf import OmegaConf
 
 from torchrl_dadp import runtime
-from torchrl_dadp.checkpoints import check_named_planners
+from torchrl_dadp.checkpoints import (
+    SNAPSHOTS,
+    check_named_planners,
+    save_diffusion_checkpoint,
+    snapshot_path,
+)
 from torchrl_dadp.data import fit_normalizers, load_offline_dataset
 from torchrl_dadp.data.generate import dataset_from_config
 from torchrl_dadp.envs import MAZES, EvalTask
@@ -35,6 +40,7 @@ from torchrl_dadp.runtime import resolve_device
 from torchrl_dadp.trainers import (
     PlannerEvaluationHook,
     ResumableStage,
+    SnapshotHook,
     data_statistics,
     settings_record,
 )
@@ -82,6 +88,15 @@ def check_config(cfg) -> None:
             value = cfg[section][key]
             if not isinstance(value, int) or value < (0 if key == "steps" else 1):
                 raise ValueError(f"{section}.{key}={value!r}: expected a positive integer")
+    snapshots = list(cfg.diffusion.get("snapshots") or [])
+    if snapshots and (
+        not all(isinstance(u, int) and 1 <= u <= cfg.diffusion.steps for u in snapshots)
+        or len(set(snapshots)) != len(snapshots)
+    ):
+        raise ValueError(
+            f"diffusion.snapshots={snapshots}: expected distinct update counts from 1 to "
+            f"diffusion.steps={cfg.diffusion.steps}"
+        )
     if cfg.data.horizon < 1 or cfg.data.horizon % 2 ** (len(cfg.diffusion.dim_mults) - 1):
         raise ValueError(
             f"data.horizon={cfg.data.horizon}: expected a positive multiple of "
@@ -225,7 +240,9 @@ STAGES = {  # stage: (its config section, its name in the log and on its progres
 def stage_settings(cfg, stage: str, dataset: str) -> dict:
     """What a stage's trainer state depends on: its config section, the data (its settings and
     ``dataset``, the transitions' :meth:`~torchrl_dadp.data.OfflineReplayBuffer.digest`) and the task."""
-    out = settings_record(_plain(cfg[STAGES[stage][0]]), _plain(cfg.data), _plain(cfg.env), dataset)
+    section = _plain(cfg[STAGES[stage][0]])
+    section.pop("snapshots", None)  # what is saved along the way, not what is trained
+    out = settings_record(section, _plain(cfg.data), _plain(cfg.env), dataset)
     if stage == "return":  # J is trained on the diffusion process's noise levels
         out["diffusion_num_steps"] = cfg.diffusion.num_steps
     return out
@@ -293,6 +310,28 @@ def make_training_evaluation(cfg, loss, normalization, *, return_predictor=None,
         )
         for variant in cfg.eval.curve_variants
     ]
+
+
+def make_snapshots(cfg, loss, normalization) -> list:
+    """At each update count of ``diffusion.snapshots``: the EMA model saved as
+    ``checkpoints/snapshots/diffusion_<count>.pt`` (:func:`~torchrl_dadp.load_planner`'s
+    ``snapshot=``): the points of a compute curve from one run. ``[]`` when none is listed."""
+    updates = list(cfg.diffusion.get("snapshots") or [])  # checked by check_config
+    if not updates:
+        return []
+    folder = Path("checkpoints") / SNAPSHOTS
+
+    def save(update):
+        folder.mkdir(parents=True, exist_ok=True)
+        save_diffusion_checkpoint(
+            snapshot_path(folder.parent, update),
+            loss.diffusion_model,
+            ema_state=loss.ema_state_dict(),
+            normalization=normalization,
+            extra={"update": update},
+        )
+
+    return [SnapshotHook(save, updates)]
 
 
 def save_curve(hooks, path="curve.json") -> None:

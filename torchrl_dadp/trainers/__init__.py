@@ -19,6 +19,8 @@ same anatomy here, for any of DADP's losses:
   build a planner from the current weights and evaluate it through TorchRL's
   ``Evaluator`` (:func:`~torchrl_dadp.envs.evaluate_policy`), logging the
   normalized score;
+* :class:`SnapshotHook` -- ``post_steps``: at chosen update counts, save what the run has
+  (the EMA model: the points of a compute curve from one training run);
 * EMA: TorchRL's own ``TargetNetUpdaterHook(SoftUpdate(loss))``;
 * checkpointing: the Trainer's own ``checkpoint=Checkpoint()`` +
   ``save_trainer_file`` (atomic, resumed by :func:`make_offline_trainer`).
@@ -54,6 +56,7 @@ from torchrl_dadp.trainers.hooks import (
     BestValidationHook,
     OfflineUpdates,
     PlannerEvaluationHook,
+    SnapshotHook,
     WindowBatchHook,
 )
 from torchrl_dadp.trainers.resume import DistributedRNGState, RNGState, check_trainer_state
@@ -74,6 +77,7 @@ __all__ = [
     "OfflineUpdates",
     "WindowBatchHook",
     "PlannerEvaluationHook",
+    "SnapshotHook",
     "BestValidationHook",
     "OptimizerGroup",
     "PerNetworkStepper",

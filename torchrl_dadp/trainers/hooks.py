@@ -1,5 +1,5 @@
 """The Trainer hooks of offline training: the update rounds (:class:`OfflineUpdates`), window
-batches, planner evaluation and the best-validation weights."""
+batches, planner evaluation, snapshots at chosen update counts and the best-validation weights."""
 
 from __future__ import annotations
 
@@ -13,7 +13,13 @@ from torchrl.trainers import Trainer, TrainerHookBase
 
 from torchrl_dadp.normalization import as_normalization
 
-__all__ = ["BestValidationHook", "OfflineUpdates", "PlannerEvaluationHook", "WindowBatchHook"]
+__all__ = [
+    "BestValidationHook",
+    "OfflineUpdates",
+    "PlannerEvaluationHook",
+    "SnapshotHook",
+    "WindowBatchHook",
+]
 
 
 class OfflineUpdates:
@@ -199,6 +205,56 @@ class PlannerEvaluationHook(TrainerHookBase):
         self._trainer = trainer
         trainer.register_op("post_steps", self)
         trainer.register_module(name or f"planner_{self.name}".replace("/", "_"), self)
+
+
+class SnapshotHook(TrainerHookBase):
+    """``post_steps``: at each of ``updates`` (update counts), call ``save(update)`` once.
+
+    A compute curve from one long training run: ``save`` writes what the run has at that count
+    (e.g. the EMA diffusion model, :func:`~torchrl_dadp.checkpoints.save_diffusion_checkpoint`,
+    under a name carrying the count), so every point of the curve is the model a run stopped
+    there would have had. Saving reads the weights only: a run trains the same weights with or
+    without this hook. A resumed trainer fires at the counts still ahead of it; a count already
+    passed whose file is missing (killed between the two writes) is written again by the resumed
+    run when it reaches the count again, since the trainer state is never ahead of a snapshot
+    by more than ``save_interval`` updates.
+
+    Args:
+        save (callable): ``save(update)``, called after update ``update``.
+        updates (iterable of int): the update counts (each >= 1, distinct).
+
+    Examples:
+        >>> hook = SnapshotHook(print, [4, 2, 8])
+        >>> hook.updates
+        (2, 4, 8)
+    """
+
+    def __init__(self, save: Callable[[int], Any], updates):
+        updates = [int(u) for u in updates]
+        if any(u < 1 for u in updates) or len(set(updates)) != len(updates):
+            raise ValueError(f"snapshot updates must be distinct counts >= 1, got {updates}")
+        self.save = save
+        self.updates = tuple(sorted(updates))
+        self.saved: list[int] = []
+        self._trainer: Trainer | None = None
+
+    def __call__(self) -> None:
+        step = self._trainer.collected_frames
+        if step in self.updates:
+            self.save(step)
+            if step not in self.saved:
+                self.saved.append(step)
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"saved": json.dumps(self.saved)}
+
+    def load_state_dict(self, state_dict: Mapping[str, Any]) -> None:
+        self.saved = [int(u) for u in json.loads(state_dict.get("saved", "[]"))]
+
+    def register(self, trainer: Trainer, name: str = "snapshots") -> None:
+        self._trainer = trainer
+        trainer.register_op("post_steps", self)
+        trainer.register_module(name, self)
 
 
 class BestValidationHook(TrainerHookBase):
