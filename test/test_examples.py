@@ -351,6 +351,7 @@ def test_dadp_pipeline_stages_and_skip(tmp_path, task):
         args += [
             "+planners.dadp-f-track={variant: dadp-f, rollout: track, action_mode: inverse}",
             "eval.variants=[diffuser,dadp-f,dadp-i,dadp-f-track]",
+            "diffusion.snapshots=[2,5]",  # the compute curve's points (benchmarks/scaling.py)
         ]
     else:  # both energies at once (the paper's combined form), evaluated by the app
         args += ["eval.variants=[diffuser,dadp-f,dadp-i,dadp-fi]"]
@@ -442,6 +443,54 @@ def test_dadp_pipeline_stages_and_skip(tmp_path, task):
     _check_loaded_planner(run, record)
     if task == "hopper-medium":
         _check_guidance_effect(run, tmp_path)
+    else:
+        _check_snapshots_and_scaling(run, tmp_path)
+
+
+def _check_snapshots_and_scaling(run, tmp_path):
+    """diffusion.snapshots kept the EMA model at updates 2 and 5 (5: the finished one), which
+    load_planner(snapshot=) plans with and benchmarks/scaling.py measures."""
+    import torch
+
+    from torchrl_dadp import load_planner
+    from torchrl_dadp.checkpoints import load_diffusion_checkpoint, snapshot_path, snapshots_of
+
+    assert snapshots_of(run) == [2, 5]
+    final, _, _ = load_diffusion_checkpoint(run / "checkpoints" / "diffusion.pt")
+    at5, _, ckpt = load_diffusion_checkpoint(snapshot_path(run / "checkpoints", 5))
+    at2, _, _ = load_diffusion_checkpoint(snapshot_path(run / "checkpoints", 2))
+    assert ckpt["extra"]["update"] == 5
+    assert all(torch.equal(a, b) for a, b in zip(final.state_dict().values(), at5.state_dict().values()))
+    assert not all(torch.equal(a, b) for a, b in zip(final.state_dict().values(), at2.state_dict().values()))
+    planner = load_planner(run, "diffuser", snapshot=2)
+    assert all(
+        torch.equal(a, b)
+        for a, b in zip(planner.proposal.model.state_dict().values(), at2.state_dict().values())
+    )
+    with pytest.raises(FileNotFoundError, match=r"no snapshot at update 3 \(this run has \[2, 5\]"):
+        load_planner(run, "diffuser", snapshot=3)
+    out = tmp_path / "scaling.json"
+    args = [str(ROOT / "benchmarks" / "scaling.py"), "measure", str(run), "--out", str(out)]
+    args += ["--episodes", "2", "--validation-episodes", "0", "--windows", "6", "--threads", "1"]
+    args += ["--rows", "diffuser", "diffuser/inverse", "--check-plans", "2", "--updates", "2", "5"]
+    _run(args, tmp_path)
+    record = json.loads(out.read_text())
+    assert sorted(record["points"], key=int) == ["2", "5"]
+    for point in record["points"].values():
+        for where in ("train", "heldout"):
+            probe = point["probes"][where]
+            assert probe["windows"] == 6 and probe["first_step"] > 0 and probe["sim_e"] > 0
+            assert 0 < probe["first_step_data"] < 0.2  # the data moves a few centimetres a step
+        assert sorted(point["report"]) == ["diffuser", "diffuser/inverse"]
+        assert len(point["report"]["diffuser"]["scores"]) == 2
+    # an identical second call measures nothing again
+    mtime = out.stat().st_mtime_ns
+    _run(args, tmp_path)
+    assert out.stat().st_mtime_ns == mtime and json.loads(out.read_text()) == record
+    table = tmp_path / "scaling.md"
+    _run([str(ROOT / "benchmarks" / "scaling.py"), "report", str(out), "--out", str(table)], tmp_path)
+    text = table.read_text()
+    assert "| 5 | diffuser/inverse |" in text and table.with_suffix(".png").exists()
 
 
 def _check_guidance_effect(run, tmp_path):

@@ -182,6 +182,7 @@ def diffusion_from_payload(ckpt, *, use_ema=True, observation_dim=None, action_d
         beta_schedule=hp["beta_schedule"],
         prediction_type=hp["prediction_type"],
         clip_denoised=hp["clip_denoised"],
+        start_relative=bool(hp.get("start_relative", False)),
     )
     state = ckpt["state"]
     _load_state(ckpt["path"], model, state["ema"] if use_ema and "ema" in state else state["model"])

@@ -38,6 +38,9 @@ diffusion:
   clip_denoised: false
   action_weight: 1.0
   condition_on_goal: true
+  first_transition_weight: 1.0   # loss factor on index 1 (s_1, a_1; the paper's: 1)
+  last_transition_weight: 1.0    # loss factor on index H-2 (into the goal; the paper's: 1)
+  start_relative: false # plan states as offsets from s_0 (prediction_type: sample; the paper's: false)
   lr: 2.0e-4
   attention: false       # linear attention in the U-Net (Diffuser's HalfCheetah)
   batch_size: 32
@@ -113,6 +116,9 @@ planner:
   lookahead: 0.25       # follow: distance to the followed plan point
   warm_start: null      # replanning from the previous plan re-noised to this step (null: from noise)
   inverse_index: step   # inverse: step (the next planned state) | nearest (after the one nearest the agent)
+  goal_speed: null      # goal-aware replanning: the goal inpainted at min(H-1, distance / goal_speed)
+                        # and held (raw units per step; null: at s_{H-1}, the paper's)
+  goal_hold: null       # within this distance of the goal, every plan holds at the goal (null: never)
   sampler: ddpm
   num_sample_steps: null
 

@@ -208,6 +208,8 @@ def train_diffusion(cfg, rb, layout, normalization, device, J, vaes):
             model,
             action_weight=cfg.diffusion.action_weight,
             condition_on_goal=cfg.diffusion.condition_on_goal,
+            first_transition_weight=cfg.diffusion.get("first_transition_weight", 1.0),
+            last_transition_weight=cfg.diffusion.get("last_transition_weight", 1.0),
         )
         ema = utils.make_ema(cfg, loss)
         evaluation = utils.make_training_evaluation(

@@ -164,6 +164,7 @@ def make_diffusion(cfg, layout) -> TrajectoryDiffusion:
         num_steps=d.num_steps,
         prediction_type=d.prediction_type,
         clip_denoised=d.clip_denoised,
+        start_relative=bool(d.get("start_relative", False)),
     )
 
 

@@ -96,12 +96,24 @@ class TransitionLayout:
         *,
         observation: torch.Tensor | None = None,
         goal: torch.Tensor | None = None,
+        goal_index: torch.Tensor | None = None,
     ) -> Inpainting:
         """Constraints C of Eq. 20: ``s_0 = observation`` and, if given, ``s_{H-1} = goal``.
 
         ``goal`` may cover the first ``k ≤ observation_dim`` observation
         entries (e.g. Maze2D's ``(x, y)``, or ``(x, y, 0, 0)`` as Diffuser).
+        ``goal_index`` (``[*batch]`` integers in ``[1, H−1]``; an option beside the paper's
+        ``s_{H-1}``) places the goal earlier, row by row: ``s_j = goal`` for every
+        ``j ≥ goal_index`` (reached there and held), as goal-aware replanning asks when the
+        goal is nearer than the horizon (:class:`~torchrl_dadp.modules.PlanProposal`'s
+        ``goal_speed`` / ``goal_hold``).
         Returns masks and values that broadcast against ``[*batch, horizon, transition_dim]``.
+
+        Examples:
+            >>> layout = TransitionLayout(2, 1)
+            >>> c = layout.inpainting(4, goal=torch.ones(2, 2), goal_index=torch.tensor([1, 3]))
+            >>> c.mask[..., 1].int().tolist()  # s_j's first entry conditioned, per row
+            [[0, 1, 1, 1], [0, 0, 0, 1]]
         """
         ref = observation if observation is not None else goal
         if ref is None:
@@ -119,14 +131,35 @@ class TransitionLayout:
                 )
             mask[0, self.observation_slice] = True
             values[..., 0, self.observation_slice] = observation
+        if goal_index is not None and goal is None:
+            raise ValueError("goal_index needs a goal")
         if goal is not None:
             k = goal.shape[-1]
             if k > self.observation_dim:
                 raise ValueError(
                     f"goal has {k} entries, more than observation_dim={self.observation_dim}"
                 )
-            mask[horizon - 1, start : start + k] = True
-            values[..., horizon - 1, start : start + k] = goal
+            if goal_index is None:
+                mask[horizon - 1, start : start + k] = True
+                values[..., horizon - 1, start : start + k] = goal
+            else:
+                goal_index = torch.as_tensor(goal_index, device=ref.device)
+                if goal_index.shape != batch:
+                    raise ValueError(
+                        f"goal_index of shape {list(goal_index.shape)}: expected the batch shape "
+                        f"{list(batch)}"
+                    )
+                if bool(((goal_index < 1) | (goal_index > horizon - 1)).any()):
+                    raise ValueError(
+                        f"goal_index must be in [1, horizon - 1 = {horizon - 1}], got "
+                        f"{goal_index.min().item()}..{goal_index.max().item()}"
+                    )
+                held = torch.arange(horizon, device=ref.device) >= goal_index[..., None]
+                mask = mask.expand(*batch, horizon, self.transition_dim).clone()
+                mask[..., start : start + k] |= held[..., None]
+                values[..., start : start + k] = torch.where(
+                    held[..., None], goal[..., None, :], values[..., start : start + k]
+                )
         from torchrl_dadp.modules.diffusion.process import Inpainting
 
         return Inpainting(mask, values)

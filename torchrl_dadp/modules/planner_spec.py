@@ -40,6 +40,10 @@ class PlannerSpec:
     positions held) (:class:`~torchrl_dadp.modules.ConsistencyProjection`); ``ranking``
     (``"return"``: J; ``"rollout"``: :class:`~torchrl_dadp.modules.RolloutRanker`).
 
+    Goal-aware replanning (every variant, ``"diffuser"`` included: it is execution, not
+    alignment): ``goal_speed`` and ``goal_hold`` (:class:`~torchrl_dadp.modules.PlanProposal`),
+    for the ``"plan"`` and ``"inverse"`` rules that execute the plan near the goal.
+
     Examples:
         >>> spec = PlannerSpec(horizon=128, action_mode="follow", replan_every=32)
         >>> PlannerSpec.from_dict(spec.to_dict()) == spec
@@ -87,6 +91,8 @@ class PlannerSpec:
     projection_hold: str | None = None
     ranking: str = "return"
     inverse_index: str = "step"
+    goal_speed: float | None = None
+    goal_hold: float | None = None
 
     @classmethod
     def from_config(cls, cfg) -> PlannerSpec:
@@ -105,6 +111,8 @@ class PlannerSpec:
             lookahead=p["lookahead"],
             warm_start=p["warm_start"],
             inverse_index=p.get("inverse_index", "step"),
+            goal_speed=p.get("goal_speed"),
+            goal_hold=p.get("goal_hold"),
             sampler=p["sampler"],
             num_sample_steps=p["num_sample_steps"],
             seed=_eval_seed(cfg),
@@ -231,6 +239,8 @@ class PlannerSpec:
             eta=self.eta,
             seed=self.seed,
             normalization=normalization,
+            goal_speed=self.goal_speed,
+            goal_hold=self.goal_hold,
         )
         rule = make_action_rule(
             self.action_mode,

@@ -50,6 +50,16 @@ class PlanProposal(nn.Module):
         seed (int): the noise seed under deterministic exploration types (TorchRL's
             ``DETERMINISTIC``, ``MODE``, ``MEAN``): the same states give the same plans. Under
             ``RANDOM`` (or none set) plans draw from the global RNG.
+        goal_speed (float, optional): goal-aware replanning (an option beside the paper's goal
+            at s_{H−1}): the goal is inpainted at the index its distance needs,
+            ``min(H−1, ceil(‖g − p‖ / goal_speed))`` (``goal_speed``: raw position units per env
+            step, e.g. the data's mean step length) and held there to the plan's end, so that a
+            plan asked for near the goal reaches it and stays, instead of a window that would
+            leave and come back. ``None`` (default): s_{H−1}.
+        goal_hold (float, optional): within this distance of the goal the goal is inpainted
+            from s_1 on (the plan holds at the goal); ``None`` (default): never.
+            The position is the first ``action_dim`` observation entries (Maze2D's (x, y), as the
+            ``"track"`` / ``"follow"`` rules read it).
 
     Goals (``desired_goal`` of Maze2D) are padded with zeros to ``observation_dim`` (Diffuser's
     ``(x, y, 0, 0)``) before normalization.
@@ -79,10 +89,17 @@ class PlanProposal(nn.Module):
         num_sample_steps: int | None = None,
         eta: float = 0.0,
         seed: int = 0,
+        goal_speed: float | None = None,
+        goal_hold: float | None = None,
     ):
         super().__init__()
         if num_candidates < 1:
             raise ValueError(f"num_candidates must be >= 1, got {num_candidates}")
+        for name, value in (("goal_speed", goal_speed), ("goal_hold", goal_hold)):
+            if value is not None and not (float(value) > 0 and float(value) < float("inf")):
+                raise ValueError(f"{name} must be a positive distance or None, got {value!r}")
+        self.goal_speed = None if goal_speed is None else float(goal_speed)
+        self.goal_hold = None if goal_hold is None else float(goal_hold)
         n_train = diffusion_model.process.num_steps
         if warm_start is not None and not 0 <= warm_start < n_train:
             raise ValueError(
@@ -111,6 +128,30 @@ class PlanProposal(nn.Module):
     def denormalize_plans(self, plans: torch.Tensor) -> torch.Tensor:
         return self.normalization.denormalize_plans(plans, self.layout)
 
+    def goal_index(self, observation: torch.Tensor, goal: torch.Tensor) -> torch.Tensor | None:
+        """Where each row's goal is inpainted (``[n]``, in ``[1, H−1]``) under ``goal_speed`` /
+        ``goal_hold``; ``None`` without either (the paper's s_{H−1} for every row).
+
+        Examples:
+            >>> from torchrl_dadp.modules import TemporalUnet, TransitionLayout
+            >>> model = TrajectoryDiffusion(TemporalUnet(6, dim=8, dim_mults=(1, 2)), TransitionLayout(4, 2), num_steps=4)
+            >>> p = PlanProposal(model, horizon=8, goal_speed=0.1, goal_hold=0.15)
+            >>> obs = torch.tensor([[0.0, 0, 0, 0], [0.0, 0, 0, 0], [0.0, 0, 0, 0]])
+            >>> p.goal_index(obs, torch.tensor([[0.1, 0], [0.32, 0], [5.0, 0]])).tolist()
+            [1, 4, 7]
+        """
+        if self.goal_speed is None and self.goal_hold is None:
+            return None
+        a = min(self.layout.action_dim, goal.shape[-1])
+        distance = (goal[:, :a] - observation[:, :a]).norm(dim=-1)
+        last = self.horizon - 1
+        index = torch.full_like(distance, last, dtype=torch.long)
+        if self.goal_speed is not None:
+            index = (distance / self.goal_speed).ceil().clamp(1, last).long()
+        if self.goal_hold is not None:
+            index = torch.where(distance < self.goal_hold, torch.ones_like(index), index)
+        return index
+
     def shift(self, plans: torch.Tensor, steps: torch.Tensor) -> torch.Tensor:
         """Raw ``plans [n, H, D]`` advanced by their executed ``steps [n]`` (the last state held),
         normalized: the ``init`` of a warm-started plan."""
@@ -133,7 +174,7 @@ class PlanProposal(nn.Module):
         n, k = observation.shape[0], self.num_candidates
         state_n = self.normalize_observation(observation)
         obs_n = state_n.repeat_interleave(k, 0)
-        goal_n = goal_full = None
+        goal_n = goal_full = goal_index = None
         if goal is not None:
             full = torch.zeros(
                 n, self.layout.observation_dim, dtype=observation.dtype, device=observation.device
@@ -141,6 +182,9 @@ class PlanProposal(nn.Module):
             full[:, : goal.shape[-1]] = goal
             goal_full = self.normalize_observation(full)
             goal_n = goal_full.repeat_interleave(k, 0)
+            goal_index = self.goal_index(observation, goal)
+            if goal_index is not None:
+                goal_index = goal_index.repeat_interleave(k, 0)
         generator = None
         if exploration_type() in _DETERMINISTIC:
             generator = torch.Generator(device=observation.device).manual_seed(self.seed)
@@ -148,6 +192,7 @@ class PlanProposal(nn.Module):
             horizon=self.horizon,
             observation=obs_n,
             goal=goal_n,
+            goal_index=goal_index,
             guide=self.guide,
             pre_guide=self.pre_guide,
             init=None if init is None else init.repeat_interleave(k, 0),
@@ -169,9 +214,10 @@ class PlanProposal(nn.Module):
                 best = self.return_predictor(plans, level).argmax(-1)
         chosen = plans[torch.arange(n, device=observation.device), best]
         plans = self.denormalize_plans(chosen)
-        return self._keep_conditions(plans, observation, goal, state_n, goal_full)
+        index = None if goal_index is None else goal_index[::k]
+        return self._keep_conditions(plans, observation, goal, state_n, goal_full, index)
 
-    def _keep_conditions(self, plans, observation, goal, state_n, goal_n):
+    def _keep_conditions(self, plans, observation, goal, state_n, goal_n, goal_index=None):
         """The plan's s_0 (and goal) are the agent's, in raw units, also outside the data's range.
 
         A ``limits`` normalizer clamps to its fitted range when it de-normalizes (Diffuser's
@@ -186,8 +232,11 @@ class PlanProposal(nn.Module):
         plans[:, 0, obs] = torch.where(outside, observation.to(plans.dtype), plans[:, 0, obs])
         if goal is not None:
             g = goal.shape[-1]
-            outside = goal_n[:, :g].abs() > 1
+            outside = goal_n[:, None, :g].abs() > 1
             start = obs.start
-            last = plans[:, -1, start : start + g]
-            plans[:, -1, start : start + g] = torch.where(outside, goal.to(plans.dtype), last)
+            steps = torch.arange(self.horizon, device=plans.device)
+            held = steps == self.horizon - 1 if goal_index is None else steps >= goal_index[:, None]
+            outside = outside & held.reshape(-1, self.horizon)[..., None]
+            part = plans[:, :, start : start + g]
+            plans[:, :, start : start + g] = torch.where(outside, goal.to(plans.dtype)[:, None], part)
         return plans

@@ -40,6 +40,11 @@ class DiffusionLoss(KeyedLossModule):
     Keyword Args:
         action_weight (float): weight of ``a_0``. Defaults to ``10.0``.
         condition_on_goal (bool): also inpaint the last state (Maze2D). Defaults to ``False``.
+        first_transition_weight (float): a factor on the entries of index 1 (s_1, a_1: the
+            transition out of the inpainted s_0), an option beside Diffuser's uniform weights for
+            plans that continue from where the agent is. Defaults to ``1.0`` (the paper's).
+        last_transition_weight (float): the same on index H−2 (the transition into the inpainted
+            goal). Defaults to ``1.0``.
         reduction (str): ``"mean"``, ``"sum"`` or ``"none"`` (per window). Defaults to ``"mean"``.
 
     Examples:
@@ -81,16 +86,25 @@ class DiffusionLoss(KeyedLossModule):
         *,
         action_weight: float = 10.0,
         condition_on_goal: bool = False,
+        first_transition_weight: float = 1.0,
+        last_transition_weight: float = 1.0,
         reduction: str = "mean",
     ):
         super().__init__()
-        if action_weight < 0:
-            raise ValueError(f"action_weight must be non-negative, got {action_weight}")
+        for name, value in (
+            ("action_weight", action_weight),
+            ("first_transition_weight", first_transition_weight),
+            ("last_transition_weight", last_transition_weight),
+        ):
+            if not value >= 0 or value == float("inf"):
+                raise ValueError(f"{name} must be a finite non-negative number, got {value}")
         reduce_loss(torch.zeros(1), reduction)  # validates the name
         self.convert_to_functional(diffusion_model, "diffusion_model", create_target_params=True)
         self.layout = diffusion_model.layout
         self.action_weight = action_weight
         self.condition_on_goal = condition_on_goal
+        self.first_transition_weight = float(first_transition_weight)
+        self.last_transition_weight = float(last_transition_weight)
         self.reduction = reduction
 
     def ema_state_dict(self) -> dict[str, torch.Tensor]:
@@ -99,8 +113,20 @@ class DiffusionLoss(KeyedLossModule):
             return {k: v.detach().clone() for k, v in self.diffusion_model.state_dict().items()}
 
     def loss_weights(self, horizon: int, device=None) -> torch.Tensor:
-        """``w [H, D]``: 1, with ``action_weight`` on ``a_0`` and 0 on conditioned entries."""
+        """``w [H, D]``: 1, with ``action_weight`` on ``a_0``, the transition weights on indices 1
+        and H−2, and 0 on conditioned entries.
+
+        Examples:
+            >>> from torchrl_dadp.modules import TemporalUnet, TransitionLayout, TrajectoryDiffusion
+            >>> model = TrajectoryDiffusion(TemporalUnet(3, dim=8, dim_mults=(1, 2)), TransitionLayout(2, 1), num_steps=5)
+            >>> w = DiffusionLoss(model, action_weight=1.0, first_transition_weight=4.0, last_transition_weight=2.0, condition_on_goal=True).loss_weights(4)
+            >>> w.tolist()
+            [[1.0, 0.0, 0.0], [4.0, 4.0, 4.0], [2.0, 2.0, 2.0], [1.0, 0.0, 0.0]]
+        """
         w = torch.ones(horizon, self.layout.transition_dim, device=device)
+        if horizon > 2:
+            w[1] *= self.first_transition_weight
+            w[horizon - 2] *= self.last_transition_weight
         w[0, self.layout.action_slice] = self.action_weight
         w[0, self.layout.observation_slice] = 0.0
         if self.condition_on_goal:

@@ -32,6 +32,11 @@ class TrajectoryDiffusion(nn.Module):
         num_steps, beta_schedule, prediction_type, clip_denoised: forwarded to
             :class:`DiffusionProcess` (training steps N; paper: 20 MuJoCo,
             256 Maze2D).
+        start_relative (bool): plan states relative to s_0 (an option beside Diffuser's
+            parameterization, ``prediction_type="sample"`` only): the network predicts every
+            state's offset from the inpainted s_0 of its input, ``τ̂^0_s[j] = s_0 + f(τ^i, i)[j]``,
+            so a plan that stays where the agent is is the untrained network's output and
+            continuing from s_0 is what it learns first. Defaults to ``False`` (the paper's).
 
     Examples:
         >>> from torchrl_dadp.modules import TemporalUnet, TransitionLayout
@@ -52,8 +57,14 @@ class TrajectoryDiffusion(nn.Module):
         beta_schedule: str = "cosine",
         prediction_type: Literal["epsilon", "sample"] = "epsilon",
         clip_denoised: bool = False,
+        start_relative: bool = False,
     ):
         super().__init__()
+        if start_relative and prediction_type != "sample":
+            raise ValueError(
+                "start_relative=True needs prediction_type='sample' (offsets of the clean plan's "
+                f"states from s_0), got {prediction_type!r}"
+            )
         transition_dim = getattr(denoiser, "transition_dim", layout.transition_dim)
         if transition_dim != layout.transition_dim:
             raise ValueError(
@@ -72,6 +83,9 @@ class TrajectoryDiffusion(nn.Module):
                 "order": layout.order,
             },
         }
+        self.start_relative = bool(start_relative)
+        if self.start_relative:  # only when set: the paper's models keep their records
+            self.hparams["start_relative"] = True
         self.process = DiffusionProcess(
             num_steps=num_steps,
             beta_schedule=beta_schedule,
@@ -80,8 +94,15 @@ class TrajectoryDiffusion(nn.Module):
         )
 
     def forward(self, x: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
-        """The denoiser's output for noisy trajectories ``x`` at steps ``t``."""
-        return self.denoiser(x, t)
+        """The denoiser's output for noisy trajectories ``x`` at steps ``t`` (with
+        ``start_relative``, the states' offsets from ``x``'s s_0 added back)."""
+        out = self.denoiser(x, t)
+        if self.start_relative:
+            obs = self.layout.observation_slice
+            start = torch.zeros_like(out)
+            start[..., obs] = x[..., :1, obs]
+            out = out + start
+        return out
 
     def sampler(
         self,
@@ -108,6 +129,7 @@ class TrajectoryDiffusion(nn.Module):
         horizon: int,
         observation: torch.Tensor | None = None,
         goal: torch.Tensor | None = None,
+        goal_index: torch.Tensor | None = None,
         batch_shape: tuple[int, ...] | None = None,
         sampler: Literal["ddpm", "ddim"] = "ddpm",
         num_sample_steps: int | None = None,
@@ -124,20 +146,24 @@ class TrajectoryDiffusion(nn.Module):
         """Sample normalized trajectories ``[*batch, horizon, transition_dim]``.
 
         ``observation`` (``[*batch, obs_dim]``) fixes s_0 and ``goal`` the last
-        state (Eq. 20); without either, ``batch_shape`` gives the batch.
+        state (Eq. 20; from ``goal_index`` on, per row, when given:
+        :meth:`~torchrl_dadp.modules.TransitionLayout.inpainting`); without either,
+        ``batch_shape`` gives the batch.
         Guides run with gradients enabled locally. ``init`` / ``start_step``: warm
         start from a given trajectory; ``x0_hook`` / ``refine``: feasibility inside the loop
         and a final projection (see :func:`sample_loop`).
         """
         conditioning: Inpainting | None = None
         if observation is not None or goal is not None:
-            conditioning = self.layout.inpainting(horizon, observation=observation, goal=goal)
+            conditioning = self.layout.inpainting(
+                horizon, observation=observation, goal=goal, goal_index=goal_index
+            )
             ref = observation if observation is not None else goal
             batch_shape = tuple(ref.shape[:-1])
         elif batch_shape is None:
             raise ValueError("sample needs an observation, a goal or a batch_shape")
         return sample_loop(
-            self.denoiser,
+            self if self.start_relative else self.denoiser,
             self.sampler(sampler, num_steps=num_sample_steps, eta=eta),
             (*batch_shape, horizon, self.layout.transition_dim),
             conditioning=conditioning,

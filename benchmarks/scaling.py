@@ -1,0 +1,416 @@
+"""The compute curve: every diffusion snapshot of a run measured with and without episodes.
+
+    python benchmarks/scaling.py measure RUN --out H128-seed0.json [--validation-seed 100] \
+        [--report-seed 0] [--episodes 50] [--validation-episodes 20] [--windows 256] [--rows ...]
+    python benchmarks/scaling.py report H128-seed0.json H64-seed0.json --out scaling.md
+
+``RUN`` is an ``examples/dadp/dadp.py`` run folder trained with ``diffusion.snapshots`` (the EMA
+model kept at chosen update counts; ``sota-check/scaling.sh`` trains them). ``measure`` goes through
+its snapshots in order and writes, for each, into ``--out`` (JSON, rewritten after every measurement,
+so an interrupted call resumes where it stopped):
+
+* **probes** (no episodes), on ``--windows`` windows of the training data and of held-out data (a
+  dataset generated alike with another seed, ``--heldout-seed``), each planned by the unaligned
+  planner with the training conditioning (the window's own s_0 and s_{H-1}, velocity included), the
+  same windows and noise at every snapshot: the first planned step ‖p̂_1 − p_0‖ (raw units; the
+  data's beside it), the mid-plan step length (transitions 1 … H−3) against the data's, the
+  simulator check of those plans (sim E, its first transition), the slope of the planned s_1 on
+  s_0 (normalized units, pooled over entries; the data's is about 1), and the denoiser's τ̂^0 at
+  diffusion step 0 given the clean window (the identity it should reproduce): its squared error
+  at index 1 and H−2, the entries next to the inpainted ones.
+* **episodes**, on the validation seed (choices are made there) and on the reported seed (fixed in
+  advance; the tables): every row of :data:`ROWS` through
+  :func:`alignment_options.measure` (score, paired with ``diffuser``, success, time to the goal,
+  the simulator check of the plans made).
+
+``report`` builds the markdown table of one or more such files and a figure of the curves against
+updates (log axis) beside it (``<out>.png``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+import torch
+from omegaconf import OmegaConf
+from tqdm import tqdm
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from alignment_options import measure  # noqa: E402
+
+from torchrl_dadp import load_planner  # noqa: E402
+from torchrl_dadp.checkpoints import snapshots_of  # noqa: E402
+from torchrl_dadp.data import load_offline_dataset  # noqa: E402
+from torchrl_dadp.data.generate import cached_dataset, dataset_from_config  # noqa: E402
+from torchrl_dadp.envs import MAZES, EvalTask, check_plans, make_simulator  # noqa: E402
+
+# the own-action rules' replanning (docs/alignment.md): every 4 steps, warm-started from the shifted
+# previous plan noised to a quarter of the N diffusion steps (7 of the main job's 32)
+QUARTER = "quarter"
+R4 = {"replan_every": 4, "warm_start": QUARTER}
+
+# name: (variant, PlannerSpec changes); registered before any point was measured
+ROWS = {
+    "diffuser": ("diffuser", {}),  # the run's own execution: follow the planned path (PD)
+    "dadp-f": ("dadp-f", {}),  # Eq. 19 at the run's beta_F
+    "dadp-f-final": ("dadp-f-final", {}),  # the alignment option of the main job
+    "diffuser/plan": ("diffuser", {"action_mode": "plan", **R4}),  # the plan's own actions
+    "diffuser/inverse": ("diffuser", {"action_mode": "inverse", **R4}),  # a = M_i(s, ŝ_next)
+}
+
+
+def run_config(run: Path):
+    """The composed config of an app run folder (``.hydra/config.yaml``)."""
+    path = run / ".hydra" / "config.yaml"
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: not found; expected an examples/dadp/dadp.py run folder")
+    return OmegaConf.load(path)
+
+
+def windows_of(cfg, path, count: int, seed: int):
+    """``count`` windows (observation ``[M, H, obs]``, action ``[M, H, act]``) of the dataset at
+    ``path``, cut as the run's training windows were (horizon, goal segmentation), drawn with
+    ``seed``."""
+    goal = MAZES[cfg.env.name].eval_goal if cfg.data.goal_segmentation else None
+    rb = load_offline_dataset(
+        path,
+        horizon=cfg.data.horizon,
+        pad=cfg.data.pad,
+        maze2d_goal=goal,
+        maze=cfg.env.name,
+        maze2d_frame=cfg.data.get("frame", "auto"),
+    )
+    with torch.random.fork_rng():
+        torch.manual_seed(seed)
+        batch = rb.sample(count)
+    return batch["observation"].float(), batch["action"].float()
+
+
+def _step_lengths(positions: torch.Tensor) -> torch.Tensor:
+    """``‖p_{t+1} − p_t‖`` ``[M, H−1]``."""
+    return (positions[:, 1:] - positions[:, :-1]).norm(dim=-1)
+
+
+def probe(planner, simulator, obs, act, *, seed: int) -> dict:
+    """The probes of one planner on windows ``(obs, act)`` (module docstring)."""
+    layout, model = planner.layout, planner.proposal.model
+    norm = planner.normalization
+    torch.manual_seed(seed)
+    with torch.no_grad():
+        plans = planner.proposal(obs[:, 0], obs[:, -1])
+    p_obs, _ = layout.unpack(plans)
+    pos, data_pos = p_obs[..., :2], obs[..., :2]
+    steps, data_steps = _step_lengths(pos), _step_lengths(data_pos)
+    checked = check_plans(plans, simulator, layout, normalization=norm)
+    s0 = norm.normalize("observation", obs[:, 0])
+    s1_plan = norm.normalize("observation", p_obs[:, 1])
+    s1_data = norm.normalize("observation", obs[:, 1])
+
+    def slope(y):
+        x = s0 - s0.mean(0)
+        return float((x * (y - y.mean(0))).sum() / x.pow(2).sum())
+
+    x0 = norm.normalize_plans(layout.pack(obs, act), layout)
+    horizon = x0.shape[1]
+    inpaint = layout.inpainting(horizon, observation=x0[:, 0, layout.observation_slice],
+                                goal=x0[:, -1, layout.observation_slice])
+    t = torch.zeros(x0.shape[0], dtype=torch.long)
+    with torch.no_grad():
+        x_t = inpaint.apply(model.process.q_sample(x0, t, torch.randn_like(x0)))
+        x0_hat = model.process.predict_start(x_t, t, model(x_t, t))
+    err = (x0_hat - x0).pow(2).sum(-1)  # [M, H], summed over the transition's entries
+    mid = slice(1, horizon - 2)
+    return {
+        "first_step": float(steps[:, 0].mean()),
+        "first_step_data": float(data_steps[:, 0].mean()),
+        "mid_step": float(steps[:, mid].mean()),
+        "mid_step_data": float(data_steps[:, mid].mean()),
+        "mid_step_ratio": float(steps[:, mid].mean() / data_steps[:, mid].mean()),
+        "sim_e": checked["sim_e_normalized"],
+        "sim_e_first": checked["sim_e_first_normalized"],
+        "sim_e_last": checked["sim_e_last_normalized"],
+        "slope_s1_on_s0": slope(s1_plan),
+        "slope_s1_on_s0_data": slope(s1_data),
+        "x0_error_index1": float(err[:, 1].mean()),
+        "x0_error_index_h2": float(err[:, horizon - 2].mean()),
+        "windows": int(obs.shape[0]),
+    }
+
+
+def run_energies(run: Path) -> dict:
+    """``{kind: DynamicsEnergy}`` of the run's two VAEs (the plan check's E^F, E^I)."""
+    from torchrl_dadp.checkpoints import load_dynamics_checkpoint
+    from torchrl_dadp.modules import DynamicsEnergy, TransitionLayout
+
+    out = {}
+    for kind in ("forward", "inverse"):
+        vae, _, _ = load_dynamics_checkpoint(run / "checkpoints" / f"{kind}.pt", kind=kind)
+        layout = TransitionLayout(vae.observation_dim, vae.action_dim)
+        out[kind] = DynamicsEnergy(vae.eval(), layout)
+    return out
+
+
+def _write(path: Path, record: dict) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(record, indent=1) + "\n")
+    tmp.replace(path)
+
+
+def measure_run(args) -> int:
+    run = Path(args.run)
+    cfg = run_config(run)
+    updates = args.updates or snapshots_of(run)
+    if not updates:
+        raise SystemExit(f"{run}: no snapshots (train it with diffusion.snapshots=[...])")
+    unknown = [r for r in args.rows if r not in ROWS]
+    if unknown:
+        raise SystemExit(f"unknown rows {unknown}; expected names from {list(ROWS)}")
+    for variant in sorted({ROWS[r][0] for r in args.rows}):  # a row the run cannot build: now
+        load_planner(run, variant, snapshot=updates[0])
+    out = Path(args.out)
+    record = json.loads(out.read_text()) if out.is_file() else {}
+    record.update(
+        {
+            "run": str(run),
+            "horizon": int(cfg.data.horizon),
+            "seed": int(cfg.seed),
+            "validation_seed": args.validation_seed,
+            "report_seed": args.report_seed,
+            "episodes": {"validation": args.validation_episodes, "report": args.episodes},
+        }
+    )
+    record.setdefault("points", {})
+    task = EvalTask.from_config(cfg)
+    simulator = make_simulator(cfg.env.kind, cfg.env.name)
+    train_path = dataset_from_config(cfg, Path.cwd())
+    heldout_path = cached_dataset(
+        cfg.env.kind,
+        cfg.env.name,
+        cache=Path(cfg.data.cache),
+        steps=cfg.data.steps,
+        seed=args.heldout_seed,
+    )
+    sets = {
+        "train": windows_of(cfg, train_path, args.windows, args.probe_seed),
+        "heldout": windows_of(cfg, heldout_path, args.windows, args.probe_seed),
+    }
+    record["data"] = {"train": str(train_path), "heldout": str(heldout_path)}
+    energies = None
+    jobs = [(u, "probes", None) for u in updates]
+    for kind in ("report", "validation"):
+        jobs += [(u, kind, name) for u in updates for name in args.rows]
+    bar = tqdm(jobs, desc=f"scaling {run.name}", file=sys.stderr)
+    for update, kind, name in bar:
+        point = record["points"].setdefault(str(update), {})
+        if kind == "probes":
+            if "probes" in point:
+                continue
+            bar.set_postfix_str(f"{update} probes")
+            planner = load_planner(run, "diffuser", snapshot=update)
+            point["probes"] = {
+                s: probe(planner, simulator, o, a, seed=args.probe_seed)
+                for s, (o, a) in sets.items()
+            }
+        else:
+            rows = point.setdefault(kind, {})
+            if name in rows:
+                continue
+            episodes = args.episodes if kind == "report" else args.validation_episodes
+            if episodes <= 0:
+                continue
+            bar.set_postfix_str(f"{update} {kind} {name}")
+            if energies is None:  # E of the plans made under the run's VAEs
+                energies = run_energies(run)
+            variant, settings = ROWS[name]
+            if settings.get("warm_start") == QUARTER:
+                settings = {**settings, "warm_start": max(cfg.diffusion.num_steps // 4 - 1, 0)}
+            start = time.perf_counter()
+            row = measure(
+                run,
+                name,
+                variant,
+                {**settings, "snapshot": update},
+                task=task,
+                episodes=episodes,
+                seed=args.validation_seed if kind == "validation" else args.report_seed,
+                check=args.check_plans,
+                energies=energies,
+                simulator=simulator,
+            )
+            row["wall_seconds"] = time.perf_counter() - start
+            rows[name] = row
+        record["machine_threads"] = torch.get_num_threads()
+        _write(out, record)
+    simulator.close()
+    return 0
+
+
+# ---------------------------------------------------------------------------
+# report
+
+
+def _paired(row, ref):
+    d = [a - b for a, b in zip(row["scores"], ref["scores"])]
+    m = sum(d) / len(d)
+    se = (sum((x - m) ** 2 for x in d) / max(len(d) - 1, 1)) ** 0.5 / len(d) ** 0.5
+    return m, se
+
+
+def report(paths, out: Path, kind: str = "report") -> str:
+    runs = [json.loads(Path(p).read_text()) for p in paths]
+    lines = []
+    for run in runs:
+        points = sorted(run["points"].items(), key=lambda kv: int(kv[0]))
+        lines += [
+            f"### H {run['horizon']}, training seed {run['seed']} ({run['run']})",
+            "",
+            "Probes (no episodes; training windows / held-out windows):",
+            "",
+            "| updates | first step (data) | mid step / data's | sim E | sim E first | slope s_1 on s_0 "
+            "| τ̂^0 error idx 1 / H−2 |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        for update, point in points:
+            pr = point.get("probes")
+            if pr is None:
+                continue
+            tr, ho = pr["train"], pr["heldout"]
+            lines.append(
+                f"| {int(update):,} | {tr['first_step']:.3f} / {ho['first_step']:.3f} "
+                f"({tr['first_step_data']:.3f}) | {tr['mid_step_ratio']:.2f} / {ho['mid_step_ratio']:.2f} "
+                f"| {tr['sim_e']:.3f} / {ho['sim_e']:.3f} | {tr['sim_e_first']:.3f} / {ho['sim_e_first']:.3f} "
+                f"| {tr['slope_s1_on_s0']:.2f} / {ho['slope_s1_on_s0']:.2f} "
+                f"| {tr['x0_error_index1']:.4f} / {tr['x0_error_index_h2']:.4f} |"
+            )
+        for which in ("report", "validation"):
+            seed = run[f"{which}_seed"]
+            n = run["episodes"][which]
+            have = [(u, p[which]) for u, p in points if p.get(which)]
+            if not have:
+                continue
+            lines += [
+                "",
+                f"Episodes ({which}: eval.seed={seed}, {n} episodes; paired Δ to diffuser, same "
+                "episodes and noise):",
+                "",
+                "| updates | row | score | paired Δ | success | time to goal | sim E | sim E first "
+                "| s / plan |",
+                "|---|---|---|---|---|---|---|---|---|",
+            ]
+            for update, rows in have:
+                ref = rows.get("diffuser")
+                for name, r in rows.items():
+                    c = r["plan_check"]
+                    paired = ""
+                    if ref is not None and name != "diffuser":
+                        m, se = _paired(r, ref)
+                        paired = f"{m:+.1f} ± {se:.1f}"
+                    lines.append(
+                        f"| {int(update):,} | {name} | {r['score_mean']:.1f} ± {r['score_se']:.1f} "
+                        f"| {paired} | {100 * c.get('success_rate', math.nan):.0f} % "
+                        f"| {c.get('mean_time_to_goal', math.nan):.0f} | {c['sim_e_normalized']:.3f} "
+                        f"| {c['sim_e_first_normalized']:.3f} | {r['seconds_per_plan']:.3f} |"
+                    )
+        lines.append("")
+    text = "\n".join(lines)
+    tmp = out.with_name(f".{out.name}.tmp")
+    tmp.write_text(text + "\n")
+    tmp.replace(out)
+    plot(runs, out.with_suffix(".png"), kind)
+    return text
+
+
+def plot(runs, path: Path, kind: str = "report") -> None:
+    """Four panels against updates (log axis): first planned step, mid-plan step / data's,
+    score per row, sim E of the follow rows' plans."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 4, figsize=(17, 3.8))
+    for run in runs:
+        points = sorted(run["points"].items(), key=lambda kv: int(kv[0]))
+        tag = f"H{run['horizon']} s{run['seed']}"
+        xs = [int(u) for u, p in points if "probes" in p]
+        for s, style in (("train", "-"), ("heldout", ":")):
+            fs = [p["probes"][s]["first_step"] for _, p in points if "probes" in p]
+            ms = [p["probes"][s]["mid_step_ratio"] for _, p in points if "probes" in p]
+            axes[0].plot(xs, fs, style, marker="o", label=f"{tag} {s}")
+            axes[1].plot(xs, ms, style, marker="o", label=f"{tag} {s}")
+        if xs:
+            data = points[0][1]["probes"]["train"]["first_step_data"]
+            axes[0].axhline(data, color="gray", lw=0.8)
+        names = sorted({n for _, p in points for n in p.get(kind, {})}, key=list(ROWS).index)
+        for name in names:
+            ux = [(int(u), p[kind][name]) for u, p in points if name in p.get(kind, {})]
+            axes[2].errorbar(
+                [u for u, _ in ux],
+                [r["score_mean"] for _, r in ux],
+                yerr=[r["score_se"] for _, r in ux],
+                marker="o",
+                capsize=2,
+                label=f"{tag} {name}",
+            )
+            axes[3].plot(
+                [u for u, _ in ux],
+                [r["plan_check"]["sim_e_normalized"] for _, r in ux],
+                marker="o",
+                label=f"{tag} {name}",
+            )
+    titles = (
+        "first planned step ‖p̂1 − p0‖ (gray: data)",
+        "mid-plan step / data's",
+        f"score ({kind} episodes)",
+        "sim E of the plans made",
+    )
+    for ax, title in zip(axes, titles):
+        ax.set_xscale("log")
+        ax.set_xlabel("diffusion updates")
+        ax.set_title(title, fontsize=9)
+    axes[1].axhline(1.0, color="gray", lw=0.8)
+    axes[2].legend(fontsize=6)
+    axes[0].legend(fontsize=6)
+    tmp = path.with_name(f".{path.stem}.tmp.png")
+    fig.savefig(tmp, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    tmp.replace(path)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    m = sub.add_parser("measure", help="measure every snapshot of a run")
+    m.add_argument("run", help="an examples/dadp/dadp.py run folder with diffusion snapshots")
+    m.add_argument("--out", required=True, help="the JSON results (resumed when it exists)")
+    m.add_argument("--updates", type=int, nargs="*", help="snapshots to measure (default: all)")
+    m.add_argument("--rows", nargs="*", default=list(ROWS), help=f"from {list(ROWS)}")
+    m.add_argument("--validation-seed", type=int, default=100)
+    m.add_argument("--report-seed", type=int, default=0)
+    m.add_argument("--episodes", type=int, default=50, help="reported episodes per row")
+    m.add_argument("--validation-episodes", type=int, default=20)
+    m.add_argument("--windows", type=int, default=256, help="windows per probe set")
+    m.add_argument("--probe-seed", type=int, default=0, help="the probes' windows and noise")
+    m.add_argument("--heldout-seed", type=int, default=1, help="the held-out dataset's seed")
+    m.add_argument("--check-plans", type=int, default=60, help="plans replayed per row")
+    m.add_argument("--threads", type=int, default=2)
+    r = sub.add_parser("report", help="the table and figure of measured runs")
+    r.add_argument("results", nargs="+")
+    r.add_argument("--out", required=True, type=Path)
+    r.add_argument("--episodes", default="report", choices=("report", "validation"))
+    args = parser.parse_args(argv)
+    if args.command == "report":
+        print(report(args.results, args.out, args.episodes))
+        return 0
+    torch.set_num_threads(args.threads)
+    return measure_run(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
