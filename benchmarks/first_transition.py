@@ -3,8 +3,10 @@
     python benchmarks/first_transition.py [--source pretrained:maze2d-umaze] \
         [--data datasets/maze2d-umaze-200000-seed0.hdf5] [--states 64] [--seed 100]
 
-Plans (the unaligned planner, one candidate each, the same sampling noise for every set) from three
-sets of start states: states of the training data, states the planner itself visited in evaluation
+Plans (the unaligned planner, one candidate each, the same sampling noise for every set) from
+sets of start states: training windows with the training conditioning (the window's own s_0 and
+s_{H−1}, velocity included, as the model was trained), states of the training data with the
+data's goal at rest as s_{H−1}, states the planner itself visited in evaluation
 episodes (``--seed``: the validation episodes), and the same evaluation states with their velocity
 set to 0, and states at rest 0.28 from the goal. For each set it prints the simulator's error of the first planned transition and of the
 middle ones (normalized units, :func:`~torchrl_dadp.envs.check_plans`), split into position and
@@ -24,7 +26,8 @@ import numpy as np
 import torch
 
 from torchrl_dadp import load_planner
-from torchrl_dadp.envs import EvalTask, evaluate_batched, make_simulator
+from torchrl_dadp.data import load_offline_dataset
+from torchrl_dadp.envs import MAZES, EvalTask, evaluate_batched, make_simulator
 from torchrl_dadp.pretrained import read_pretrained
 
 
@@ -58,6 +61,13 @@ def main(argv=None) -> int:
         observations = torch.as_tensor(f["observations"][:], dtype=torch.float32)
         goals = torch.as_tensor(f["infos/goal"][:], dtype=torch.float32)
     rows = torch.randint(len(observations), (args.states,), generator=g)
+    maze = MAZES[task.name]
+    buffer = load_offline_dataset(
+        args.data, horizon=planner.horizon, maze2d_goal=maze.eval_goal, maze=task.name
+    )
+    with torch.random.fork_rng():
+        torch.manual_seed(args.seed)
+        windows = buffer.sample(args.states)["observation"].float()
     torch.manual_seed(args.seed)
     _, rollout = evaluate_batched(
         functools.partial(task.make_env, None),
@@ -74,7 +84,8 @@ def main(argv=None) -> int:
     still[:, 2:] = 0.0
     near = torch.cat([goal[pick] + 0.2, torch.zeros(args.states, 2)], -1)  # at rest by the goal
     sets = {
-        "training data": (observations[rows], goals[rows]),
+        "training windows (own s_0, s_H-1)": (windows[:, 0], windows[:, -1]),
+        "training states, data's goal": (observations[rows], goals[rows]),
         "evaluation episodes": (visited[pick], goal[pick]),
         "evaluation, velocity 0": (still, goal[pick]),
         "0.28 from the goal, at rest": (near, goal[pick]),

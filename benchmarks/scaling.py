@@ -62,6 +62,14 @@ ROWS = {
     "dadp-f-final": ("dadp-f-final", {}),  # the alignment option of the main job
     "diffuser/plan": ("diffuser", {"action_mode": "plan", **R4}),  # the plan's own actions
     "diffuser/inverse": ("diffuser", {"action_mode": "inverse", **R4}),  # a = M_i(s, ŝ_next)
+    # goal-aware replanning: within D4RL's success radius (0.5) every plan holds at the goal
+    "diffuser/plan-hold": ("diffuser", {"action_mode": "plan", "goal_hold": 0.5, **R4}),
+    "diffuser/inverse-hold": ("diffuser", {"action_mode": "inverse", "goal_hold": 0.5, **R4}),
+    # ... and the goal placed at ceil(distance / 0.03) (the agent's ~0.03 a step), held after it
+    "diffuser/inverse-place": (
+        "diffuser",
+        {"action_mode": "inverse", "goal_hold": 0.5, "goal_speed": 0.03, **R4},
+    ),
 }
 
 
@@ -118,8 +126,11 @@ def probe(planner, simulator, obs, act, *, seed: int) -> dict:
 
     x0 = norm.normalize_plans(layout.pack(obs, act), layout)
     horizon = x0.shape[1]
-    inpaint = layout.inpainting(horizon, observation=x0[:, 0, layout.observation_slice],
-                                goal=x0[:, -1, layout.observation_slice])
+    inpaint = layout.inpainting(
+        horizon,
+        observation=x0[:, 0, layout.observation_slice],
+        goal=x0[:, -1, layout.observation_slice],
+    )
     t = torch.zeros(x0.shape[0], dtype=torch.long)
     with torch.no_grad():
         x_t = inpaint.apply(model.process.q_sample(x0, t, torch.randn_like(x0)))

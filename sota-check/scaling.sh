@@ -30,14 +30,16 @@ if [ "$STEP" != evaluate ]; then
 fi
 if [ "$STEP" != train ]; then
   mkdir -p "$RESULTS/scaling"
+  measured=()
   for seed in $SEEDS; do
     for h in $HORIZONS; do
       python benchmarks/scaling.py measure "$RUNS/H$h/seed$seed" \
         --out "$RESULTS/scaling/H$h-seed$seed.json" --validation-seed "$VALIDATION_SEED" \
         --report-seed "$REPORT_SEED" --episodes "$EPISODES" || FAILED=1
+      measured+=("$RESULTS/scaling/H$h-seed$seed.json")
     done
   done
-  python benchmarks/scaling.py report "$RESULTS"/scaling/H*-seed*.json \
-    --out "$RESULTS/scaling/scaling.md" || FAILED=1
+  python benchmarks/scaling.py report "${measured[@]}" --out "$RESULTS/scaling/scaling.md" \
+    || FAILED=1
 fi
 finish

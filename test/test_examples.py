@@ -460,8 +460,12 @@ def _check_snapshots_and_scaling(run, tmp_path):
     at5, _, ckpt = load_diffusion_checkpoint(snapshot_path(run / "checkpoints", 5))
     at2, _, _ = load_diffusion_checkpoint(snapshot_path(run / "checkpoints", 2))
     assert ckpt["extra"]["update"] == 5
-    assert all(torch.equal(a, b) for a, b in zip(final.state_dict().values(), at5.state_dict().values()))
-    assert not all(torch.equal(a, b) for a, b in zip(final.state_dict().values(), at2.state_dict().values()))
+    assert all(
+        torch.equal(a, b) for a, b in zip(final.state_dict().values(), at5.state_dict().values())
+    )
+    assert not all(
+        torch.equal(a, b) for a, b in zip(final.state_dict().values(), at2.state_dict().values())
+    )
     planner = load_planner(run, "diffuser", snapshot=2)
     assert all(
         torch.equal(a, b)
@@ -488,7 +492,9 @@ def _check_snapshots_and_scaling(run, tmp_path):
     _run(args, tmp_path)
     assert out.stat().st_mtime_ns == mtime and json.loads(out.read_text()) == record
     table = tmp_path / "scaling.md"
-    _run([str(ROOT / "benchmarks" / "scaling.py"), "report", str(out), "--out", str(table)], tmp_path)
+    _run(
+        [str(ROOT / "benchmarks" / "scaling.py"), "report", str(out), "--out", str(table)], tmp_path
+    )
     text = table.read_text()
     assert "| 5 | diffuser/inverse |" in text and table.with_suffix(".png").exists()
 

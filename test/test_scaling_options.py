@@ -17,7 +17,7 @@ from torchrl_dadp.checkpoints import (
 )
 from torchrl_dadp.data import load_offline_dataset
 from torchrl_dadp.modules import (
-    DADPPlanner,
+    ForwardDynamicsVAE,
     PlannerSpec,
     PlanProposal,
     TemporalUnet,
@@ -25,7 +25,6 @@ from torchrl_dadp.modules import (
     TransitionLayout,
 )
 from torchrl_dadp.objectives import DiffusionLoss, DynamicsVAELoss
-from torchrl_dadp.modules import ForwardDynamicsVAE
 from torchrl_dadp.trainers import SnapshotHook, make_offline_trainer
 
 
@@ -56,7 +55,12 @@ def _train_vae(steps, hook_updates=None):
     torch.manual_seed(0)
     vae = ForwardDynamicsVAE(4, 2, hidden_dim=16, latent_dim=4)
     trainer = make_offline_trainer(
-        DynamicsVAELoss(vae), _buffer(), batch_size=8, horizon=None, steps=steps, lr=1e-3,
+        DynamicsVAELoss(vae),
+        _buffer(),
+        batch_size=8,
+        horizon=None,
+        steps=steps,
+        lr=1e-3,
         progress_bar=False,
     )
     saved = {}
@@ -118,7 +122,9 @@ def test_inpainting_holds_the_goal_from_its_index_on():
     assert torch.equal(states[0, 0], obs[0]) and torch.equal(states[1, 0], obs[1])
     assert torch.equal(states[0, 2:], goal[0].expand(4, 4))  # reached at 2, held to the end
     assert torch.equal(states[0, 1], torch.full((4,), 9.0))  # free before it
-    assert torch.equal(states[1, 5], goal[1]) and torch.equal(states[1, 1:5], torch.full((4, 4), 9.0))
+    assert torch.equal(states[1, 5], goal[1]) and torch.equal(
+        states[1, 1:5], torch.full((4, 4), 9.0)
+    )
     assert torch.equal(layout.unpack(x)[1], torch.full((2, 6, 2), 9.0))  # actions never fixed
     # without goal_index: the paper's s_{H-1}, as before
     paper = layout.inpainting(6, observation=obs, goal=goal)
@@ -171,8 +177,14 @@ def test_a_goal_aware_plan_reaches_the_goal_at_its_index_and_holds_it():
 
 
 def test_goal_aware_replanning_in_the_planner_and_the_spec():
-    spec = PlannerSpec(horizon=8, goal_key="desired_goal", replan_every=2, warm_start=1,
-                       goal_speed=0.1, goal_hold=0.05)
+    spec = PlannerSpec(
+        horizon=8,
+        goal_key="desired_goal",
+        replan_every=2,
+        warm_start=1,
+        goal_speed=0.1,
+        goal_hold=0.05,
+    )
     assert PlannerSpec.from_dict(spec.to_dict()) == spec
     planner = spec.build("diffuser", _model(num_steps=3))
     assert (planner.proposal.goal_speed, planner.proposal.goal_hold) == (0.1, 0.05)
@@ -180,12 +192,24 @@ def test_goal_aware_replanning_in_the_planner_and_the_spec():
         "data": {"horizon": 8},
         "env": {"kind": "maze2d"},
         "planner": {
-            "num_candidates": 1, "replan_every": 2, "action_mode": "plan",
-            "follow_gains": [10.0, 1.0], "lookahead": 0.25, "warm_start": 1, "sampler": "ddpm",
-            "num_sample_steps": None, "goal_speed": 0.1, "goal_hold": 0.05,
+            "num_candidates": 1,
+            "replan_every": 2,
+            "action_mode": "plan",
+            "follow_gains": [10.0, 1.0],
+            "lookahead": 0.25,
+            "warm_start": 1,
+            "sampler": "ddpm",
+            "num_sample_steps": None,
+            "goal_speed": 0.1,
+            "goal_hold": 0.05,
         },
-        "guidance": {"alpha": 1.0, "lam": 0.0, "beta": 0.1, "beta_forward": None,
-                     "beta_inverse": None},
+        "guidance": {
+            "alpha": 1.0,
+            "lam": 0.0,
+            "beta": 0.1,
+            "beta_forward": None,
+            "beta_inverse": None,
+        },
         "eval": {"seed": 0},
         "seed": 0,
     }
@@ -227,8 +251,9 @@ def test_transition_weights_scale_the_loss_of_their_index():
     plain = DiffusionLoss(model, action_weight=1.0, reduction="none")
     w = plain.loss_weights(8)
     assert torch.equal(w, torch.ones(8, 6).index_put_((torch.tensor([0]),), w[0]))
-    w1 = DiffusionLoss(model, first_transition_weight=3.0, last_transition_weight=0.0,
-                       action_weight=1.0).loss_weights(8)
+    w1 = DiffusionLoss(
+        model, first_transition_weight=3.0, last_transition_weight=0.0, action_weight=1.0
+    ).loss_weights(8)
     assert torch.equal(w1[1], 3 * w[1]) and torch.equal(w1[6], torch.zeros(6))
     assert torch.equal(w1[[0, 2, 3, 4, 5, 7]], w[[0, 2, 3, 4, 5, 7]])
     zero_first, zero_last = loss(first_transition_weight=0.0), loss(last_transition_weight=0.0)

@@ -472,3 +472,36 @@ def test_walker2d_medium_replay_re_runs_the_shipped_sac_run_in_its_segments(tmp_
     assert all(c[-1] == f"hydra.run.dir={run}" for c in sac)
     (dadp,) = app_jobs(calls, "dadp")
     assert (dadp.env.name, dadp.data.level, dadp.data.run) == ("Walker2d-v5", "medium-replay", run)
+
+
+def test_scaling_trains_one_run_per_horizon_with_geometric_snapshots_and_measures_each(tmp_path):
+    """scaling.sh: one sweep of the main job's recipe, H 128 and H 64, to 64k updates with the EMA
+    model kept at 2k ... 64k (doubling), each job in RUNS/H<h>/seed<s>; then every run measured on
+    the validation seed (100) and the reported seed (0, 50 episodes) and the table built."""
+    calls, _ = dry_run("scaling.sh", tmp_path)
+    (train,) = [c for c in calls if c[0] == "examples/dadp/dadp.py"]
+    measures = [c for c in calls if c[0] == "benchmarks/scaling.py"]
+    expanded = [compose(job)[1] for job in jobs(train)]
+    assert [select(cfg, "data.horizon") for cfg in expanded] == [128, 64]
+    for cfg in expanded:
+        assert select(cfg, "diffusion.steps") == 64000 and select(cfg, "diffusion.dim") == 16
+        assert list(select(cfg, "diffusion.snapshots")) == [2000 * 2**k for k in range(6)]
+        assert select(cfg, "planner.action_mode") == "follow" and select(cfg, "seed") == 0
+    assert "hydra.sweep.subdir=H${data.horizon}/seed${seed}" in train
+    report = measures.pop()
+    assert report[1] == "report" and [Path(p).name for p in report[2:4]] == [
+        "H128-seed0.json",
+        "H64-seed0.json",
+    ]
+    for h, call in zip((128, 64), measures):
+        value = dict(zip(call[3::2], call[4::2]))
+        assert call[1] == "measure" and call[2].endswith(f"runs/H{h}/seed0")
+        assert value["--validation-seed"] == "100" and value["--report-seed"] == "0"
+        assert value["--episodes"] == "50"
+    # the rows it measures are fixed in the script, before any point: every one buildable
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    try:
+        scaling = module_from_file("benchmarks/scaling.py")
+    finally:
+        sys.path.pop(0)
+    assert list(scaling.ROWS)[:3] == ["diffuser", "dadp-f", "dadp-f-final"]

@@ -238,5 +238,7 @@ class PlanProposal(nn.Module):
             held = steps == self.horizon - 1 if goal_index is None else steps >= goal_index[:, None]
             outside = outside & held.reshape(-1, self.horizon)[..., None]
             part = plans[:, :, start : start + g]
-            plans[:, :, start : start + g] = torch.where(outside, goal.to(plans.dtype)[:, None], part)
+            plans[:, :, start : start + g] = torch.where(
+                outside, goal.to(plans.dtype)[:, None], part
+            )
         return plans
