@@ -51,6 +51,22 @@ def _dadp_config(*overrides):
         ("diffusion.batch_size=0", "diffusion.batch_size=0: expected a positive integer"),
         ("dynamics.steps=-1", "dynamics.steps=-1: expected a positive integer"),
         ("logger.backend=mlflowx", "mlflowx"),
+        (
+            "diffusion.snapshots=[2,9]",
+            "diffusion.snapshots=[2, 9]: expected distinct update counts from 1 to "
+            "diffusion.steps=5",
+        ),
+        ("diffusion.snapshots=[2,2]", "diffusion.snapshots=[2, 2]: expected distinct"),
+        ("planner.goal_hold=0", "planner.goal_hold=0: expected a positive distance or null"),
+        ("planner.goal_speed=-0.1", "planner.goal_speed=-0.1: expected a positive distance"),
+        (
+            "diffusion.first_transition_weight=-2",
+            "diffusion.first_transition_weight=-2: expected a finite non-negative number",
+        ),
+        (
+            "diffusion.start_relative=true diffusion.prediction_type=epsilon",
+            "diffusion.start_relative=true needs diffusion.prediction_type=sample",
+        ),
     ],
 )
 def test_dadp_app_rejects_bad_settings_before_training(override, expected):
@@ -58,7 +74,7 @@ def test_dadp_app_rejects_bad_settings_before_training(override, expected):
     utils = example_utils("dadp")
     utils.check_config(_dadp_config())  # the defaults pass
     with pytest.raises(ValueError) as err:
-        utils.check_config(_dadp_config(override))
+        utils.check_config(_dadp_config(*override.split()))
     assert expected in str(err.value)
 
 

@@ -88,6 +88,21 @@ def check_config(cfg) -> None:
             value = cfg[section][key]
             if not isinstance(value, int) or value < (0 if key == "steps" else 1):
                 raise ValueError(f"{section}.{key}={value!r}: expected a positive integer")
+    for key in ("planner.goal_speed", "planner.goal_hold"):
+        value = OmegaConf.select(cfg, key)
+        if value is not None and not (
+            isinstance(value, (int, float)) and 0 < value < math.inf
+        ):
+            raise ValueError(f"{key}={value!r}: expected a positive distance or null")
+    for key in ("diffusion.first_transition_weight", "diffusion.last_transition_weight"):
+        value = OmegaConf.select(cfg, key, default=1.0)
+        if not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+            raise ValueError(f"{key}={value!r}: expected a finite non-negative number")
+    if cfg.diffusion.get("start_relative") and cfg.diffusion.prediction_type != "sample":
+        raise ValueError(
+            "diffusion.start_relative=true needs diffusion.prediction_type=sample, got "
+            f"{cfg.diffusion.prediction_type!r}"
+        )
     snapshots = list(cfg.diffusion.get("snapshots") or [])
     if snapshots and (
         not all(isinstance(u, int) and 1 <= u <= cfg.diffusion.steps for u in snapshots)
