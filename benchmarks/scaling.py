@@ -49,6 +49,7 @@ from torchrl_dadp.checkpoints import snapshots_of  # noqa: E402
 from torchrl_dadp.data import load_offline_dataset  # noqa: E402
 from torchrl_dadp.data.generate import cached_dataset, dataset_from_config  # noqa: E402
 from torchrl_dadp.envs import MAZES, EvalTask, check_plans, make_simulator  # noqa: E402
+from torchrl_dadp.runtime import set_threads  # noqa: E402
 
 # the own-action rules' replanning (docs/alignment.md): every 4 steps, warm-started from the shifted
 # previous plan noised to a quarter of the N diffusion steps (7 of the main job's 32)
@@ -419,7 +420,7 @@ def main(argv=None) -> int:
     if args.command == "report":
         print(report(args.results, args.out, args.episodes))
         return 0
-    torch.set_num_threads(args.threads)
+    set_threads(args.threads)  # and TorchRL's pool default: the batched evaluations keep it
     return measure_run(args)
 
 

@@ -197,3 +197,46 @@ def test_a_sweep_job_waits_for_a_job_slot_in_run_app(tmp_path, monkeypatch):
     monkeypatch.setenv(runtime.JOB_PRIORITY_ENV, "first")
     with pytest.raises(ValueError, match="TORCHRL_DADP_JOB_PRIORITY='first': expected an int"):
         runtime.run_app(lambda: None, job=0, logger=log)
+
+
+THREADS_AFTER_EVALUATION = """
+import functools, json, torch
+from torchrl_dadp import runtime
+from torchrl_dadp.envs import evaluate_batched, make_maze2d_env
+runtime.start_process(threads=1, seed=0)
+zero = lambda td: td.set("action", torch.zeros(*td.batch_size, 2))
+evaluate_batched(functools.partial(make_maze2d_env, "umaze"), zero, num_episodes=3, max_steps=2,
+                 score_name="maze2d-umaze-pointmaze", seed=0)
+after_eval = torch.get_num_threads()
+from torchrl.envs import SerialEnv  # a batched env closed outside the evaluation too
+env = SerialEnv(2, functools.partial(make_maze2d_env, "umaze"))
+env.reset()
+env.close()
+record = runtime.machine_record()
+print(json.dumps([after_eval, torch.get_num_threads(), record["threads"], record["threads_at_start"]]))
+"""
+
+
+def test_a_one_thread_process_keeps_one_thread_after_batched_evaluations():
+    """TorchRL's SerialEnv.close() sets min(torchrl._THREAD_POOL_INIT, threads + workers) threads;
+    without OMP_NUM_THREADS the pool default is the machine's cores, so a threads=1 app ran its
+    later evaluations (and training) at 2 threads. start_process sets that default too."""
+    import json
+    import os
+
+    env = {k: v for k, v in os.environ.items() if k not in ("OMP_NUM_THREADS", "MKL_NUM_THREADS")}
+    out = subprocess.run(
+        [sys.executable, "-c", THREADS_AFTER_EVALUATION],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert json.loads(out.stdout.strip().splitlines()[-1]) == [1, 1, 1, 1]
+
+
+def test_set_threads_rejects_bad_counts():
+    for bad in (0, -2, 1.5, "2"):
+        with pytest.raises(ValueError, match="threads must be an int >= 1"):
+            runtime.set_threads(bad)

@@ -150,6 +150,7 @@ def machine_record() -> dict:
         "cpu_flags": flags,
         "cpu_capability": torch.backends.cpu.get_cpu_capability(),
         "threads": torch.get_num_threads(),
+        "threads_at_start": _START_THREADS,  # set by start_process / set_threads (None: never)
     }
 
 
@@ -231,6 +232,33 @@ def threads_per_job(threads: int, jobs: int = 1) -> int:
     return max(1, min(threads, usable_cpus() // max(1, jobs)))
 
 
+_START_THREADS: int | None = None  # what start_process set (machine_record's threads_at_start)
+
+
+def set_threads(threads: int) -> int:
+    """``torch.set_num_threads(threads)``, and TorchRL's thread-pool default with it: TorchRL's
+    batched envs set ``min(torchrl._THREAD_POOL_INIT, threads + workers)`` threads when they close,
+    which would raise a one-thread process to its import-time default (the machine's cores)
+    after its first batched evaluation. Returns ``threads``.
+
+    Examples:
+        >>> import torchrl
+        >>> n = torch.get_num_threads()
+        >>> set_threads(1), torch.get_num_threads(), torchrl._THREAD_POOL_INIT
+        (1, 1, 1)
+        >>> _ = set_threads(n)
+    """
+    global _START_THREADS
+    if not (isinstance(threads, int) and threads >= 1):
+        raise ValueError(f"threads must be an int >= 1, got {threads!r}")
+    torch.set_num_threads(threads)
+    import torchrl
+
+    torchrl._THREAD_POOL_INIT = threads
+    _START_THREADS = threads
+    return threads
+
+
 def start_process(
     *,
     threads: int,
@@ -242,8 +270,12 @@ def start_process(
     """An app's process settings, in the apps' order: ``threads`` for torch (fewer when ``jobs``
     processes of a sweep share this machine: :func:`threads_per_job`), glibc keeping freed memory
     (:func:`keep_freed_memory`, faster planning on CPU), the global seed; returns
-    :func:`resolve_device` of ``device``."""
-    torch.set_num_threads(threads if jobs <= 1 else threads_per_job(threads, jobs))
+    :func:`resolve_device` of ``device``.
+
+    The thread count is also TorchRL's thread-pool default (``torchrl._THREAD_POOL_INIT``, which
+    a batched env's ``close()`` raises the count back to) and :func:`machine_record`'s
+    ``threads_at_start``, so a process keeps the threads it was given after its evaluations."""
+    set_threads(threads if jobs <= 1 else threads_per_job(threads, jobs))
     if keep_memory:
         keep_freed_memory()  # benchmarks/bench_allocator.py
     torch.manual_seed(seed)

@@ -238,6 +238,7 @@ def evaluate_batched(
 
     if num_episodes < 1:
         raise ValueError(f"num_episodes must be >= 1, got {num_episodes}")
+    threads = torch.get_num_threads()  # SerialEnv.close() may raise it: kept as it was
     env = with_policy_state(SerialEnv(num_episodes, make_env), policy)
     try:
         if seed is not None:
@@ -252,6 +253,7 @@ def evaluate_batched(
     finally:
         if not env.is_closed:
             env.close()
+        torch.set_num_threads(threads)
     done = rollout.get(("next", "done")).reshape(num_episodes, -1).to(torch.int64)
     first = (done.cumsum(-1) - done) == 0  # up to and including the first done
     rewards = rollout.get(("next", "reward")).reshape(num_episodes, -1)
