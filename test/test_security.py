@@ -176,6 +176,29 @@ def test_atomic_path_never_replaces_a_file_that_appeared_meanwhile(tmp_path):
     assert target.read_text() == "mine"
 
 
+def test_a_failed_fsync_publishes_nothing(tmp_path, monkeypatch):
+    """A write whose flush to disk fails (EIO) raises and leaves neither the file nor a temporary:
+    an unsynced file is never published under its name."""
+    import errno
+    import os
+
+    from torchrl_dadp.checkpoints import save_checkpoint
+    from torchrl_dadp.files import write_text_atomic
+
+    def eio(fd):
+        raise OSError(errno.EIO, "Input/output error")
+
+    monkeypatch.setattr(os, "fsync", eio)
+    with pytest.raises(OSError, match="Input/output error"):
+        write_text_atomic(tmp_path / "results.json", "{}")
+    with pytest.raises(OSError, match="Input/output error"):
+        save_checkpoint(tmp_path / "forward.pt", component="forward", state={}, hparams={})
+    assert list(tmp_path.iterdir()) == []
+    monkeypatch.undo()
+    write_text_atomic(tmp_path / "results.json", "{}")  # a working disk: written
+    assert (tmp_path / "results.json").read_text() == "{}"
+
+
 def test_a_second_app_in_a_busy_run_folder_stops_with_one_line(tmp_path):
     """Two apps in one run folder would train into each other's trainer states: the second ends
     at once with one ``error:`` line (exit status 2) and writes nothing."""

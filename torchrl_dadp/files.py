@@ -16,15 +16,18 @@ _NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")
 
 
 def _fsync(path: Path, *, directory: bool = False) -> None:
+    """Flush ``path`` (a file, or a folder's entries) to disk; a failure raises, so that nothing
+    unsynced is published. The one exception: a folder that this OS cannot open (Windows), where
+    there is nothing to sync."""
     flags = os.O_RDONLY | (getattr(os, "O_DIRECTORY", 0) if directory else 0)
     try:
         fd = os.open(path, flags)
-    except OSError:  # a folder cannot be opened on some systems (Windows): nothing to sync
-        return
+    except OSError:
+        if directory and os.name == "nt":
+            return
+        raise
     try:
         os.fsync(fd)
-    except OSError:
-        pass
     finally:
         os.close(fd)
 
