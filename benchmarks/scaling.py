@@ -194,7 +194,6 @@ def measure_run(args) -> int:
             "seed": int(cfg.seed),
             "validation_seed": args.validation_seed,
             "report_seed": args.report_seed,
-            "episodes": {"validation": args.validation_episodes, "report": args.episodes},
         }
     )
     record.setdefault("points", {})
@@ -302,10 +301,11 @@ def report(paths, out: Path, kind: str = "report") -> str:
             )
         for which in ("report", "validation"):
             seed = run[f"{which}_seed"]
-            n = run["episodes"][which]
             have = [(u, p[which]) for u, p in points if p.get(which)]
             if not have:
                 continue
+            counts = sorted({len(r["scores"]) for _, rows in have for r in rows.values()})
+            n = "/".join(map(str, counts))
             lines += [
                 "",
                 f"Episodes ({which}: eval.seed={seed}, {n} episodes; paired Δ to diffuser, same "

@@ -443,6 +443,11 @@ def read_run_planner(
                 f"{files['diffusion'].resolve()}: no snapshot at update {snapshot} (this run has "
                 f"{snapshots_of(folder) or 'none'}; diffusion.snapshots of the app saves them)"
             )
+    if not files["diffusion"].is_file():
+        raise FileNotFoundError(
+            f"{files['diffusion'].resolve()}: not found (the run's diffusion stage has not finished; "
+            f"its snapshots: {snapshots_of(folder) or 'none'}, load_planner(..., snapshot=k))"
+        )
     payloads = {part: load_checkpoint(f) for part, f in files.items() if f.is_file()}
     return folder.resolve(), payload, lambda: build_components(payloads, use_ema=use_ema)
 

@@ -109,9 +109,8 @@ def run(cfg):
     utils.check_finished_stages(cfg, layout, rb, normalization)
     vaes, held_out = train_dynamics(cfg, rb, layout, normalization, device)
     J = train_return(cfg, rb, layout, normalization, device)
-    # the diffusion model last: evaluating it along training needs J and the VAEs
-    model, normalization = train_diffusion(cfg, rb, layout, normalization, device, J, vaes)
-    # the settings load_planner(run folder, variant) rebuilds this evaluation's planners from
+    # the settings load_planner(run folder, variant) rebuilds this evaluation's planners from,
+    # written before the diffusion stage so that its snapshots plan while it trains
     suffix = f"_{cfg.eval.tag}" if cfg.eval.tag else ""
     save_planner_spec(
         ckpt / f"planner{suffix}.json",
@@ -120,6 +119,8 @@ def run(cfg):
         variants=list(cfg.eval.variants),
         named=utils.named_planners(cfg),
     )
+    # the diffusion model last: evaluating it along training needs J and the VAEs
+    model, normalization = train_diffusion(cfg, rb, layout, normalization, device, J, vaes)
     rows, series, checks = evaluate_variants(cfg, model, normalization, layout, J, vaes)
     write_results(cfg, rows, series, checks, held_out, suffix)
 
