@@ -311,9 +311,9 @@ def report(paths, out: Path, kind: str = "report") -> str:
                 f"Episodes ({which}: eval.seed={seed}, {n} episodes; paired Δ to diffuser, same "
                 "episodes and noise):",
                 "",
-                "| updates | row | score | paired Δ | success | time to goal | sim E | sim E first "
-                "| s / plan |",
-                "|---|---|---|---|---|---|---|---|---|",
+                "| updates | row | score | paired Δ | Δ goal-aware | success | time to goal | sim E "
+                "| sim E first | s / plan |",
+                "|---|---|---|---|---|---|---|---|---|---|",
             ]
             for update, rows in have:
                 ref = rows.get("diffuser")
@@ -323,9 +323,14 @@ def report(paths, out: Path, kind: str = "report") -> str:
                     if ref is not None and name != "diffuser":
                         m, se = _paired(r, ref)
                         paired = f"{m:+.1f} ± {se:.1f}"
+                    aware = ""  # a goal-aware row against the same rule without it
+                    plain = name.rsplit("-", 1)[0] if name.endswith(("-hold", "-place")) else None
+                    if plain in rows:
+                        m, se = _paired(r, rows[plain])
+                        aware = f"{m:+.1f} ± {se:.1f}"
                     lines.append(
                         f"| {int(update):,} | {name} | {r['score_mean']:.1f} ± {r['score_se']:.1f} "
-                        f"| {paired} | {100 * c.get('success_rate', math.nan):.0f} % "
+                        f"| {paired} | {aware} | {100 * c.get('success_rate', math.nan):.0f} % "
                         f"| {c.get('mean_time_to_goal', math.nan):.0f} | {c['sim_e_normalized']:.3f} "
                         f"| {c['sim_e_first_normalized']:.3f} | {r['seconds_per_plan']:.3f} |"
                     )
