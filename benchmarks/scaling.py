@@ -273,6 +273,17 @@ def _paired(row, ref):
     return m, se
 
 
+def d4rl_constant_score(
+    score: float, ours: str = "maze2d-umaze-pointmaze", d4rl: str = "maze2d-umaze-v1"
+) -> float:
+    """A score on our references as the score on D4RL's constants (the same episode return)."""
+    from torchrl_dadp.scores import normalized_score, reference_score
+
+    ref = reference_score(ours)
+    episode_return = ref.min + score / 100 * (ref.max - ref.min)
+    return float(normalized_score(d4rl, episode_return))
+
+
 def report(paths, out: Path, kind: str = "report") -> str:
     runs = [json.loads(Path(p).read_text()) for p in paths]
     lines = []
@@ -311,9 +322,9 @@ def report(paths, out: Path, kind: str = "report") -> str:
                 f"Episodes ({which}: eval.seed={seed}, {n} episodes; paired Δ to diffuser, same "
                 "episodes and noise):",
                 "",
-                "| updates | row | score | paired Δ | Δ goal-aware | success | time to goal | sim E "
-                "| sim E first | s / plan |",
-                "|---|---|---|---|---|---|---|---|---|---|",
+                "| updates | row | score | D4RL constants | paired Δ | Δ goal-aware | success "
+                "| time to goal | sim E | sim E first | s / plan |",
+                "|---|---|---|---|---|---|---|---|---|---|---|",
             ]
             for update, rows in have:
                 ref = rows.get("diffuser")
@@ -330,7 +341,7 @@ def report(paths, out: Path, kind: str = "report") -> str:
                         aware = f"{m:+.1f} ± {se:.1f}"
                     lines.append(
                         f"| {int(update):,} | {name} | {r['score_mean']:.1f} ± {r['score_se']:.1f} "
-                        f"| {paired} | {aware} | {100 * c.get('success_rate', math.nan):.0f} % "
+                        f"| {d4rl_constant_score(r['score_mean']):.1f} | {paired} | {aware} | {100 * c.get('success_rate', math.nan):.0f} % "
                         f"| {c.get('mean_time_to_goal', math.nan):.0f} | {c['sim_e_normalized']:.3f} "
                         f"| {c['sim_e_first_normalized']:.3f} | {r['seconds_per_plan']:.3f} |"
                     )

@@ -505,3 +505,19 @@ def test_scaling_trains_one_run_per_horizon_with_geometric_snapshots_and_measure
     finally:
         sys.path.pop(0)
     assert list(scaling.ROWS)[:3] == ["diffuser", "dadp-f", "dadp-f-final"]
+    # a training option's arm: its overrides in every job, its own folders and files
+    calls, _ = dry_run(
+        "scaling.sh",
+        tmp_path,
+        OPTIONS="diffusion.start_relative=true",
+        TAG="-relative",
+        HORIZONS="128",
+        RUNS=str(tmp_path / "runs2"),
+    )
+    (train,) = [c for c in calls if c[0] == "examples/dadp/dadp.py"]
+    (cfg,) = [compose(job)[1] for job in jobs(train)]
+    assert select(cfg, "diffusion.start_relative") is True
+    assert "hydra.sweep.subdir=H${data.horizon}-relative/seed${seed}" in train
+    measure, report = [c for c in calls if c[0] == "benchmarks/scaling.py"]
+    assert measure[2].endswith("runs2/H128-relative/seed0")
+    assert report[-1].endswith("scaling-relative.md")
