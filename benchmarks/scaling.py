@@ -398,8 +398,11 @@ def plot(runs, path: Path, kind: str = "report") -> None:
         f"score ({kind} episodes)",
         "sim E of the plans made",
     )
+    ticks = sorted({int(u) for run in runs for u in run["points"]})
     for ax, title in zip(axes, titles):
         ax.set_xscale("log")
+        ax.set_xticks(ticks, [f"{u / 1000:g}k" for u in ticks])
+        ax.minorticks_off()
         ax.set_xlabel("diffusion updates")
         ax.set_title(title, fontsize=9)
     axes[1].axhline(1.0, color="gray", lw=0.8)
