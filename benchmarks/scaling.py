@@ -284,7 +284,7 @@ def d4rl_constant_score(
     return float(normalized_score(d4rl, episode_return))
 
 
-def report(paths, out: Path, kind: str = "report") -> str:
+def report(paths, out: Path, kind: str = "report", against: int | None = None) -> str:
     runs = [json.loads(Path(p).read_text()) for p in paths]
     lines = []
     for run in runs:
@@ -345,6 +345,23 @@ def report(paths, out: Path, kind: str = "report") -> str:
                         f"| {c.get('mean_time_to_goal', math.nan):.0f} | {c['sim_e_normalized']:.3f} "
                         f"| {c['sim_e_first_normalized']:.3f} | {r['seconds_per_plan']:.3f} |"
                     )
+        if against is not None:  # every point's diffuser paired with one point's (a budget choice)
+            lines += [
+                "",
+                f"`diffuser` paired with its {against:,}-update point (same episodes and noise):",
+                "",
+            ]
+            for which in ("validation", "report"):
+                ref = run["points"].get(str(against), {}).get(which, {}).get("diffuser")
+                if ref is None:
+                    continue
+                cells = []
+                for update, point in points:
+                    row = point.get(which, {}).get("diffuser")
+                    if row is not None and int(update) != against:
+                        m, se = _paired(row, ref)
+                        cells.append(f"{int(update):,}: {m:+.1f} ± {se:.1f}")
+                lines.append(f"- {which}: " + "; ".join(cells))
         lines.append("")
     text = "\n".join(lines)
     tmp = out.with_name(f".{out.name}.tmp")
@@ -435,9 +452,10 @@ def main(argv=None) -> int:
     r.add_argument("results", nargs="+")
     r.add_argument("--out", required=True, type=Path)
     r.add_argument("--episodes", default="report", choices=("report", "validation"))
+    r.add_argument("--against", type=int, help="pair every point's diffuser with this point's")
     args = parser.parse_args(argv)
     if args.command == "report":
-        print(report(args.results, args.out, args.episodes))
+        print(report(args.results, args.out, args.episodes, args.against))
         return 0
     set_threads(args.threads)  # and TorchRL's pool default: the batched evaluations keep it
     return measure_run(args)
