@@ -188,31 +188,12 @@ def test_goal_aware_replanning_in_the_planner_and_the_spec():
     assert PlannerSpec.from_dict(spec.to_dict()) == spec
     planner = spec.build("diffuser", _model(num_steps=3))
     assert (planner.proposal.goal_speed, planner.proposal.goal_hold) == (0.1, 0.05)
-    cfg = {
-        "data": {"horizon": 8},
-        "env": {"kind": "maze2d"},
-        "planner": {
-            "num_candidates": 1,
-            "replan_every": 2,
-            "action_mode": "plan",
-            "follow_gains": [10.0, 1.0],
-            "lookahead": 0.25,
-            "warm_start": 1,
-            "sampler": "ddpm",
-            "num_sample_steps": None,
-            "goal_speed": 0.1,
-            "goal_hold": 0.05,
-        },
-        "guidance": {
-            "alpha": 1.0,
-            "lam": 0.0,
-            "beta": 0.1,
-            "beta_forward": None,
-            "beta_inverse": None,
-        },
-        "eval": {"seed": 0},
-        "seed": 0,
-    }
+    # the app's config names them under planner: (config.yaml's keys, read by from_config)
+    from conftest import example_config
+
+    cfg = example_config("dadp", ["planner.goal_hold=0.05", "planner.goal_speed=0.1"])
+    assert PlannerSpec.from_config(cfg).goal_speed == 0.1
+    assert PlannerSpec.from_config(example_config("dadp", [])).goal_hold is None  # the paper's
     assert PlannerSpec.from_config(cfg).goal_hold == 0.05
     # near the goal every replan (warm-started too) holds the goal from s_1 on
     td = TensorDict(
