@@ -15,7 +15,6 @@ from omegaconf import OmegaConf
 
 from torchrl_dadp import runtime
 from torchrl_dadp.checkpoints import (
-    SNAPSHOTS,
     check_named_planners,
     save_diffusion_checkpoint,
     snapshot_path,
@@ -335,12 +334,11 @@ def make_snapshots(cfg, loss, normalization) -> list:
     updates = list(cfg.diffusion.get("snapshots") or [])  # checked by check_config
     if not updates:
         return []
-    folder = Path("checkpoints") / SNAPSHOTS
-
     def save(update):
-        folder.mkdir(parents=True, exist_ok=True)
+        path = snapshot_path("checkpoints", update)
+        path.parent.mkdir(parents=True, exist_ok=True)
         save_diffusion_checkpoint(
-            snapshot_path(folder.parent, update),
+            path,
             loss.diffusion_model,
             ema_state=loss.ema_state_dict(),
             normalization=normalization,

@@ -214,10 +214,9 @@ class SnapshotHook(TrainerHookBase):
     (e.g. the EMA diffusion model, :func:`~torchrl_dadp.checkpoints.save_diffusion_checkpoint`,
     under a name carrying the count), so every point of the curve is the model a run stopped
     there would have had. Saving reads the weights only: a run trains the same weights with or
-    without this hook. A resumed trainer fires at the counts still ahead of it; a count already
-    passed whose file is missing (killed between the two writes) is written again by the resumed
-    run when it reaches the count again, since the trainer state is never ahead of a snapshot
-    by more than ``save_interval`` updates.
+    without this hook. A resumed trainer fires at the counts still ahead of it, and no count is
+    lost to an interruption: the hook runs before the trainer saves its state at the same
+    update, so a saved state never lies past a snapshot that was not written.
 
     Args:
         save (callable): ``save(update)``, called after update ``update``.
