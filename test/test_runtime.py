@@ -6,6 +6,7 @@ import ctypes
 import subprocess
 import sys
 import textwrap
+from pathlib import Path
 
 import pytest
 
@@ -240,3 +241,153 @@ def test_set_threads_rejects_bad_counts():
     for bad in (0, -2, 1.5, "2"):
         with pytest.raises(ValueError, match="threads must be an int >= 1"):
             runtime.set_threads(bad)
+
+
+# --- the deterministic mode (runtime.deterministic; docs/reliability.md) ---------------------
+
+_X86_AVX2 = runtime._cpu_info()[1] is not None and "avx2" in (runtime._cpu_info()[1] or [])
+_KERNEL_VARIABLES = (
+    "ONEDNN_MAX_CPU_ISA",
+    "ATEN_CPU_CAPABILITY",
+    "MKL_CBWR",
+    "MKL_ENABLE_INSTRUCTIONS",
+)
+# kernels another host under the same CPU name would choose, asked of this one (it can only be
+# asked for less than it has): oneDNN's convolutions and ATen's vectorized kernels below AVX2
+OTHER_HOST = {"ONEDNN_MAX_CPU_ISA": "SSE41", "ATEN_CPU_CAPABILITY": "default"}
+
+
+def _smoke_checkpoints(tmp_path, name, host, deterministic):
+    """A smoke run of the main app in a fresh process; the SHA-256 of each checkpoint file."""
+    import hashlib
+    import os
+
+    env = {k: v for k, v in os.environ.items() if k not in _KERNEL_VARIABLES}
+    env.pop("TORCHRL_DADP_DETERMINISTIC", None)
+    env.update(host)
+    run = tmp_path / name
+    args = [
+        sys.executable,
+        str(Path(__file__).resolve().parents[1] / "examples" / "dadp" / "dadp.py"),
+        "preset=smoke",
+        "threads=1",
+        "eval.episodes=1",
+        "eval.variants=[diffuser]",
+        "eval.check_plans=0",
+        f"data.cache={tmp_path / 'cache'}",
+        f"hydra.run.dir={run}",
+    ] + (["deterministic=true"] if deterministic else [])
+    out = subprocess.run(args, env=env, cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-3000:]
+    files = sorted((run / "checkpoints").glob("*.pt"))
+    assert [f.name for f in files] == ["diffusion.pt", "forward.pt", "inverse.pt"]
+    return {f.name: hashlib.sha256(f.read_bytes()).hexdigest() for f in files}
+
+
+@pytest.mark.skipif(not _X86_AVX2, reason="the mode pins x86-64 AVX2 kernels")
+def test_deterministic_mode_trains_the_same_checkpoints_under_another_hosts_kernels(tmp_path):
+    """In deterministic mode the smoke run's checkpoint files are bit-equal whichever kernels the
+    host would choose; by default they are not (the check that the other kernels are real)."""
+    det_here = _smoke_checkpoints(tmp_path, "det_here", {}, True)
+    det_other = _smoke_checkpoints(tmp_path, "det_other", OTHER_HOST, True)
+    assert det_here == det_other
+    default_here = _smoke_checkpoints(tmp_path, "here", {}, False)
+    default_other = _smoke_checkpoints(tmp_path, "other", OTHER_HOST, False)
+    assert default_here["diffusion.pt"] != default_other["diffusion.pt"]
+    assert default_here["diffusion.pt"] != det_here["diffusion.pt"]  # the pins change kernels here
+
+
+_TOO_LATE = """
+import tensordict, torch  # ATen's and MKL's kernels are chosen here
+from torchrl_dadp import runtime
+try:
+    runtime.deterministic()
+except RuntimeError as err:
+    print("ERROR", err)
+print(runtime.is_deterministic())
+"""
+
+_IN_TIME = """
+import torchrl_dadp, torch, json  # TORCHRL_DADP_DETERMINISTIC=1: the kernels pinned at import
+from torchrl_dadp import runtime
+record = runtime.deterministic()
+x = torch.nn.functional.conv1d(torch.ones(16, 32, 64), torch.ones(32, 32, 5))
+print(json.dumps([record, runtime.machine_record()["kernels"], runtime.is_deterministic()]))
+"""
+
+
+@pytest.mark.skipif(not _X86_AVX2, reason="the mode pins x86-64 AVX2 kernels")
+def test_deterministic_names_the_libraries_that_chose_too_early_and_how_to_fix_it():
+    import json
+    import os
+
+    env = {k: v for k, v in os.environ.items() if k not in _KERNEL_VARIABLES}
+    env.pop("TORCHRL_DADP_DETERMINISTIC", None)
+    late = subprocess.run(
+        [sys.executable, "-c", _TOO_LATE], env=env, capture_output=True, text=True, timeout=300
+    )
+    assert late.returncode == 0, late.stderr[-3000:]
+    error, flag = late.stdout.strip().splitlines()
+    assert error.startswith("ERROR deterministic(): too late in this process: MKL's code path")
+    assert "TORCHRL_DADP_DETERMINISTIC=1" in error and "MKL_CBWR=COMPATIBLE,STRICT" in error
+    assert flag == "False"
+    env["TORCHRL_DADP_DETERMINISTIC"] = "1"
+    ok = subprocess.run(
+        [sys.executable, "-c", _IN_TIME], env=env, capture_output=True, text=True, timeout=300
+    )
+    assert ok.returncode == 0, ok.stderr[-3000:]
+    record, kernels, flag = json.loads(ok.stdout.strip().splitlines()[-1])
+    pinned = {
+        "aten": "AVX2",
+        "onednn": "jit:avx2",
+        "mkl": "COMPATIBLE,STRICT",
+        "deterministic": True,
+    }
+    assert record == kernels == pinned and flag is True
+
+
+def test_deterministic_env_values():
+    from torchrl_dadp import _kernels
+
+    for value in ("1", "true", "On", " yes "):
+        assert _kernels.requested({"TORCHRL_DADP_DETERMINISTIC": value})
+    for value in ("", "0", "false", "OFF", "no"):
+        assert not _kernels.requested({"TORCHRL_DADP_DETERMINISTIC": value})
+    assert not _kernels.requested({})
+    with pytest.raises(ValueError, match="TORCHRL_DADP_DETERMINISTIC='2': expected 1/true"):
+        _kernels.requested({"TORCHRL_DADP_DETERMINISTIC": "2"})
+    environ = {"ONEDNN_MAX_CPU_ISA": "AVX512_CORE"}
+    assert _kernels.pin_environment(environ) == {
+        "ATEN_CPU_CAPABILITY": None,
+        "ONEDNN_MAX_CPU_ISA": "AVX512_CORE",
+        "MKL_CBWR": None,
+    }
+    assert environ == _kernels.PINNED_KERNELS
+
+
+def test_machine_record_names_the_cpu_generation_kernels_and_variables(monkeypatch):
+    monkeypatch.setenv("OMP_PROC_BIND", "close")
+    record = runtime.machine_record()
+    if sys.platform.startswith("linux"):
+        cpu = record["cpu_id"]
+        assert set(cpu) == {"vendor", "family", "model", "stepping"}
+        assert isinstance(cpu["family"], int) and isinstance(cpu["model"], int)
+    kernels = record["kernels"]
+    assert kernels["aten"] == torch_capability()
+    assert kernels["deterministic"] is runtime.is_deterministic()
+    if torch_has_onednn():
+        assert kernels["onednn"] and ":" in kernels["onednn"]  # e.g. jit:avx2
+    assert record["environment"]["OMP_PROC_BIND"] == "close"
+    assert set(record["environment"]) == set(runtime.RECORDED_ENVIRONMENT)
+
+
+def torch_capability():
+    import torch
+
+    return torch.backends.cpu.get_cpu_capability()
+
+
+def torch_has_onednn():
+    import torch
+
+    return torch.backends.mkldnn.is_available()

@@ -21,7 +21,7 @@ from typing import Any
 
 import torch
 
-from torchrl_dadp.files import atomic_path, check_file_name
+from torchrl_dadp.files import atomic_path, check_file_name, save_torch_atomic
 from torchrl_dadp.modules import (
     ForwardDynamicsVAE,
     InverseDynamicsVAE,
@@ -77,8 +77,7 @@ def save_checkpoint(
         "extra": dict(extra or {}),
     }
     path = Path(path)
-    with atomic_path(path, overwrite=overwrite) as tmp:
-        torch.save(payload, tmp)
+    save_torch_atomic(payload, path, overwrite=overwrite)
     return path
 
 
@@ -294,7 +293,6 @@ def snapshots_of(source) -> list[int]:
     return sorted(int(p.stem.split("_")[1]) for p in (folder / SNAPSHOTS).glob("diffusion_*.pt"))
 
 
-
 def check_named_planners(spec: PlannerSpec, named: Mapping[str, Mapping] | None) -> dict:
     """``{name: {"variant": ..., "changes": {...}}}`` checked against ``spec``: every variant known,
     every change a :class:`PlannerSpec` field, no name shadowing a variant. Returns plain dicts."""
@@ -425,9 +423,7 @@ def build_planner(
     return planner.to(torch.device("cpu") if device is None else device).eval()
 
 
-def read_run_planner(
-    source, *, tag: str = "", use_ema: bool = True, snapshot: int | None = None
-):
+def read_run_planner(source, *, tag: str = "", use_ema: bool = True, snapshot: int | None = None):
     """``(origin, payload, build)`` of a DADP run folder (or its ``checkpoints/``): the planner
     settings of evaluation ``tag`` and a function that builds its components, for
     :func:`build_planner`. ``snapshot``: the diffusion model saved at that update count

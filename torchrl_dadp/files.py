@@ -10,7 +10,7 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
-__all__ = ["atomic_path", "check_file_name", "sha256_of", "write_text_atomic"]
+__all__ = ["atomic_path", "check_file_name", "save_torch_atomic", "sha256_of", "write_text_atomic"]
 
 _NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")
 
@@ -83,6 +83,26 @@ def write_text_atomic(path: str | os.PathLike, text: str) -> Path:
     file): a reader, or a run killed mid-write, never sees half a results file."""
     with atomic_path(path, overwrite=True) as tmp:
         tmp.write_text(text)
+    return Path(path)
+
+
+def save_torch_atomic(obj, path: str | os.PathLike, *, overwrite: bool = True) -> Path:
+    """``torch.save(obj)`` to ``path`` whole or not at all (:func:`atomic_path`), with the same
+    bytes for the same object: ``torch.save`` names the archive's records after the file it is
+    given (here the random temporary name), after nothing when given an open file.
+
+    Examples:
+        >>> import tempfile, torch
+        >>> folder = Path(tempfile.mkdtemp())
+        >>> a = save_torch_atomic({"x": torch.ones(2)}, folder / "a.pt")
+        >>> b = save_torch_atomic({"x": torch.ones(2)}, folder / "b.pt")
+        >>> sha256_of(a) == sha256_of(b)
+        True
+    """
+    import torch  # this module imports no package at import time
+
+    with atomic_path(path, overwrite=overwrite) as tmp, open(tmp, "wb") as f:
+        torch.save(obj, f)
     return Path(path)
 
 

@@ -15,10 +15,15 @@ from __future__ import annotations
 
 import ctypes
 import ctypes.util
+import os
 import platform
+import sys
+import tempfile
 from importlib import metadata
 
 import torch
+
+from torchrl_dadp import _kernels
 
 __all__ = [
     "JOB_PRIORITY_ENV",
@@ -26,7 +31,10 @@ __all__ = [
     "JobSlots",
     "RUN_LOCK",
     "RunFolderInUse",
+    "deterministic",
+    "is_deterministic",
     "keep_freed_memory",
+    "kernel_record",
     "machine_record",
     "resolve_device",
     "run_app",
@@ -115,7 +123,15 @@ def resolve_device(name: str | None) -> torch.device:
 RECORDED_PACKAGES = ("torch", "torchrl", "tensordict", "numpy", "mujoco", "gymnasium", "h5py")
 # the instruction sets that pick oneDNN's and MKL's kernels (a virtual machine's CPU model name
 # is often only the vendor's family, "AMD EPYC", whichever host it runs on)
-RECORDED_CPU_FLAGS = ("avx2", "fma", "avx512f", "avx512_bf16", "avx512_vnni", "amx_tile", "amx_bf16")
+RECORDED_CPU_FLAGS = (
+    "avx2",
+    "fma",
+    "avx512f",
+    "avx512_bf16",
+    "avx512_vnni",
+    "amx_tile",
+    "amx_bf16",
+)
 
 
 def machine_record() -> dict:
@@ -147,11 +163,190 @@ def machine_record() -> dict:
         "packages": packages,
         "platform": platform.platform(),
         "cpu": cpu,
+        "cpu_id": _cpu_id(),
         "cpu_flags": flags,
         "cpu_capability": torch.backends.cpu.get_cpu_capability(),
+        "kernels": kernel_record(),
+        "environment": {key: os.environ.get(key) for key in RECORDED_ENVIRONMENT},
         "threads": torch.get_num_threads(),
         "threads_at_start": _START_THREADS,  # set by start_process / set_threads (None: never)
     }
+
+
+# the variables that change the kernels or the threads of torch's CPU libraries
+RECORDED_ENVIRONMENT = (
+    _kernels.DETERMINISTIC_ENV,
+    "ATEN_CPU_CAPABILITY",
+    "ONEDNN_MAX_CPU_ISA",
+    "DNNL_MAX_CPU_ISA",
+    "ONEDNN_DEFAULT_FPMATH_MODE",
+    "MKL_CBWR",
+    "MKL_ENABLE_INSTRUCTIONS",
+    "MKL_NUM_THREADS",
+    "MKL_DYNAMIC",
+    "OMP_NUM_THREADS",
+    "OMP_DYNAMIC",
+    "OMP_PROC_BIND",
+    "OMP_PLACES",
+    "KMP_AFFINITY",
+)
+
+
+def _cpu_id() -> dict | None:
+    """The CPU's vendor, family, model and stepping (``/proc/cpuinfo``; ``None`` elsewhere): what
+    tells two generations sold under one model name apart (AMD family 25 is Zen 3 and 4, 26 Zen 5)."""
+    keys = {"vendor_id": "vendor", "cpu family": "family", "model": "model", "stepping": "stepping"}
+    found = {}
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                key, _, value = line.partition(":")
+                name = keys.get(key.strip())
+                if name and name not in found:
+                    value = value.strip()
+                    found[name] = int(value) if value.isdigit() else value
+                if len(found) == len(keys) or (not line.strip() and found):
+                    break
+    except OSError:
+        return None
+    return found or None
+
+
+# MKL's conditional numerical reproducibility (mkl_cbwr_get / mkl_cbwr_set; mkl_cbwr.h)
+_MKL_CBWR_BRANCHES = {
+    1: "OFF",
+    2: "AUTO",
+    3: "COMPATIBLE",
+    4: "SSE2",
+    6: "SSSE3",
+    7: "SSE4_1",
+    8: "SSE4_2",
+    9: "AVX",
+    10: "AVX2",
+    12: "AVX512",
+    14: "AVX512_E1",
+}
+_MKL_CBWR_STRICT = 0x10000
+_MKL_CBWR_PINNED = 3 | _MKL_CBWR_STRICT  # _kernels.PINNED_KERNELS["MKL_CBWR"]
+_MKL_CBWR_MODE_CHANGE_FAILURE = -8
+
+
+def _mkl_cbwr():
+    """MKL's ``(get, set)`` reproducibility functions from libtorch_cpu (MKL is linked into it),
+    or ``None`` (a build without MKL, another platform)."""
+    try:
+        lib = ctypes.CDLL(os.path.join(os.path.dirname(torch.__file__), "lib", "libtorch_cpu.so"))
+        get, put = lib.mkl_serv_cbwr_get, lib.mkl_serv_cbwr_set
+    except (OSError, AttributeError):
+        return None
+    get.argtypes, get.restype = [ctypes.c_int], ctypes.c_int
+    put.argtypes, put.restype = [ctypes.c_int], ctypes.c_int
+    return get, put
+
+
+def _mkl_branch(value: int) -> str:
+    name = _MKL_CBWR_BRANCHES.get(value & 0xFFFF, str(value & 0xFFFF))
+    return name + (",STRICT" if value & _MKL_CBWR_STRICT else "")
+
+
+def _onednn_convolution() -> str | None:
+    """The kernel oneDNN runs a float convolution with in this process (its verbose line's
+    implementation, e.g. ``jit:avx2``, ``brg_conv_fwd:avx512_core``), or ``None`` when torch has
+    no oneDNN. The probe runs one small convolution with oneDNN's verbose output (written to the
+    process's standard output) sent to a temporary file; it fixes oneDNN's ISA if nothing had."""
+    if not torch.backends.mkldnn.is_available():
+        return None
+    x, w = torch.zeros(16, 32, 64), torch.zeros(32, 32, 5)
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        with tempfile.TemporaryFile() as f:
+            os.dup2(f.fileno(), 1)
+            try:
+                with torch.no_grad(), torch.backends.mkldnn.verbose(1):
+                    torch.nn.functional.conv1d(x, w, padding=2)
+            finally:
+                os.dup2(saved, 1)
+            f.seek(0)
+            text = f.read().decode(errors="replace")
+    finally:
+        os.close(saved)
+    for line in text.splitlines():
+        fields = line.split(",")
+        if "convolution" in fields and "exec" in fields:
+            return fields[fields.index("convolution") + 1]
+    return None
+
+
+def kernel_record() -> dict:
+    """The kernels torch's CPU libraries run in this process: ATen's vectorized kernels
+    (``aten``), oneDNN's convolution kernel (``onednn``, probed with one small convolution),
+    MKL's code path (``mkl``: ``OFF`` picks by CPU, ``COMPATIBLE`` runs alike everywhere) and
+    whether :func:`deterministic` pinned them (``deterministic``)."""
+    cbwr = _mkl_cbwr()
+    return {
+        "aten": torch.backends.cpu.get_cpu_capability(),
+        "onednn": _onednn_convolution(),
+        "mkl": _mkl_branch(cbwr[0](-1)) if cbwr else None,
+        "deterministic": _DETERMINISTIC,
+    }
+
+
+_DETERMINISTIC = False
+
+
+def is_deterministic() -> bool:
+    """Whether :func:`deterministic` pinned this process's kernels."""
+    return _DETERMINISTIC
+
+
+def deterministic() -> dict:
+    """Pin the CPU kernels so that training and planning give the same bits on any x86-64 host.
+
+    ATen's vectorized kernels run AVX2, oneDNN's convolutions at most AVX2 and MKL its
+    ``COMPATIBLE`` branch (:data:`torchrl_dadp._kernels.PINNED_KERNELS`, also set in
+    ``os.environ`` for child processes), whatever the host offers. The bits still depend on the
+    thread count (a fixed part of a run's settings, kept by :func:`set_threads`) and on the
+    package versions; CUDA is not covered. The cost is the speed of wider kernels on hosts that
+    have them (AVX-512); ``python benchmarks/determinism.py`` measures both.
+
+    The libraries choose once per process, ATen and MKL when tensordict or torchrl is first
+    imported (torch alone leaves them open): set ``TORCHRL_DADP_DETERMINISTIC=1`` in the
+    environment and import ``torchrl_dadp`` before them (its import pins the kernels; the apps'
+    ``deterministic=true`` does this), or start Python with the pinned variables. A library that
+    already chose other kernels is a ``RuntimeError`` naming it. Returns :func:`kernel_record`.
+    """
+    global _DETERMINISTIC
+    if platform.machine().lower() not in ("x86_64", "amd64"):
+        raise RuntimeError(
+            f"deterministic(): the mode pins x86-64 kernels; this machine is {platform.machine()}"
+        )
+    flags = _cpu_info()[1]
+    if flags is not None and "avx2" not in flags:
+        raise RuntimeError("deterministic(): the mode pins AVX2 kernels; this CPU has no AVX2")
+    _kernels.pin_environment()
+    late = []
+    cbwr = _mkl_cbwr()
+    if cbwr is not None and cbwr[0](-1) != _MKL_CBWR_PINNED:
+        if cbwr[1](_MKL_CBWR_PINNED) == _MKL_CBWR_MODE_CHANGE_FAILURE:
+            late.append(f"MKL's code path is {_mkl_branch(cbwr[0](-1))} (OFF: by CPU)")
+    aten = torch.backends.cpu.get_cpu_capability()
+    if aten != "AVX2":
+        late.append(f"ATen's vectorized kernels run {aten}")
+    onednn = _onednn_convolution()
+    if onednn is not None and any(isa in onednn for isa in ("avx512", "amx", "avx10")):
+        late.append(f"oneDNN's convolutions run {onednn}")
+    if late:
+        pins = " ".join(f"{key}={value}" for key, value in _kernels.PINNED_KERNELS.items())
+        raise RuntimeError(
+            "deterministic(): too late in this process: "
+            + "; ".join(late)
+            + " (expected AVX2 and MKL's COMPATIBLE branch). ATen and MKL choose when tensordict "
+            + "or torchrl is first imported: import torchrl_dadp before them with "
+            + f"{_kernels.DETERMINISTIC_ENV}=1 set, or start Python with {pins}"
+        )
+    _DETERMINISTIC = True
+    return kernel_record()
 
 
 def _cpu_info() -> tuple[str, list[str] | None]:
@@ -266,6 +461,7 @@ def start_process(
     device: str | None = "cpu",
     keep_memory: bool = True,
     jobs: int = 1,
+    deterministic_kernels: bool = False,
 ) -> torch.device:
     """An app's process settings, in the apps' order: ``threads`` for torch (fewer when ``jobs``
     processes of a sweep share this machine: :func:`threads_per_job`), glibc keeping freed memory
@@ -274,7 +470,11 @@ def start_process(
 
     The thread count is also TorchRL's thread-pool default (``torchrl._THREAD_POOL_INIT``, which
     a batched env's ``close()`` raises the count back to) and :func:`machine_record`'s
-    ``threads_at_start``, so a process keeps the threads it was given after its evaluations."""
+    ``threads_at_start``, so a process keeps the threads it was given after its evaluations.
+    ``deterministic_kernels`` (the apps' ``deterministic``) first pins the CPU kernels
+    (:func:`deterministic`), and so does ``TORCHRL_DADP_DETERMINISTIC=1``."""
+    if deterministic_kernels or _kernels.requested():
+        deterministic()
     set_threads(threads if jobs <= 1 else threads_per_job(threads, jobs))
     if keep_memory:
         keep_freed_memory()  # benchmarks/bench_allocator.py

@@ -19,9 +19,16 @@ policy) on a GPU, the simulator staying on the CPU; MPPI plans on the CPU.
 
 from __future__ import annotations
 
+import os
+import sys
+
+# deterministic=true pins the CPU kernels (runtime.deterministic), which torch's libraries choose
+# when tensordict is imported: read from the command line before any import
+if any(arg.lstrip("+").lower() == "deterministic=true" for arg in sys.argv[1:]):
+    os.environ.setdefault("TORCHRL_DADP_DETERMINISTIC", "1")
+
 import json
 import logging
-import sys
 from pathlib import Path
 
 import hydra
@@ -60,6 +67,7 @@ def run(cfg):
         seed=cfg.seed,
         device=cfg.get("device", "cpu"),
         keep_memory=cfg.get("keep_freed_memory", True),
+        deterministic_kernels=cfg.get("deterministic", False),
     )
     logger = make_stage_logger(cfg.logger.backend, cfg.logger.exp_name)  # checked before training
     task = EvalTask.from_config(cfg)

@@ -147,6 +147,8 @@ checkpoint_interval: 500   # updates between trainer checkpoints (resume after a
 seed: 0
 device: auto              # auto (CUDA when available, else CPU) | cpu | cuda | cuda:1 ...
 threads: 2
+deterministic: false      # true: the same bits on any x86-64 host (CPU kernels pinned to AVX2;
+                          # runtime.deterministic, docs/reliability.md); on the command line
 keep_freed_memory: true   # keep freed memory in the process (glibc): faster planning on CPU
 
 hydra:

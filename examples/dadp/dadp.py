@@ -25,9 +25,16 @@ over planner settings reuse the trained stages of one run folder).
 
 from __future__ import annotations
 
+import os
+import sys
+
+# deterministic=true pins the CPU kernels (runtime.deterministic), which torch's libraries choose
+# when tensordict is imported: read from the command line before any import
+if any(arg.lstrip("+").lower() == "deterministic=true" for arg in sys.argv[1:]):
+    os.environ.setdefault("TORCHRL_DADP_DETERMINISTIC", "1")
+
 import json
 import logging
-import sys
 import time
 from pathlib import Path
 
@@ -101,6 +108,7 @@ def run(cfg):
         seed=cfg.seed,
         device=cfg.get("device", "cpu"),
         keep_memory=cfg.get("keep_freed_memory", True),
+        deterministic_kernels=cfg.get("deterministic", False),
     )
     ckpt = Path("checkpoints")
     ckpt.mkdir(exist_ok=True)
@@ -272,7 +280,8 @@ def evaluate_variants(cfg, model, normalization, layout, J, vaes):
             simulator=simulator,
             energies=energies,
         )
-        checks[variant] = summary["plan_check"]
+        if "plan_check" in summary:  # eval.check_plans=0: no simulator check
+            checks[variant] = summary["plan_check"]
         log.info(
             f"evaluation: {variant}: score {summary['score_mean']:.1f} ± {summary['score_se']:.1f} "
             f"({task.score_name}) over {summary['episodes']} episodes, "
@@ -307,7 +316,8 @@ def write_results(cfg, rows, series, checks, held_out, suffix):
 
     name = EvalTask.from_config(cfg).score_name
     plot_inconsistency(series, "e_eval.png")
-    plot_plan_check(checks, "plan_check.png", title=f"simulator check of every plan ({name})")
+    if checks:
+        plot_plan_check(checks, "plan_check.png", title=f"simulator check of every plan ({name})")
     base = dict(rows).get("diffuser")
     lines = [
         f"| variant | score ({name}) mean ± s.e. | paired Δ vs diffuser | D4RL-constant score "
@@ -324,7 +334,8 @@ def write_results(cfg, rows, series, checks, held_out, suffix):
             f"| {variant} | {s['score_mean']:.1f} ± {s['score_se']:.1f} | {delta} | "
             f"{s['d4rl_score']:.1f} | {s['e_eval']:.2f} | {s['episodes']} |"
         )
-    lines += ["", utils.plan_check_table(checks)]
+    if checks:
+        lines += ["", utils.plan_check_table(checks)]
     table = "\n".join(lines)
     log.info(
         f"results ({cfg.eval.episodes} episodes per variant, eval.seed={cfg.eval.seed}):\n{table}"

@@ -34,6 +34,8 @@ logger:
 
 seed: 0
 threads: 2
+deterministic: false      # true: the same bits on any x86-64 host (CPU kernels pinned to AVX2;
+                          # runtime.deterministic, docs/reliability.md); on the command line
 
 hydra:
   run:

@@ -15,8 +15,15 @@ written to ``table4.md``.
 
 from __future__ import annotations
 
-import logging
+import os
 import sys
+
+# deterministic=true pins the CPU kernels (runtime.deterministic), which torch's libraries choose
+# when tensordict is imported: read from the command line before any import
+if any(arg.lstrip("+").lower() == "deterministic=true" for arg in sys.argv[1:]):
+    os.environ.setdefault("TORCHRL_DADP_DETERMINISTIC", "1")
+
+import logging
 from pathlib import Path
 
 import hydra
@@ -60,7 +67,12 @@ def main(cfg):
 def run(cfg):
     import utils
 
-    start_process(threads=cfg.threads, seed=cfg.seed, jobs=utils.sweep_jobs())
+    start_process(
+        threads=cfg.threads,
+        seed=cfg.seed,
+        jobs=utils.sweep_jobs(),
+        deterministic_kernels=cfg.get("deterministic", False),
+    )
     data = utils.make_dataset(cfg)
     normalization = utils.make_normalization(cfg, data)
     train, test = split_transitions(data, cfg.data.test_fraction)

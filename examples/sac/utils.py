@@ -90,7 +90,7 @@ def make_replay_buffer(cfg):
 
 def save_state(path, *, loss, optimizer, history, **progress) -> None:
     """Everything a resumed run needs, written atomically (a stop mid-write leaves the last state)."""
-    from torchrl_dadp.files import atomic_path
+    from torchrl_dadp.files import save_torch_atomic
 
     state = {
         "loss": loss.state_dict(),
@@ -101,8 +101,7 @@ def save_state(path, *, loss, optimizer, history, **progress) -> None:
         "history_size": history.numel(),
         **progress,
     }
-    with atomic_path(path, overwrite=True) as tmp:
-        torch.save(state, tmp)
+    save_torch_atomic(state, path)
 
 
 def load_state(path, cfg, loss, optimizer) -> dict:

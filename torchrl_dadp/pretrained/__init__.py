@@ -48,7 +48,7 @@ from torchrl_dadp.checkpoints import (
     checked_payload,
     read_checkpoint_payload,
 )
-from torchrl_dadp.files import check_file_name, sha256_of
+from torchrl_dadp.files import check_file_name, save_torch_atomic, sha256_of
 
 __all__ = [
     "DIGESTS_FILE",
@@ -224,7 +224,6 @@ def export_pretrained(
         overwrite (bool): replace an existing file.
     """
     from torchrl_dadp._version import __version__
-    from torchrl_dadp.files import atomic_path
 
     if dtype not in DTYPES:
         raise ValueError(f"dtype={dtype!r}: expected one of {DTYPES}")
@@ -266,8 +265,7 @@ def export_pretrained(
         "card": json.loads(json.dumps(card)),  # JSON-compatible, checked here
     }
     path = Path(path)
-    with atomic_path(path, overwrite=overwrite) as tmp:
-        torch.save(bundle, tmp)
+    save_torch_atomic(bundle, path, overwrite=overwrite)
     if path.resolve().parent == PRETRAINED_DIR:  # shipped: its digest goes with the package
         record_digest(path)
     return path

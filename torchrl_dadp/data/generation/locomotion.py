@@ -109,12 +109,9 @@ def make_sac_actor(
 
 def save_actor_checkpoint(path: str | os.PathLike, actor: nn.Module, **meta) -> Path:
     """Save ``actor``'s weights with metadata (env, frames, returns, sizes), atomically."""
-    from torchrl_dadp.files import atomic_path
+    from torchrl_dadp.files import save_torch_atomic
 
-    path = Path(path)
-    with atomic_path(path, overwrite=True) as tmp:
-        torch.save({"state_dict": actor.state_dict(), "meta": meta}, tmp)
-    return path
+    return save_torch_atomic({"state_dict": actor.state_dict(), "meta": meta}, path)
 
 
 def load_actor_checkpoint(path: str | os.PathLike) -> tuple[ProbabilisticActor, dict]:
@@ -247,14 +244,18 @@ def evaluate_checkpoints(
         if missing:
             raise ValueError(f"{index_path}: no checkpoints at frames {missing}")
     todo = [e for e in index if frames is None or e["frames"] in frames]
-    for entry in tqdm(todo, desc=f"{env_name} checkpoints ({episodes} episodes)", disable=not progress):
+    for entry in tqdm(
+        todo, desc=f"{env_name} checkpoints ({episodes} episodes)", disable=not progress
+    ):
         if (entry.get("selection_episodes"), entry.get("selection_seed")) == (episodes, seed):
             continue
         actor, _ = load_actor_checkpoint(run / entry["path"])
         returns = episode_returns(env_name, actor, episodes=episodes, seed=seed)
         entry.update(
             selection_return=float(returns.mean()),
-            selection_se=float(returns.std(ddof=1) / np.sqrt(len(returns))) if len(returns) > 1 else 0.0,
+            selection_se=float(returns.std(ddof=1) / np.sqrt(len(returns)))
+            if len(returns) > 1
+            else 0.0,
             selection_episodes=episodes,
             selection_seed=seed,
         )
