@@ -8,7 +8,10 @@ Each mutation replaces one exact piece of source text (the script refuses a muta
 not found, so it cannot silently test nothing) in a copy of the working tree, then runs the default
 suite there (the core test modules first, in order, so that a caught bug fails fast, then the rest;
 it stops after ``--maxfail`` failing tests). First the unmutated copy runs the whole suite and must
-pass: a copy that fails already would count every mutation as caught.
+pass: a copy that fails already would count every mutation as caught. The test that caught a
+mutation is then run alone on the unmutated copy, and counts only if it passes there. Mutations of
+the reliability layer (fsync, the run lock, the name check, the pickle refusal, the app's input
+checks) run the reliability tests first.
 
 A mutation is *caught* only when a test **fails an assertion** (an ``AssertionError``, or pytest's
 ``Failed``: ``pytest.raises`` that saw nothing, ``pytest.fail``), read from the run's JUnit XML
@@ -43,6 +46,14 @@ CORE_FIRST = [
 ]
 
 
+RELIABILITY_FIRST = [
+    "test/test_security.py",
+    "test/test_reliability.py",
+    "test/test_runtime.py",
+    "test/test_bad_input.py",
+]
+
+
 @dataclass(frozen=True)
 class Mutation:
     name: str
@@ -50,6 +61,7 @@ class Mutation:
     path: str
     old: str
     new: str
+    first: tuple[str, ...] = tuple(CORE_FIRST)  # the test modules run first (fail fast)
 
 
 MUTATIONS = [
@@ -158,6 +170,47 @@ MUTATIONS = [
         "nxt = (steps + 1).clamp_max(horizon - 1)",
         "nxt = steps.clamp_max(horizon - 1)",
     ),
+    # the reliability layer (docs/reliability.md)
+    Mutation(
+        "fsync",
+        "a flush to disk that fails is ignored, so an unsynced file is published",
+        "torchrl_dadp/files.py",
+        "    try:\n        os.fsync(fd)\n    finally:",
+        "    try:\n        with contextlib.suppress(OSError):\n            os.fsync(fd)\n    finally:",
+        tuple(RELIABILITY_FIRST),
+    ),
+    Mutation(
+        "run-lock",
+        "the run folder is not locked: a second app trains into the first one's states",
+        "torchrl_dadp/runtime.py",
+        "            if lock:\n                path = os.path.join(os.getcwd(), RUN_LOCK)",
+        "            if False:\n                path = os.path.join(os.getcwd(), RUN_LOCK)",
+        tuple(RELIABILITY_FIRST),
+    ),
+    Mutation(
+        "name-check",
+        "a name that becomes a path may hold '/' (and so '..' parts)",
+        "torchrl_dadp/files.py",
+        '_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")',
+        '_NAME = re.compile(r"[A-Za-z0-9.][A-Za-z0-9._/-]*")',
+        tuple(RELIABILITY_FIRST),
+    ),
+    Mutation(
+        "pickle-refusal",
+        "a trainer state's files are loaded without the check for pickled entries",
+        "torchrl_dadp/trainers/trainer.py",
+        "            refuse_code_in_state(save_file)\n",
+        "",
+        tuple(RELIABILITY_FIRST),
+    ),
+    Mutation(
+        "input-check",
+        "the app lets eval.episodes=0, num_candidates=0 and threads=0 through to training",
+        "examples/dadp/utils.py",
+        "if value is not None and not (_integer(value) and value >= least):",
+        "if value is not None and not (_integer(value) and value >= least - 1):",
+        tuple(RELIABILITY_FIRST),
+    ),
 ]
 
 
@@ -234,16 +287,21 @@ def assertion_failures(report: Path) -> tuple[list[str], list[str]]:
 
 
 def run_suite(
-    mutation: Mutation | None, timeout: int, maxfail: int, workers: int = 0
+    mutation: Mutation | None,
+    timeout: int,
+    maxfail: int,
+    workers: int = 0,
+    tests: list[str] | None = None,
 ) -> tuple[list, list, float]:
     """Run the suite on a copy of the tree (mutated, or not with ``None``): ``(tests that failed an
-    assertion, other failures, seconds)``."""
+    assertion, other failures, seconds)``. ``tests``: only these (pytest node ids)."""
     label = mutation.name if mutation is not None else "unmutated"
     with tempfile.TemporaryDirectory(prefix=f"mutation-{label}-") as tmp:
         tree = Path(tmp)
         env = _prepare(tree, mutation)
         rest = sorted(str(p.relative_to(tree)) for p in (tree / "test").glob("test_*.py"))
-        order = CORE_FIRST + [p for p in rest if p not in CORE_FIRST]
+        first = list(mutation.first) if mutation is not None else CORE_FIRST
+        order = list(tests) if tests is not None else first + [p for p in rest if p not in first]
         report = tree / "report.xml"
         start = time.perf_counter()
         try:
@@ -264,8 +322,7 @@ def run_suite(
                     *(["-n", str(workers)] if workers else []),
                     f"--junitxml={report}",
                     *order,
-                    "torchrl_dadp",
-                    "--doctest-modules",
+                    *(["torchrl_dadp", "--doctest-modules"] if tests is None else []),
                 ],
                 cwd=tree,
                 env=env,
@@ -282,6 +339,12 @@ def run_suite(
         if out.returncode not in (0, 1):  # 2: interrupted or collection errors, 3+: internal
             other.append(f"pytest exit status {out.returncode}")
         return caught, other, seconds
+
+
+def _node_id(junit_name: str) -> str:
+    """``test.test_models::test_x`` (JUnit's) as pytest's ``test/test_models.py::test_x``."""
+    module, _, test = junit_name.partition("::")
+    return f"{module.replace('.', '/')}.py::{test}"
 
 
 def main(argv=None) -> int:
@@ -331,7 +394,15 @@ def main(argv=None) -> int:
     for m in chosen:
         caught, other, seconds = run_suite(m, args.timeout, args.maxfail, args.workers)
         if caught:
-            detail = f"by {caught[0]}"
+            # the catching test passes on the unmutated tree: the mutation made it fail
+            node = _node_id(caught[0])
+            again, again_other, _ = run_suite(None, args.timeout, 1, 0, tests=[node])
+            if again or again_other:
+                detail = f"{node} fails on the unmutated tree too: not counted"
+                caught = []
+                survived.append(m.name)
+            else:
+                detail = f"by {caught[0]} (which passes on the unmutated tree)"
         else:
             detail = "no test failed an assertion" + (f" ({'; '.join(other[:3])})" if other else "")
             survived.append(m.name)

@@ -142,3 +142,47 @@ def test_arrays_source(arrays):
     del arrays["terminals"]
     with pytest.raises(DatasetError, match=r"arrays: missing required key\(s\) \['terminals'\]"):
         load_offline_dataset(arrays)
+
+
+def test_goals_with_another_row_count_are_refused_not_reshaped(tmp_path, arrays):
+    """``desired_goal`` of half the rows and twice the width would reshape to [n, d] silently."""
+    n = len(arrays["observations"]) // 2 * 2
+    arrays = {k: v[:n] for k, v in arrays.items()}
+    arrays["desired_goal"] = np.zeros((n // 2, 4), dtype=np.float32)
+    path = _write(tmp_path, arrays)
+    with pytest.raises(
+        DatasetError, match=rf"'desired_goal' has shape \[{n // 2}, 4\]; expected {n} rows"
+    ):
+        load_offline_dataset(path)
+    arrays["desired_goal"] = np.zeros((n, 2), dtype=np.float32)  # one row per step: read
+    assert (
+        load_offline_dataset(_write(tmp_path, arrays, "ok.hdf5"))
+        .transitions["desired_goal"]
+        .shape[0]
+        == n
+    )
+
+
+def test_planner_spec_refuses_counts_and_weights_where_it_enters():
+    from torchrl_dadp.modules import PlannerSpec
+
+    PlannerSpec(horizon=32, replan_every=None, beta_forward=None)  # the defaults pass
+    for change, message in [
+        ({"num_candidates": 0}, "num_candidates=0: expected an integer >= 1"),
+        ({"replan_every": 0}, r"replan_every=0: expected an integer >= 1, or None"),
+        ({"beta_inverse": -1.0}, "beta_inverse=-1.0: expected a finite non-negative number"),
+        ({"beta_forward": float("nan")}, "beta_forward=nan: expected a finite"),
+        ({"alpha": True}, "alpha=True: expected a finite"),
+        ({"horizon": 0}, "horizon=0: expected an integer >= 1"),
+    ]:
+        with pytest.raises(ValueError, match=message):
+            PlannerSpec(**{"horizon": 32, **change})
+
+
+def test_evaluations_refuse_no_episodes():
+    from torchrl_dadp.envs import evaluate_planner, evaluate_policy
+
+    with pytest.raises(ValueError, match="episodes=0: expected an integer >= 1"):
+        evaluate_planner(None, None, episodes=0, seed=0)
+    with pytest.raises(ValueError, match="num_episodes must be >= 1, got -3"):
+        evaluate_policy(None, None, num_episodes=-3, max_steps=1, score_name="x")

@@ -12,7 +12,7 @@ import torch
 from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from torchrl_dadp import load_planner
+from torchrl_dadp import load_planner, pretrained
 from torchrl_dadp.checkpoints import (
     CheckpointError,
     save_diffusion_checkpoint,
@@ -133,7 +133,7 @@ def test_float32_bundle_plans_exactly_as_the_run_folder(run, tmp_path):
     assert bundle.card["data"] == "toy" and sorted(bundle.planners) == ["", "fast"]
     assert bundle.code_version == __import__("torchrl_dadp").__version__
     assert set(bundle.architecture) == {"diffusion", "return", "forward", "inverse"}
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["b.pt", "run"]  # no temporary left
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["b.pt", "b.pt.sha256", "run"]  # no temporary left
 
 
 def test_half_precision_bundle_holds_the_ema_weights_rounded(run, tmp_path):
@@ -173,7 +173,7 @@ def test_a_bundle_the_code_builds_differently_is_one_clear_error(run, tmp_path):
     # a later code version whose U-Net has another width: the recorded shapes differ
     raw["components"]["diffusion"]["hparams"]["denoiser"]["dim"] = 8
     raw["code_version"] = "0.0.9"
-    torch.save(raw, tmp_path / "changed.pt")
+    _save_bundle(raw, tmp_path / "changed.pt")
     with pytest.raises(
         CheckpointError, match=r"made with torchrl_dadp 0\.0\.9 .* builds it differently"
     ):
@@ -181,11 +181,11 @@ def test_a_bundle_the_code_builds_differently_is_one_clear_error(run, tmp_path):
     # a constructor argument this code does not know
     raw = torch.load(path, weights_only=True)
     raw["components"]["forward"]["hparams"]["num_flows"] = 2
-    torch.save(raw, tmp_path / "unknown.pt")
+    _save_bundle(raw, tmp_path / "unknown.pt")
     with pytest.raises(CheckpointError, match=r"builds it differently: TypeError"):
         load_planner(tmp_path / "unknown.pt", "dadp-f")
     raw["format_version"] = 99
-    torch.save(raw, tmp_path / "newer.pt")
+    _save_bundle(raw, tmp_path / "newer.pt")
     with pytest.raises(CheckpointError, match="bundle format 99 .* is newer than"):
         load_planner(tmp_path / "newer.pt")
     with pytest.raises(CheckpointError, match="not a pretrained planner bundle"):
@@ -314,3 +314,9 @@ def test_shipped_bundle_rescored_lands_within_its_card(name):
         torch.set_num_threads(threads)
     assert got["episodes"] == ref["episodes"]
     assert abs(got["score_mean"] - ref["score_mean"]) <= 2 * ref["score_se"], (got["scores"], ref)
+
+
+def _save_bundle(raw, path):
+    """A bundle written by hand, with the SHA-256 beside it that read_pretrained checks."""
+    torch.save(raw, path)
+    pretrained.write_bundle_digest(path)

@@ -47,6 +47,46 @@ def test_no_file_is_loaded_with_pickle():
     assert not unpinned, f"torch.load without weights_only=True: {unpinned}"
 
 
+# the loaders that read pickles unless told not to, and where each may appear: right after the
+# check that refuses pickled entries (refuse_code_in_state), or with pickle turned off
+PICKLING_LOADERS = ("load_from_file", "load_memmap", "load", "loads", "load_state_dict_from_url")
+ALLOWED_LOADS = {("torchrl_dadp/trainers/trainer.py", "load_from_file")}
+
+
+def test_every_loader_that_can_unpickle_is_guarded():
+    """Beyond ``torch.load``: TorchRL's ``Trainer.load_from_file`` and tensordict's loads
+    (``tensordict.load``, ``TensorDict.load_memmap``: ``other.pickle``), ``pickle`` / ``numpy``
+    loads with pickle on. Each call is either allowed above (its file guards it) or passes
+    ``allow_pickle=False``; ``pickle`` itself is never imported by the package."""
+    found = []
+    for path in SOURCES:
+        rel = str(path.relative_to(ROOT))
+        if rel.startswith("test/"):
+            continue
+        tree = ast.parse(path.read_text())
+        for node in ast.walk(tree):
+            if isinstance(node, (ast.Import, ast.ImportFrom)):
+                names = [a.name for a in node.names] + [getattr(node, "module", None) or ""]
+                assert not {"pickle", "cloudpickle", "dill"} & set(names), f"{rel}:{node.lineno}"
+            if not (isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute)):
+                continue
+            name, owner = node.func.attr, node.func.value
+            owner_name = owner.id if isinstance(owner, ast.Name) else getattr(owner, "attr", "")
+            if name not in PICKLING_LOADERS or owner_name in ("torch", "json", "yaml", "OmegaConf"):
+                continue  # torch.load: the test above; JSON and YAML (OmegaConf) run no code
+            flag = {k.arg: k.value for k in node.keywords}.get("allow_pickle")
+            if isinstance(flag, ast.Constant) and flag.value is False:
+                continue
+            found.append((rel, name, node.lineno))
+    unguarded = [f for f in found if (f[0], f[1]) not in ALLOWED_LOADS]
+    assert not unguarded, f"loaders that can unpickle, unguarded: {unguarded}"
+    assert {(f[0], f[1]) for f in found} == ALLOWED_LOADS  # the guarded call is still there
+    guarded = (ROOT / "torchrl_dadp/trainers/trainer.py").read_text()
+    assert guarded.index("refuse_code_in_state(save_file)") < guarded.index(
+        "trainer.load_from_file(save_file)"
+    )
+
+
 @pytest.mark.parametrize("name", ["../maze2d-umaze", "a/b", "..", ".hidden", "", "x\\y", "~root"])
 def test_names_that_become_paths_are_plain_names(name):
     with pytest.raises(ValueError, match="expected a plain name"):
@@ -92,7 +132,7 @@ def _bundle_entries():
         (lambda raw: raw["components"].pop("diffusion"), r"no 'diffusion' among its components"),
         (
             lambda raw: raw["components"]["forward"].update(state=3),
-            r"component 'forward' has no readable weights",
+            r"component 'forward' is not a checkpoint payload with a 'state' dict",
         ),
         (lambda raw: raw.update(format="something else"), "not a pretrained planner bundle"),
     ],
@@ -101,7 +141,7 @@ def test_every_malformed_bundle_is_one_checkpoint_error(tmp_path, damage, messag
     raw = _bundle_entries()
     damage(raw)
     path = tmp_path / "bundle.pt"
-    torch.save(raw, path)
+    _save_bundle(raw, path)
     with pytest.raises(CheckpointError, match=message) as err:
         pretrained.read_pretrained(path)
     assert str(path) in str(err.value)
@@ -253,3 +293,217 @@ def test_results_are_written_whole(tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == ["results.json"]
     write_text_atomic(target, "new\n")
     assert target.read_text() == "new\n"
+
+
+class _RunsCode:
+    """Pickled, it calls ``exec`` on load: what a hostile run folder would plant."""
+
+    def __init__(self, marker):
+        self.marker = str(marker)
+
+    def __reduce__(self):
+        return exec, (f"open({self.marker!r}, 'w').write('ran')",)
+
+
+def test_a_pickled_payload_in_a_trainer_state_never_runs(tmp_path):
+    """A trainer state whose component holds a pickled entry (tensordict's ``other.pickle``) is
+    refused before anything is read: the payload's marker file is never written."""
+    import warnings
+
+    import tensordict
+    from tensordict import TensorDict
+
+    from torchrl_dadp.data import LimitsNormalizer, load_offline_dataset
+    from torchrl_dadp.data.generation.maze2d import generate_maze2d
+    from torchrl_dadp.envs import MAZES
+    from torchrl_dadp.modules import TemporalUnet, TrajectoryDiffusion, TransitionLayout
+    from torchrl_dadp.objectives import DiffusionLoss
+    from torchrl_dadp.trainers import make_offline_trainer
+
+    arrays, _ = generate_maze2d("umaze", steps=2_000, seed=0, progress=False)
+    rb = load_offline_dataset(arrays, horizon=8, maze2d_goal=MAZES["umaze"].eval_goal)
+    norm = {k: LimitsNormalizer.fit(rb.transitions[k]) for k in ("observation", "action")}
+
+    def trainer(steps):
+        torch.manual_seed(0)
+        net = TemporalUnet(6, dim=8, dim_mults=(1, 2))
+        loss = DiffusionLoss(TrajectoryDiffusion(net, TransitionLayout(4, 2), num_steps=4))
+        return make_offline_trainer(
+            loss,
+            rb,
+            batch_size=4,
+            horizon=8,
+            steps=steps,
+            lr=1e-3,
+            normalization=norm,
+            save_file=tmp_path / "trainer",
+            progress_bar=False,
+        )
+
+    trainer(2).train()
+    marker = tmp_path / "marker"
+    (rng,) = (tmp_path / "trainer" / "components").glob("*-rng")
+    shutil.rmtree(rng / "state")
+    planted = TensorDict({"x": torch.zeros(1)})
+    planted.set_non_tensor("payload", _RunsCode(marker))
+    planted.memmap(rng / "state")
+    assert (rng / "state" / "payload" / "other.pickle").exists()
+    with warnings.catch_warnings():  # the plant is real: tensordict's own loader runs it
+        warnings.simplefilter("ignore", FutureWarning)
+        tensordict.load(rng / "state")
+    assert marker.read_text() == "ran"
+    marker.unlink()
+    with pytest.raises(CheckpointError, match=r"other.pickle: a file that is neither JSON nor"):
+        trainer(4)
+    assert not marker.exists()
+    # nor anything else that is not JSON or a raw tensor, nor a link
+    shutil.rmtree(rng / "state" / "payload")
+    (rng / "state" / "x.pt").write_bytes(b"")
+    with pytest.raises(CheckpointError, match=r"x.pt: a file that is neither JSON nor a tensor"):
+        trainer(4)
+    (rng / "state" / "x.pt").unlink()
+    (rng / "state" / "elsewhere.json").symlink_to(tmp_path / "marker")
+    with pytest.raises(CheckpointError, match=r"elsewhere.json: a link in a trainer state"):
+        trainer(4)
+
+
+def test_a_trainer_state_is_synced_before_it_is_published(tmp_path, monkeypatch):
+    """Every file of a trainer state is flushed to disk before the state takes its name; a
+    failed flush (EIO) publishes no state."""
+    import errno
+    import os
+
+    from torchrl_dadp.data import LimitsNormalizer, load_offline_dataset
+    from torchrl_dadp.data.generation.maze2d import generate_maze2d
+    from torchrl_dadp.envs import MAZES
+    from torchrl_dadp.modules import TemporalUnet, TrajectoryDiffusion, TransitionLayout
+    from torchrl_dadp.objectives import DiffusionLoss
+    from torchrl_dadp.trainers import make_offline_trainer
+
+    arrays, _ = generate_maze2d("umaze", steps=2_000, seed=0, progress=False)
+    rb = load_offline_dataset(arrays, horizon=8, maze2d_goal=MAZES["umaze"].eval_goal)
+    norm = {k: LimitsNormalizer.fit(rb.transitions[k]) for k in ("observation", "action")}
+    net = TemporalUnet(6, dim=8, dim_mults=(1, 2))
+    loss = DiffusionLoss(TrajectoryDiffusion(net, TransitionLayout(4, 2), num_steps=4))
+    kwargs = dict(batch_size=4, horizon=8, lr=1e-3, normalization=norm, progress_bar=False)
+    synced = []
+    real_fsync = os.fsync
+
+    def recording(fd):
+        synced.append(os.readlink(f"/proc/self/fd/{fd}"))
+        real_fsync(fd)
+
+    monkeypatch.setattr(os, "fsync", recording)
+    make_offline_trainer(loss, rb, steps=2, save_file=tmp_path / "a", **kwargs).train()
+    state = tmp_path / "a"
+    files = [p for p in state.rglob("*") if p.is_file()]
+    assert files and all(any(s.endswith(p.name) for s in synced) for p in files)
+    assert str(tmp_path) in synced  # the folder entry of the published state
+
+    def eio(fd):
+        raise OSError(errno.EIO, "Input/output error")
+
+    monkeypatch.setattr(os, "fsync", eio)
+    with pytest.raises(OSError, match="Input/output error"):
+        make_offline_trainer(loss, rb, steps=2, save_file=tmp_path / "b", **kwargs).train()
+    assert not (tmp_path / "b").exists()
+
+
+def _save_bundle(raw, path):
+    """A bundle written by hand, with the SHA-256 beside it that read_pretrained checks."""
+    torch.save(raw, path)
+    pretrained.write_bundle_digest(path)
+
+
+@pytest.mark.parametrize(
+    "damage, message",
+    [
+        (lambda raw: raw.update(planners=[1]), "planners is not a dict of planner settings"),
+        (lambda raw: raw["planners"].update({"": 3}), "planners is not a dict of planner"),
+        (lambda raw: raw.update(architecture={"diffusion": 3}), "architecture is not a dict"),
+        (lambda raw: raw.update(card="hello"), "card is not a dict"),
+        (lambda raw: raw.update(code_version=1), "code_version is not a version string"),
+        (
+            lambda raw: raw["components"]["forward"].update(normalizers=[1]),
+            "component 'forward''s normalizers or hparams is not a dict",
+        ),
+        (lambda raw: raw["components"].update(extra={}), "component 'extra' is not one of"),
+    ],
+)
+def test_every_malformed_bundle_entry_is_one_checkpoint_error(tmp_path, damage, message):
+    raw = _bundle_entries()
+    damage(raw)
+    path = tmp_path / "bundle.pt"
+    _save_bundle(raw, path)
+    with pytest.raises(CheckpointError, match=message) as err:
+        pretrained.read_pretrained(path)
+    assert str(path) in str(err.value)
+
+
+def test_a_bundle_read_by_path_is_checked_against_its_digest(tmp_path):
+    raw = _bundle_entries()
+    path = tmp_path / "bundle.pt"
+    torch.save(raw, path)
+    with pytest.raises(CheckpointError, match=r"bundle.pt: no bundle.pt.sha256 beside it"):
+        pretrained.read_pretrained(path)
+    pretrained.write_bundle_digest(path)
+    assert pretrained.read_pretrained(path).code_version == raw["code_version"]
+    raw["card"]["note"] = "altered"
+    torch.save(raw, path)  # the bytes change, the recorded digest does not
+    with pytest.raises(CheckpointError, match=r"is not the [0-9a-f]{64} recorded in .*sha256"):
+        pretrained.read_pretrained(path)
+    pretrained.digest_path(path).write_text("not-a-digest  bundle.pt\n")
+    with pytest.raises(CheckpointError, match=r"bundle.pt.sha256: line 1 is not a SHA-256 line"):
+        pretrained.read_pretrained(path)
+
+
+def test_a_bad_line_in_the_shipped_digests_is_one_checkpoint_error(tmp_path, monkeypatch):
+    sums = tmp_path / "SHA256SUMS"
+    sums.write_text("0" * 64 + "  a.pt\nnot a line\n")
+    monkeypatch.setattr(pretrained, "DIGESTS_FILE", sums)
+    with pytest.raises(CheckpointError, match=r"SHA256SUMS: line 2 is not a SHA-256 line"):
+        pretrained.recorded_digests()
+
+
+def test_a_run_lock_that_is_a_folder_is_one_line(tmp_path):
+    import os
+    import sys
+
+    from torchrl_dadp import runtime
+
+    (tmp_path / runtime.RUN_LOCK).mkdir()
+    here = os.getcwd()
+    os.chdir(tmp_path)
+    try:
+        with pytest.raises(SystemExit) as exit_:
+            runtime.run_app(lambda: None)
+    finally:
+        os.chdir(here)
+    assert exit_.value.code == 2
+    del sys
+
+
+def test_a_sweep_job_waits_for_a_busy_folder_with_a_message_and_a_timeout(
+    tmp_path, monkeypatch, capsys
+):
+    import os
+
+    from filelock import FileLock
+
+    from torchrl_dadp import runtime
+
+    monkeypatch.setenv(runtime.RUN_WAIT_ENV, "0.5")
+    held = FileLock(str(tmp_path / runtime.RUN_LOCK))
+    held.acquire()
+    here = os.getcwd()
+    os.chdir(tmp_path)
+    try:
+        with pytest.raises(runtime.RunFolderInUse, match=r"still in use by another run after 0 s"):
+            runtime.run_app(lambda: None, job=3)
+    finally:
+        os.chdir(here)
+        held.release()
+    assert "waiting for" in capsys.readouterr().err
+    monkeypatch.setenv(runtime.RUN_WAIT_ENV, "soon")
+    with pytest.raises(ValueError, match="TORCHRL_DADP_RUN_WAIT='soon'"):
+        runtime._run_wait_seconds()

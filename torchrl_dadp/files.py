@@ -10,7 +10,14 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
-__all__ = ["atomic_path", "check_file_name", "save_torch_atomic", "sha256_of", "write_text_atomic"]
+__all__ = [
+    "atomic_path",
+    "check_file_name",
+    "save_torch_atomic",
+    "sha256_of",
+    "sync_tree",
+    "write_text_atomic",
+]
 
 _NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")
 
@@ -30,6 +37,20 @@ def _fsync(path: Path, *, directory: bool = False) -> None:
         os.fsync(fd)
     finally:
         os.close(fd)
+
+
+def sync_tree(path: str | os.PathLike) -> None:
+    """Flush every file and folder under ``path`` (and ``path``) to disk, deepest first: a folder
+    published by a rename afterwards is complete after a crash. A failed ``fsync`` raises."""
+    path = Path(path)
+    if not path.is_dir():
+        _fsync(path)
+        return
+    for folder, _, names in os.walk(path, topdown=False):
+        for name in names:
+            if not os.path.islink(os.path.join(folder, name)):
+                _fsync(Path(folder, name))
+        _fsync(Path(folder), directory=True)
 
 
 @contextlib.contextmanager

@@ -70,9 +70,15 @@ def check_logger_backend(backend: str | None) -> None:
 
 
 def make_stage_logger(backend: str | None, name: str, log_dir: str = "logs"):
-    """A TorchRL logger (``None`` for ``"none"``): CSV files with headers, TensorBoard or W&B."""
+    """A TorchRL logger (``None`` for ``"none"``): CSV files with headers, TensorBoard or W&B.
+
+    ``name`` names the experiment's folder under ``log_dir``: a plain name (no ``/``, no
+    ``..``; the apps' ``logger.exp_name``), else a ``ValueError``."""
     from torchrl.record.loggers import get_logger
 
+    from torchrl_dadp.files import check_file_name
+
+    check_file_name(name, "logger.exp_name")
     check_logger_backend(backend)
     if backend in (None, "", "none"):
         return None

@@ -30,6 +30,7 @@ __all__ = [
     "JOB_SLOTS_ENV",
     "JobSlots",
     "RUN_LOCK",
+    "RUN_WAIT_ENV",
     "RunFolderInUse",
     "deterministic",
     "is_deterministic",
@@ -601,6 +602,18 @@ class RunFolderInUse(RuntimeError):
 
 
 RUN_LOCK = ".run.lock"
+RUN_WAIT_ENV = "TORCHRL_DADP_RUN_WAIT"  # seconds a sweep job waits for a busy run folder
+
+
+def _run_wait_seconds() -> float:
+    value = os.environ.get(RUN_WAIT_ENV, "86400")
+    try:
+        seconds = float(value)
+    except ValueError:
+        seconds = -1.0
+    if not (seconds >= 0 and seconds < float("inf")):
+        raise ValueError(f"{RUN_WAIT_ENV}={value!r}: expected a number of seconds >= 0")
+    return seconds
 
 
 def run_app(run, *args, lock: bool = True, job: int | None = None, logger=None) -> None:
@@ -616,7 +629,8 @@ def run_app(run, *args, lock: bool = True, job: int | None = None, logger=None) 
     ``job`` (the run's number in its Hydra multirun; ``None``: a single run): the process is
     the launcher's, so nothing exits it. A job that finds its folder held waits for it (jobs of
     one sweep that share a run folder, e.g. evaluations of one training, run one after the
-    other); where :data:`JOB_SLOTS_ENV` is set it then waits for a job slot of the machine
+    other), saying so on stderr and in ``logger``, for at most :data:`RUN_WAIT_ENV` seconds (a
+    day by default; then :class:`RunFolderInUse`); where :data:`JOB_SLOTS_ENV` is set it then waits for a job slot of the machine
     (:class:`JobSlots`, queued by :data:`JOB_PRIORITY_ENV` and ``job``); an error is written to
     ``logger`` (the job's log file in its folder: the traceback, or the one line of bad input)
     and raised, so that the launcher records the job as failed and the sweep goes on."""
@@ -631,6 +645,11 @@ def run_app(run, *args, lock: bool = True, job: int | None = None, logger=None) 
         with contextlib.ExitStack() as stack:
             if lock:
                 path = os.path.join(os.getcwd(), RUN_LOCK)
+                if os.path.isdir(path) or (os.path.exists(path) and not os.path.isfile(path)):
+                    raise ValueError(
+                        f"{path} is not a lock file (a folder or another kind of file): remove "
+                        "it, or use another run folder (hydra.run.dir=...)"
+                    )
                 try:
                     stack.enter_context(FileLock(path, timeout=0))
                 except Timeout:
@@ -639,9 +658,21 @@ def run_app(run, *args, lock: bool = True, job: int | None = None, logger=None) 
                             f"{os.getcwd()} is in use by another run (it holds {path}); wait "
                             "for it to end, or use another run folder (hydra.run.dir=...)"
                         ) from None
+                    wait = _run_wait_seconds()
+                    message = (
+                        f"waiting for {os.getcwd()}: another run holds it ({path}); up to "
+                        f"{wait:.0f} s ({RUN_WAIT_ENV})"
+                    )
+                    print(message, file=sys.stderr, flush=True)
                     if logger is not None:
-                        logger.info(f"waiting for {os.getcwd()}: another job of the sweep holds it")
-                    stack.enter_context(FileLock(path))
+                        logger.info(message)
+                    try:
+                        stack.enter_context(FileLock(path, timeout=wait))
+                    except Timeout:
+                        raise RunFolderInUse(
+                            f"{os.getcwd()} was still in use by another run after {wait:.0f} s "
+                            f"(it holds {path}); raise {RUN_WAIT_ENV}, or use another run folder"
+                        ) from None
             slots = JobSlots.from_env() if sweep else None
             if slots is not None:
                 priority = os.environ.get(JOB_PRIORITY_ENV) or "0"

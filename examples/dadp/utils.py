@@ -60,6 +60,19 @@ CHOICES = {
 }
 
 
+def _finite_non_negative(value) -> bool:
+    return (
+        isinstance(value, (int, float))
+        and not isinstance(value, bool)
+        and math.isfinite(value)
+        and value >= 0
+    )
+
+
+def _integer(value) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
 def check_config(cfg) -> None:
     """Fail before any training on settings that would only fail at evaluation."""
     check_logger_backend(cfg.logger.backend)
@@ -69,6 +82,29 @@ def check_config(cfg) -> None:
             raise ValueError(f"{key}={value!r}: expected one of {list(allowed)}")
     if cfg.eval.tag:  # it names files: planner_<tag>.json, results_<tag>.md
         check_file_name(str(cfg.eval.tag), "eval.tag")
+    for key in ("guidance.alpha", "guidance.lam", "guidance.beta"):
+        value = OmegaConf.select(cfg, key)
+        if not _finite_non_negative(value):
+            raise ValueError(f"{key}={value!r}: expected a finite non-negative number")
+    for key in ("guidance.beta_forward", "guidance.beta_inverse"):  # null: guidance.beta
+        value = OmegaConf.select(cfg, key)
+        if value is not None and not _finite_non_negative(value):
+            raise ValueError(f"{key}={value!r}: expected a finite non-negative number or null")
+    for key, least in (
+        ("eval.episodes", 1),
+        ("planner.num_candidates", 1),
+        ("threads", 1),
+        ("eval.every_episodes", 1),
+    ):
+        value = OmegaConf.select(cfg, key)
+        if value is not None and not (_integer(value) and value >= least):
+            raise ValueError(f"{key}={value!r}: expected an integer >= {least}")
+    replan = OmegaConf.select(cfg, "planner.replan_every")
+    if replan is not None and not (_integer(replan) and replan >= 1):
+        raise ValueError(
+            f"planner.replan_every={replan!r}: expected an integer >= 1, or null (plan once)"
+        )
+    check_file_name(str(cfg.logger.exp_name), "logger.exp_name")  # a folder of the run
     named = named_planners(cfg)  # raises on a bad entry of planners:
     for key in ("eval.variants", "eval.curve_variants"):
         unknown = [
@@ -78,10 +114,6 @@ def check_config(cfg) -> None:
             raise ValueError(
                 f"{key}: unknown {unknown}; expected names from {list(VARIANTS)} or planners: {sorted(named)}"
             )
-    for key in ("guidance.alpha", "guidance.lam", "guidance.beta"):
-        value = OmegaConf.select(cfg, key)
-        if not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
-            raise ValueError(f"{key}={value!r}: expected a finite non-negative number")
     for section in ("diffusion", "return_model", "dynamics"):
         for key in ("steps", "batch_size"):
             value = cfg[section][key]

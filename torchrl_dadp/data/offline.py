@@ -503,7 +503,13 @@ def _assemble(
                 )
             extras[("info", *key.split("/")[1:])] = torch.as_tensor(np.asarray(value))
         elif key in GOAL_KEYS or key.startswith("next_") and key[5:] in GOAL_KEYS:
-            t = _as_tensor(origin, key, value, torch.float32).reshape(n, -1)
+            t = _as_tensor(origin, key, value, torch.float32)
+            if t.dim() == 0 or t.shape[0] != n:  # [n / 2, 2 * d] would reshape silently
+                raise DatasetError(
+                    f"{origin}: {key!r} has shape {list(t.shape)}; expected {n} rows (one per "
+                    "step of 'observations')"
+                )
+            t = t.reshape(n, -1)
             _check_finite(origin, key, t)
             extras[("next", key[5:]) if key.startswith("next_") else key] = t
 

@@ -176,6 +176,8 @@ def evaluate_policy(
     starts). Episodes then start from the workers' seeds (``seed + k``), not
     from the single-process sequence.
     """
+    if not (isinstance(num_episodes, int) and num_episodes >= 1):
+        raise ValueError(f"num_episodes must be >= 1, got {num_episodes!r}")
     from torchrl.collectors import Evaluator
 
     if num_workers < 1:

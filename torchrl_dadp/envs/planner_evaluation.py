@@ -53,6 +53,8 @@ def evaluate_planner(
         first env's episode of a batched evaluation (``None`` otherwise) and the
         :class:`PlanRecorder` of every plan made.
     """
+    if not (isinstance(episodes, int) and not isinstance(episodes, bool) and episodes >= 1):
+        raise ValueError(f"episodes={episodes!r}: expected an integer >= 1")
     settings = dict(
         num_episodes=episodes, max_steps=task.max_steps, score_name=task.score_name, seed=seed
     )

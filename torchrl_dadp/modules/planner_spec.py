@@ -9,6 +9,7 @@ it from its config (:meth:`PlannerSpec.from_config`) and writes it next to its c
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import torch
 
@@ -93,6 +94,33 @@ class PlannerSpec:
     inverse_index: str = "step"
     goal_speed: float | None = None
     goal_hold: float | None = None
+
+    def __post_init__(self) -> None:
+        """Refuse counts and weights that would fail, or plan nonsense, only once planning."""
+
+        def integer(value) -> bool:
+            return isinstance(value, int) and not isinstance(value, bool)
+
+        for name in ("horizon", "num_candidates"):
+            if not (integer(getattr(self, name)) and getattr(self, name) >= 1):
+                raise ValueError(f"{name}={getattr(self, name)!r}: expected an integer >= 1")
+        if self.replan_every is not None and not (
+            integer(self.replan_every) and self.replan_every >= 1
+        ):
+            raise ValueError(
+                f"replan_every={self.replan_every!r}: expected an integer >= 1, or None (plan once)"
+            )
+        for name in ("alpha", "lam", "beta", "beta_forward", "beta_inverse"):
+            value = getattr(self, name)
+            if value is None and name.startswith("beta_"):
+                continue
+            if not (
+                isinstance(value, (int, float))
+                and not isinstance(value, bool)
+                and math.isfinite(value)
+                and value >= 0
+            ):
+                raise ValueError(f"{name}={value!r}: expected a finite non-negative number")
 
     @classmethod
     def from_config(cls, cfg) -> PlannerSpec:

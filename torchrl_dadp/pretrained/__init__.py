@@ -54,7 +54,10 @@ __all__ = [
     "DIGESTS_FILE",
     "PRETRAINED_DIR",
     "PretrainedBundle",
+    "check_bundle_digest",
     "check_shipped_digest",
+    "digest_path",
+    "write_bundle_digest",
     "record_digest",
     "recorded_digests",
     "available_pretrained",
@@ -115,16 +118,66 @@ def _resolve(source) -> Path:
     return Path(source).expanduser()
 
 
+def _digest_lines(file: Path) -> dict[str, str]:
+    """``{file name: SHA-256}`` of a ``sha256sum`` file; a line that is not ``<64 hex digits>
+    <name>`` is a :class:`CheckpointError` naming the file and the line."""
+    out = {}
+    for number, line in enumerate(file.read_text().splitlines(), 1):
+        if not line.strip():
+            continue
+        digest, _, name = line.strip().partition(" ")
+        name = name.strip().lstrip("*")
+        if not (len(digest) == 64 and all(c in "0123456789abcdef" for c in digest) and name):
+            raise CheckpointError(
+                f"{file}: line {number} is not a SHA-256 line ('<64 lowercase hex digits>  "
+                f"<file name>'): {line[:80]!r}"
+            )
+        out[name] = digest
+    return out
+
+
 def recorded_digests() -> dict[str, str]:
     """``{file name: SHA-256}`` of the shipped bundles (:data:`DIGESTS_FILE`)."""
-    if not DIGESTS_FILE.is_file():
-        return {}
-    out = {}
-    for line in DIGESTS_FILE.read_text().splitlines():
-        if line.strip():
-            digest, name = line.split(maxsplit=1)
-            out[name.lstrip("*")] = digest
-    return out
+    return _digest_lines(DIGESTS_FILE) if DIGESTS_FILE.is_file() else {}
+
+
+def digest_path(path: str | os.PathLike) -> Path:
+    """Where a bundle outside the package keeps its SHA-256: ``<bundle>.sha256`` beside it."""
+    path = Path(path)
+    return path.with_name(f"{path.name}.sha256")
+
+
+def write_bundle_digest(path: str | os.PathLike) -> str:
+    """Record a bundle's SHA-256 in :func:`digest_path` (``sha256sum``'s format), as
+    :func:`export_pretrained` does: do it by hand only for a file you trust. Returns it."""
+    from torchrl_dadp.files import write_text_atomic
+
+    path = Path(path)
+    digest = sha256_of(path)
+    write_text_atomic(digest_path(path), f"{digest}  {path.name}\n")
+    return digest
+
+
+def check_bundle_digest(path: Path) -> None:
+    """Refuse a bundle read by path whose bytes are not the ones its :func:`digest_path` records
+    (a corrupted copy, a truncated download), or that has none."""
+    side = digest_path(path)
+    if not side.is_file():
+        raise CheckpointError(
+            f"{path}: no {side.name} beside it (the SHA-256 that export_pretrained writes with a "
+            "bundle, checked when it is read): copy it with the bundle, export the bundle again, "
+            "or record it with torchrl_dadp.pretrained.write_bundle_digest(path) if you trust "
+            "the file"
+        )
+    recorded = _digest_lines(side)
+    if path.name not in recorded:
+        raise CheckpointError(f"{side}: holds no SHA-256 for {path.name} ({sorted(recorded)})")
+    actual = sha256_of(path)
+    if actual != recorded[path.name]:
+        raise CheckpointError(
+            f"{path}: SHA-256 {actual} is not the {recorded[path.name]} recorded in {side}: the "
+            "file is corrupted or was replaced"
+        )
 
 
 def check_shipped_digest(path: Path) -> None:
@@ -268,6 +321,8 @@ def export_pretrained(
     save_torch_atomic(bundle, path, overwrite=overwrite)
     if path.resolve().parent == PRETRAINED_DIR:  # shipped: its digest goes with the package
         record_digest(path)
+    else:  # beside it, checked when it is read by path
+        write_bundle_digest(path)
     return path
 
 
@@ -408,12 +463,14 @@ def read_pretrained(source) -> PretrainedBundle:
     shipped = isinstance(source, str) and source.startswith(PREFIX)
     if shipped:
         check_shipped_digest(path)
-    raw = read_checkpoint_payload(path)
+    raw = read_checkpoint_payload(path)  # weights only: nothing in it runs
     if not isinstance(raw, dict) or raw.get("format") != BUNDLE_FORMAT:
         raise CheckpointError(
             f"{origin}: not a pretrained planner bundle (a component checkpoint loads with "
             "load_checkpoint; a run folder with load_planner(folder))"
         )
+    if not shipped:
+        check_bundle_digest(path)
     missing = [k for k in BUNDLE_ENTRIES if k not in raw]
     if missing:
         raise CheckpointError(
@@ -434,6 +491,7 @@ def read_pretrained(source) -> PretrainedBundle:
         )
     if not isinstance(raw["components"], dict) or "diffusion" not in raw["components"]:
         raise CheckpointError(f"{origin}: a malformed bundle, no 'diffusion' among its components")
+    _check_entries(raw, origin)
     components = {}
     for part, payload in raw["components"].items():
         try:
@@ -457,6 +515,47 @@ def read_pretrained(source) -> PretrainedBundle:
         planners=raw["planners"],
         card=raw["card"],
     )
+
+
+def _check_entries(raw: dict, origin: str) -> None:
+    """The bundle's entries have the types a bundle holds; else one :class:`CheckpointError`."""
+
+    def fail(entry, expected):
+        raise CheckpointError(f"{origin}: a malformed bundle, {entry} is not {expected}")
+
+    def str_keyed(value):
+        return isinstance(value, dict) and all(isinstance(k, str) for k in value)
+
+    if not isinstance(raw["code_version"], str):
+        fail("code_version", "a version string")
+    if not str_keyed(raw["storage"]):
+        fail("storage", "a dict")
+    if not str_keyed(raw["card"]):
+        fail("card", "a dict")
+    if not str_keyed(raw["planners"]) or not all(str_keyed(v) for v in raw["planners"].values()):
+        fail("planners", "a dict of planner settings (dicts) by tag")
+    architecture = raw["architecture"]
+    if not str_keyed(architecture) or not all(
+        str_keyed(shapes)
+        and all(
+            isinstance(shape, list) and all(isinstance(n, int) and n >= 0 for n in shape)
+            for shape in shapes.values()
+        )
+        for shapes in architecture.values()
+    ):
+        fail("architecture", "a dict of parameter shapes (lists of ints) by component")
+    for part, payload in raw["components"].items():
+        if part not in PARTS:
+            fail(f"component {part!r}", f"one of {PARTS}")
+        if not str_keyed(payload) or not str_keyed(payload.get("state")):
+            fail(f"component {part!r}", "a checkpoint payload with a 'state' dict")
+        if not str_keyed(payload.get("normalizers", {})) or not str_keyed(
+            payload.get("hparams", {})
+        ):
+            fail(f"component {part!r}'s normalizers or hparams", "a dict")
+    for part in architecture:
+        if part not in raw["components"]:
+            fail(f"architecture entry {part!r}", "a component of the bundle")
 
 
 def card_summary(source) -> dict:

@@ -51,6 +51,53 @@ def _recover_interrupted_save(save_file: pathlib.Path) -> None:
             stale.unlink(missing_ok=True)
 
 
+def _synced_checkpoint():
+    """TorchRL's ``Checkpoint`` whose staged state is flushed to disk, every file and folder,
+    before it takes the state's name, and the run folder's entry after: a crash never leaves a
+    published trainer state with unwritten files."""
+    from torchrl.checkpoint import Checkpoint
+
+    from torchrl_dadp.files import _fsync, sync_tree
+
+    class SyncedCheckpoint(Checkpoint):
+        @staticmethod
+        def _publish_path(source: pathlib.Path, destination: pathlib.Path) -> None:
+            sync_tree(source)
+            Checkpoint._publish_path(source, destination)
+            _fsync(destination.parent, directory=True)
+
+    return SyncedCheckpoint()
+
+
+# what a trainer state holds: JSON (manifest, records, metadata) and raw tensor files
+_STATE_SUFFIXES = (".json", ".memmap")
+
+
+def refuse_code_in_state(save_file: pathlib.Path) -> None:
+    """Refuse a trainer state that holds anything but JSON and raw tensors.
+
+    TorchRL's loader reads a component's non-tensor entries from an ``other.pickle`` with
+    :mod:`pickle` when there is one (tensordict's default), which runs whatever code the file
+    names: a run folder from elsewhere could run code on resume. This trainer never writes one
+    (nor an archive, a ``.pt`` or a link), so any such file is refused before anything is read,
+    as a :class:`~torchrl_dadp.checkpoints.CheckpointError` naming it."""
+    from torchrl_dadp.checkpoints import CheckpointError
+
+    if not save_file.is_dir():
+        raise CheckpointError(
+            f"{save_file.resolve()}: a trainer state is a folder (TorchRL's Checkpoint), found a "
+            "file; delete it to train from the start, or use another run folder"
+        )
+    for path in sorted(save_file.rglob("*")):
+        if path.is_symlink() or (path.is_file() and path.suffix not in _STATE_SUFFIXES):
+            kind = "a link" if path.is_symlink() else "a file that is neither JSON nor a tensor"
+            raise CheckpointError(
+                f"{path.resolve() if not path.is_symlink() else path}: {kind} in a trainer "
+                "state (pickled entries can run code when loaded, and are refused); delete "
+                f"{save_file.resolve()} to train from the start, or use another run folder"
+            )
+
+
 class _OfflineTrainer(Trainer):
     """TorchRL's ``Trainer`` whose progress bar keeps a name (the stage) before its metrics."""
 
@@ -154,7 +201,6 @@ def make_offline_trainer(
     keeps the best weights; call its ``restore()`` after ``train()``.
     ``device``: where the batches go (the loss's device; the buffer stays where it is).
     """
-    from torchrl.checkpoint import Checkpoint
     from torchrl.trainers import TargetNetUpdaterHook
 
     if not isinstance(gradient_accumulate_every, int) or gradient_accumulate_every < 1:
@@ -210,7 +256,7 @@ def make_offline_trainer(
         save_trainer_interval=save_interval,
         log_interval=log_interval,
         save_trainer_file=save_file,
-        checkpoint=Checkpoint() if save_file is not None else None,
+        checkpoint=_synced_checkpoint() if save_file is not None else None,
     )
     trainer.progress_desc = progress_desc
     if progress_desc and trainer.progress_bar:  # named from the first frame
@@ -265,6 +311,7 @@ def make_offline_trainer(
         if rank == 0:
             dist.barrier()
         if save_file.exists():
+            refuse_code_in_state(save_file)
             try:
                 trainer.load_from_file(save_file)
             except (RuntimeError, KeyError, ValueError) as err:
