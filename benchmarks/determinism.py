@@ -5,7 +5,8 @@
 Each case is a fresh process (the kernel choices are made once per process) that trains the main
 job's U-Net (Maze2D dims: 4 + 2, width 16, levels (1, 4, 8), N 32, τ^0 predicted) for ``--steps``
 updates of batch 16 on fixed random windows from seed 0, then plans one batch of 4 (no grad), and
-prints the SHA-256 of its weights and of its plans and its training updates/s. The cases ask
+an MLP of the VAEs' size (no convolution) for as many Adam steps, and prints the SHA-256 of the
+U-Net's weights, of its plans and of the MLP's weights, and the U-Net's training updates/s. The cases ask
 this host for the kernels another host of the same CPU name would choose (the instruction sets
 of oneDNN (``ONEDNN_MAX_CPU_ISA``), ATen's vectorized kernels (``ATEN_CPU_CAPABILITY``) and MKL
 (``MKL_ENABLE_INSTRUCTIONS``)), in the library's two modes:
@@ -98,6 +99,25 @@ def worker(mode: str, steps: int, horizon: int) -> dict:
         out["loss_diffusion"].backward()
         opt.step()
     elapsed = time.perf_counter() - start
+    # an MLP of the VAEs' and the baselines' size, trained alike: Linear layers, no convolution
+    torch.manual_seed(0)
+    mlp = torch.nn.Sequential(
+        torch.nn.Linear(6, 256),
+        torch.nn.Mish(),
+        torch.nn.Linear(256, 256),
+        torch.nn.Mish(),
+        torch.nn.Linear(256, 4),
+    )
+    mlp_opt = make_adam(mlp.parameters(), lr=1e-3)
+    inputs, targets = torch.randn(64, 6, generator=gen), torch.randn(64, 4, generator=gen)
+    for _ in range(steps):
+        mlp_loss = (mlp(inputs) - targets).pow(2).mean()
+        mlp_opt.zero_grad()
+        mlp_loss.backward()
+        mlp_opt.step()
+    mlp_digest = hashlib.sha256()
+    for value in mlp.state_dict().values():
+        mlp_digest.update(value.detach().contiguous().numpy().tobytes())
     model.eval()
     weights = hashlib.sha256()
     for name, value in sorted(model.state_dict().items()):
@@ -109,6 +129,7 @@ def worker(mode: str, steps: int, horizon: int) -> dict:
     record = kernel_record()
     return {
         "weights": weights.hexdigest()[:16],
+        "mlp": mlp_digest.hexdigest()[:16],
         "plans": hashlib.sha256(plans.contiguous().numpy().tobytes()).hexdigest()[:16],
         "updates_per_s": steps / elapsed,
         "threads": torch.get_num_threads(),
@@ -145,18 +166,24 @@ def main() -> None:
             result = run_case(mode, host, args)
             digests[label] = result
             print(
-                f"{mode:<14} {label:<14} weights {result['weights']}  plans {result['plans']}  "
+                f"{mode:<14} {label:<14} U-Net {result['weights']}  plans {result['plans']}  "
+                f"MLP {result['mlp']}  "
                 f"{result['updates_per_s']:6.2f} updates/s  threads {result['threads']}  "
                 f"kernels {result['kernels']}",
                 flush=True,
             )
         same = len({(r["weights"], r["plans"]) for r in digests.values()}) == 1
-        print(f"{mode}: {'one digest on every case' if same else 'digests differ'}")
+        mlp_same = len({r["mlp"] for r in digests.values()}) == 1
+        print(
+            f"{mode}: U-Net {'one digest on every case' if same else 'digests differ'}; "
+            f"MLP {'one digest on every case' if mlp_same else 'digests differ'}"
+        )
         # the thread count is a setting of the run, not of the host: it changes the bits in
         # either mode (a leaked thread was the bug; runtime.set_threads keeps the count)
         other = run_case(mode, {"DETERMINISM_THREADS": "1"}, args)
         print(
-            f"{mode:<14} {'1 thread':<14} weights {other['weights']}  plans {other['plans']}  "
+            f"{mode:<14} {'1 thread':<14} U-Net {other['weights']}  plans {other['plans']}  "
+            f"MLP {other['mlp']}  "
             f"{other['updates_per_s']:6.2f} updates/s  threads {other['threads']}",
             flush=True,
         )

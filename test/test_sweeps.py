@@ -157,7 +157,7 @@ def test_jobs_of_one_run_folder_wait_for_it_and_reuse_its_stages(tmp_path):
         )
         assert (job / ".hydra" / tag / "config.yaml").exists()
     log = (job / "dadp.log").read_text()
-    assert "another job of the sweep holds it" in log
+    assert "another run holds it" in log
     assert log.count("forward VAE: training") == 1 and log.count("diffusion model: training") == 1
     assert "Jobs without results" not in _collect("sweep", runs, tmp_path / "sweep.md")
 
