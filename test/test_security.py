@@ -82,9 +82,9 @@ def test_every_loader_that_can_unpickle_is_guarded():
     assert not unguarded, f"loaders that can unpickle, unguarded: {unguarded}"
     assert {(f[0], f[1]) for f in found} == ALLOWED_LOADS  # the guarded call is still there
     guarded = (ROOT / "torchrl_dadp/trainers/trainer.py").read_text()
-    assert guarded.index("refuse_code_in_state(save_file)") < guarded.index(
-        "trainer.load_from_file(save_file)"
-    )
+    check, load = "refuse_code_in_state(save_file)", "trainer.load_from_file(save_file)"
+    assert check in guarded and load in guarded
+    assert guarded.index(check) < guarded.index(load)
 
 
 @pytest.mark.parametrize("name", ["../maze2d-umaze", "a/b", "..", ".hidden", "", "x\\y", "~root"])
