@@ -380,15 +380,19 @@ def plot(runs, path: Path, kind: str = "report") -> None:
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 4, figsize=(17, 3.8))
-    for run in runs:
+    colors = {name: f"C{k % 10}" for k, name in enumerate(ROWS)}  # a row's color in every arm
+    arm_styles = ("-", "--", "-.", ":")
+    for arm, run in enumerate(runs):
         points = sorted(run["points"].items(), key=lambda kv: int(kv[0]))
         tag = f"H{run['horizon']} s{run['seed']}"
+        line = arm_styles[arm % len(arm_styles)]
         xs = [int(u) for u, p in points if "probes" in p]
-        for s, style in (("train", "-"), ("heldout", ":")):
+        for s, marker in (("train", "o"), ("heldout", "x")):
             fs = [p["probes"][s]["first_step"] for _, p in points if "probes" in p]
             ms = [p["probes"][s]["mid_step_ratio"] for _, p in points if "probes" in p]
-            axes[0].plot(xs, fs, style, marker="o", label=f"{tag} {s}")
-            axes[1].plot(xs, ms, style, marker="o", label=f"{tag} {s}")
+            color = f"C{arm % 10}"
+            axes[0].plot(xs, fs, line, color=color, marker=marker, label=f"{tag} {s}")
+            axes[1].plot(xs, ms, line, color=color, marker=marker, label=f"{tag} {s}")
         if xs:
             data = points[0][1]["probes"]["train"]["first_step_data"]
             axes[0].axhline(data, color="gray", lw=0.8)
@@ -399,6 +403,8 @@ def plot(runs, path: Path, kind: str = "report") -> None:
                 [u for u, _ in ux],
                 [r["score_mean"] for _, r in ux],
                 yerr=[r["score_se"] for _, r in ux],
+                fmt=line,
+                color=colors[name],
                 marker="o",
                 capsize=2,
                 label=f"{tag} {name}",
@@ -406,6 +412,8 @@ def plot(runs, path: Path, kind: str = "report") -> None:
             axes[3].plot(
                 [u for u, _ in ux],
                 [r["plan_check"]["sim_e_normalized"] for _, r in ux],
+                line,
+                color=colors[name],
                 marker="o",
                 label=f"{tag} {name}",
             )

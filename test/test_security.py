@@ -135,6 +135,16 @@ def _bundle_entries():
             r"component 'forward' is not a checkpoint payload with a 'state' dict",
         ),
         (lambda raw: raw.update(format="something else"), "not a pretrained planner bundle"),
+        (lambda raw: raw.update(planners=[1]), "planners is not a dict of planner settings"),
+        (lambda raw: raw["planners"].update({"": 3}), "planners is not a dict of planner"),
+        (lambda raw: raw.update(architecture={"diffusion": 3}), "architecture is not a dict"),
+        (lambda raw: raw.update(card="hello"), "card is not a dict"),
+        (lambda raw: raw.update(code_version=1), "code_version is not a version string"),
+        (
+            lambda raw: raw["components"]["forward"].update(normalizers=[1]),
+            "component 'forward''s normalizers or hparams is not a dict",
+        ),
+        (lambda raw: raw["components"].update(extra={}), "component 'extra' is not one of"),
     ],
 )
 def test_every_malformed_bundle_is_one_checkpoint_error(tmp_path, damage, message):
@@ -313,32 +323,8 @@ def test_a_pickled_payload_in_a_trainer_state_never_runs(tmp_path):
     import tensordict
     from tensordict import TensorDict
 
-    from torchrl_dadp.data import LimitsNormalizer, load_offline_dataset
-    from torchrl_dadp.data.generation.maze2d import generate_maze2d
-    from torchrl_dadp.envs import MAZES
-    from torchrl_dadp.modules import TemporalUnet, TrajectoryDiffusion, TransitionLayout
-    from torchrl_dadp.objectives import DiffusionLoss
-    from torchrl_dadp.trainers import make_offline_trainer
-
-    arrays, _ = generate_maze2d("umaze", steps=2_000, seed=0, progress=False)
-    rb = load_offline_dataset(arrays, horizon=8, maze2d_goal=MAZES["umaze"].eval_goal)
-    norm = {k: LimitsNormalizer.fit(rb.transitions[k]) for k in ("observation", "action")}
-
     def trainer(steps):
-        torch.manual_seed(0)
-        net = TemporalUnet(6, dim=8, dim_mults=(1, 2))
-        loss = DiffusionLoss(TrajectoryDiffusion(net, TransitionLayout(4, 2), num_steps=4))
-        return make_offline_trainer(
-            loss,
-            rb,
-            batch_size=4,
-            horizon=8,
-            steps=steps,
-            lr=1e-3,
-            normalization=norm,
-            save_file=tmp_path / "trainer",
-            progress_bar=False,
-        )
+        return _tiny_trainer(tmp_path / "trainer", steps)
 
     trainer(2).train()
     marker = tmp_path / "marker"
@@ -373,19 +359,6 @@ def test_a_trainer_state_is_synced_before_it_is_published(tmp_path, monkeypatch)
     import errno
     import os
 
-    from torchrl_dadp.data import LimitsNormalizer, load_offline_dataset
-    from torchrl_dadp.data.generation.maze2d import generate_maze2d
-    from torchrl_dadp.envs import MAZES
-    from torchrl_dadp.modules import TemporalUnet, TrajectoryDiffusion, TransitionLayout
-    from torchrl_dadp.objectives import DiffusionLoss
-    from torchrl_dadp.trainers import make_offline_trainer
-
-    arrays, _ = generate_maze2d("umaze", steps=2_000, seed=0, progress=False)
-    rb = load_offline_dataset(arrays, horizon=8, maze2d_goal=MAZES["umaze"].eval_goal)
-    norm = {k: LimitsNormalizer.fit(rb.transitions[k]) for k in ("observation", "action")}
-    net = TemporalUnet(6, dim=8, dim_mults=(1, 2))
-    loss = DiffusionLoss(TrajectoryDiffusion(net, TransitionLayout(4, 2), num_steps=4))
-    kwargs = dict(batch_size=4, horizon=8, lr=1e-3, normalization=norm, progress_bar=False)
     synced = []
     real_fsync = os.fsync
 
@@ -394,7 +367,7 @@ def test_a_trainer_state_is_synced_before_it_is_published(tmp_path, monkeypatch)
         real_fsync(fd)
 
     monkeypatch.setattr(os, "fsync", recording)
-    make_offline_trainer(loss, rb, steps=2, save_file=tmp_path / "a", **kwargs).train()
+    _tiny_trainer(tmp_path / "a", 2).train()
     state = tmp_path / "a"
     files = [p for p in state.rglob("*") if p.is_file()]
     assert files and all(any(s.endswith(p.name) for s in synced) for p in files)
@@ -405,7 +378,7 @@ def test_a_trainer_state_is_synced_before_it_is_published(tmp_path, monkeypatch)
 
     monkeypatch.setattr(os, "fsync", eio)
     with pytest.raises(OSError, match="Input/output error"):
-        make_offline_trainer(loss, rb, steps=2, save_file=tmp_path / "b", **kwargs).train()
+        _tiny_trainer(tmp_path / "b", 2).train()
     assert not (tmp_path / "b").exists()
 
 
@@ -413,31 +386,6 @@ def _save_bundle(raw, path):
     """A bundle written by hand, with the SHA-256 beside it that read_pretrained checks."""
     torch.save(raw, path)
     pretrained.write_bundle_digest(path)
-
-
-@pytest.mark.parametrize(
-    "damage, message",
-    [
-        (lambda raw: raw.update(planners=[1]), "planners is not a dict of planner settings"),
-        (lambda raw: raw["planners"].update({"": 3}), "planners is not a dict of planner"),
-        (lambda raw: raw.update(architecture={"diffusion": 3}), "architecture is not a dict"),
-        (lambda raw: raw.update(card="hello"), "card is not a dict"),
-        (lambda raw: raw.update(code_version=1), "code_version is not a version string"),
-        (
-            lambda raw: raw["components"]["forward"].update(normalizers=[1]),
-            "component 'forward''s normalizers or hparams is not a dict",
-        ),
-        (lambda raw: raw["components"].update(extra={}), "component 'extra' is not one of"),
-    ],
-)
-def test_every_malformed_bundle_entry_is_one_checkpoint_error(tmp_path, damage, message):
-    raw = _bundle_entries()
-    damage(raw)
-    path = tmp_path / "bundle.pt"
-    _save_bundle(raw, path)
-    with pytest.raises(CheckpointError, match=message) as err:
-        pretrained.read_pretrained(path)
-    assert str(path) in str(err.value)
 
 
 def test_a_bundle_read_by_path_is_checked_against_its_digest(tmp_path):
@@ -507,3 +455,31 @@ def test_a_sweep_job_waits_for_a_busy_folder_with_a_message_and_a_timeout(
     monkeypatch.setenv(runtime.RUN_WAIT_ENV, "soon")
     with pytest.raises(ValueError, match="TORCHRL_DADP_RUN_WAIT='soon'"):
         runtime._run_wait_seconds()
+
+
+def _tiny_trainer(save_file, steps):
+    """A diffusion trainer of a few updates on 2000 U-Maze steps, its state in ``save_file``."""
+    from torchrl_dadp.data import LimitsNormalizer, load_offline_dataset
+    from torchrl_dadp.data.generation.maze2d import generate_maze2d
+    from torchrl_dadp.envs import MAZES
+    from torchrl_dadp.modules import TemporalUnet, TrajectoryDiffusion, TransitionLayout
+    from torchrl_dadp.objectives import DiffusionLoss
+    from torchrl_dadp.trainers import make_offline_trainer
+
+    arrays, _ = generate_maze2d("umaze", steps=2_000, seed=0, progress=False)
+    rb = load_offline_dataset(arrays, horizon=8, maze2d_goal=MAZES["umaze"].eval_goal)
+    norm = {k: LimitsNormalizer.fit(rb.transitions[k]) for k in ("observation", "action")}
+    torch.manual_seed(0)
+    net = TemporalUnet(6, dim=8, dim_mults=(1, 2))
+    loss = DiffusionLoss(TrajectoryDiffusion(net, TransitionLayout(4, 2), num_steps=4))
+    return make_offline_trainer(
+        loss,
+        rb,
+        batch_size=4,
+        horizon=8,
+        steps=steps,
+        lr=1e-3,
+        normalization=norm,
+        save_file=save_file,
+        progress_bar=False,
+    )
