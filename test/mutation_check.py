@@ -207,8 +207,8 @@ MUTATIONS = [
         "input-check",
         "the app lets eval.episodes=0, num_candidates=0 and threads=0 through to training",
         "examples/dadp/utils.py",
-        "if value is not None and not (_integer(value) and value >= least):",
-        "if value is not None and not (_integer(value) and value >= least - 1):",
+        "if value is not None and not is_count(value, least):",
+        "if value is not None and not is_count(value, least - 1):",
         tuple(RELIABILITY_FIRST),
     ),
 ]

@@ -18,7 +18,7 @@ ROOT = Path(__file__).resolve().parents[1] / "torchrl_dadp"
 
 # lowest first: each may import only from its own layer and those before it
 LAYERS = [
-    {"_version", "_kernels", "files", "mazes", "normalization", "scores", "runtime", "loggers"},
+    {"_version", "_kernels", "_checks", "files", "mazes", "normalization", "scores", "runtime", "loggers"},
     {"modules"},
     {"objectives", "envs"},
     {"data"},

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import ctypes
 import ctypes.util
+import functools
 import os
 import platform
 import sys
@@ -24,6 +25,7 @@ from importlib import metadata
 import torch
 
 from torchrl_dadp import _kernels
+from torchrl_dadp._checks import is_finite_non_negative
 
 __all__ = [
     "JOB_PRIORITY_ENV",
@@ -228,10 +230,20 @@ _MKL_CBWR_BRANCHES = {
     14: "AVX512_E1",
 }
 _MKL_CBWR_STRICT = 0x10000
-_MKL_CBWR_PINNED = 3 | _MKL_CBWR_STRICT  # _kernels.PINNED_KERNELS["MKL_CBWR"]
+
+
+def _mkl_value(setting: str) -> int:
+    """``"COMPATIBLE,STRICT"`` (``MKL_CBWR``'s syntax) as mkl_cbwr_set's integer."""
+    branch, *flags = setting.split(",")
+    code = {name: value for value, name in _MKL_CBWR_BRANCHES.items()}[branch]
+    return code | (_MKL_CBWR_STRICT if "STRICT" in flags else 0)
+
+
+_MKL_CBWR_PINNED = _mkl_value(_kernels.PINNED_KERNELS["MKL_CBWR"])
 _MKL_CBWR_MODE_CHANGE_FAILURE = -8
 
 
+@functools.cache
 def _mkl_cbwr():
     """MKL's ``(get, set)`` reproducibility functions from libtorch_cpu (MKL is linked into it),
     or ``None`` (a build without MKL, another platform)."""
@@ -611,7 +623,7 @@ def _run_wait_seconds() -> float:
         seconds = float(value)
     except ValueError:
         seconds = -1.0
-    if not (seconds >= 0 and seconds < float("inf")):
+    if not is_finite_non_negative(seconds):
         raise ValueError(f"{RUN_WAIT_ENV}={value!r}: expected a number of seconds >= 0")
     return seconds
 
@@ -645,7 +657,7 @@ def run_app(run, *args, lock: bool = True, job: int | None = None, logger=None) 
         with contextlib.ExitStack() as stack:
             if lock:
                 path = os.path.join(os.getcwd(), RUN_LOCK)
-                if os.path.isdir(path) or (os.path.exists(path) and not os.path.isfile(path)):
+                if os.path.exists(path) and not os.path.isfile(path):
                     raise ValueError(
                         f"{path} is not a lock file (a folder or another kind of file): remove "
                         "it, or use another run folder (hydra.run.dir=...)"

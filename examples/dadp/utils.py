@@ -14,6 +14,7 @@ from hydra.utils import get_original_cwd
 from omegaconf import OmegaConf
 
 from torchrl_dadp import runtime
+from torchrl_dadp._checks import is_count, is_finite_non_negative
 from torchrl_dadp.checkpoints import (
     check_named_planners,
     save_diffusion_checkpoint,
@@ -60,19 +61,6 @@ CHOICES = {
 }
 
 
-def _finite_non_negative(value) -> bool:
-    return (
-        isinstance(value, (int, float))
-        and not isinstance(value, bool)
-        and math.isfinite(value)
-        and value >= 0
-    )
-
-
-def _integer(value) -> bool:
-    return isinstance(value, int) and not isinstance(value, bool)
-
-
 def check_config(cfg) -> None:
     """Fail before any training on settings that would only fail at evaluation."""
     check_logger_backend(cfg.logger.backend)
@@ -84,11 +72,11 @@ def check_config(cfg) -> None:
         check_file_name(str(cfg.eval.tag), "eval.tag")
     for key in ("guidance.alpha", "guidance.lam", "guidance.beta"):
         value = OmegaConf.select(cfg, key)
-        if not _finite_non_negative(value):
+        if not is_finite_non_negative(value):
             raise ValueError(f"{key}={value!r}: expected a finite non-negative number")
     for key in ("guidance.beta_forward", "guidance.beta_inverse"):  # null: guidance.beta
         value = OmegaConf.select(cfg, key)
-        if value is not None and not _finite_non_negative(value):
+        if value is not None and not is_finite_non_negative(value):
             raise ValueError(f"{key}={value!r}: expected a finite non-negative number or null")
     for key, least in (
         ("eval.episodes", 1),
@@ -97,10 +85,10 @@ def check_config(cfg) -> None:
         ("eval.every_episodes", 1),
     ):
         value = OmegaConf.select(cfg, key)
-        if value is not None and not (_integer(value) and value >= least):
+        if value is not None and not is_count(value, least):
             raise ValueError(f"{key}={value!r}: expected an integer >= {least}")
     replan = OmegaConf.select(cfg, "planner.replan_every")
-    if replan is not None and not (_integer(replan) and replan >= 1):
+    if replan is not None and not is_count(replan):
         raise ValueError(
             f"planner.replan_every={replan!r}: expected an integer >= 1, or null (plan once)"
         )
@@ -121,13 +109,11 @@ def check_config(cfg) -> None:
                 raise ValueError(f"{section}.{key}={value!r}: expected a positive integer")
     for key in ("planner.goal_speed", "planner.goal_hold"):
         value = OmegaConf.select(cfg, key)
-        if value is not None and not (
-            isinstance(value, (int, float)) and 0 < value < math.inf
-        ):
+        if value is not None and not (isinstance(value, (int, float)) and 0 < value < math.inf):
             raise ValueError(f"{key}={value!r}: expected a positive distance or null")
     for key in ("diffusion.first_transition_weight", "diffusion.last_transition_weight"):
         value = OmegaConf.select(cfg, key, default=1.0)
-        if not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+        if not is_finite_non_negative(value):
             raise ValueError(f"{key}={value!r}: expected a finite non-negative number")
     if cfg.diffusion.get("start_relative") and cfg.diffusion.prediction_type != "sample":
         raise ValueError(
@@ -366,6 +352,7 @@ def make_snapshots(cfg, loss, normalization) -> list:
     updates = list(cfg.diffusion.get("snapshots") or [])  # checked by check_config
     if not updates:
         return []
+
     def save(update):
         path = snapshot_path("checkpoints", update)
         path.parent.mkdir(parents=True, exist_ok=True)

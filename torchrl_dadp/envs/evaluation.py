@@ -13,6 +13,7 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import interaction_type, set_interaction_type
 
+from torchrl_dadp._checks import is_count
 from torchrl_dadp.scores import normalized_score
 
 __all__ = [
@@ -176,7 +177,7 @@ def evaluate_policy(
     starts). Episodes then start from the workers' seeds (``seed + k``), not
     from the single-process sequence.
     """
-    if not (isinstance(num_episodes, int) and num_episodes >= 1):
+    if not is_count(num_episodes):
         raise ValueError(f"num_episodes must be >= 1, got {num_episodes!r}")
     from torchrl.collectors import Evaluator
 

@@ -16,6 +16,7 @@ from collections.abc import Mapping
 
 import torch
 
+from torchrl_dadp._checks import is_count
 from torchrl_dadp.envs.evaluation import evaluate_batched, evaluate_policy
 from torchrl_dadp.envs.plan_check import PlanRecorder, check_plans
 
@@ -53,7 +54,7 @@ def evaluate_planner(
         first env's episode of a batched evaluation (``None`` otherwise) and the
         :class:`PlanRecorder` of every plan made.
     """
-    if not (isinstance(episodes, int) and not isinstance(episodes, bool) and episodes >= 1):
+    if not is_count(episodes):
         raise ValueError(f"episodes={episodes!r}: expected an integer >= 1")
     settings = dict(
         num_episodes=episodes, max_steps=task.max_steps, score_name=task.score_name, seed=seed

@@ -9,10 +9,10 @@ it from its config (:meth:`PlannerSpec.from_config`) and writes it next to its c
 from __future__ import annotations
 
 import dataclasses
-import math
 
 import torch
 
+from torchrl_dadp._checks import is_count, is_finite_non_negative
 from torchrl_dadp.modules.action_rules import make_action_rule
 from torchrl_dadp.modules.diffusion.model import TrajectoryDiffusion
 from torchrl_dadp.modules.planner import DADPPlanner
@@ -97,28 +97,17 @@ class PlannerSpec:
 
     def __post_init__(self) -> None:
         """Refuse counts and weights that would fail, or plan nonsense, only once planning."""
-
-        def integer(value) -> bool:
-            return isinstance(value, int) and not isinstance(value, bool)
-
         for name in ("horizon", "num_candidates"):
-            if not (integer(getattr(self, name)) and getattr(self, name) >= 1):
+            if not is_count(getattr(self, name)):
                 raise ValueError(f"{name}={getattr(self, name)!r}: expected an integer >= 1")
-        if self.replan_every is not None and not (
-            integer(self.replan_every) and self.replan_every >= 1
-        ):
+        if self.replan_every is not None and not is_count(self.replan_every):
             raise ValueError(
                 f"replan_every={self.replan_every!r}: expected an integer >= 1, or None (plan once)"
             )
         for name in ("alpha", "lam", "beta", "beta_forward", "beta_inverse"):
             value = getattr(self, name)
-            if value is None and name.startswith("beta_"):
-                continue
-            if not (
-                isinstance(value, (int, float))
-                and not isinstance(value, bool)
-                and math.isfinite(value)
-                and value >= 0
+            if not (value is None and name.startswith("beta_")) and not is_finite_non_negative(
+                value
             ):
                 raise ValueError(f"{name}={value!r}: expected a finite non-negative number")
 

@@ -9,8 +9,10 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 import torch
+from torchrl.checkpoint import Checkpoint
 from torchrl.trainers import Trainer
 
+from torchrl_dadp.files import _fsync, sync_tree
 from torchrl_dadp.trainers.hooks import (
     BestValidationHook,
     OfflineUpdates,
@@ -51,22 +53,16 @@ def _recover_interrupted_save(save_file: pathlib.Path) -> None:
             stale.unlink(missing_ok=True)
 
 
-def _synced_checkpoint():
+class _SyncedCheckpoint(Checkpoint):
     """TorchRL's ``Checkpoint`` whose staged state is flushed to disk, every file and folder,
     before it takes the state's name, and the run folder's entry after: a crash never leaves a
     published trainer state with unwritten files."""
-    from torchrl.checkpoint import Checkpoint
 
-    from torchrl_dadp.files import _fsync, sync_tree
-
-    class SyncedCheckpoint(Checkpoint):
-        @staticmethod
-        def _publish_path(source: pathlib.Path, destination: pathlib.Path) -> None:
-            sync_tree(source)
-            Checkpoint._publish_path(source, destination)
-            _fsync(destination.parent, directory=True)
-
-    return SyncedCheckpoint()
+    @staticmethod
+    def _publish_path(source: pathlib.Path, destination: pathlib.Path) -> None:
+        sync_tree(source)
+        Checkpoint._publish_path(source, destination)
+        _fsync(destination.parent, directory=True)
 
 
 # what a trainer state holds: JSON (manifest, records, metadata) and raw tensor files
@@ -92,7 +88,7 @@ def refuse_code_in_state(save_file: pathlib.Path) -> None:
         if path.is_symlink() or (path.is_file() and path.suffix not in _STATE_SUFFIXES):
             kind = "a link" if path.is_symlink() else "a file that is neither JSON nor a tensor"
             raise CheckpointError(
-                f"{path.resolve() if not path.is_symlink() else path}: {kind} in a trainer "
+                f"{path.absolute()}: {kind} in a trainer "
                 "state (pickled entries can run code when loaded, and are refused); delete "
                 f"{save_file.resolve()} to train from the start, or use another run folder"
             )
@@ -256,7 +252,7 @@ def make_offline_trainer(
         save_trainer_interval=save_interval,
         log_interval=log_interval,
         save_trainer_file=save_file,
-        checkpoint=_synced_checkpoint() if save_file is not None else None,
+        checkpoint=_SyncedCheckpoint() if save_file is not None else None,
     )
     trainer.progress_desc = progress_desc
     if progress_desc and trainer.progress_bar:  # named from the first frame
