@@ -71,6 +71,12 @@ ROWS = {
         "diffuser",
         {"action_mode": "inverse", "goal_hold": 0.5, "goal_speed": 0.03, **R4},
     ),
+    # ... or the steps to go read from the previous plan: where it first came within the success
+    # radius (0.5), less the agent's place on it
+    "diffuser/inverse-arrive": (
+        "diffuser",
+        {"action_mode": "inverse", "goal_hold": 0.5, "goal_arrival": 0.5, **R4},
+    ),
 }
 
 

@@ -160,6 +160,70 @@ def test_goal_index_from_distance_and_hold():
         PlanProposal(model, horizon=16, goal_hold=0.0)
 
 
+def test_goal_index_from_the_previous_plans_arrival():
+    model = _model()
+    p = PlanProposal(model, horizon=8, goal_arrival=0.1, warm_start=1)
+    goal = torch.tensor([[1.0, 0.0]]).expand(5, 2)
+    obs = torch.zeros(5, 4)
+    obs[3, 0], obs[4, 0] = 0.6, 0.3  # agents part of the way along their previous plan
+    # raw previous plans [n, H, 6] (Diffuser's (a, s) rows; s = (x, y, vx, vy)): x along the path
+    previous, x = torch.zeros(5, 8, 6), p.layout.observation_slice.start
+    path = torch.tensor([0.0, 0.3, 0.6, 0.95, 1.0, 1.0, 1.0, 1.0])  # arrives at index 3
+    previous[[0, 3, 4], :, x] = path
+    previous[1, :, x] = torch.linspace(0.0, 0.5, 8)  # never within 0.1: s_{H-1}
+    previous[2, :, x] = 1.0  # arrived at 0: index 1, never 0 (s_0 is the agent's)
+    # the arrival less the agent's place on the plan: 3 - 0, 7, 1, 3 - 2, 3 - 1
+    assert p.goal_index(obs, goal, previous).tolist() == [3, 7, 1, 1, 2]
+    assert p.goal_index(obs, goal).tolist() == [7] * 5  # no previous plan: s_{H-1}
+    # without an arrival, goal_speed's straight line (distance / 0.25)
+    both = PlanProposal(model, horizon=8, goal_arrival=0.1, goal_speed=0.25, warm_start=1)
+    assert both.goal_index(obs, goal, previous).tolist() == [3, 4, 1, 1, 2]
+    with pytest.raises(ValueError, match="goal_arrival must be a positive distance"):
+        PlanProposal(model, horizon=8, goal_arrival=-0.5, warm_start=1)
+    with pytest.raises(ValueError, match="goal_arrival reads the previous plan.*set warm_start"):
+        PlanProposal(model, horizon=8, goal_arrival=0.5)
+
+
+def test_a_warm_started_replan_places_the_goal_where_the_previous_plan_arrived():
+    spec = PlannerSpec(
+        horizon=8, goal_key="desired_goal", replan_every=2, warm_start=1, goal_arrival=0.05
+    )
+    assert PlannerSpec.from_dict(spec.to_dict()) == spec
+    planner = spec.build("diffuser", _model(num_steps=3))
+    assert planner.proposal.goal_arrival == 0.05
+    goal = torch.tensor([[0.6, 0.0]])
+    td = TensorDict(
+        {
+            "observation": torch.zeros(1, 4),
+            "desired_goal": goal,
+            "is_init": torch.ones(1, 1, dtype=torch.bool),
+        },
+        [1],
+    )
+    td = planner(td)  # from noise: the goal at s_{H-1}
+    first = planner.layout.unpack(td["planner", "trajectory"])[0][0]
+    torch.testing.assert_close(first[7], torch.tensor([0.6, 0.0, 0.0, 0.0]))
+    # the first plan comes within 0.05 of the goal at 7 (or sooner, if the untrained model's plan
+    # passes by it): the agent, still at s_0 (no env here), is given all of that
+    near = (first[:, :2] - goal).norm(dim=-1) < 0.05
+    arrival = int(near.to(torch.uint8).argmax())
+    here = int((first[: arrival + 1, :2] - td["observation"][0, :2]).norm(dim=-1).argmin())
+    expected = max(1, arrival - here)
+    td = step_mdp(td, keep_other=True)
+    td["is_init"] = torch.zeros(1, 1, dtype=torch.bool)
+    td = step_mdp(planner(td), keep_other=True)  # step 1 of the plan: no replan yet
+    td = planner(td)  # step 2: the warm-started replan
+    second = planner.layout.unpack(td["planner", "trajectory"])[0][0]
+    held = torch.tensor([0.6, 0.0, 0.0, 0.0]).expand(8 - expected, 4)
+    torch.testing.assert_close(second[expected:], held)
+    assert not torch.allclose(second[expected - 1], held[0])
+    from conftest import example_config
+
+    cfg = example_config("dadp", ["planner.goal_arrival=0.5"])
+    assert PlannerSpec.from_config(cfg).goal_arrival == 0.5
+    assert PlannerSpec.from_config(example_config("dadp", [])).goal_arrival is None  # the paper's
+
+
 def test_a_goal_aware_plan_reaches_the_goal_at_its_index_and_holds_it():
     model = _model(num_steps=3)
     p = PlanProposal(model, horizon=8, goal_speed=0.1, num_candidates=1)

@@ -119,6 +119,8 @@ planner:
   goal_speed: null      # goal-aware replanning: the goal inpainted at min(H-1, distance / goal_speed)
                         # and held (raw units per step; null: at s_{H-1}, the paper's)
   goal_hold: null       # within this distance of the goal, every plan holds at the goal (null: never)
+  goal_arrival: null    # warm-started replans: the goal inpainted where the previous plan comes
+                        # within this distance of it (no sooner than goal_speed allows; null: never)
   sampler: ddpm
   num_sample_steps: null
 

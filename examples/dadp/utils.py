@@ -107,7 +107,7 @@ def check_config(cfg) -> None:
             value = cfg[section][key]
             if not isinstance(value, int) or value < (0 if key == "steps" else 1):
                 raise ValueError(f"{section}.{key}={value!r}: expected a positive integer")
-    for key in ("planner.goal_speed", "planner.goal_hold"):
+    for key in ("planner.goal_speed", "planner.goal_hold", "planner.goal_arrival"):
         value = OmegaConf.select(cfg, key)
         if value is not None and not (isinstance(value, (int, float)) and 0 < value < math.inf):
             raise ValueError(f"{key}={value!r}: expected a positive distance or null")

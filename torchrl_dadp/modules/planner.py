@@ -165,7 +165,10 @@ class DADPPlanner(TensorDictModuleBase):
                     if bool(cold[rows].all())
                     else self.proposal.shift(plans[rows], steps[rows])
                 )
-                plans[rows] = self.proposal(obs[rows], None if goal is None else goal[rows], init)
+                g = None if goal is None else goal[rows]
+                reads = init is not None and getattr(self.proposal, "goal_arrival", None)
+                previous = {"previous": plans[rows]} if reads else {}  # the plans it replaces
+                plans[rows] = self.proposal(obs[rows], g, init, **previous)
                 steps[rows], progress[rows] = 0, 0
         action, progress = self.action_rule(obs, plans, steps, progress)
         finite = torch.isfinite(action).all(-1)

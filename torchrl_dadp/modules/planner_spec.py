@@ -42,7 +42,7 @@ class PlannerSpec:
     (``"return"``: J; ``"rollout"``: :class:`~torchrl_dadp.modules.RolloutRanker`).
 
     Goal-aware replanning (every variant, ``"diffuser"`` included: it is execution, not
-    alignment): ``goal_speed`` and ``goal_hold`` (:class:`~torchrl_dadp.modules.PlanProposal`),
+    alignment): ``goal_speed``, ``goal_arrival`` and ``goal_hold`` (:class:`~torchrl_dadp.modules.PlanProposal`),
     for the ``"plan"`` and ``"inverse"`` rules that execute the plan near the goal.
 
     Examples:
@@ -94,6 +94,7 @@ class PlannerSpec:
     inverse_index: str = "step"
     goal_speed: float | None = None
     goal_hold: float | None = None
+    goal_arrival: float | None = None
 
     def __post_init__(self) -> None:
         """Refuse counts and weights that would fail, or plan nonsense, only once planning."""
@@ -130,6 +131,7 @@ class PlannerSpec:
             inverse_index=p.get("inverse_index", "step"),
             goal_speed=p.get("goal_speed"),
             goal_hold=p.get("goal_hold"),
+            goal_arrival=p.get("goal_arrival"),
             sampler=p["sampler"],
             num_sample_steps=p["num_sample_steps"],
             seed=_eval_seed(cfg),
@@ -258,6 +260,7 @@ class PlannerSpec:
             normalization=normalization,
             goal_speed=self.goal_speed,
             goal_hold=self.goal_hold,
+            goal_arrival=self.goal_arrival,
         )
         rule = make_action_rule(
             self.action_mode,

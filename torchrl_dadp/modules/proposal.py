@@ -58,6 +58,13 @@ class PlanProposal(nn.Module):
             leave and come back. ``None`` (default): s_{H−1}.
         goal_hold (float, optional): within this distance of the goal the goal is inpainted
             from s_1 on (the plan holds at the goal); ``None`` (default): never.
+        goal_arrival (float, optional): the steps to go read from the plan itself: a
+            warm-started replan takes the previous plan's first index within this distance of the
+            goal (its arrival, along the path the model planned, around walls, where
+            ``goal_speed`` reads the straight line) less the index of its point nearest the agent
+            now (so an agent that lags behind its plan is given the steps it still needs), and
+            inpaints the goal there, held after it. A plan from noise, or a previous plan that
+            never arrives, falls back to ``goal_speed`` (or s_{H−1}). ``None`` (default): never.
             The position is the first ``action_dim`` observation entries (Maze2D's (x, y), as the
             ``"track"`` / ``"follow"`` rules read it).
 
@@ -91,16 +98,23 @@ class PlanProposal(nn.Module):
         seed: int = 0,
         goal_speed: float | None = None,
         goal_hold: float | None = None,
+        goal_arrival: float | None = None,
     ):
         super().__init__()
         if num_candidates < 1:
             raise ValueError(f"num_candidates must be >= 1, got {num_candidates}")
-        for name, value in (("goal_speed", goal_speed), ("goal_hold", goal_hold)):
+        distances = {"goal_speed": goal_speed, "goal_hold": goal_hold, "goal_arrival": goal_arrival}
+        for name, value in distances.items():
             if value is not None and not (float(value) > 0 and float(value) < float("inf")):
                 raise ValueError(f"{name} must be a positive distance or None, got {value!r}")
         self.goal_speed = None if goal_speed is None else float(goal_speed)
         self.goal_hold = None if goal_hold is None else float(goal_hold)
+        self.goal_arrival = None if goal_arrival is None else float(goal_arrival)
         n_train = diffusion_model.process.num_steps
+        if goal_arrival is not None and warm_start is None:
+            raise ValueError(
+                "goal_arrival reads the previous plan of a warm-started replan: set warm_start too"
+            )
         if warm_start is not None and not 0 <= warm_start < n_train:
             raise ValueError(
                 f"warm_start must be a diffusion step in [0, {n_train}), got {warm_start}"
@@ -128,9 +142,15 @@ class PlanProposal(nn.Module):
     def denormalize_plans(self, plans: torch.Tensor) -> torch.Tensor:
         return self.normalization.denormalize_plans(plans, self.layout)
 
-    def goal_index(self, observation: torch.Tensor, goal: torch.Tensor) -> torch.Tensor | None:
+    def goal_index(
+        self,
+        observation: torch.Tensor,
+        goal: torch.Tensor,
+        previous: torch.Tensor | None = None,
+    ) -> torch.Tensor | None:
         """Where each row's goal is inpainted (``[n]``, in ``[1, H−1]``) under ``goal_speed`` /
-        ``goal_hold``; ``None`` without either (the paper's s_{H−1} for every row).
+        ``goal_arrival`` / ``goal_hold``; ``None`` without any (the paper's s_{H−1} for every row).
+        ``previous`` (raw ``[n, H, D]``): the previous plans ``goal_arrival`` reads.
 
         Examples:
             >>> from torchrl_dadp.modules import TemporalUnet, TransitionLayout
@@ -140,7 +160,7 @@ class PlanProposal(nn.Module):
             >>> p.goal_index(obs, torch.tensor([[0.1, 0], [0.32, 0], [5.0, 0]])).tolist()
             [1, 4, 7]
         """
-        if self.goal_speed is None and self.goal_hold is None:
+        if self.goal_speed is None and self.goal_hold is None and self.goal_arrival is None:
             return None
         a = min(self.layout.action_dim, goal.shape[-1])
         distance = (goal[:, :a] - observation[:, :a]).norm(dim=-1)
@@ -148,6 +168,16 @@ class PlanProposal(nn.Module):
         index = torch.full_like(distance, last, dtype=torch.long)
         if self.goal_speed is not None:
             index = (distance / self.goal_speed).ceil().clamp(1, last).long()
+        if self.goal_arrival is not None and previous is not None:
+            start = self.layout.observation_slice.start
+            path = previous[:, :, start : start + a]  # [n, H, a]
+            near = (path - goal[:, None, :a]).norm(dim=-1) < self.goal_arrival
+            arrival = near.to(torch.uint8).argmax(-1)  # the first index within reach
+            steps = torch.arange(self.horizon, device=path.device)
+            here = (path - observation[:, None, :a]).norm(dim=-1)  # the agent's place on it
+            here = here.masked_fill(steps[None] > arrival[:, None], float("inf"))
+            remaining = (arrival - here.argmin(-1)).clamp(1, last)
+            index = torch.where(near.any(-1), remaining, index)
         if self.goal_hold is not None:
             index = torch.where(distance < self.goal_hold, torch.ones_like(index), index)
         return index
@@ -167,10 +197,12 @@ class PlanProposal(nn.Module):
         observation: torch.Tensor,
         goal: torch.Tensor | None = None,
         init: torch.Tensor | None = None,
+        previous: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """Best-of-K plans from ``observation [n, obs_dim]`` (and ``goal [n, g]``), raw ``[n, H, D]``.
 
-        ``init`` (normalized ``[n, H, D]``, :meth:`shift`) warm-starts the sampler at ``warm_start``."""
+        ``init`` (normalized ``[n, H, D]``, :meth:`shift`) warm-starts the sampler at ``warm_start``;
+        ``previous`` (raw ``[n, H, D]``, the plans being replaced) is what ``goal_arrival`` reads."""
         n, k = observation.shape[0], self.num_candidates
         state_n = self.normalize_observation(observation)
         obs_n = state_n.repeat_interleave(k, 0)
@@ -182,7 +214,7 @@ class PlanProposal(nn.Module):
             full[:, : goal.shape[-1]] = goal
             goal_full = self.normalize_observation(full)
             goal_n = goal_full.repeat_interleave(k, 0)
-            goal_index = self.goal_index(observation, goal)
+            goal_index = self.goal_index(observation, goal, previous)
             if goal_index is not None:
                 goal_index = goal_index.repeat_interleave(k, 0)
         generator = None
