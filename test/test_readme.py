@@ -32,14 +32,31 @@ def test_ci_runs_the_readme_test_command():
     assert out.stdout.strip() == _quickstart_commands()[1]
 
 
+def _blocks(path: Path, heading: str) -> list[str]:
+    """The python blocks of one ``## heading`` section of a markdown file."""
+    section = path.read_text().split(f"## {heading}", 1)[1].split("\n## ", 1)[0]
+    return re.findall(r"```python\n(.*?)```", section, re.S)
+
+
+def test_training_page_model_block_runs():
+    """docs/training.md's "Models, losses and the planner" block runs as written: every name it
+    uses is defined there, and the planner it builds plans."""
+    from tensordict import TensorDict
+
+    (code,) = _blocks(ROOT / "docs" / "training.md", "Models, losses and the planner")
+    namespace: dict = {}
+    exec(compile(code, "docs/training.md", "exec"), namespace)
+    assert namespace["plans"].shape == (4, 32, 14)
+    td = namespace["planner"](TensorDict({"observation": namespace["torch"].zeros(2, 11)}, [2]))
+    assert td["action"].shape == (2, 3) and td["action"].isfinite().all()
+
+
 def test_readme_trainer_composition_runs(tmp_path, monkeypatch):
-    """The README's "Composing with TorchRL's Trainer" block runs as written."""
-    text = (ROOT / "README.md").read_text()
-    section = text.split("## Composing with TorchRL's `Trainer`", 1)[1].split("\n## ", 1)[0]
-    code = re.search(r"```python\n(.*?)```", section, re.S).group(1)
+    """docs/training.md's "Composing with TorchRL's Trainer" block runs as written."""
+    (code,) = _blocks(ROOT / "docs" / "training.md", "Composing with TorchRL's `Trainer`")
     monkeypatch.chdir(tmp_path)
     namespace: dict = {}
-    exec(compile(code, "README.md", "exec"), namespace)
+    exec(compile(code, "docs/training.md", "exec"), namespace)
     step, summary = namespace["evaluation"].history[-1]
     assert step == 200 and summary["episodes"] == 2
     assert namespace["trainer"]._optim_count == 200
@@ -75,6 +92,30 @@ def test_readme_plan_with_a_trained_planner_runs(tmp_path, monkeypatch):
     assert planner.guide.beta_f > 0 and planner.guide.beta_i == 0  # dadp-f
     steps = rollout["planner", "step"].reshape(-1).tolist()
     assert steps[:10] == [0, 1, 2, 3, 4, 5, 6, 7, 0, 1]  # a plan executed over 8 steps
+
+
+def test_readme_planner_from_its_three_parts_is_the_trained_one():
+    """The README's three-part block (after the own-loop block) builds the planner that
+    ``load_planner`` loads: the same actions under deterministic exploration."""
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    from torchrl_dadp import load_planner
+    from torchrl_dadp.envs import make_maze2d_env
+
+    code = _blocks(ROOT / "README.md", "Plan with a trained DADP in your own loop")[1]
+    namespace: dict = {"load_planner": load_planner, "make_maze2d_env": make_maze2d_env}
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        exec(compile(code, "README.md", "exec"), namespace)
+        planner, trained = namespace["planner"], namespace["trained"]
+        rollouts = []
+        for policy in (trained, planner):  # the same episode (a fresh env of the same seed)
+            env = make_maze2d_env("umaze", seed=1)
+            env.append_transform(policy.make_tensordict_primer())
+            rollouts.append(env.rollout(300, policy=policy))
+    assert planner.horizon == 128 and planner.replan_every == 32
+    reference, ours = rollouts
+    assert reference["action"].shape == ours["action"].shape == (300, 2)
+    assert (reference["action"] == ours["action"]).all()
 
 
 def test_readme_plan_with_a_pretrained_planner_runs():
