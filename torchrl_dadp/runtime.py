@@ -5,7 +5,7 @@ step (the U-Net's forward, J's forward and backward). glibc gives freed memory a
 heap back to the kernel once more than ``M_TRIM_THRESHOLD`` is free, so the next step's
 allocations fault their pages in again. :func:`keep_freed_memory` raises that threshold (and
 fixes the mmap threshold at glibc's maximum), so the process keeps its working set;
-``python benchmarks/bench_allocator.py`` measures a plan both ways in one run. Like
+a plan measured both ways in one run was ×1.01–1.08 faster (docs/performance.md). Like
 ``LD_PRELOAD``-ing jemalloc or tcmalloc (the usual advice for PyTorch on CPU), this changes the
 whole process, so the library never calls it on import: the example apps call it at start-up
 (config key ``keep_freed_memory``).
@@ -490,7 +490,7 @@ def start_process(
         deterministic()
     set_threads(threads if jobs <= 1 else threads_per_job(threads, jobs))
     if keep_memory:
-        keep_freed_memory()  # benchmarks/bench_allocator.py
+        keep_freed_memory()  # docs/performance.md
     torch.manual_seed(seed)
     return resolve_device(device)
 

@@ -223,8 +223,8 @@ def evaluate_batched(
 
     The policy acts on the whole batch at every step, so a
     :class:`~torchrl_dadp.modules.DADPPlanner` denoises the plans of every episode that
-    replans in one batch (``python benchmarks/bench_eval_batched.py`` measures it against
-    :func:`evaluate_policy`). Episodes are seeded by ``SerialEnv.set_seed(seed)`` (env k
+    replans in one batch (×3.08 the episodes per second of :func:`evaluate_policy` on
+    U-Maze, docs/alignment.md). Episodes are seeded by ``SerialEnv.set_seed(seed)`` (env k
     gets TorchRL's k-th derived seed), so two policies evaluated alike start from the
     same states. Each env contributes its first episode: steps after its first ``done``
     (an env reset by the rollout) are masked out. The rollout stops once every env has ended

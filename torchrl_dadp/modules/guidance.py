@@ -179,8 +179,7 @@ class DADPGuide(nn.Module):
             from throwing the plan to values the next denoising step turns into inf or NaN. It
             is an option, not the default: at the shipped settings the largest entry is 0.1–3.4
             units (it never binds), and where steps grow larger the plan has already diverged
-            and no bound from 10 to 1000 restored its score (docs/reliability.md,
-            ``benchmarks/guided_step_size.py``).
+            and no bound from 10 to 1000 restored its score (docs/reliability.md).
 
     Examples:
         >>> from torchrl_dadp.modules import ForwardDynamicsVAE, TransitionLayout
