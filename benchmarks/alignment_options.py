@@ -46,7 +46,8 @@ from torchrl_dadp.envs import (
     make_simulator,
     mean_se,
 )
-from torchrl_dadp.modules import PlannerSpec, stable_max_variance
+from torchrl_dadp.modules import stable_max_variance
+from torchrl_dadp.modules.planner import parse_changes
 from torchrl_dadp.pretrained import read_pretrained
 
 FOLLOW = {}  # the bundle's own execution (Maze2D: follow, replanning every 32 steps)
@@ -419,7 +420,7 @@ def main(argv=None) -> int:
     torch.set_num_threads(args.threads)
 
     task = _task_of(args.source)
-    sample = PlannerSpec.parse_changes(args.sample)
+    sample = parse_changes(args.sample)
     starts = None
     if args.plans_only is not None:
         with h5py.File(args.plans_only, "r") as f:

@@ -27,7 +27,8 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl_dadp import load_planner
 from torchrl_dadp.checkpoints import load_dynamics_checkpoint
 from torchrl_dadp.envs import LocomotionSimulator, check_plans
-from torchrl_dadp.modules import DynamicsEnergy, PlannerSpec
+from torchrl_dadp.modules import DynamicsEnergy
+from torchrl_dadp.modules.planner import parse_changes
 
 
 def main(argv=None) -> int:
@@ -43,7 +44,7 @@ def main(argv=None) -> int:
 
     record = json.loads((args.run / "results.json").read_text())
     env_id = record["config"]["env"]["name"]
-    overrides = PlannerSpec.parse_changes(args.set)
+    overrides = parse_changes(args.set)
     with h5py.File(args.data, "r") as f:
         observations = torch.as_tensor(f["observations"][:], dtype=torch.float32)
     g = torch.Generator().manual_seed(args.seed)

@@ -48,6 +48,12 @@ def example_utils(example: str):
     return module_from_file(Path("examples") / example / "utils.py", f"{example}_utils")
 
 
+def planner_spec_of(cfg):
+    """The :class:`~torchrl_dadp.modules.PlannerSpec` the DADP app reads from ``cfg`` (its
+    ``make_planner_spec``)."""
+    return example_utils("dadp").make_planner_spec(cfg)
+
+
 def example_config(example: str, overrides=()):
     """``examples/<example>/config.yaml`` composed with ``overrides`` (Hydra's compose API: the config
     the app receives, in process)."""

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import pytest
 import torch
+from conftest import planner_spec_of
 from torch import nn
 
 from torchrl_dadp.data import GaussianNormalizer
@@ -24,6 +25,7 @@ from torchrl_dadp.modules import (
     TrajectoryDiffusion,
     TransitionLayout,
     energy_curvature,
+    make_planner,
     model_rollout,
     sample_loop,
     stable_max_variance,
@@ -82,7 +84,7 @@ def _context(x0, *, final=False, final_variance=0.5, predict_x0=None):
 @pytest.mark.parametrize("n", [1, 3, 10])
 def test_inner_steps_follow_the_closed_form(n):
     """g = −2β(μ − c): n steps of size αΣ give μ_n − c = (1 − 2αΣβ)^n (μ − c)."""
-    guide = DADPGuide(forward_energy=Quadratic(1.0), beta_f=0.5, alpha=2.0, n_guide_steps=n)
+    guide = DADPGuide(forward_energy=Quadratic(1.0), beta_forward=0.5, alpha=2.0, n_guide_steps=n)
     mu = torch.randn(3, 5, 4)
     var = torch.full((3, 1, 1), 0.1)
     out = guide(mu, var, torch.full((3,), 4), context=_context(torch.randn(3, 5, 4)))
@@ -90,20 +92,20 @@ def test_inner_steps_follow_the_closed_form(n):
 
 
 def test_paper_schedule_without_context_is_eq19():
-    guide = DADPGuide(forward_energy=Quadratic(), beta_f=0.25)
+    guide = DADPGuide(forward_energy=Quadratic(), beta_forward=0.25)
     mu, var = torch.randn(2, 5, 4), torch.full((2, 1, 1), 0.3)
     torch.testing.assert_close(guide(mu, var, torch.tensor([2, 2])), mu - 0.3 * 0.25 * 2 * mu)
 
 
 def test_gated_schedule_acts_at_the_last_steps_only():
-    guide = DADPGuide(forward_energy=Quadratic(), beta_f=1.0, schedule="gated", gate_steps=3)
+    guide = DADPGuide(forward_energy=Quadratic(), beta_forward=1.0, schedule="gated", gate_steps=3)
     mu, var = torch.randn(2, 5, 4), torch.full((2, 1, 1), 0.1)
     assert torch.equal(guide(mu, var, torch.tensor([3, 3])), mu)  # i = 3 is not among the last 3
     torch.testing.assert_close(guide(mu, var, torch.tensor([2, 2])), mu * (1 - 0.2))
 
 
 def test_bounded_schedule_caps_the_variance():
-    guide = DADPGuide(forward_energy=Quadratic(), beta_f=1.0, schedule="bounded", max_variance=0.05)
+    guide = DADPGuide(forward_energy=Quadratic(), beta_forward=1.0, schedule="bounded", max_variance=0.05)
     mu = torch.randn(2, 5, 4)
     # Σ = 0.8 would overshoot (1 − 2·0.8 < 0); capped at 0.05 the step contracts by 0.9
     torch.testing.assert_close(
@@ -115,7 +117,7 @@ def test_bounded_schedule_caps_the_variance():
 
 
 def test_x0_target_takes_the_gradient_at_the_clean_plan():
-    guide = DADPGuide(forward_energy=Quadratic(), beta_f=1.0, target="x0")
+    guide = DADPGuide(forward_energy=Quadratic(), beta_forward=1.0, target="x0")
     mu, x0 = torch.randn(2, 5, 4), torch.randn(2, 5, 4)
     out = guide(mu, torch.full((2, 1, 1), 0.1), torch.tensor([3, 3]), context=_context(x0))
     torch.testing.assert_close(out, mu - 0.1 * 2 * x0)
@@ -125,7 +127,7 @@ def test_x0_target_takes_the_gradient_at_the_clean_plan():
 
 def test_x0_denoiser_target_differentiates_through_the_denoiser():
     """τ̂^0(x) = 3x: ∇_x E(3x) = 6·3x = 18x for E = Σ(·)²."""
-    guide = DADPGuide(forward_energy=Quadratic(), beta_f=1.0, target="x0-denoiser")
+    guide = DADPGuide(forward_energy=Quadratic(), beta_forward=1.0, target="x0-denoiser")
     mu, x = torch.randn(2, 5, 4), torch.randn(2, 5, 4)
     context = StepContext(
         x=x,
@@ -141,8 +143,8 @@ def test_x0_denoiser_target_differentiates_through_the_denoiser():
 
 def test_final_step_is_guided_with_the_clipped_variance():
     mu = torch.randn(2, 5, 4)
-    zero = DADPGuide(forward_energy=Quadratic(), beta_f=1.0)
-    clipped = DADPGuide(forward_energy=Quadratic(), beta_f=1.0, final_step="clipped")
+    zero = DADPGuide(forward_energy=Quadratic(), beta_forward=1.0)
+    clipped = DADPGuide(forward_energy=Quadratic(), beta_forward=1.0, final_step="clipped")
     no_var = torch.zeros(2, 1, 1)  # what DDPM gives the last step
     ctx = _context(torch.randn(2, 5, 4), final=True, final_variance=0.25)
     assert torch.equal(zero(mu, no_var, torch.tensor([0, 0]), context=ctx), mu)
@@ -169,7 +171,7 @@ def test_final_step_is_guided_with_the_clipped_variance():
 )
 def test_guide_options_are_checked(kwargs, match):
     with pytest.raises(ValueError, match=match):
-        DADPGuide(forward_energy=Quadratic(), beta_f=1.0, **kwargs)
+        DADPGuide(forward_energy=Quadratic(), beta_forward=1.0, **kwargs)
 
 
 def test_curvature_and_the_stable_bound():
@@ -178,7 +180,7 @@ def test_curvature_and_the_stable_bound():
     assert stable_max_variance(Quadratic(), x, beta=0.5, alpha=2.0) == pytest.approx(0.5)
     # at that bound a guided step on E lands on its minimum: no overshoot
     guide = DADPGuide(
-        forward_energy=Quadratic(), beta_f=0.5, alpha=2.0, schedule="bounded", max_variance=0.5
+        forward_energy=Quadratic(), beta_forward=0.5, alpha=2.0, schedule="bounded", max_variance=0.5
     )
     torch.testing.assert_close(
         guide(x, torch.ones(3, 1, 1), torch.tensor([5, 5, 5])), torch.zeros_like(x)
@@ -304,7 +306,7 @@ def test_projection_converges_to_the_proximal_point():
     torch.testing.assert_close(out[:, 1:, 1:], torch.full_like(out[:, 1:, 1:], 2.0))
     assert bool((out[:, 0] == 0).all())  # the constraint re-imposed
     with pytest.raises(ValueError, match="positive weight"):
-        ConsistencyProjection(forward_energy=Quadratic(), beta_f=0.0)
+        ConsistencyProjection(forward_energy=Quadratic(), beta_forward=0.0)
 
 
 def test_projection_lowers_a_real_energy():
@@ -409,7 +411,7 @@ def test_guided_step_bound_from_the_config_and_old_planner_files():
     model, vaes = _trained_parts()
     old = PlannerSpec(horizon=8).to_dict()
     del old["max_shift"]
-    assert PlannerSpec.from_dict(old).build("dadp-i", model, {}, vaes=vaes).guide.max_shift is None
+    assert make_planner(PlannerSpec.from_dict(old), "dadp-i", model, {}, vaes=vaes).guide.max_shift is None
     cfg = {
         "data": {"horizon": 8},
         "env": {"kind": "locomotion"},
@@ -433,11 +435,11 @@ def test_guided_step_bound_from_the_config_and_old_planner_files():
         },
         "alignment": {"max_shift": 2.5},
     }
-    spec = PlannerSpec.from_config(cfg)
+    spec = planner_spec_of(cfg)
     assert spec.max_shift == 2.5
-    assert spec.build("dadp-f", model, {}, vaes=vaes).guide.max_shift == 2.5
-    with pytest.raises(ValueError, match="max_shift must be a positive finite number"):
-        spec.replace(max_shift=-1.0).build("dadp-f", model, {}, vaes=vaes)
+    assert make_planner(spec, "dadp-f", model, {}, vaes=vaes).guide.max_shift == 2.5
+    with pytest.raises(ValueError, match="max_shift=-1.0: expected a positive number"):
+        spec.replace(max_shift=-1.0)
 
 
 def test_spec_builds_the_options_for_aligned_variants_only():
@@ -460,7 +462,7 @@ def test_spec_builds_the_options_for_aligned_variants_only():
         action_mode="inverse",
     )
     assert PlannerSpec.from_dict(spec.to_dict()) == spec
-    aligned = spec.build("dadp-f", model, {}, vaes=vaes)
+    aligned = make_planner(spec, "dadp-f", model, {}, vaes=vaes)
     g = aligned.guide
     assert (g.schedule, g.gate_steps, g.target, g.n_guide_steps, g.final_step, g.max_shift) == (
         "gated",
@@ -476,7 +478,7 @@ def test_spec_builds_the_options_for_aligned_variants_only():
     )
     assert (
         isinstance(aligned.proposal.refine, ConsistencyProjection)
-        and aligned.proposal.refine.beta_f == 1.0
+        and aligned.proposal.refine.beta_forward == 1.0
     )
     assert aligned.proposal.refine.frozen.tolist() == [
         False,
@@ -489,7 +491,7 @@ def test_spec_builds_the_options_for_aligned_variants_only():
     assert isinstance(aligned.proposal.ranker, RolloutRanker)
     assert aligned.proposal.num_candidates == 3  # ranked by the rollout, though there is no J
     assert isinstance(aligned.action_rule, InverseDynamicsActions)
-    plain = spec.build(
+    plain = make_planner(spec,
         "diffuser", model, {}, vaes=vaes
     )  # the ablation: same execution, no alignment
     assert (
@@ -498,8 +500,8 @@ def test_spec_builds_the_options_for_aligned_variants_only():
         and plain.proposal.ranker is None
     )
     assert isinstance(plain.action_rule, InverseDynamicsActions)
-    inverse_only = spec.replace(rollout=None).build("dadp-i", model, {}, vaes=vaes)
-    assert inverse_only.proposal.refine.beta_i == 1.0 and inverse_only.proposal.refine.beta_f == 0.0
+    inverse_only = make_planner(spec.replace(rollout=None), "dadp-i", model, {}, vaes=vaes)
+    assert inverse_only.proposal.refine.beta_inverse == 1.0 and inverse_only.proposal.refine.beta_forward == 0.0
     torch.manual_seed(0)
     out = aligned(__import__("tensordict").TensorDict({"observation": torch.zeros(2, 4)}, [2]))
     assert torch.isfinite(out["action"]).all()
@@ -510,19 +512,36 @@ def test_spec_builds_the_options_for_aligned_variants_only():
     [
         ({"action_mode": "inverse"}, ("forward",), "inverse dynamics VAE"),
         ({"rollout": "track"}, ("forward",), "inverse dynamics VAE"),
-        (
-            {"projection_steps": 3, "projection_hold": "velocities"},
-            ("forward", "inverse"),
-            "projection_hold",
-        ),
-        ({"ranking": "value"}, ("forward", "inverse"), "ranking"),
+        ({"ranking": "rollout"}, ("inverse",), "ranking='rollout' needs the run's forward"),
     ],
 )
 def test_spec_options_fail_clearly(changes, vaes, match):
+    """A planner that needs a part the run lacks fails when it is built, naming the part."""
     model, all_vaes = _trained_parts()
     spec = PlannerSpec(horizon=8).replace(**changes)
     with pytest.raises(ValueError, match=match):
-        spec.build("dadp-f", model, {}, vaes={k: all_vaes[k] for k in vaes})
+        make_planner(spec, "dadp-f", model, {}, vaes={k: all_vaes[k] for k in vaes})
+
+
+@pytest.mark.parametrize(
+    "changes, match",
+    [
+        ({"projection_hold": "velocities"}, r"projection_hold='velocities': expected one of \[None, 'positions'\]"),
+        ({"ranking": "value"}, r"ranking='value': expected one of \['return', 'rollout'\]"),
+        ({"schedule": "gated"}, r"schedule='gated' needs gate_steps"),
+        ({"guide_target": "x1"}, r"guide_target='x1': expected one of"),
+        ({"rollout_mix": 0.0}, r"rollout_mix=0.0: expected a number in \(0, 1\]"),
+        ({"eta": 1.5}, r"eta=1.5: expected a number in \[0, 1\]"),
+        ({"warm_start": -1}, r"warm_start=-1: expected an integer >= 0"),
+        ({"n_guide_steps": 0}, r"n_guide_steps=0: expected an integer >= 1"),
+        ({"max_shift": 0.0}, r"max_shift=0.0: expected a positive number or None"),
+        ({"projection_lr": -1.0}, r"projection_lr=-1.0: expected a positive number"),
+    ],
+)
+def test_spec_refuses_a_setting_out_of_its_range(changes, match):
+    """Every setting is checked where it is defined: a spec out of range is never made."""
+    with pytest.raises(ValueError, match=match):
+        PlannerSpec(horizon=8).replace(**changes)
 
 
 def test_inverse_rule_from_the_nearest_planned_state():
@@ -537,7 +556,7 @@ def test_inverse_rule_from_the_nearest_planned_state():
     action, progress = rule(torch.tensor([[0.0, 0.0]]), plan, step, progress)
     assert progress.tolist() == [2]
     torch.testing.assert_close(action, torch.tensor([[3.0, 3.0]]))
-    ahead = InverseDynamicsActions(Integrator("inverse"), LAYOUT, index="nearest", lookahead=2)
+    ahead = InverseDynamicsActions(Integrator("inverse"), LAYOUT, index="nearest", steps_ahead=2)
     torch.testing.assert_close(
         ahead(torch.tensor([[2.2, 2.2]]), plan, step, torch.tensor([0]))[0],
         torch.tensor([[1.8, 1.8]]),

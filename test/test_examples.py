@@ -369,7 +369,7 @@ def test_dadp_pipeline_stages_and_skip(tmp_path, task):
         assert "| dadp-fi |" in out
         fi = load_planner(run, "dadp-fi")
         assert fi.guide.forward_energy is not None and fi.guide.inverse_energy is not None
-        assert fi.guide.beta_f > 0 and fi.guide.beta_i > 0
+        assert fi.guide.beta_forward > 0 and fi.guide.beta_inverse > 0
     if task == "maze2d-umaze":
         named = load_planner(run, "dadp-f-track")
         assert isinstance(named.proposal.x0_hook, ModelRollout) and isinstance(
@@ -549,7 +549,7 @@ def _check_loaded_planner(run, record):
             assert planner.horizon == cfg.data.horizon
             assert planner.replan_every == cfg.planner.replan_every
             assert planner.action_mode == cfg.planner.action_mode
-            assert (planner.guide is not None and planner.guide.beta_f > 0) == (variant == "dadp-f")
+            assert (planner.guide is not None and planner.guide.beta_forward > 0) == (variant == "dadp-f")
             torch.manual_seed(cfg.eval.seed)  # the app's common random numbers
             summary, _ = evaluate_batched(
                 functools.partial(task.make_env, None),

@@ -17,7 +17,13 @@ import torch
 from tensordict import TensorDict
 
 from torchrl_dadp.envs import make_maze2d_env
-from torchrl_dadp.modules import DADPPlanner, TemporalUnet, TrajectoryDiffusion, TransitionLayout
+from torchrl_dadp.modules import (
+    DADPPlanner,
+    TemporalUnet,
+    TrajectoryDiffusion,
+    TransitionLayout,
+    make_planner,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 pytestmark = [
@@ -72,7 +78,7 @@ def test_alignment_options_run_on_cuda():
     td = TensorDict({"observation": torch.randn(3, 4)}, [3])
     actions = {}
     for device in ("cpu", "cuda"):
-        planner = spec.build("dadp-f", _model(), {}, vaes=vaes).to(device)
+        planner = make_planner(spec, "dadp-f", _model(), {}, vaes=vaes).to(device)
         with set_exploration_type(ExplorationType.DETERMINISTIC):
             actions[device] = planner(td.clone())["action"]
     torch.testing.assert_close(actions["cuda"], actions["cpu"], atol=1e-4, rtol=1e-4)

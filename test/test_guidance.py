@@ -49,7 +49,7 @@ def test_gradient_matches_finite_differences():
     fwd, inv = _energies(torch.float64)
     J = ReturnPredictor(6, 8, dim=8, dim_mults=(1, 4)).double()
     guide = DADPGuide(
-        return_predictor=J, forward_energy=fwd, inverse_energy=inv, lam=0.9, beta_f=0.3, beta_i=0.2
+        return_predictor=J, forward_energy=fwd, inverse_energy=inv, lam=0.9, beta_forward=0.3, beta_inverse=0.2
     )
     mu = torch.randn(2, 8, 6, dtype=torch.float64)
     t = torch.tensor([4, 4])
@@ -65,7 +65,7 @@ def test_gradient_matches_finite_differences():
 
 def test_guided_mean_is_mu_plus_alpha_sigma_g():
     fwd, _ = _energies()
-    guide = DADPGuide(forward_energy=fwd, beta_f=0.5, alpha=2.0)
+    guide = DADPGuide(forward_energy=fwd, beta_forward=0.5, alpha=2.0)
     mu, var, t = torch.randn(2, 8, 6), torch.full((2, 1, 1), 0.05), torch.tensor([3, 3])
     torch.testing.assert_close(guide(mu, var, t), mu + 2.0 * var * guide.gradient(mu, t))
 
@@ -81,7 +81,7 @@ def test_a_guide_with_zero_gradient_equals_unguided_sampling():
     model = _model()
     fwd, _ = _energies()
     s0 = torch.randn(4, 4)
-    guide = DADPGuide(return_predictor=FlatJ(), forward_energy=fwd, lam=1.0, beta_f=0.0)
+    guide = DADPGuide(return_predictor=FlatJ(), forward_energy=fwd, lam=1.0, beta_forward=0.0)
     calls = []
     gradient = guide.gradient
     guide.gradient = lambda mu, t: calls.append(t) or gradient(mu, t)
@@ -98,7 +98,7 @@ def test_zero_weights_equal_unguided_sampling():
     model = _model()
     fwd, inv = _energies()
     s0 = torch.randn(4, 4)
-    guide = DADPGuide(forward_energy=fwd, inverse_energy=inv, beta_f=0.0, beta_i=0.0)
+    guide = DADPGuide(forward_energy=fwd, inverse_energy=inv, beta_forward=0.0, beta_inverse=0.0)
     plain = model.sample(horizon=8, observation=s0, generator=torch.Generator().manual_seed(7))
     guided = model.sample(
         horizon=8, observation=s0, guide=guide, generator=torch.Generator().manual_seed(7)
@@ -130,9 +130,9 @@ def test_alignment_lowers_energy_of_sampled_plans(kind):
     energy = fwd if kind == "forward" else inv
     s0 = torch.randn(32, 4)
     kwargs = (
-        {"forward_energy": fwd, "beta_f": 1.0}
+        {"forward_energy": fwd, "beta_forward": 1.0}
         if kind == "forward"
-        else {"inverse_energy": inv, "beta_i": 1.0}
+        else {"inverse_energy": inv, "beta_inverse": 1.0}
     )
     base = model.sample(
         horizon=8, observation=s0, generator=torch.Generator().manual_seed(3)
@@ -155,7 +155,7 @@ def test_constraints_hold_after_every_guided_step():
         horizon=8,
         observation=s0,
         goal=goal,
-        guide=DADPGuide(forward_energy=fwd, beta_f=50.0),
+        guide=DADPGuide(forward_energy=fwd, beta_forward=50.0),
         return_chain=True,
     )
     sl = LAYOUT.observation_slice
@@ -184,7 +184,7 @@ def test_guide_sees_the_conditioned_mean(sampler):
     fwd, _ = _energies()
     torch.manual_seed(4)
     s0, goal = torch.randn(3, 4) * 3, torch.randn(3, 4) * 3
-    guide = _RecordingGuide(forward_energy=fwd, beta_f=1.0)
+    guide = _RecordingGuide(forward_energy=fwd, beta_forward=1.0)
     steps = None if sampler == "ddpm" else 5
     model.sample(
         horizon=8, observation=s0, goal=goal, guide=guide, sampler=sampler, num_sample_steps=steps
@@ -203,7 +203,7 @@ def test_guide_sees_the_conditioned_mean(sampler):
 
 def test_non_finite_gradient_is_skipped_with_warning():
     fwd, _ = _energies()
-    guide = DADPGuide(forward_energy=fwd, beta_f=1.0)
+    guide = DADPGuide(forward_energy=fwd, beta_forward=1.0)
     mu = torch.randn(2, 8, 6)
     mu[1, 2, 3] = float("nan")
     with pytest.warns(RuntimeWarning, match="non-finite gradient for 1 trajectories"):
@@ -215,9 +215,9 @@ def test_non_finite_gradient_is_skipped_with_warning():
 @pytest.mark.parametrize(
     "kwargs,match",
     [
-        ({"beta_f": -0.1}, "beta_f must be a finite non-negative"),
+        ({"beta_forward": -0.1}, "beta_forward must be a finite non-negative"),
         ({"lam": float("nan")}, "lam must be a finite non-negative"),
-        ({"beta_i": 1.0}, "beta_i=1.0 > 0 needs its model"),
+        ({"beta_inverse": 1.0}, "beta_inverse=1.0 > 0 needs its model"),
         ({"lam": 1.0}, "lam=1.0 > 0 needs its model"),
     ],
 )
@@ -239,7 +239,7 @@ def test_guidance_loss_parts_closed_form():
     fwd, inv = _energies()
     J = ReturnPredictor(6, 8, dim=8, dim_mults=(1, 4))
     guide = DADPGuide(
-        return_predictor=J, forward_energy=fwd, inverse_energy=inv, lam=0.8, beta_f=0.3, beta_i=0.2
+        return_predictor=J, forward_energy=fwd, inverse_energy=inv, lam=0.8, beta_forward=0.3, beta_inverse=0.2
     )
     loss = DADPGuidanceLoss(guide, LAYOUT)
     x = torch.randn(5, 8, 6)
@@ -268,13 +268,13 @@ def test_make_guide_variants():
     J = ReturnPredictor(6, 8, dim=8, dim_mults=(1, 4))
     common = dict(return_predictor=J, forward_energy=fwd, inverse_energy=inv, lam=0.9, beta=0.1)
     g, pre = make_guide("diffuser", **common)
-    assert pre is None and (g.lam, g.beta_f, g.beta_i) == (0.9, 0.0, 0.0)
+    assert pre is None and (g.lam, g.beta_forward, g.beta_inverse) == (0.9, 0.0, 0.0)
     g, _ = make_guide("dadp-f", **common)
-    assert (g.beta_f, g.beta_i) == (0.1, 0.0) and g.inverse_energy is None
+    assert (g.beta_forward, g.beta_inverse) == (0.1, 0.0) and g.inverse_energy is None
     g, _ = make_guide("dadp-i", **common)
-    assert (g.beta_f, g.beta_i) == (0.0, 0.1)
-    g, _ = make_guide("dadp-fi", **common, beta_f=0.5)
-    assert (g.beta_f, g.beta_i) == (0.5, 0.1)
+    assert (g.beta_forward, g.beta_inverse) == (0.0, 0.1)
+    g, _ = make_guide("dadp-fi", **common, beta_forward=0.5)
+    assert (g.beta_forward, g.beta_inverse) == (0.5, 0.1)
     g, _ = make_guide("dadp-f", forward_energy=fwd, beta=0.2)  # no J: λ is 0 (Maze2D)
     assert g.lam == 0.0
     with pytest.raises(ValueError, match="unknown variant 'dadp-x'"):
@@ -311,7 +311,7 @@ def test_sampling_reports_non_finite_guidance_once_per_chain():
             return x.square().sum((-1, -2)) * scale
 
     model = _model(num_steps=6)
-    guide = DADPGuide(forward_energy=NaNAtRow0(), beta_f=0.5)
+    guide = DADPGuide(forward_energy=NaNAtRow0(), beta_forward=0.5)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         with torch.no_grad():
@@ -331,7 +331,7 @@ def test_compiled_guide_gradient_equals_eager():
     torch.manual_seed(2)
     J = ReturnPredictor(6, 8, dim=8, dim_mults=(1, 4))
     kwargs = dict(
-        return_predictor=J, forward_energy=fwd, inverse_energy=inv, lam=0.7, beta_f=0.3, beta_i=0.2
+        return_predictor=J, forward_energy=fwd, inverse_energy=inv, lam=0.7, beta_forward=0.3, beta_inverse=0.2
     )
     eager, compiled = DADPGuide(**kwargs), DADPGuide(**kwargs, compile=True)
     mu, t = torch.randn(3, 8, 6), torch.tensor([4, 4, 4])
@@ -446,8 +446,8 @@ def test_a_huge_finite_guided_step_is_bounded():
     mu = torch.randn(2, 8, 6)
     t = torch.tensor([3, 3])
     variance = torch.full((2, 1, 1), 0.1)
-    huge = DADPGuide(forward_energy=fwd, beta_f=1e12, max_shift=10.0)
-    free = DADPGuide(forward_energy=fwd, beta_f=1e12)
+    huge = DADPGuide(forward_energy=fwd, beta_forward=1e12, max_shift=10.0)
+    free = DADPGuide(forward_energy=fwd, beta_forward=1e12)
     assert free.max_shift is None
     bounded = huge(mu, variance, t)
     unbounded = free(mu, variance, t)
@@ -455,12 +455,12 @@ def test_a_huge_finite_guided_step_is_bounded():
     assert (bounded - mu).abs().max() <= 10.0 + 1e-4
     assert (unbounded - mu).abs().max() > 1e6  # what the bound prevents
     torch.testing.assert_close(bounded - mu, (unbounded - mu).clamp(-10.0, 10.0))
-    small = DADPGuide(forward_energy=fwd, beta_f=0.1, max_shift=10.0)
+    small = DADPGuide(forward_energy=fwd, beta_forward=0.1, max_shift=10.0)
     torch.testing.assert_close(
         small(mu, variance, t),
-        DADPGuide(forward_energy=fwd, beta_f=0.1)(mu, variance, t),
+        DADPGuide(forward_energy=fwd, beta_forward=0.1)(mu, variance, t),
         rtol=0,
         atol=0,
     )
     with pytest.raises(ValueError, match="max_shift must be a positive finite number"):
-        DADPGuide(forward_energy=fwd, beta_f=0.1, max_shift=0.0)
+        DADPGuide(forward_energy=fwd, beta_forward=0.1, max_shift=0.0)

@@ -467,7 +467,7 @@ class TestLosses:
                 layout,
             ),
             "loss_dynamics": DADPGuidanceLoss(
-                DADPGuide(forward_energy=DynamicsEnergy(vae, layout), beta_f=0.5), layout
+                DADPGuide(forward_energy=DynamicsEnergy(vae, layout), beta_forward=0.5), layout
             ),
         }
         for key, loss in losses.items():

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import pytest
 import torch
+from conftest import planner_spec_of
 from tensordict import TensorDict
 from torchrl.envs.utils import step_mdp
 
@@ -18,6 +19,7 @@ from torchrl_dadp.modules import (
     TrajectoryDiffusion,
     TransitionLayout,
     make_guide,
+    make_planner,
 )
 from torchrl_dadp.normalization import Normalization
 
@@ -93,9 +95,9 @@ def test_hopper_closed_loop_with_guidance_and_ranking(variant):
     # guided (dadp-f: β_F > 0 on E^F) and ranked (J ranks 4 candidates; diffuser: J alone)
     assert planner.proposal.num_candidates == 4 and planner.proposal.return_predictor is J
     if variant == "dadp-f":
-        assert planner.guide is not None and planner.guide.beta_f == 0.1
+        assert planner.guide is not None and planner.guide.beta_forward == 0.1
     else:
-        assert planner.guide is None or planner.guide.beta_f == 0.0
+        assert planner.guide is None or planner.guide.beta_forward == 0.0
     env = make_locomotion_env("Hopper-v5", seed=0)
     td = env.rollout(6, policy=planner)
     env.close()
@@ -614,14 +616,16 @@ def test_one_set_of_planner_defaults():
         for f in dataclasses.fields(PlannerSpec)
         if f.default is not dataclasses.MISSING
     }
-    aliases = {"target": "guide_target", "beta_f": "beta_forward", "beta_i": "beta_inverse"}
+    aliases = {"target": "guide_target"}
     checked = 0
     for fn, renamed in (
         (PlanProposal.__init__, {}),
         (DADPPlanner.__init__, {}),
         (make_action_rule, {}),
         (make_guide, aliases),
-        (DADPGuide.__init__, {"target": "guide_target"}),  # its beta_f is β itself, not an override
+        # the guide's beta_forward / beta_inverse are the weights themselves (make_guide resolves
+        # the spec's None to beta), so they are not compared with the spec's None
+        (DADPGuide.__init__, {"target": "guide_target", "beta_forward": "", "beta_inverse": ""}),
     ):
         for name, p in inspect.signature(fn).parameters.items():
             key = renamed.get(name, name)
@@ -657,7 +661,7 @@ def test_spec_from_an_app_config():
         "eval": {"seed": 7},
         "alignment": {"schedule": "gated", "gate_steps": 2},
     }
-    spec = PlannerSpec.from_config(cfg)
+    spec = planner_spec_of(cfg)
     assert spec == PlannerSpec(
         horizon=32,
         goal_key="desired_goal",
@@ -676,9 +680,9 @@ def test_spec_from_an_app_config():
         gate_steps=2,
     )
     with pytest.raises(ValueError, match=r"unknown entries \['depth'\]"):
-        PlannerSpec.from_config({**cfg, "alignment": {"depth": 3}})
+        planner_spec_of({**cfg, "alignment": {"depth": 3}})
     with pytest.raises(KeyError, match="no 'guidance' section"):
-        PlannerSpec.from_config({k: v for k, v in cfg.items() if k != "guidance"})
+        planner_spec_of({k: v for k, v in cfg.items() if k != "guidance"})
 
 
 def test_actions_goals_and_ranking_against_an_independent_computation():
@@ -762,10 +766,10 @@ def test_dadp_fi_through_the_spec_guides_with_both_energies():
         "inverse": InverseDynamicsVAE(4, 2, hidden_dim=32, latent_dim=8),
     }
     spec = PlannerSpec(horizon=8, beta_forward=0.3, beta_inverse=0.2, alpha=1.0)
-    planners = {v: spec.build(v, model, None, vaes=vaes) for v in ("dadp-f", "dadp-i", "dadp-fi")}
+    planners = {v: make_planner(spec, v, model, None, vaes=vaes) for v in ("dadp-f", "dadp-i", "dadp-fi")}
     guide = planners["dadp-fi"].guide
     assert guide.forward_energy is not None and guide.inverse_energy is not None
-    assert (guide.beta_f, guide.beta_i) == (0.3, 0.2)
+    assert (guide.beta_forward, guide.beta_inverse) == (0.3, 0.2)
     td = TensorDict(
         {"observation": torch.randn(2, 4), "is_init": torch.ones(2, 1, dtype=torch.bool)}, [2]
     )

@@ -29,7 +29,7 @@ from torchrl_dadp.modules import (
     TrajectoryDiffusion,
     TransitionLayout,
 )
-from torchrl_dadp.modules.planner_spec import PlannerSpec
+from torchrl_dadp.modules.planner import PlannerSpec
 from torchrl_dadp.pretrained import (
     available_pretrained,
     dequantize,

@@ -89,7 +89,7 @@ def test_readme_plan_with_a_trained_planner_runs(tmp_path, monkeypatch):
     exec(compile(code, "README.md", "exec"), namespace)
     planner, rollout = namespace["planner"], namespace["rollout"]
     assert planner.horizon == 16 and planner.replan_every == 8  # the smoke run's settings
-    assert planner.guide.beta_f > 0 and planner.guide.beta_i == 0  # dadp-f
+    assert planner.guide.beta_forward > 0 and planner.guide.beta_inverse == 0  # dadp-f
     steps = rollout["planner", "step"].reshape(-1).tolist()
     assert steps[:10] == [0, 1, 2, 3, 4, 5, 6, 7, 0, 1]  # a plan executed over 8 steps
 
@@ -126,7 +126,7 @@ def test_readme_plan_with_a_pretrained_planner_runs():
     namespace: dict = {}
     exec(compile(code, "README.md", "exec"), namespace)
     planner, rollout = namespace["planner"], namespace["rollout"]
-    assert planner.horizon == 32 and planner.replan_every == 1 and planner.guide.beta_f > 0
+    assert planner.horizon == 32 and planner.replan_every == 1 and planner.guide.beta_forward > 0
     assert rollout["action"].abs().max() <= 1 and rollout["action"].isfinite().all()
     assert rollout.shape[-1] >= 20  # the hopper stands for a while under the pretrained planner
     maze_planner, path = namespace["maze_planner"], namespace["path"]

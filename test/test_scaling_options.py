@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import pytest
 import torch
+from conftest import planner_spec_of
 from tensordict import TensorDict
 from torchrl.envs.utils import step_mdp
 
@@ -23,6 +24,7 @@ from torchrl_dadp.modules import (
     TemporalUnet,
     TrajectoryDiffusion,
     TransitionLayout,
+    make_planner,
 )
 from torchrl_dadp.objectives import DiffusionLoss, DynamicsVAELoss
 from torchrl_dadp.trainers import SnapshotHook, make_offline_trainer
@@ -189,7 +191,7 @@ def test_a_warm_started_replan_places_the_goal_where_the_previous_plan_arrived()
         horizon=8, goal_key="desired_goal", replan_every=2, warm_start=1, goal_arrival=0.05
     )
     assert PlannerSpec.from_dict(spec.to_dict()) == spec
-    planner = spec.build("diffuser", _model(num_steps=3))
+    planner = make_planner(spec, "diffuser", _model(num_steps=3))
     assert planner.proposal.goal_arrival == 0.05
     goal = torch.tensor([[0.6, 0.0]])
     td = TensorDict(
@@ -219,9 +221,9 @@ def test_a_warm_started_replan_places_the_goal_where_the_previous_plan_arrived()
     assert not torch.allclose(second[expected - 1], held[0])
     from conftest import example_config
 
-    cfg = example_config("dadp", ["planner.goal_arrival=0.5"])
-    assert PlannerSpec.from_config(cfg).goal_arrival == 0.5
-    assert PlannerSpec.from_config(example_config("dadp", [])).goal_arrival is None  # the paper's
+    cfg = example_config("dadp", ["planner.goal_arrival=0.5", "planner.warm_start=3"])
+    assert planner_spec_of(cfg).goal_arrival == 0.5
+    assert planner_spec_of(example_config("dadp", [])).goal_arrival is None  # the paper's
 
 
 def test_a_goal_aware_plan_reaches_the_goal_at_its_index_and_holds_it():
@@ -250,15 +252,15 @@ def test_goal_aware_replanning_in_the_planner_and_the_spec():
         goal_hold=0.05,
     )
     assert PlannerSpec.from_dict(spec.to_dict()) == spec
-    planner = spec.build("diffuser", _model(num_steps=3))
+    planner = make_planner(spec, "diffuser", _model(num_steps=3))
     assert (planner.proposal.goal_speed, planner.proposal.goal_hold) == (0.1, 0.05)
     # the app's config names them under planner: (config.yaml's keys, read by from_config)
     from conftest import example_config
 
     cfg = example_config("dadp", ["planner.goal_hold=0.05", "planner.goal_speed=0.1"])
-    assert PlannerSpec.from_config(cfg).goal_speed == 0.1
-    assert PlannerSpec.from_config(example_config("dadp", [])).goal_hold is None  # the paper's
-    assert PlannerSpec.from_config(cfg).goal_hold == 0.05
+    assert planner_spec_of(cfg).goal_speed == 0.1
+    assert planner_spec_of(example_config("dadp", [])).goal_hold is None  # the paper's
+    assert planner_spec_of(cfg).goal_hold == 0.05
     # near the goal every replan (warm-started too) holds the goal from s_1 on
     td = TensorDict(
         {

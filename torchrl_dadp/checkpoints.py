@@ -30,7 +30,7 @@ from torchrl_dadp.modules import (
     TrajectoryDiffusion,
     TransitionLayout,
 )
-from torchrl_dadp.modules.planner_spec import PlannerSpec
+from torchrl_dadp.modules.planner import PlannerSpec, make_planner
 from torchrl_dadp.normalization import Normalization, as_normalization
 
 __all__ = [
@@ -44,7 +44,8 @@ __all__ = [
     "save_dynamics_checkpoint",
     "load_dynamics_checkpoint",
     "save_planner_spec",
-    "build_planner",
+    "planner_from_payload",
+    "named_planner",
     "read_run_planner",
     "snapshot_path",
     "snapshots_of",
@@ -317,6 +318,17 @@ def check_named_planners(spec: PlannerSpec, named: Mapping[str, Mapping] | None)
     return out
 
 
+def named_planner(
+    spec: PlannerSpec, named: Mapping[str, Mapping] | None, variant: str, **overrides
+) -> tuple[PlannerSpec, str]:
+    """``(settings, variant)`` of ``variant``: a named planner's variant and ``spec`` with its
+    changes (``overrides`` on top), or ``spec`` with ``overrides`` and ``variant`` itself."""
+    entry = (named or {}).get(variant)
+    if entry is not None:
+        overrides, variant = {**entry["changes"], **overrides}, entry["variant"]
+    return spec.replace(**overrides), variant
+
+
 def save_planner_spec(
     path,
     spec: PlannerSpec,
@@ -361,7 +373,7 @@ def _planner_folder(source, name: str = PLANNER_FILE) -> Path:
     )
 
 
-def build_planner(
+def planner_from_payload(
     origin,
     payload: Mapping,
     build,
@@ -389,11 +401,9 @@ def build_planner(
             f"{origin}: no planner {variant!r}; expected a variant {list(VARIANTS)} or a named "
             f"planner of the run {sorted(named)}"
         )
-    if variant in named:
-        overrides = {**named[variant]["changes"], **overrides}
-        variant = named[variant]["variant"]
     try:
-        spec = PlannerSpec.from_dict(payload["planner"]).replace(**overrides)
+        base = PlannerSpec.from_dict(payload["planner"])
+        spec, variant = named_planner(base, named, variant, **overrides)
         training_horizon = int(payload["training_horizon"])
     except KeyError as err:
         raise CheckpointError(f"{origin}: planner settings without {err}") from err
@@ -410,7 +420,8 @@ def build_planner(
 
         check_env_sizes(model.layout, env, goal_key=spec.goal_key, task=task, **dict(keys or {}))
         action_spec = env.action_spec if action_spec is None else action_spec
-    planner = spec.build(
+    planner = make_planner(
+        spec,
         variant,
         model.eval(),
         normalization,
@@ -426,7 +437,7 @@ def build_planner(
 def read_run_planner(source, *, tag: str = "", use_ema: bool = True, snapshot: int | None = None):
     """``(origin, payload, build)`` of a DADP run folder (or its ``checkpoints/``): the planner
     settings of evaluation ``tag`` and a function that builds its components, for
-    :func:`build_planner`. ``snapshot``: the diffusion model saved at that update count
+    :func:`planner_from_payload`. ``snapshot``: the diffusion model saved at that update count
     (:func:`snapshot_path`) instead of the finished one."""
     name = f"planner_{check_file_name(tag, 'tag')}.json" if tag else PLANNER_FILE
     folder = _planner_folder(source, name)

@@ -3,7 +3,7 @@
 A source is a DADP run folder (:mod:`torchrl_dadp.checkpoints`: one file per component and
 ``planner.json``) or a pretrained bundle (:mod:`torchrl_dadp.pretrained`); both give a planner
 settings payload and a function that builds the components, and
-:func:`~torchrl_dadp.checkpoints.build_planner` makes the planner from them.
+:func:`~torchrl_dadp.checkpoints.planner_from_payload` makes the planner from them.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from pathlib import Path
 import torch
 from tensordict.utils import NestedKey
 
-from torchrl_dadp.checkpoints import build_planner, read_run_planner
+from torchrl_dadp.checkpoints import planner_from_payload, read_run_planner
 from torchrl_dadp.pretrained import PREFIX, is_bundle_source, read_pretrained
 from torchrl_dadp.runtime import resolve_device
 
@@ -98,7 +98,7 @@ def load_planner(
             source, tag=tag, use_ema=use_ema, snapshot=snapshot
         )
         task = str(origin)
-    return build_planner(
+    return planner_from_payload(
         origin,
         payload,
         build,

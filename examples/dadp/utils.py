@@ -6,7 +6,6 @@ import copy
 import functools
 import json
 import logging
-import math
 from pathlib import Path
 
 import torch
@@ -17,6 +16,7 @@ from torchrl_dadp import runtime
 from torchrl_dadp._checks import is_count, is_finite_non_negative
 from torchrl_dadp.checkpoints import (
     check_named_planners,
+    named_planner,
     save_diffusion_checkpoint,
     snapshot_path,
 )
@@ -35,6 +35,7 @@ from torchrl_dadp.modules import (
     TrajectoryDiffusion,
     TransitionLayout,
 )
+from torchrl_dadp.modules import planner as planning
 from torchrl_dadp.objectives import DiffuserEMA
 from torchrl_dadp.runtime import resolve_device
 from torchrl_dadp.trainers import (
@@ -54,9 +55,6 @@ CHOICES = {
     "env.kind": ("maze2d", "locomotion"),
     "data.normalizer": ("limits", "gaussian"),
     "diffusion.prediction_type": ("epsilon", "sample"),
-    "planner.action_mode": ("plan", "track", "follow", "inverse"),
-    "planner.sampler": ("ddpm", "ddim"),
-    "guidance.energy_dtype": (None, "float32", "bfloat16"),
     "diffusion.autocast": (None, "bfloat16", "float16"),
 }
 
@@ -70,28 +68,11 @@ def check_config(cfg) -> None:
             raise ValueError(f"{key}={value!r}: expected one of {list(allowed)}")
     if cfg.eval.tag:  # it names files: planner_<tag>.json, results_<tag>.md
         check_file_name(str(cfg.eval.tag), "eval.tag")
-    for key in ("guidance.alpha", "guidance.lam", "guidance.beta"):
-        value = OmegaConf.select(cfg, key)
-        if not is_finite_non_negative(value):
-            raise ValueError(f"{key}={value!r}: expected a finite non-negative number")
-    for key in ("guidance.beta_forward", "guidance.beta_inverse"):  # null: guidance.beta
-        value = OmegaConf.select(cfg, key)
-        if value is not None and not is_finite_non_negative(value):
-            raise ValueError(f"{key}={value!r}: expected a finite non-negative number or null")
-    for key, least in (
-        ("eval.episodes", 1),
-        ("planner.num_candidates", 1),
-        ("threads", 1),
-        ("eval.every_episodes", 1),
-    ):
+    make_planner_spec(cfg)  # the planner's settings, checked where they are defined
+    for key, least in (("eval.episodes", 1), ("threads", 1), ("eval.every_episodes", 1)):
         value = OmegaConf.select(cfg, key)
         if value is not None and not is_count(value, least):
             raise ValueError(f"{key}={value!r}: expected an integer >= {least}")
-    replan = OmegaConf.select(cfg, "planner.replan_every")
-    if replan is not None and not is_count(replan):
-        raise ValueError(
-            f"planner.replan_every={replan!r}: expected an integer >= 1, or null (plan once)"
-        )
     check_file_name(str(cfg.logger.exp_name), "logger.exp_name")  # a folder of the run
     named = named_planners(cfg)  # raises on a bad entry of planners:
     for key in ("eval.variants", "eval.curve_variants"):
@@ -107,10 +88,6 @@ def check_config(cfg) -> None:
             value = cfg[section][key]
             if not isinstance(value, int) or value < (0 if key == "steps" else 1):
                 raise ValueError(f"{section}.{key}={value!r}: expected a positive integer")
-    for key in ("planner.goal_speed", "planner.goal_hold", "planner.goal_arrival"):
-        value = OmegaConf.select(cfg, key)
-        if value is not None and not (isinstance(value, (int, float)) and 0 < value < math.inf):
-            raise ValueError(f"{key}={value!r}: expected a positive distance or null")
     for key in ("diffusion.first_transition_weight", "diffusion.last_transition_weight"):
         value = OmegaConf.select(cfg, key, default=1.0)
         if not is_finite_non_negative(value):
@@ -509,9 +486,44 @@ def named_planners(cfg, spec: PlannerSpec | None = None) -> dict:
     return check_named_planners(make_planner_spec(cfg) if spec is None else spec, entries)
 
 
+# the config's sections that hold PlannerSpec fields, each under its own name
+PLANNER_SECTIONS = ("planner", "guidance", "alignment")
+
+
 def make_planner_spec(cfg) -> PlannerSpec:
-    """The planner and guidance settings of the config (saved as ``checkpoints/planner.json``)."""
-    return PlannerSpec.from_config(cfg)
+    """The planner settings of an app config (saved as ``checkpoints/planner.json``): every entry
+    of ``planner:``, ``guidance:`` and ``alignment:`` is the :class:`PlannerSpec` field of its
+    name (a setting the config leaves out keeps the spec's default; an unknown name fails with
+    the known ones), with ``data.horizon``, ``env.kind`` (Maze2D plans to ``desired_goal``) and
+    ``eval.seed``. A value out of its range fails with its config key. Works on an OmegaConf
+    config or nested dicts."""
+    entries, where = {}, {}
+    for name in PLANNER_SECTIONS:
+        section = _section(cfg, name) if name != "alignment" or cfg.get(name) is not None else {}
+        entries.update(section)
+        where.update({key: f"{name}.{key}" for key in section})
+    seed = _section(cfg, "eval")["seed"]
+    entries.update(
+        horizon=_section(cfg, "data")["horizon"],
+        goal_key="desired_goal" if _section(cfg, "env")["kind"] == "maze2d" else None,
+        seed=runtime.eval_seed(seed, cfg["seed"] if seed is None else 0),
+    )
+    where.update(horizon="data.horizon", seed="eval.seed")
+    try:
+        return PlannerSpec.from_dict(entries)
+    except ValueError as err:  # "name=value: expected ..." -> "section.name=value: expected ..."
+        field, _, rest = str(err).partition("=")
+        raise ValueError(f"{where[field]}={rest}" if field in where else str(err)) from None
+
+
+def _section(cfg, name: str) -> dict:
+    """``cfg[name]`` as a plain dict (OmegaConf sections resolved)."""
+    section = cfg.get(name)
+    if section is None:
+        raise KeyError(f"planner settings: the config has no {name!r} section")
+    if not isinstance(section, dict):
+        section = OmegaConf.to_container(section, resolve=True)
+    return section
 
 
 def make_planner(
@@ -521,10 +533,9 @@ def make_planner(
     :func:`torchrl_dadp.load_planner` rebuilds it from the run folder (``action_spec``: the env's,
     whose bounds clamp the actions)."""
     spec = make_planner_spec(cfg)
-    named = named_planners(cfg, spec)
-    if variant in named:
-        spec, variant = spec.replace(**named[variant]["changes"]), named[variant]["variant"]
-    return spec.build(
+    spec, variant = named_planner(spec, named_planners(cfg, spec), variant)
+    return planning.make_planner(
+        spec,
         variant,
         model,
         normalization,

@@ -1,13 +1,5 @@
 """Modules: tensor-only networks, the diffusion process, world models and TensorDict wrappers."""
 
-from torchrl_dadp.modules.action_rules import (
-    ActionRule,
-    FollowPath,
-    InverseDynamicsActions,
-    PlannedActions,
-    TrackPlan,
-    make_action_rule,
-)
 from torchrl_dadp.modules.diffusion import (
     DDIMSampler,
     DDPMSampler,
@@ -40,9 +32,18 @@ from torchrl_dadp.modules.models import (
     ReturnPredictor,
     TemporalUnet,
 )
-from torchrl_dadp.modules.planner import DADPPlanner
-from torchrl_dadp.modules.planner_spec import PlannerSpec
-from torchrl_dadp.modules.proposal import PlanProposal
+from torchrl_dadp.modules.planner import (
+    ActionRule,
+    DADPPlanner,
+    FollowPath,
+    InverseDynamicsActions,
+    PlannedActions,
+    PlannerSpec,
+    PlanProposal,
+    TrackPlan,
+    make_action_rule,
+    make_planner,
+)
 from torchrl_dadp.modules.world_model import (
     ForwardModelStep,
     GoalReward,
@@ -67,6 +68,7 @@ __all__ = [
     "PlanProposal",
     "PlannerSpec",
     "make_action_rule",
+    "make_planner",
     "VARIANTS",
     "DiffuserValueGuide",
     "make_guide",

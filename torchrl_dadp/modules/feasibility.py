@@ -153,7 +153,7 @@ class ConsistencyProjection(nn.Module):
 
     Keyword Args:
         forward_energy, inverse_energy (DynamicsEnergy, optional): E^F, E^I (at least one).
-        beta_f, beta_i (float): their weights. Default to ``1`` and ``0``.
+        beta_forward, beta_inverse (float): their weights. Default to ``1`` and ``0``.
         steps (int): gradient steps. Defaults to ``20``.
         lr (float): step size. Defaults to ``0.05``.
         proximity (float): ρ. Defaults to ``0`` (no proximity term).
@@ -174,8 +174,8 @@ class ConsistencyProjection(nn.Module):
         *,
         forward_energy: nn.Module | None = None,
         inverse_energy: nn.Module | None = None,
-        beta_f: float = 1.0,
-        beta_i: float = 0.0,
+        beta_forward: float = 1.0,
+        beta_inverse: float = 0.0,
         steps: int = 20,
         lr: float = 0.05,
         proximity: float = 0.0,
@@ -184,16 +184,16 @@ class ConsistencyProjection(nn.Module):
         super().__init__()
         terms = [
             (e, b)
-            for e, b in ((forward_energy, beta_f), (inverse_energy, beta_i))
+            for e, b in ((forward_energy, beta_forward), (inverse_energy, beta_inverse))
             if e is not None and b > 0
         ]
         if not terms:
             raise ValueError(
-                "ConsistencyProjection needs an energy with a positive weight (beta_f or beta_i)"
+                "ConsistencyProjection needs an energy with a positive weight (beta_forward or beta_inverse)"
             )
         for name, value in (
-            ("beta_f", beta_f),
-            ("beta_i", beta_i),
+            ("beta_forward", beta_forward),
+            ("beta_inverse", beta_inverse),
             ("lr", lr),
             ("proximity", proximity),
         ):
@@ -202,7 +202,7 @@ class ConsistencyProjection(nn.Module):
         if not (isinstance(steps, int) and steps >= 1) or lr <= 0:
             raise ValueError(f"steps must be an int >= 1 and lr positive, got {steps!r}, {lr!r}")
         self.forward_energy, self.inverse_energy = forward_energy, inverse_energy
-        self.beta_f, self.beta_i = float(beta_f), float(beta_i)
+        self.beta_forward, self.beta_inverse = float(beta_forward), float(beta_inverse)
         self.steps, self.lr, self.proximity = steps, float(lr), float(proximity)
         self.register_buffer(
             "frozen", None if frozen is None else torch.as_tensor(frozen, dtype=torch.bool)
@@ -211,10 +211,10 @@ class ConsistencyProjection(nn.Module):
     def objective(self, x: torch.Tensor, reference: torch.Tensor) -> torch.Tensor:
         """``β_F E^F + β_I E^I + ρ‖x − reference‖²`` per plan ``[*batch]``."""
         total = self.proximity * (x - reference).pow(2).sum((-2, -1))
-        if self.forward_energy is not None and self.beta_f > 0:
-            total = total + self.beta_f * self.forward_energy(x)
-        if self.inverse_energy is not None and self.beta_i > 0:
-            total = total + self.beta_i * self.inverse_energy(x)
+        if self.forward_energy is not None and self.beta_forward > 0:
+            total = total + self.beta_forward * self.forward_energy(x)
+        if self.inverse_energy is not None and self.beta_inverse > 0:
+            total = total + self.beta_inverse * self.inverse_energy(x)
         return total
 
     def forward(self, x: torch.Tensor, project=lambda v: v) -> torch.Tensor:

@@ -152,7 +152,7 @@ class DADPGuide(nn.Module):
             question of combining F and I).
         alpha (float): step size α. Defaults to ``1.0`` (the paper's).
         lam (float): return weight λ. Defaults to ``0.0``.
-        beta_f, beta_i (float): alignment weights. Default to ``0.0``.
+        beta_forward, beta_inverse (float): alignment weights. Default to ``0.0``.
         compile (bool or dict): compute g with ``torch.compile(torch.func.grad(objective))``
             (a dict is passed to ``torch.compile`` as keyword arguments). Compiling costs seconds
             to minutes at the first call of each batch shape; on a 2-core CPU it pays off at batch 1
@@ -184,7 +184,7 @@ class DADPGuide(nn.Module):
     Examples:
         >>> from torchrl_dadp.modules import ForwardDynamicsVAE, TransitionLayout
         >>> layout = TransitionLayout(4, 2)
-        >>> guide = DADPGuide(forward_energy=DynamicsEnergy(ForwardDynamicsVAE(4, 2), layout), beta_f=0.5)
+        >>> guide = DADPGuide(forward_energy=DynamicsEnergy(ForwardDynamicsVAE(4, 2), layout), beta_forward=0.5)
         >>> mu = torch.randn(2, 8, 6)
         >>> new = guide(mu, torch.full((2, 1, 1), 0.1), torch.tensor([3, 3]))
         >>> new.shape, bool((new != mu).any())
@@ -199,8 +199,8 @@ class DADPGuide(nn.Module):
         inverse_energy: DynamicsEnergy | None = None,
         alpha: float = 1.0,
         lam: float = 0.0,
-        beta_f: float = 0.0,
-        beta_i: float = 0.0,
+        beta_forward: float = 0.0,
+        beta_inverse: float = 0.0,
         compile: bool | dict = False,
         schedule: Literal["paper", "gated", "bounded"] = "paper",
         gate_steps: int | None = None,
@@ -246,7 +246,12 @@ class DADPGuide(nn.Module):
             )
         self.compile_options = ({} if compile is True else compile) if compile else None
         self._compiled_grad = None
-        for name, value in (("alpha", alpha), ("lam", lam), ("beta_f", beta_f), ("beta_i", beta_i)):
+        for name, value in (
+            ("alpha", alpha),
+            ("lam", lam),
+            ("beta_forward", beta_forward),
+            ("beta_inverse", beta_inverse),
+        ):
             if not (
                 isinstance(value, (int, float))
                 and value >= 0
@@ -256,8 +261,8 @@ class DADPGuide(nn.Module):
                 raise ValueError(f"{name} must be a finite non-negative number, got {value!r}")
         for name, weight, module in (
             ("lam", lam, return_predictor),
-            ("beta_f", beta_f, forward_energy),
-            ("beta_i", beta_i, inverse_energy),
+            ("beta_forward", beta_forward, forward_energy),
+            ("beta_inverse", beta_inverse, inverse_energy),
         ):
             if weight > 0 and module is None:
                 raise ValueError(
@@ -270,11 +275,11 @@ class DADPGuide(nn.Module):
         self.return_predictor = return_predictor
         self.forward_energy = forward_energy
         self.inverse_energy = inverse_energy
-        self.alpha, self.lam, self.beta_f, self.beta_i = (
+        self.alpha, self.lam, self.beta_forward, self.beta_inverse = (
             float(alpha),
             float(lam),
-            float(beta_f),
-            float(beta_i),
+            float(beta_forward),
+            float(beta_inverse),
         )
         self.skipped = 0
         self._pending: torch.Tensor | None = None  # non-finite rows not yet reported (no host sync)
@@ -304,7 +309,7 @@ class DADPGuide(nn.Module):
 
     @property
     def active(self) -> bool:
-        return self.alpha > 0 and (self.lam > 0 or self.beta_f > 0 or self.beta_i > 0)
+        return self.alpha > 0 and (self.lam > 0 or self.beta_forward > 0 or self.beta_inverse > 0)
 
     @property
     def uses_context(self) -> bool:
@@ -335,8 +340,8 @@ class DADPGuide(nn.Module):
             parts["return"] = self.return_predictor(mu, level)
             total = total + self.lam * parts["return"]
         for name, energy, beta in (
-            ("forward", self.forward_energy, self.beta_f),
-            ("inverse", self.inverse_energy, self.beta_i),
+            ("forward", self.forward_energy, self.beta_forward),
+            ("inverse", self.inverse_energy, self.beta_inverse),
         ):
             if energy is None or not (beta > 0 or every_energy):
                 continue
@@ -518,8 +523,8 @@ def make_guide(
     alpha: float = 1.0,
     lam: float = 0.0,
     beta: float = 0.1,
-    beta_f: float | None = None,
-    beta_i: float | None = None,
+    beta_forward: float | None = None,
+    beta_inverse: float | None = None,
     compile: bool | dict = False,
     guide_options: dict | None = None,
     **diffuser_kwargs,
@@ -528,7 +533,7 @@ def make_guide(
 
     * ``"diffuser"``: λJ on μ, β = 0 (the paper's "w/o alignment" ablation; λ = 0 is unguided Diffuser).
     * ``"dadp-f"`` / ``"dadp-i"``: λJ − βE^F / λJ − βE^I (Eq. 18).
-    * ``"dadp-fi"``: λJ − β_F E^F − β_I E^I (``beta_f``, ``beta_i`` default to ``beta``).
+    * ``"dadp-fi"``: λJ − β_F E^F − β_I E^I (``beta_forward``, ``beta_inverse`` default to ``beta``).
     * ``"diffuser-value"``: Diffuser's original rule (:class:`DiffuserValueGuide`); needs ``process``.
 
     J is optional for the DADP variants (λ is then 0, e.g. Maze2D with goal inpainting only).
@@ -544,16 +549,24 @@ def make_guide(
                 "variant 'diffuser-value' needs a return_predictor and the diffusion process"
             )
         return None, DiffuserValueGuide(return_predictor, process, **diffuser_kwargs)
-    b_f = (beta if beta_f is None else beta_f) if variant in ("dadp-f", "dadp-fi") else 0.0
-    b_i = (beta if beta_i is None else beta_i) if variant in ("dadp-i", "dadp-fi") else 0.0
+    forward_weight = (
+        (beta if beta_forward is None else beta_forward)
+        if variant in ("dadp-f", "dadp-fi")
+        else 0.0
+    )
+    inverse_weight = (
+        (beta if beta_inverse is None else beta_inverse)
+        if variant in ("dadp-i", "dadp-fi")
+        else 0.0
+    )
     guide = DADPGuide(
         return_predictor=return_predictor,
-        forward_energy=forward_energy if b_f > 0 else None,
-        inverse_energy=inverse_energy if b_i > 0 else None,
+        forward_energy=forward_energy if forward_weight > 0 else None,
+        inverse_energy=inverse_energy if inverse_weight > 0 else None,
         alpha=alpha,
         lam=lam,
-        beta_f=b_f,
-        beta_i=b_i,
+        beta_forward=forward_weight,
+        beta_inverse=inverse_weight,
         compile=compile,
         **(guide_options or {}),
     )

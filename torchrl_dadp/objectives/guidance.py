@@ -32,7 +32,7 @@ class DADPGuidanceLoss(KeyedLossModule):
     Examples:
         >>> from torchrl_dadp.modules import DynamicsEnergy, ForwardDynamicsVAE, TransitionLayout
         >>> layout = TransitionLayout(4, 2)
-        >>> guide = DADPGuide(forward_energy=DynamicsEnergy(ForwardDynamicsVAE(4, 2), layout), beta_f=0.1)
+        >>> guide = DADPGuide(forward_energy=DynamicsEnergy(ForwardDynamicsVAE(4, 2), layout), beta_forward=0.1)
         >>> loss = DADPGuidanceLoss(guide, layout)
         >>> loss.out_keys
         ['loss_dynamics', 'loss_return', 'objective', 'energy_forward', 'energy_forward_per_step']
@@ -83,7 +83,7 @@ class DADPGuidanceLoss(KeyedLossModule):
         objective, parts = g.objective(x, t, valid=pair, every_energy=True)  # Eq. 18
         zero = torch.zeros((), device=x.device)
         out = {"loss_dynamics": zero, "loss_return": zero}
-        for name, beta in (("forward", g.beta_f), ("inverse", g.beta_i)):
+        for name, beta in (("forward", g.beta_forward), ("inverse", g.beta_inverse)):
             if f"energy_{name}" in parts:
                 out["loss_dynamics"] = out["loss_dynamics"] + beta * parts[f"energy_{name}"].mean()
                 per_step = parts[f"energy_{name}_per_step"].detach()

@@ -44,8 +44,8 @@ from torchrl_dadp.checkpoints import (
     CheckpointError,
     _planner_folder,
     build_components,
-    build_planner,
     checked_payload,
+    planner_from_payload,
     read_checkpoint_payload,
 )
 from torchrl_dadp.files import check_file_name, save_torch_atomic, sha256_of
@@ -631,7 +631,7 @@ def evaluate_pretrained(
     probe = task.make_env(None)
     action_spec = probe.action_spec  # the planner clamps its actions to the env's bounds
     probe.close()
-    planner = build_planner(
+    planner = planner_from_payload(
         bundle.origin,
         bundle.planner_payload(tag),
         bundle.build_components,

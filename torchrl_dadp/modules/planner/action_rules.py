@@ -147,7 +147,7 @@ class InverseDynamicsActions(ActionRule):
 
     ``index="nearest"`` (an option beside Decision Diffuser's rule): ``k`` is not the step count
     but the planned state nearest to the reached one (normalized units, progress along the plan
-    never going back, as :class:`FollowPath`), and the target is ``lookahead`` states beyond it.
+    never going back, as :class:`FollowPath`), and the target is ``steps_ahead`` states beyond it.
     A plan whose first states do not continue from s_0 (a model that has not learned its
     conditioning: docs/alignment.md) is then executed from where the agent is on it.
 
@@ -159,7 +159,7 @@ class InverseDynamicsActions(ActionRule):
         normalization (Normalization): the normalization M_i was trained with (``None``: raw
             units).
         index (str): ``"step"`` (default) or ``"nearest"`` (above).
-        lookahead (int): with ``"nearest"``, how many planned states beyond the nearest one the
+        steps_ahead (int): with ``"nearest"``, how many planned states beyond the nearest one the
             target is. Defaults to ``1``.
     """
 
@@ -172,14 +172,14 @@ class InverseDynamicsActions(ActionRule):
         *,
         normalization=None,
         index: str = "step",
-        lookahead: int = 1,
+        steps_ahead: int = 1,
     ):
         super().__init__(layout)
         if index not in ("step", "nearest"):
             raise ValueError(f"index must be 'step' or 'nearest', got {index!r}")
-        if not (isinstance(lookahead, int) and lookahead >= 1):
-            raise ValueError(f"lookahead must be an int >= 1, got {lookahead!r}")
-        self.index, self.lookahead = index, lookahead
+        if not (isinstance(steps_ahead, int) and steps_ahead >= 1):
+            raise ValueError(f"steps_ahead must be an int >= 1, got {steps_ahead!r}")
+        self.index, self.steps_ahead = index, steps_ahead
         layout.check_vae(inverse_vae, kind="inverse", name="InverseDynamicsActions' inverse_vae")
         self.inverse_vae = inverse_vae
         self.normalization = as_normalization(normalization)
@@ -194,7 +194,7 @@ class InverseDynamicsActions(ActionRule):
             dist = (obs - observation[:, None]).norm(dim=-1)
             behind = torch.arange(horizon, device=plan.device)[None] < progress[:, None]
             progress = torch.maximum(progress, dist.masked_fill(behind, float("inf")).argmin(-1))
-            k = progress + self.lookahead - 1
+            k = progress + self.steps_ahead - 1
         else:
             k = step
         target = obs[idx, (k + 1).clamp_max(horizon - 1)]

@@ -3,7 +3,7 @@
 The planner is three parts: a :class:`~torchrl_dadp.modules.PlanProposal` (at a
 replanning step: normalize the current observation and goal, sample ``num_candidates``
 guided trajectories with s_0 = current state and s_T = goal, Eq. 18–20, rank them by J,
-un-normalize the best), an :class:`~torchrl_dadp.modules.action_rules.ActionRule` (the
+un-normalize the best), an :class:`~torchrl_dadp.modules.planner.action_rules.ActionRule` (the
 action of this step from the plan in execution) and :class:`DADPPlanner`, which keeps the
 TensorDict state, the replanning schedule (``replan_every = k`` executes each plan open loop
 for k steps, the paper's §4.4; ``1`` is closed-loop control), the primer and the projection
@@ -22,7 +22,7 @@ never share one.
 
 Sampling follows TorchRL's interaction type (:class:`~torchrl_dadp.modules.PlanProposal`:
 seeded noise under the deterministic types). The action rules are the small modules of
-:mod:`torchrl_dadp.modules.action_rules` (``"plan"``, ``"track"``, ``"follow"``, ``"inverse"``);
+:mod:`torchrl_dadp.modules.planner.action_rules` (``"plan"``, ``"track"``, ``"follow"``, ``"inverse"``);
 the feasibility options (``x0_hook``, ``refine``, ``ranker``) are the proposal's.
 
 Actions are clamped to the action bounds; a non-finite action (a diverged
@@ -38,8 +38,8 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
 
-from torchrl_dadp.modules.action_rules import ActionRule, make_action_rule
-from torchrl_dadp.modules.proposal import PlanProposal
+from torchrl_dadp.modules.planner.action_rules import ActionRule, make_action_rule
+from torchrl_dadp.modules.planner.proposal import PlanProposal
 
 __all__ = ["DADPPlanner"]
 
@@ -56,7 +56,7 @@ class DADPPlanner(TensorDictModuleBase):
 
     Keyword Args:
         action_mode (str or ActionRule): ``"plan"``, ``"track"``, ``"follow"``, ``"inverse"``
-            (:func:`~torchrl_dadp.modules.action_rules.make_action_rule`, with ``follow_gains``,
+            (:func:`~torchrl_dadp.modules.planner.action_rules.make_action_rule`, with ``follow_gains``,
             ``lookahead``, ``inverse_vae``, ``inverse_index`` among ``**settings``), or a rule.
             Defaults to ``"plan"``.
         replan_every (int or None): environment steps per plan. Defaults to ``1``;
