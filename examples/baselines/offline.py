@@ -19,17 +19,18 @@ policy) on a GPU, the simulator staying on the CPU; MPPI plans on the CPU.
 
 from __future__ import annotations
 
-import os
 import sys
+from pathlib import Path
 
-# deterministic=true pins the CPU kernels (runtime.deterministic), which torch's libraries choose
-# when tensordict is imported: read from the command line before any import
-if any(arg.lstrip("+").lower() == "deterministic=true" for arg in sys.argv[1:]):
-    os.environ.setdefault("TORCHRL_DADP_DETERMINISTIC", "1")
+APP_DIR = str(Path(__file__).resolve().parent)  # this app's utils.py
+EXAMPLES = str(Path(__file__).resolve().parents[1])  # examples/apps.py: what the apps share
+sys.path.append(EXAMPLES)
+import apps  # noqa: E402
+
+apps.read_deterministic_flag()  # before torch's libraries choose their CPU kernels
 
 import json
 import logging
-from pathlib import Path
 
 import hydra
 import torch
@@ -40,35 +41,26 @@ from torchrl_dadp.data import normalized_score
 from torchrl_dadp.envs import EvalTask, evaluate_policy
 from torchrl_dadp.files import write_text_atomic
 from torchrl_dadp.loggers import make_stage_logger
-from torchrl_dadp.runtime import run_app, start_process
 from torchrl_dadp.trainers import ResumableStage
-
-APP_DIR = str(Path(__file__).resolve().parent)  # this app's utils.py
 
 
 @hydra.main(config_path="", config_name="config", version_base="1.3")
 def main(cfg):
     """Bad input ends the run with one line naming it and exit status 2 (in a sweep: in the job's
     log, and the sweep goes on)."""
-    if APP_DIR not in sys.path:  # a launcher's worker process (submitit) runs main alone
-        sys.path.insert(0, APP_DIR)
-    import utils
+    # a launcher's worker process (submitit) runs main alone
+    sys.path[:0] = [folder for folder in (APP_DIR, EXAMPLES) if folder not in sys.path]
+    import apps
 
-    run_app(run, cfg, job=utils.sweep_job(), logger=logging.getLogger("offline"))
+    apps.run_job(run, cfg, "offline")
 
 
 def run(cfg):
+    import apps
     import utils
 
     cfg.eval.seed = runtime.eval_seed(cfg.eval.seed, cfg.seed)  # null: 1000 * seed
-    device = start_process(
-        threads=cfg.threads,
-        jobs=utils.sweep_jobs(),
-        seed=cfg.seed,
-        device=cfg.get("device", "cpu"),
-        keep_memory=cfg.get("keep_freed_memory", True),
-        deterministic_kernels=cfg.get("deterministic", False),
-    )
+    device = apps.start(cfg)
     logger = make_stage_logger(cfg.logger.backend, cfg.logger.exp_name)  # checked before training
     task = EvalTask.from_config(cfg)
     rb = utils.make_replay_buffer(cfg)

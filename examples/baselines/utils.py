@@ -17,7 +17,6 @@ from torch import nn
 from torchrl.modules import MLP, ProbabilisticActor, TanhModule, TanhNormal, ValueOperator
 from torchrl.objectives import BCLoss, CQLLoss, IQLLoss, SoftUpdate, TD3BCLoss
 
-from torchrl_dadp import runtime
 from torchrl_dadp.data import fit_normalizers, load_offline_dataset
 from torchrl_dadp.data.generate import dataset_from_config
 from torchrl_dadp.envs import MAZES
@@ -265,22 +264,3 @@ def make_mppi(cfg, rb, vae_steps_fn, real_env):
         top_k=cfg.algo.top_k,
     )
     return planner
-
-
-def sweep_job() -> int | None:
-    """This run's number in its Hydra multirun (``-m``; the order of its job slot), or ``None``
-    for a single run."""
-    from hydra.core.hydra_config import HydraConfig
-    from hydra.types import RunMode
-
-    if HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN:
-        return int(HydraConfig.get().job.num)
-    return None
-
-
-def sweep_jobs() -> int:
-    """How many jobs of this sweep share the machine (the local launcher's ``n_jobs``; 1 outside
-    a sweep or on Slurm): the app's threads are divided among them."""
-    from hydra.core.hydra_config import HydraConfig
-
-    return runtime.sweep_jobs(HydraConfig.get().launcher) if sweep_job() is not None else 1

@@ -25,18 +25,19 @@ over planner settings reuse the trained stages of one run folder).
 
 from __future__ import annotations
 
-import os
 import sys
+from pathlib import Path
 
-# deterministic=true pins the CPU kernels (runtime.deterministic), which torch's libraries choose
-# when tensordict is imported: read from the command line before any import
-if any(arg.lstrip("+").lower() == "deterministic=true" for arg in sys.argv[1:]):
-    os.environ.setdefault("TORCHRL_DADP_DETERMINISTIC", "1")
+APP_DIR = str(Path(__file__).resolve().parent)  # this app's utils.py
+EXAMPLES = str(Path(__file__).resolve().parents[1])  # examples/apps.py: what the apps share
+sys.path.append(EXAMPLES)
+import apps  # noqa: E402
+
+apps.read_deterministic_flag()  # before torch's libraries choose their CPU kernels
 
 import json
 import logging
 import time
-from pathlib import Path
 
 import hydra
 import torch
@@ -69,7 +70,6 @@ from torchrl_dadp.envs import (
 from torchrl_dadp.files import write_text_atomic
 from torchrl_dadp.modules import DynamicsEnergy
 from torchrl_dadp.objectives import DiffusionLoss, DynamicsVAELoss, ReturnLoss
-from torchrl_dadp.runtime import run_app, start_process
 from torchrl_dadp.trainers import (
     dynamics_validation,
     restored_report,
@@ -80,36 +80,27 @@ from torchrl_dadp.trainers import (
 log = logging.getLogger("dadp")  # Hydra: the console and <run folder>/dadp.log
 
 
-APP_DIR = str(Path(__file__).resolve().parent)  # this app's utils.py
-
-
 @hydra.main(config_path="", config_name="config", version_base="1.3")
 def main(cfg):
     """Bad input (a missing dataset, a checkpoint of another env, a bad setting) ends the run with
     one line naming it and exit status 2; anything else is a bug and keeps its traceback. In a
     sweep (``-m``) the job's error goes to its log (``dadp.log``) and the sweep goes on."""
-    if APP_DIR not in sys.path:  # a launcher's worker process (submitit) runs main alone
-        sys.path.insert(0, APP_DIR)
-    import utils
+    # a launcher's worker process (submitit) runs main alone
+    sys.path[:0] = [folder for folder in (APP_DIR, EXAMPLES) if folder not in sys.path]
+    import apps
 
-    run_app(run, cfg, job=utils.sweep_job(), logger=log)
+    apps.run_job(run, cfg, "dadp")
 
 
 def run(cfg):
     """The stages in order; each is skipped when its checkpoint exists (and was made with these
     settings), then the evaluation of every variant."""
+    import apps
     import utils
 
     cfg.eval.seed = runtime.eval_seed(cfg.eval.seed, cfg.seed)  # null: 1000 * seed
     utils.check_config(cfg)
-    device = start_process(
-        threads=cfg.threads,
-        jobs=utils.sweep_jobs(),
-        seed=cfg.seed,
-        device=cfg.get("device", "cpu"),
-        keep_memory=cfg.get("keep_freed_memory", True),
-        deterministic_kernels=cfg.get("deterministic", False),
-    )
+    device = apps.start(cfg)
     ckpt = Path("checkpoints")
     ckpt.mkdir(exist_ok=True)
     rb, layout, normalization = load_data(cfg, device)

@@ -543,22 +543,3 @@ def make_planner(
         vaes=vaes,
         action_spec=action_spec,
     )
-
-
-def sweep_job() -> int | None:
-    """This run's number in its Hydra multirun (``-m``; the order of its job slot), or ``None``
-    for a single run."""
-    from hydra.core.hydra_config import HydraConfig
-    from hydra.types import RunMode
-
-    if HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN:
-        return int(HydraConfig.get().job.num)
-    return None
-
-
-def sweep_jobs() -> int:
-    """How many jobs of this sweep share the machine (the local launcher's ``n_jobs``; 1 outside
-    a sweep or on Slurm): the app's threads are divided among them."""
-    from hydra.core.hydra_config import HydraConfig
-
-    return runtime.sweep_jobs(HydraConfig.get().launcher) if sweep_job() is not None else 1

@@ -15,23 +15,21 @@ written to ``table4.md``.
 
 from __future__ import annotations
 
-import os
 import sys
-
-# deterministic=true pins the CPU kernels (runtime.deterministic), which torch's libraries choose
-# when tensordict is imported: read from the command line before any import
-if any(arg.lstrip("+").lower() == "deterministic=true" for arg in sys.argv[1:]):
-    os.environ.setdefault("TORCHRL_DADP_DETERMINISTIC", "1")
-
-import logging
 from pathlib import Path
+
+APP_DIR = str(Path(__file__).resolve().parent)  # this app's utils.py
+EXAMPLES = str(Path(__file__).resolve().parents[1])  # examples/apps.py: what the apps share
+sys.path.append(EXAMPLES)
+import apps  # noqa: E402
+
+apps.read_deterministic_flag()  # before torch's libraries choose their CPU kernels
 
 import hydra
 
 from torchrl_dadp.checkpoints import save_dynamics_checkpoint
 from torchrl_dadp.files import atomic_path
 from torchrl_dadp.loggers import make_stage_logger
-from torchrl_dadp.runtime import run_app, start_process
 from torchrl_dadp.trainers import split_transitions, train_dynamics_vae
 
 PAPER_TABLE4 = {  # (forward, inverse) held-out MSE, paper Table 4
@@ -50,29 +48,23 @@ PAPER_TABLE4 = {  # (forward, inverse) held-out MSE, paper Table 4
 }
 
 
-APP_DIR = str(Path(__file__).resolve().parent)  # this app's utils.py
-
 
 @hydra.main(config_path="", config_name="config", version_base="1.3")
 def main(cfg):
     """Bad input ends the run with one line naming it and exit status 2 (in a sweep: in the job's
     log, and the sweep goes on)."""
-    if APP_DIR not in sys.path:  # a launcher's worker process (submitit) runs main alone
-        sys.path.insert(0, APP_DIR)
-    import utils
+    # a launcher's worker process (submitit) runs main alone
+    sys.path[:0] = [folder for folder in (APP_DIR, EXAMPLES) if folder not in sys.path]
+    import apps
 
-    run_app(run, cfg, job=utils.sweep_job(), logger=logging.getLogger("train_dynamics"))
+    apps.run_job(run, cfg, "train_dynamics")
 
 
 def run(cfg):
+    import apps
     import utils
 
-    start_process(
-        threads=cfg.threads,
-        seed=cfg.seed,
-        jobs=utils.sweep_jobs(),
-        deterministic_kernels=cfg.get("deterministic", False),
-    )
+    apps.start(cfg)
     data = utils.make_dataset(cfg)
     normalization = utils.make_normalization(cfg, data)
     train, test = split_transitions(data, cfg.data.test_fraction)

@@ -6,7 +6,6 @@ from pathlib import Path
 
 from hydra.utils import get_original_cwd
 
-from torchrl_dadp import runtime
 from torchrl_dadp.data import fit_normalizers, load_offline_dataset
 from torchrl_dadp.data.generate import cached_dataset
 from torchrl_dadp.modules import ForwardDynamicsVAE, InverseDynamicsVAE
@@ -87,22 +86,3 @@ def make_loss(cfg, vae):
     return DynamicsVAELoss(
         vae, kl_weight=cfg.dynamics.kl_weight, mse_weight=cfg.dynamics.mse_weight
     )
-
-
-def sweep_job() -> int | None:
-    """This run's number in its Hydra multirun (``-m``; the order of its job slot), or ``None``
-    for a single run."""
-    from hydra.core.hydra_config import HydraConfig
-    from hydra.types import RunMode
-
-    if HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN:
-        return int(HydraConfig.get().job.num)
-    return None
-
-
-def sweep_jobs() -> int:
-    """How many jobs of this sweep share the machine (the local launcher's ``n_jobs``; 1 outside
-    a sweep or on Slurm): the app's threads are divided among them."""
-    from hydra.core.hydra_config import HydraConfig
-
-    return runtime.sweep_jobs(HydraConfig.get().launcher) if sweep_job() is not None else 1
