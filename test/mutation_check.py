@@ -68,7 +68,7 @@ MUTATIONS = [
     Mutation(
         "ranking",
         "best-of-K keeps the candidate J ranks lowest",
-        "torchrl_dadp/modules/proposal.py",
+        "torchrl_dadp/modules/planner/proposal.py",
         "best = self.return_predictor(plans, level).argmax(-1)",
         "best = self.return_predictor(plans, level).argmin(-1)",
     ),
@@ -124,7 +124,7 @@ MUTATIONS = [
     Mutation(
         "conditioning",
         "inpainting writes the sample over the conditioned values",
-        "torchrl_dadp/modules/diffusion/process.py",
+        "torchrl_dadp/modules/layout.py",
         "return torch.where(self.mask, self.values.to(x.dtype), x)",
         "return torch.where(self.mask, x, self.values.to(x.dtype))",
     ),

@@ -123,6 +123,66 @@ def test_no_import_runs_back_up_the_layers():
     assert not up, "\n".join(up)
 
 
+# inside a subpackage, lowest first: the modules (or sub-packages) of each, by their name in it
+SUBLAYERS = {
+    "torchrl_dadp.modules": [
+        {"layout"},  # the packing of transitions and its inpainting
+        {"models"},  # tensor-only networks
+        {"diffusion"},  # the diffusion process, samplers, the trajectory model
+        {"guidance", "feasibility", "world_model"},
+        {"planner"},
+        {""},
+    ],
+    "torchrl_dadp.modules.diffusion": [{"schedules"}, {"process"}, {"model"}, {""}],
+    "torchrl_dadp.modules.planner": [
+        {"action_rules", "proposal"},
+        {"spec", "policy"},
+        {"factory"},
+        {""},
+    ],
+    "torchrl_dadp.pretrained": [{"codec", "digests"}, {"bundle"}, {"export"}, {"cli"}, {"", "__main__"}],
+    "torchrl_dadp.data": [
+        {"errors", "episodes", "returns", "windows", "formats"},
+        {"readers"},
+        {"transitions"},
+        {"offline"},
+        {"generation", "generate"},
+        {""},
+    ],
+    "torchrl_dadp.envs": [
+        {"simulator", "reference_scores", "statistics", "plots", "locomotion", "maze2d"},
+        {"evaluation", "plan_check", "tasks"},
+        {"planner_evaluation"},
+        {""},
+    ],
+}
+
+
+def _sublayer(package: str, module: str) -> int | None:
+    """The layer of ``module`` inside ``package`` (``None``: not inside it)."""
+    if module != package and not module.startswith(package + "."):
+        return None
+    name = module[len(package) + 1 :].split(".")[0] if module != package else ""
+    for level, names in enumerate(SUBLAYERS[package]):
+        if name in names:
+            return level
+    raise AssertionError(f"{module} belongs to no layer of test_imports.SUBLAYERS[{package!r}]")
+
+
+def test_no_import_runs_back_up_inside_a_subpackage():
+    """The same rule one level down: in ``modules/``, networks below the diffusion process below
+    the guidance below the planner; in ``planner/``, the parts below the factory; and so on."""
+    up = []
+    for package in SUBLAYERS:
+        for a, targets in sorted(import_map().items()):
+            la = _sublayer(package, a)
+            for b in sorted(targets):
+                lb = _sublayer(package, b)
+                if la is not None and lb is not None and lb > la:
+                    up.append(f"{a} (layer {la} of {package}) imports {b} (layer {lb})")
+    assert not up, "\n".join(up)
+
+
 @pytest.mark.parametrize(
     "graph,cycle",
     [

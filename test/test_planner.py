@@ -420,7 +420,7 @@ def _tiny_planner(env=None):
 def test_pool_moments_matches_the_concatenated_sample():
     import numpy as np
 
-    from torchrl_dadp.envs.evaluation import pool_moments
+    from torchrl_dadp.envs.statistics import pool_moments
 
     rng = np.random.default_rng(0)
     groups = [rng.normal(size=n) for n in (3, 5, 4)]

@@ -202,7 +202,7 @@ def test_a_bundle_the_code_builds_differently_is_one_clear_error(run, tmp_path):
 
 
 def test_the_card_records_the_task_and_scores_and_evaluation_repeats_them(run, tmp_path, capsys):
-    from torchrl_dadp.pretrained import main
+    from torchrl_dadp.pretrained.cli import main
 
     extra = tmp_path / "card.json"
     extra.write_text(json.dumps({"data": "generated U-Maze"}))

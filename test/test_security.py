@@ -178,8 +178,8 @@ def test_an_altered_shipped_bundle_is_refused(tmp_path, monkeypatch):
     assets.mkdir()
     shutil.copy(pretrained.PRETRAINED_DIR / "maze2d-umaze.pt", assets)
     shutil.copy(pretrained.DIGESTS_FILE, assets)
-    monkeypatch.setattr(pretrained, "PRETRAINED_DIR", assets)
-    monkeypatch.setattr(pretrained, "DIGESTS_FILE", assets / "SHA256SUMS")
+    monkeypatch.setattr(pretrained.digests, "PRETRAINED_DIR", assets)
+    monkeypatch.setattr(pretrained.digests, "DIGESTS_FILE", assets / "SHA256SUMS")
     pretrained.read_pretrained("pretrained:maze2d-umaze")  # the recorded bytes load
     data = bytearray((assets / "maze2d-umaze.pt").read_bytes())
     data[len(data) // 2] ^= 0x01
@@ -408,7 +408,7 @@ def test_a_bundle_read_by_path_is_checked_against_its_digest(tmp_path):
 def test_a_bad_line_in_the_shipped_digests_is_one_checkpoint_error(tmp_path, monkeypatch):
     sums = tmp_path / "SHA256SUMS"
     sums.write_text("0" * 64 + "  a.pt\nnot a line\n")
-    monkeypatch.setattr(pretrained, "DIGESTS_FILE", sums)
+    monkeypatch.setattr(pretrained.digests, "DIGESTS_FILE", sums)
     with pytest.raises(CheckpointError, match=r"SHA256SUMS: line 2 is not a SHA-256 line"):
         pretrained.recorded_digests()
 

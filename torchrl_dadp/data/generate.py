@@ -185,7 +185,7 @@ def _medium_replay(args, medium: dict, metadata: dict) -> dict:
     its digest); else the run's own medium checkpoint. When the frames are the shipped ones the
     digest is compared and the result recorded (``metadata/reproduces_shipped``)."""
     from torchrl_dadp.data.generation.locomotion import medium_replay_arrays, replay_digest
-    from torchrl_dadp.data.offline import read_d4rl_hdf5
+    from torchrl_dadp.data.readers import read_d4rl_hdf5
 
     path = Path(args.run) / "replay.hdf5"
     if not path.is_file():

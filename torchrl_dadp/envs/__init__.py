@@ -1,17 +1,10 @@
 """Evaluation environments: Maze2D / Multi2D on PointMaze v3, MuJoCo locomotion."""
 
 from torchrl_dadp.envs.evaluation import (
-    bootstrap_interval,
-    claim_verdict,
     evaluate_batched,
     evaluate_policy,
     evaluate_policy_sharded,
-    mean_se,
-    paired_difference,
     plan_inconsistency,
-    plot_inconsistency,
-    plot_maze_plans,
-    score_summary,
     with_policy_state,
 )
 from torchrl_dadp.envs.locomotion import LOCOMOTION_ENVS, make_locomotion_env
@@ -32,10 +25,18 @@ from torchrl_dadp.envs.plan_check import (
     PlanRecorder,
     check_plans,
     make_simulator,
-    plot_plan_check,
 )
 from torchrl_dadp.envs.planner_evaluation import evaluate_planner
+from torchrl_dadp.envs.plots import plot_inconsistency, plot_maze_plans, plot_plan_check
 from torchrl_dadp.envs.simulator import SIMULATOR, check_simulator, simulator_versions
+from torchrl_dadp.envs.statistics import (
+    bootstrap_interval,
+    claim_verdict,
+    mean_se,
+    paired_difference,
+    pool_moments,
+    score_summary,
+)
 from torchrl_dadp.envs.tasks import EvalTask
 
 __all__ = [
@@ -54,6 +55,7 @@ __all__ = [
     "with_policy_state",
     "evaluate_policy_sharded",
     "paired_difference",
+    "pool_moments",
     "plan_inconsistency",
     "plot_inconsistency",
     "plot_maze_plans",

@@ -1,19 +1,17 @@
-"""Evaluation: normalized scores through TorchRL's ``Evaluator``, plan inconsistency E_eval (Eq. 9), plots."""
+"""Evaluation: normalized scores through TorchRL's ``Evaluator`` (one episode after the other,
+all at once, or sharded over processes) and the plan inconsistency E_eval (Eq. 9).
+Statistics: :mod:`torchrl_dadp.envs.statistics`; figures: :mod:`torchrl_dadp.envs.plots`."""
 
 from __future__ import annotations
 
 import contextlib
-import math
-import os
-from collections.abc import Mapping, Sequence
-from pathlib import Path
 
-import numpy as np
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import interaction_type, set_interaction_type
 
 from torchrl_dadp._checks import is_count
+from torchrl_dadp.envs.statistics import pool_moments, score_summary
 from torchrl_dadp.scores import normalized_score
 
 __all__ = [
@@ -21,106 +19,8 @@ __all__ = [
     "with_policy_state",
     "evaluate_batched",
     "evaluate_policy_sharded",
-    "pool_moments",
-    "score_summary",
-    "paired_difference",
-    "bootstrap_interval",
     "plan_inconsistency",
-    "plot_maze_plans",
-    "plot_inconsistency",
 ]
-
-
-def bootstrap_interval(
-    values, *, confidence: float = 0.95, samples: int = 2000, seed: int = 0
-) -> tuple[float, float]:
-    """Percentile bootstrap interval of the mean."""
-    values = np.asarray(values, dtype=np.float64)
-    rng = np.random.default_rng(seed)
-    means = rng.choice(values, size=(samples, len(values)), replace=True).mean(1)
-    lo, hi = np.quantile(means, [(1 - confidence) / 2, (1 + confidence) / 2])
-    return float(lo), float(hi)
-
-
-def score_summary(returns, name: str) -> dict[str, float]:
-    """Mean ± standard error of normalized scores (Diffuser's ``read_results``), with a bootstrap interval.
-
-    Examples:
-        >>> s = score_summary([161.86, 23.85], "maze2d-umaze-v1")
-        >>> round(s["score_mean"], 3), round(s["score_se"], 3)
-        (50.0, 50.0)
-    """
-    returns = np.asarray(returns, dtype=np.float64)
-    scores = np.asarray(normalized_score(name, returns), dtype=np.float64)
-    n = len(scores)
-    mean, se = mean_se(scores)
-    lo, hi = bootstrap_interval(scores) if n > 1 else (float("nan"), float("nan"))
-    return {
-        "episodes": n,
-        "return_mean": float(returns.mean()),
-        "score_mean": mean,
-        "score_se": se,
-        "score_ci_low": lo,
-        "score_ci_high": hi,
-        "scores": [float(x) for x in np.atleast_1d(scores)],
-    }
-
-
-def mean_se(values) -> tuple[float, float]:
-    """Mean and standard error (``std(ddof=1) / √n``; NaN for fewer than 2 values).
-
-    Examples:
-        >>> mean_se([1.0, 2.0, 3.0])
-        (2.0, 0.5773502691896258)
-        >>> mean_se([4.0])
-        (4.0, nan)
-    """
-    v = np.asarray(values, dtype=np.float64).reshape(-1)
-    if len(v) == 0:
-        raise ValueError("mean_se needs at least one value")
-    se = float(v.std(ddof=1) / math.sqrt(len(v))) if len(v) > 1 else float("nan")
-    return float(v.mean()), se
-
-
-def claim_verdict(seed_differences, episode_differences) -> str:
-    """The project's claim rule for a paired comparison over training seeds (docs/protocol.md):
-    ``"better"`` / ``"worse"`` only when the mean paired difference is beyond 2 s.e. both over the
-    seeds' mean differences and over all paired episodes; ``"no difference"`` otherwise; ``"–"``
-    with fewer than 2 of either.
-
-    Examples:
-        >>> claim_verdict([2.0, 2.5, 1.5], [2.0, 3.0, 1.0, 2.0, 2.5, 1.5])
-        'better'
-        >>> claim_verdict([2.0, -1.0, 1.0], [2.0, -1.0, 1.0])
-        'no difference'
-    """
-    if len(seed_differences) < 2 or len(episode_differences) < 2:
-        return "–"
-    (m, se), (me, see) = mean_se(seed_differences), mean_se(episode_differences)
-    if m > 2 * se and me > 2 * see:
-        return "better"
-    if m < -2 * se and me < -2 * see:
-        return "worse"
-    return "no difference"
-
-
-def paired_difference(scores, baseline) -> tuple[float, float]:
-    """Mean and standard error of the per-episode differences ``scores − baseline``.
-
-    For two policies evaluated on the same episodes (same starts, same sampling noise),
-    the paired difference removes the episodes' shared difficulty from the comparison.
-
-    Examples:
-        >>> m, se = paired_difference([3.0, 5.0, 7.0], [1.0, 4.0, 5.0])
-        >>> round(m, 4), round(se, 4)
-        (1.6667, 0.3333)
-    """
-    a, b = np.asarray(scores, dtype=np.float64), np.asarray(baseline, dtype=np.float64)
-    if a.shape != b.shape or a.ndim != 1 or len(a) < 2:
-        raise ValueError(
-            f"paired_difference needs two equal-length lists of >= 2 episodes, got {a.shape} and {b.shape}"
-        )
-    return mean_se(a - b)
 
 
 def with_policy_state(env, policy):
@@ -267,20 +167,6 @@ def evaluate_batched(
     return summary, rollout
 
 
-def pool_moments(means, stds, counts) -> tuple[float, float]:
-    """Mean and standard error of the union of groups given their means, sample stds (ddof 1), sizes.
-
-    Examples:
-        >>> m, se = pool_moments([1.0, 3.0], [0.0, 0.0], [2, 2])  # samples 1, 1, 3, 3
-        >>> m, round(se, 6)
-        (2.0, 0.57735)
-    """
-    n = sum(counts)
-    mean = sum(c * m for c, m in zip(counts, means)) / n
-    ss = sum((c - 1) * s**2 + c * (m - mean) ** 2 for c, m, s in zip(counts, means, stds) if c)
-    return mean, (math.sqrt(ss / (n - 1) / n) if n > 1 else float("nan"))
-
-
 def _seeded_env(make_env, seed: int, primer=None):
     env = make_env()
     env.set_seed(seed)
@@ -392,89 +278,3 @@ def plan_inconsistency(
     rollout.set(("planner", "inconsistency"), err.unsqueeze(-1))
     return err
 
-
-def _save(fig, path: str | os.PathLike) -> Path:
-    from torchrl_dadp.files import atomic_path
-
-    path = Path(path)
-    with atomic_path(path, overwrite=True) as tmp:
-        fig.savefig(tmp, format=path.suffix.lstrip(".") or "png", dpi=120, bbox_inches="tight")
-    return path
-
-
-def plot_maze_plans(
-    rollout: TensorDictBase, spec, layout, path, *, title: str = "", max_plans: int = 8
-) -> Path:
-    """Planned vs executed paths on the maze map (Fig. 3a), saved as an image.
-
-    At most ``max_plans`` plans are drawn, evenly spaced over the episode and coloured from
-    early (light) to late (dark), so the figure stays readable when the planner replans often;
-    the legend says how many of the episode's plans are shown.
-    """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(5, 5))
-    rows, cols = spec.shape
-    for r, c in np.argwhere(spec.walls):
-        x, y = spec.cell_centre((r, c))
-        ax.add_patch(plt.Rectangle((x - 0.5, y - 0.5), 1, 1, color="0.3"))
-    executed = rollout["observation"][..., :2].reshape(-1, 2).numpy()
-    ax.plot(executed[:, 0], executed[:, 1], "-", color="tab:blue", lw=2, label="executed", zorder=3)
-    steps = rollout["planner", "step"].reshape(-1)
-    plans = rollout["planner", "trajectory"].reshape(
-        -1, *rollout["planner", "trajectory"].shape[-2:]
-    )
-    starts = torch.nonzero(steps == 0).reshape(-1).tolist()
-    if len(starts) > max_plans:
-        chosen = np.unique(np.linspace(0, len(starts) - 1, max_plans).round().astype(int))
-        starts = [starts[k] for k in chosen]
-        shown = f"planned ({len(starts)} of {int((steps == 0).sum())})"
-    else:
-        shown = "planned"
-    colours = plt.cm.Oranges(np.linspace(0.45, 1.0, max(len(starts), 1)))
-    for k, i in enumerate(starts):
-        plan_obs, _ = layout.unpack(plans[i])
-        ax.plot(
-            plan_obs[:, 0].numpy(),
-            plan_obs[:, 1].numpy(),
-            "--",
-            color=colours[k],
-            lw=1,
-            label=shown if k == 0 else None,
-        )
-    goal = rollout.get("desired_goal", None)
-    if goal is not None:
-        g = goal.reshape(-1, 2)[0].numpy()
-        ax.plot(*g, "*", color="tab:red", ms=15, label="goal")
-    ax.set_xlim(-cols / 2, cols / 2)
-    ax.set_ylim(-rows / 2, rows / 2)
-    ax.set_aspect("equal")
-    ax.legend(loc="upper right", fontsize=8)
-    ax.set_title(title)
-    path = _save(fig, path)
-    plt.close(fig)
-    return path
-
-
-def plot_inconsistency(
-    series: Mapping[str, Sequence[float]], path, *, title: str = "E_eval per step"
-) -> Path:
-    """E_eval over time for several variants (Fig. 3b), saved as an image."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6, 3.5))
-    for name, values in series.items():
-        ax.plot(np.asarray(values), label=name)
-    ax.set_xlabel("environment step")
-    ax.set_ylabel("‖s_plan − s_sim‖")
-    ax.set_title(title)
-    ax.legend()
-    path = _save(fig, path)
-    plt.close(fig)
-    return path

@@ -39,7 +39,6 @@ __all__ = [
     "LocomotionSimulator",
     "make_simulator",
     "check_plans",
-    "plot_plan_check",
 ]
 
 
@@ -285,29 +284,3 @@ def check_plans(
         out["success_rate"] = len(times) / len(episodes)
         out["mean_time_to_goal"] = float(np.mean(times)) if times else math.nan
     return out
-
-
-def plot_plan_check(checks: Mapping[str, Mapping[str, float]], path, *, title: str = "") -> object:
-    """Per variant: the simulator's inconsistency beside E under the VAEs (and wall crossings)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from torchrl_dadp.envs.evaluation import _save
-
-    names = list(checks)
-    panels = [("sim_e_normalized", "simulator E (normalized)")]
-    panels += [(k, f"E under the {k[6:]} VAE") for k in ("vae_e_forward", "vae_e_inverse")]
-    panels = [(k, label) for k, label in panels if all(k in checks[n] for n in names)]
-    if all("wall_crossing_share" in checks[n] for n in names):
-        panels.append(("wall_crossing_share", "planned segments crossing a wall"))
-    fig, axes = plt.subplots(1, len(panels), figsize=(3.2 * len(panels), 3.2), squeeze=False)
-    for ax, (key, label) in zip(axes[0], panels):
-        ax.bar(names, [checks[n][key] for n in names], color="tab:blue")
-        ax.set_title(label, fontsize=9)
-        ax.tick_params(axis="x", labelrotation=30, labelsize=8)
-    fig.suptitle(title)
-    path = _save(fig, path)
-    plt.close(fig)
-    return path

@@ -3,14 +3,25 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Literal
+from typing import Literal
 
 import torch
 
-if TYPE_CHECKING:  # the diffusion package imports this module: no import of it at load time
-    from torchrl_dadp.modules.diffusion.process import Inpainting
+__all__ = ["Inpainting", "TransitionLayout"]
 
-__all__ = ["TransitionLayout"]
+
+@dataclass
+class Inpainting:
+    """Conditioning by inpainting: ``x ← where(mask, values, x)`` (Diffuser's ``apply_conditioning``).
+
+    ``mask`` (bool) and ``values`` broadcast against ``[*batch, horizon, transition_dim]``.
+    """
+
+    mask: torch.Tensor
+    values: torch.Tensor
+
+    def apply(self, x: torch.Tensor) -> torch.Tensor:
+        return torch.where(self.mask, self.values.to(x.dtype), x)
 
 
 @dataclass(frozen=True)
@@ -160,6 +171,4 @@ class TransitionLayout:
                 values[..., start : start + k] = torch.where(
                     held[..., None], goal[..., None, :], values[..., start : start + k]
                 )
-        from torchrl_dadp.modules.diffusion.process import Inpainting
-
         return Inpainting(mask, values)

@@ -5,6 +5,6 @@ reads bundles) is the one the command runs: one ``PretrainedBundle`` class, and 
 about a module found in ``sys.modules`` before its execution.
 """
 
-from torchrl_dadp.pretrained import main
+from torchrl_dadp.pretrained.cli import main
 
 raise SystemExit(main())

@@ -410,7 +410,7 @@ def export_actors(run: str | os.PathLike, env_name: str, out_dir: str | os.PathL
     selection["env_name"] = env_name
     replay_path = run / "replay.hdf5"
     if replay_path.is_file():
-        from torchrl_dadp.data.offline import read_d4rl_hdf5
+        from torchrl_dadp.data.readers import read_d4rl_hdf5
 
         frames = int(selection["medium"]["frames"])
         replay = medium_replay_arrays(read_d4rl_hdf5(replay_path), frames)

@@ -32,6 +32,7 @@ import torch
 from torch import nn
 
 from torchrl_dadp.modules.diffusion.schedules import BETA_SCHEDULES
+from torchrl_dadp.modules.layout import Inpainting
 
 __all__ = [
     "DiffusionProcess",
@@ -177,8 +178,9 @@ class DiffusionProcess(nn.Module):
 
 
 @dataclass
-class _Step:
-    """One reverse step: mean, variance, predicted τ^0 and the Σ^i that scales guidance."""
+class ReverseStep:
+    """One reverse step of a sampler: the mean μ and variance of τ^{i-1}, the predicted τ̂^0 and
+    the Σ^i that scales guidance (Eq. 19: τ^{i-1} ~ N(μ + αΣ^i g, Σ^i))."""
 
     mean: torch.Tensor
     variance: torch.Tensor
@@ -198,7 +200,25 @@ def final_step_variance(process: DiffusionProcess, like: torch.Tensor) -> torch.
     return process.posterior_variance[index].expand_as(like)
 
 
-class DDPMSampler:
+class Sampler:
+    """A reverse chain over a trained :class:`DiffusionProcess`: :meth:`steps` lists its
+    ``(t, t_prev)`` pairs (``t_prev = -1``: the last), :meth:`step_from_x0` gives the
+    :class:`ReverseStep` for a predicted τ̂^0, and :meth:`step` the one for the denoiser's
+    output (τ̂^0 or ε̂, by the process's ``prediction_type``)."""
+
+    process: DiffusionProcess
+
+    def steps(self) -> list[tuple[int, int]]:
+        raise NotImplementedError
+
+    def step_from_x0(self, x0, x_t, t: torch.Tensor, t_prev: int) -> ReverseStep:
+        raise NotImplementedError
+
+    def step(self, model_output, x_t, t: torch.Tensor, t_prev: int) -> ReverseStep:
+        return self.step_from_x0(self.process.predict_start(x_t, t, model_output), x_t, t, t_prev)
+
+
+class DDPMSampler(Sampler):
     """Ancestral DDPM steps ``N-1, …, 0`` with the posterior variance (Diffuser's ``p_sample``).
 
     Σ^i is the posterior variance (``exp(posterior_log_variance_clipped)``);
@@ -212,17 +232,14 @@ class DDPMSampler:
         n = self.process.num_steps
         return [(i, i - 1) for i in range(n - 1, -1, -1)]
 
-    def step(self, model_output, x_t, t: torch.Tensor, t_prev: int) -> _Step:
-        return self.step_from_x0(self.process.predict_start(x_t, t, model_output), x_t, t, t_prev)
-
-    def step_from_x0(self, x0, x_t, t: torch.Tensor, t_prev: int) -> _Step:
+    def step_from_x0(self, x0, x_t, t: torch.Tensor, t_prev: int) -> ReverseStep:
         """The step's mean and variance for a given τ̂^0 (the posterior ``q(τ^{i-1} | τ^i, τ̂^0)``)."""
         mean, _, log_var = self.process.q_posterior(x0, x_t, t)
         variance = log_var.exp() if t_prev >= 0 else torch.zeros_like(log_var)
-        return _Step(mean, variance, x0, variance)
+        return ReverseStep(mean, variance, x0, variance)
 
 
-class DDIMSampler:
+class DDIMSampler(Sampler):
     """DDIM steps on an evenly spaced subsequence of the training steps.
 
     Args:
@@ -253,10 +270,7 @@ class DDIMSampler:
         ts = self.timesteps
         return [(t, ts[k + 1] if k + 1 < len(ts) else -1) for k, t in enumerate(ts)]
 
-    def step(self, model_output, x_t, t: torch.Tensor, t_prev: int) -> _Step:
-        return self.step_from_x0(self.process.predict_start(x_t, t, model_output), x_t, t, t_prev)
-
-    def step_from_x0(self, x0, x_t, t: torch.Tensor, t_prev: int) -> _Step:
+    def step_from_x0(self, x0, x_t, t: torch.Tensor, t_prev: int) -> ReverseStep:
         """The jump's mean and variance for a given τ̂^0 (ε̂ re-derived from it)."""
         p = self.process
         eps = p.predict_noise(x_t, t, x0)
@@ -271,21 +285,7 @@ class DDIMSampler:
         variance = self.eta**2 * full
         mean = ab_prev.sqrt() * x0 + (1 - ab_prev - variance).clamp_min(0).sqrt() * eps
         # guidance is scaled by the eta = 1 variance, so it still acts when eta = 0
-        return _Step(mean, variance, x0, full)
-
-
-@dataclass
-class Inpainting:
-    """Conditioning by inpainting: ``x ← where(mask, values, x)`` (Diffuser's ``apply_conditioning``).
-
-    ``mask`` (bool) and ``values`` broadcast against ``[*batch, horizon, transition_dim]``.
-    """
-
-    mask: torch.Tensor
-    values: torch.Tensor
-
-    def apply(self, x: torch.Tensor) -> torch.Tensor:
-        return torch.where(self.mask, self.values.to(x.dtype), x)
+        return ReverseStep(mean, variance, x0, full)
 
 
 @dataclass
@@ -325,7 +325,7 @@ MeanGuide = Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]
 
 def sample_loop(
     denoiser: Callable[[torch.Tensor, torch.Tensor], torch.Tensor],
-    sampler: DDPMSampler | DDIMSampler,
+    sampler: Sampler,
     shape: torch.Size | tuple[int, ...],
     *,
     conditioning: Inpainting | None = None,
