@@ -126,7 +126,7 @@ def test_no_import_runs_back_up_the_layers():
 # inside a subpackage, lowest first: the modules (or sub-packages) of each, by their name in it
 SUBLAYERS = {
     "torchrl_dadp.modules": [
-        {"layout"},  # the packing of transitions and its inpainting
+        {"layout", "defaults"},  # the packing of transitions and its inpainting; the defaults
         {"models"},  # tensor-only networks
         {"diffusion"},  # the diffusion process, samplers, the trajectory model
         {"guidance", "feasibility", "world_model"},

@@ -603,8 +603,8 @@ def test_plan_inconsistency_compares_each_step_with_its_planned_next_state():
 
 
 def test_one_set_of_planner_defaults():
-    """Every constructor that takes a planner setting defaults it as PlannerSpec does (the spec is
-    the one list of settings; the planner, its proposal, action rules and guide agree with it)."""
+    """Every constructor that takes a planner setting defaults it as PlannerSpec does: both read
+    ``torchrl_dadp.modules.defaults.PLANNER`` (a literal typed in one of them fails here)."""
     import dataclasses
     import inspect
 

@@ -24,6 +24,7 @@ from typing import Literal
 import torch
 from torch import nn
 
+from torchrl_dadp.modules.defaults import PLANNER
 from torchrl_dadp.modules.layout import TransitionLayout
 from torchrl_dadp.modules.models.dynamics_vae import ForwardDynamicsVAE, InverseDynamicsVAE
 
@@ -100,8 +101,8 @@ class ModelRollout(nn.Module):
         *,
         inverse_vae: InverseDynamicsVAE | None = None,
         mode: Literal["actions", "track"] = "actions",
-        steps: int = 1,
-        mix: float = 1.0,
+        steps: int = PLANNER.rollout_steps,
+        mix: float = PLANNER.rollout_mix,
         action_low: torch.Tensor | float | None = None,
         action_high: torch.Tensor | float | None = None,
     ):
@@ -174,11 +175,11 @@ class ConsistencyProjection(nn.Module):
         *,
         forward_energy: nn.Module | None = None,
         inverse_energy: nn.Module | None = None,
-        beta_forward: float = 1.0,
+        beta_forward: float = PLANNER.projection_beta,
         beta_inverse: float = 0.0,
         steps: int = 20,
-        lr: float = 0.05,
-        proximity: float = 0.0,
+        lr: float = PLANNER.projection_lr,
+        proximity: float = PLANNER.projection_proximity,
         frozen: torch.Tensor | None = None,
     ):
         super().__init__()

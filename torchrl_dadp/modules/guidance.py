@@ -32,6 +32,7 @@ from typing import Literal
 import torch
 from torch import nn
 
+from torchrl_dadp.modules.defaults import PLANNER
 from torchrl_dadp.modules.diffusion.process import StepContext
 from torchrl_dadp.modules.layout import TransitionLayout
 from torchrl_dadp.modules.models.dynamics_vae import DynamicsVAE
@@ -197,17 +198,17 @@ class DADPGuide(nn.Module):
         return_predictor: ReturnPredictor | None = None,
         forward_energy: DynamicsEnergy | None = None,
         inverse_energy: DynamicsEnergy | None = None,
-        alpha: float = 1.0,
-        lam: float = 0.0,
+        alpha: float = PLANNER.alpha,
+        lam: float = PLANNER.lam,
         beta_forward: float = 0.0,
         beta_inverse: float = 0.0,
-        compile: bool | dict = False,
-        schedule: Literal["paper", "gated", "bounded"] = "paper",
+        compile: bool | dict = PLANNER.compile,
+        schedule: Literal["paper", "gated", "bounded"] = PLANNER.schedule,
         gate_steps: int | None = None,
         max_variance: float | None = None,
-        target: Literal["mean", "x0", "x0-denoiser"] = "mean",
-        n_guide_steps: int = 1,
-        final_step: Literal["zero", "clipped"] = "zero",
+        target: Literal["mean", "x0", "x0-denoiser"] = PLANNER.guide_target,
+        n_guide_steps: int = PLANNER.n_guide_steps,
+        final_step: Literal["zero", "clipped"] = PLANNER.final_step,
         max_shift: float | None = None,
     ):
         super().__init__()
@@ -520,12 +521,12 @@ def make_guide(
     forward_energy: DynamicsEnergy | None = None,
     inverse_energy: DynamicsEnergy | None = None,
     process=None,
-    alpha: float = 1.0,
-    lam: float = 0.0,
-    beta: float = 0.1,
+    alpha: float = PLANNER.alpha,
+    lam: float = PLANNER.lam,
+    beta: float = PLANNER.beta,
     beta_forward: float | None = None,
     beta_inverse: float | None = None,
-    compile: bool | dict = False,
+    compile: bool | dict = PLANNER.compile,
     guide_options: dict | None = None,
     **diffuser_kwargs,
 ) -> tuple[DADPGuide | None, DiffuserValueGuide | None]:

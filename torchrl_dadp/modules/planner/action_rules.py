@@ -20,6 +20,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from torchrl_dadp.modules.defaults import PLANNER
 from torchrl_dadp.modules.layout import TransitionLayout
 from torchrl_dadp.normalization import as_normalization
 
@@ -108,8 +109,8 @@ class FollowPath(_PositionVelocity):
         self,
         layout: TransitionLayout,
         *,
-        gains: tuple[float, float] = (10.0, 1.0),
-        lookahead: float = 0.25,
+        gains: tuple[float, float] = PLANNER.follow_gains,
+        lookahead: float = PLANNER.lookahead,
     ):
         super().__init__(layout)
         if lookahead < 0:
@@ -171,7 +172,7 @@ class InverseDynamicsActions(ActionRule):
         layout: TransitionLayout,
         *,
         normalization=None,
-        index: str = "step",
+        index: str = PLANNER.inverse_index,
         steps_ahead: int = 1,
     ):
         super().__init__(layout)
@@ -207,10 +208,10 @@ def make_action_rule(
     mode: str | ActionRule,
     layout: TransitionLayout,
     *,
-    follow_gains: tuple[float, float] = (10.0, 1.0),
-    lookahead: float = 0.25,
+    follow_gains: tuple[float, float] = PLANNER.follow_gains,
+    lookahead: float = PLANNER.lookahead,
     inverse_vae=None,
-    inverse_index: str = "step",
+    inverse_index: str = PLANNER.inverse_index,
     normalization=None,
 ) -> ActionRule:
     """The rule an ``action_mode`` names (``"plan"``, ``"track"``, ``"follow"``, ``"inverse"``),

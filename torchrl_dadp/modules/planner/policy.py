@@ -38,6 +38,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
 
+from torchrl_dadp.modules.defaults import PLANNER
 from torchrl_dadp.modules.planner.action_rules import ActionRule, make_action_rule
 from torchrl_dadp.modules.planner.proposal import PlanProposal
 
@@ -89,8 +90,8 @@ class DADPPlanner(TensorDictModuleBase):
         self,
         proposal,
         *,
-        action_mode: str | ActionRule = "plan",
-        replan_every: int | None = 1,
+        action_mode: str | ActionRule = PLANNER.action_mode,
+        replan_every: int | None = PLANNER.replan_every,
         goal_key: NestedKey | None = None,
         action_spec=None,
         action_low: float | torch.Tensor = -1.0,

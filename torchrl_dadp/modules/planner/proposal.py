@@ -15,6 +15,7 @@ import torch
 from torch import nn
 from torchrl.envs.utils import ExplorationType, exploration_type
 
+from torchrl_dadp.modules.defaults import PLANNER
 from torchrl_dadp.modules.diffusion.model import TrajectoryDiffusion
 from torchrl_dadp.normalization import as_normalization
 
@@ -87,15 +88,15 @@ class PlanProposal(nn.Module):
         pre_guide=None,
         return_predictor=None,
         ranker=None,
-        num_candidates: int = 1,
+        num_candidates: int = PLANNER.num_candidates,
         x0_hook=None,
         refine=None,
         warm_start: int | None = None,
         normalization=None,
-        sampler: str = "ddpm",
+        sampler: str = PLANNER.sampler,
         num_sample_steps: int | None = None,
-        eta: float = 0.0,
-        seed: int = 0,
+        eta: float = PLANNER.eta,
+        seed: int = PLANNER.seed,
         goal_speed: float | None = None,
         goal_hold: float | None = None,
         goal_arrival: float | None = None,

@@ -12,6 +12,7 @@ import dataclasses
 import math
 
 from torchrl_dadp._checks import is_count, is_finite_non_negative
+from torchrl_dadp.modules.defaults import PLANNER
 from torchrl_dadp.modules.guidance import SCHEDULES, TARGETS
 from torchrl_dadp.modules.planner.action_rules import ACTION_MODES
 
@@ -69,41 +70,41 @@ class PlannerSpec:
 
     horizon: int
     goal_key: str | None = None
-    num_candidates: int = 1
-    replan_every: int | None = 1
-    action_mode: str = "plan"
-    follow_gains: tuple[float, float] = (10.0, 1.0)
-    lookahead: float = 0.25
+    num_candidates: int = PLANNER.num_candidates
+    replan_every: int | None = PLANNER.replan_every
+    action_mode: str = PLANNER.action_mode
+    follow_gains: tuple[float, float] = PLANNER.follow_gains
+    lookahead: float = PLANNER.lookahead
     warm_start: int | None = None
-    sampler: str = "ddpm"
+    sampler: str = PLANNER.sampler
     num_sample_steps: int | None = None
-    eta: float = 0.0
-    seed: int = 0
-    alpha: float = 1.0
-    lam: float = 0.0
-    beta: float = 0.1
+    eta: float = PLANNER.eta
+    seed: int = PLANNER.seed
+    alpha: float = PLANNER.alpha
+    lam: float = PLANNER.lam
+    beta: float = PLANNER.beta
     beta_forward: float | None = None
     beta_inverse: float | None = None
     energy_dtype: str | None = None
-    compile: bool = False
+    compile: bool = PLANNER.compile
     # alignment options beyond Eq. 19 (docs/alignment.md); the defaults are the paper's planner
-    schedule: str = "paper"
+    schedule: str = PLANNER.schedule
     gate_steps: int | None = None
     max_variance: float | None = None
-    guide_target: str = "mean"
-    n_guide_steps: int = 1
-    final_step: str = "zero"
+    guide_target: str = PLANNER.guide_target
+    n_guide_steps: int = PLANNER.n_guide_steps
+    final_step: str = PLANNER.final_step
     max_shift: float | None = None
     rollout: str | None = None
-    rollout_steps: int = 1
-    rollout_mix: float = 1.0
+    rollout_steps: int = PLANNER.rollout_steps
+    rollout_mix: float = PLANNER.rollout_mix
     projection_steps: int = 0
-    projection_lr: float = 0.05
-    projection_beta: float = 1.0
-    projection_proximity: float = 0.0
+    projection_lr: float = PLANNER.projection_lr
+    projection_beta: float = PLANNER.projection_beta
+    projection_proximity: float = PLANNER.projection_proximity
     projection_hold: str | None = None
-    ranking: str = "return"
-    inverse_index: str = "step"
+    ranking: str = PLANNER.ranking
+    inverse_index: str = PLANNER.inverse_index
     goal_speed: float | None = None
     goal_hold: float | None = None
     goal_arrival: float | None = None
