@@ -118,6 +118,11 @@ def compose(app: str, overrides: list[str], env: dict, hydra: bool = False):
     from hydra import initialize_config_dir
     from hydra.core.hydra_config import HydraConfig
 
+    if Path(app).parent.name == "dadp":  # its planner sections: a structured config it registers
+        sys.path.insert(0, str(ROOT / "examples" / "dadp"))
+        import utils
+
+        utils.register_planner_schema()
     saved = dict(os.environ)
     os.environ.update(env)
     try:

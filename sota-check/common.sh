@@ -175,6 +175,10 @@ from pathlib import Path
 
 from hydra import compose, initialize_config_dir
 
+sys.path.insert(0, "examples/dadp")
+import utils  # noqa: E402
+
+utils.register_planner_schema()  # the planner sections' structured config, as the app does
 with initialize_config_dir(str(Path("examples/dadp").resolve()), version_base="1.3"):
     print(compose("config", overrides=[f"preset={sys.argv[1]}", f"task={sys.argv[2]}"]).eval.episodes)
 EOF

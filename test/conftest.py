@@ -59,6 +59,8 @@ def example_config(example: str, overrides=()):
     the app receives, in process)."""
     from hydra import compose, initialize_config_dir
 
+    if example == "dadp":  # its planner sections are a structured config the app registers
+        example_utils("dadp").register_planner_schema()
     path = Path(__file__).resolve().parents[1] / "examples" / example
     with initialize_config_dir(str(path), version_base="1.3"):
         return compose("config", overrides=list(overrides))

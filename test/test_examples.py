@@ -659,6 +659,46 @@ def test_dadp_presets_override_the_task():
     assert smoke.data.level == "random"
 
 
+def test_dadp_planner_sections_are_the_planner_spec():
+    """``planner:``, ``guidance:`` and ``alignment:`` are a structured config of PlannerSpec's
+    fields at their defaults: every field in exactly one section (or read from data / env / eval),
+    each settable without "+", an unknown name refused before the app runs."""
+    import dataclasses
+
+    from hydra.core.config_store import ConfigStore
+    from hydra.errors import ConfigCompositionException
+    from torchrl_dadp.modules import PlannerSpec
+
+    utils = example_utils("dadp")
+    defaults = {f.name: f.default for f in dataclasses.fields(PlannerSpec)}
+    sections = utils.PLANNER_SECTIONS
+    listed = [key for keys in sections.values() for key in keys]
+    assert len(listed) == len(set(listed))
+    assert set(defaults) - set(listed) == {"horizon", "goal_key", "seed"}
+    utils.register_planner_schema()
+    schema = ConfigStore.instance().repo[f"{utils.PLANNER_SCHEMA}.yaml"].node
+    for section, keys in sections.items():
+        assert list(schema[section]) == list(keys), section
+        for key in keys:
+            expected = defaults[key]
+            expected = list(expected) if isinstance(expected, tuple) else expected
+            assert schema[section][key] == expected, f"{section}.{key}"
+    # task/maze2d-umaze.yaml's planner settings (preset=paper adds none); the rest are the spec's
+    spec = utils.make_planner_spec(_compose(["task=maze2d-umaze", "preset=paper"]))
+    task = dict(alpha=1.0, lam=0.0, beta=0.1, action_mode="track", replan_every=None)
+    assert spec == PlannerSpec(
+        horizon=128, goal_key="desired_goal", seed=spec.seed, num_candidates=1, **task
+    )
+    changed = _compose(["guidance.beta_forward=0.25", "alignment.rollout_steps=3"])
+    assert utils.make_planner_spec(changed).beta_forward == 0.25
+    assert utils.make_planner_spec(changed).rollout_steps == 3
+    with pytest.raises(ConfigCompositionException, match="planner.replan_evry"):
+        _compose(["planner.replan_evry=2"])
+    # forced in with "+", a name the spec lacks fails when the app reads its settings
+    with pytest.raises(ValueError, match=r"unknown entries \['bta'\]; expected names from"):
+        utils.make_planner_spec(_compose(["+guidance.bta=1"]))
+
+
 @pytest.mark.parametrize("algo", ["iql", "cql", "td3bc", "bc", "mppi"])
 def test_offline_baselines_share_the_dadp_data(tmp_path, algo):
     cache = tmp_path / "cache"

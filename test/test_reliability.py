@@ -186,15 +186,12 @@ def test_two_processes_asking_for_one_uncached_dataset_both_get_it(tmp_path):
 def test_dadp_app_refuses_a_stage_trained_with_other_settings(tmp_path):
     # a finished stage is skipped: its checkpoint must match the config, or a changed
     # prediction type (or architecture) would be ignored silently
-    from hydra import compose, initialize_config_dir
-
     from torchrl_dadp.checkpoints import save_diffusion_checkpoint
     from torchrl_dadp.modules import TransitionLayout
 
     utils = example_utils("dadp")
     overrides = ["preset=smoke", f"data.cache={tmp_path / 'cache'}"]
-    with initialize_config_dir(str(ROOT / "examples" / "dadp"), version_base="1.3"):
-        cfg = compose("config", overrides=[*overrides, "diffusion.prediction_type=epsilon"])
+    cfg = example_config("dadp", [*overrides, "diffusion.prediction_type=epsilon"])
     run = tmp_path / "run"
     (run / "checkpoints").mkdir(parents=True)
     old = run / "checkpoints" / "diffusion.pt"
@@ -301,14 +298,11 @@ def test_stages_trained_on_other_data_are_refused(tmp_path, monkeypatch):
 def test_leftover_trainer_state_is_checked_before_any_training(tmp_path):
     """An interrupted stage's trainer state from other settings: one error line naming the folder
     and the differing settings, before any stage trains; state without a record is refused too."""
-    from hydra import compose, initialize_config_dir
-
     from torchrl_dadp.trainers.resume import _write_record
 
     utils = example_utils("dadp")
     overrides = ["preset=smoke", f"data.cache={tmp_path / 'cache'}"]
-    with initialize_config_dir(str(ROOT / "examples" / "dadp"), version_base="1.3"):
-        cfg = compose("config", overrides=[*overrides, "diffusion.dim=16"])
+    cfg = example_config("dadp", [*overrides, "diffusion.dim=16"])
     run = tmp_path / "run"
     state = run / "checkpoints" / "diffusion_trainer"
     state.mkdir(parents=True)

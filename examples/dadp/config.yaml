@@ -4,6 +4,7 @@
 # (cpu: 2-core sizes, paper: the task's values, smoke: seconds) < preset_task/<preset>_<task>
 # (a task tuned by measurement for a preset, when there is one).
 defaults:
+  - planner_schema      # planner:, guidance:, alignment: every PlannerSpec field at its default
   - _self_
   - task: maze2d-umaze
   - preset: cpu
@@ -74,55 +75,26 @@ dynamics:
   validation_fraction: 0.1    # the last 10 % of the transitions held out (App. C.3)
   validation_interval: 1000   # updates between held-out evaluations; the best VAE is kept
 
-guidance:
-  alpha: 1.0
-  lam: 0.0
-  beta: 0.1
-  beta_forward: null    # per-variant β (null: beta)
-  beta_inverse: null
-  compile: false        # torch.compile the guidance gradient (pays off at batch 1 on CPU; compiling takes minutes)
-  energy_dtype: null    # bfloat16: the alignment's VAE MLPs in bfloat16 (faster at 64 candidates on AMX CPUs)
-
-# Options of the aligned variants beyond the paper's Eq. 19 (the defaults are the paper's planner;
-# docs/alignment.md measures each). "diffuser" never uses them: it stays the ablation.
-alignment:
-  schedule: paper       # paper (alpha Sigma^i) | gated (the last gate_steps steps) | bounded (Sigma capped)
-  gate_steps: null
-  max_variance: null
-  guide_target: mean    # mean (Algorithm 1) | x0 (the predicted clean plan) | x0-denoiser (through the denoiser)
-  n_guide_steps: 1      # gradient steps per denoising step
-  final_step: zero      # zero (the last step unguided) | clipped (guided with Sigma of step 1)
-  max_shift: null       # a bound on each entry of one guided step alpha Sigma^i g (normalized units)
-  rollout: null         # null | actions | track: tau^0's states replaced by a rollout through M_f
-  rollout_steps: 1      #   at the last rollout_steps diffusion steps
-  rollout_mix: 1.0
-  projection_steps: 0   # >0: gradient steps of E on the finished plan (lr, weight, proximity, hold)
-  projection_lr: 0.05
-  projection_beta: 1.0
-  projection_proximity: 0.0
-  projection_hold: null # null | positions
-  ranking: return       # return (J) | rollout (a rollout of each candidate's actions through M_f)
+# The planner's settings: planner:, guidance: and alignment: hold every field of
+# torchrl_dadp.modules.PlannerSpec under its own name, at the spec's default (the structured config
+# "planner_schema", registered by the app), so any of them can be set without "+", e.g.
+#   planner.goal_hold=0.5  guidance.beta_forward=0.5  alignment.projection_steps=50
+# A task file sets what its task needs (action_mode, replan_every, num_candidates, alpha, lam,
+# beta); the settings and their ranges are documented in PlannerSpec.
+#   guidance:  alpha (α), lam (λ), beta (β), beta_forward / beta_inverse (per-variant β; null: beta),
+#              compile (torch.compile the guidance gradient), energy_dtype (bfloat16: the VAE MLPs)
+#   alignment: the aligned variants' options beyond Eq. 19 (docs/alignment.md): schedule, gate_steps,
+#              max_variance, guide_target, n_guide_steps, final_step, max_shift, rollout (+ _steps,
+#              _mix), projection_steps (+ _lr, _beta, _proximity, _hold), ranking; "diffuser" never
+#              uses them: it stays the ablation
+#   planner:   num_candidates, replan_every (null: once per episode), action_mode (plan | track |
+#              follow | inverse), follow_gains, lookahead, warm_start, inverse_index, goal_speed,
+#              goal_hold, goal_arrival (goal-aware replanning), sampler, num_sample_steps, eta
 
 # Named planners evaluated beside eval.variants when listed there: name -> {variant, PlannerSpec
 # changes}; load_planner(run, name) rebuilds them. On the command line:
 #   +planners.dadp-f-track="{variant: dadp-f, rollout: track}" eval.variants=[diffuser,dadp-f,dadp-f-track]
 planners: {}
-
-planner:
-  num_candidates: 1     # ranked by J: tasks without a return model plan one
-  replan_every: null    # null: plan once per episode (Diffuser's Maze2D protocol)
-  action_mode: track    # plan | track | follow | inverse (a = M_i(reached state, planned next state))
-  follow_gains: [10.0, 1.0]   # follow: PD gains (the Maze2D data controller's)
-  lookahead: 0.25       # follow: distance to the followed plan point
-  warm_start: null      # replanning from the previous plan re-noised to this step (null: from noise)
-  inverse_index: step   # inverse: step (the next planned state) | nearest (after the one nearest the agent)
-  goal_speed: null      # goal-aware replanning: the goal inpainted at min(H-1, distance / goal_speed)
-                        # and held (raw units per step; null: at s_{H-1}, the paper's)
-  goal_hold: null       # within this distance of the goal, every plan holds at the goal (null: never)
-  goal_arrival: null    # warm-started replans: the goal inpainted where the previous plan comes
-                        # within this distance of it (no sooner than goal_speed allows; null: never)
-  sampler: ddpm
-  num_sample_steps: null
 
 eval:
   episodes: 20

@@ -34,6 +34,10 @@ sys.path.append(EXAMPLES)
 import apps  # noqa: E402
 
 apps.read_deterministic_flag()  # before torch's libraries choose their CPU kernels
+sys.path.insert(0, APP_DIR)
+import utils  # noqa: E402
+
+utils.register_planner_schema()  # config.yaml's planner_schema, before Hydra composes
 
 import json
 import logging

@@ -486,8 +486,75 @@ def named_planners(cfg, spec: PlannerSpec | None = None) -> dict:
     return check_named_planners(make_planner_spec(cfg) if spec is None else spec, entries)
 
 
-# the config's sections that hold PlannerSpec fields, each under its own name
-PLANNER_SECTIONS = ("planner", "guidance", "alignment")
+# the config's sections that hold PlannerSpec fields, each under its own name (the spec's other
+# fields come from data.horizon, env.kind and eval.seed)
+PLANNER_SECTIONS = {
+    "planner": (
+        "num_candidates",
+        "replan_every",
+        "action_mode",
+        "follow_gains",
+        "lookahead",
+        "warm_start",
+        "inverse_index",
+        "goal_speed",
+        "goal_hold",
+        "goal_arrival",
+        "sampler",
+        "num_sample_steps",
+        "eta",
+    ),
+    "guidance": ("alpha", "lam", "beta", "beta_forward", "beta_inverse", "compile", "energy_dtype"),
+    # the options of the aligned variants beyond Eq. 19 (docs/alignment.md); "diffuser" never
+    # uses them: it stays the ablation
+    "alignment": (
+        "schedule",
+        "gate_steps",
+        "max_variance",
+        "guide_target",
+        "n_guide_steps",
+        "final_step",
+        "max_shift",
+        "rollout",
+        "rollout_steps",
+        "rollout_mix",
+        "projection_steps",
+        "projection_lr",
+        "projection_beta",
+        "projection_proximity",
+        "projection_hold",
+        "ranking",
+    ),
+}
+PLANNER_SCHEMA = "planner_schema"
+
+
+def register_planner_schema() -> None:
+    """The ``planner:``, ``guidance:`` and ``alignment:`` sections as a Hydra structured config
+    of :class:`PlannerSpec`'s fields and defaults (``config.yaml``'s defaults list names it), so
+    that every setting can be overridden by name and a config file lists only what it changes.
+    Values are not retyped (``Any``): :class:`PlannerSpec` checks them."""
+    import dataclasses
+    from typing import Any
+
+    from hydra.core.config_store import ConfigStore
+
+    defaults = {f.name: f.default for f in dataclasses.fields(PlannerSpec)}
+
+    def entry(name):
+        value = defaults[name]
+        if isinstance(value, tuple):
+            return dataclasses.field(default_factory=lambda v=value: list(v))
+        return dataclasses.field(default=value)
+
+    # a dict of structured sections (not one dataclass), so the rest of config.yaml stays open
+    schema = {
+        section: dataclasses.make_dataclass(
+            f"{section.title()}Config", [(key, Any, entry(key)) for key in keys]
+        )
+        for section, keys in PLANNER_SECTIONS.items()
+    }
+    ConfigStore.instance().store(name=PLANNER_SCHEMA, node=schema)
 
 
 def make_planner_spec(cfg) -> PlannerSpec:
