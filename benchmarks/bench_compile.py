@@ -97,7 +97,9 @@ def main() -> None:
                 model.eval(), horizon=32, guide=guide, return_predictor=J, num_candidates=batch
             ).to(device)
             obs = torch.randn(1, 11, device=device)
-            first, median = timed(lambda p=planner, o=obs: p.proposal(o, None), device, args.repeats)
+            first, median = timed(
+                lambda p=planner, o=obs: p.proposal(o, None), device, args.repeats
+            )
             row.append(median)
             first_total += first
         if mode == "frozen":  # frozen weights cannot be trained: time the step with a fresh model

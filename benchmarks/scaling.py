@@ -341,7 +341,11 @@ def report(paths, out: Path, kind: str = "report", against: int | None = None) -
                         m, se = _paired(r, ref)
                         paired = f"{m:+.1f} ± {se:.1f}"
                     aware = ""  # a goal-aware row against the same rule without it
-                    plain = name.rsplit("-", 1)[0] if name.endswith(("-hold", "-place", "-arrive")) else None
+                    plain = (
+                        name.rsplit("-", 1)[0]
+                        if name.endswith(("-hold", "-place", "-arrive"))
+                        else None
+                    )
                     if plain in rows:
                         m, se = _paired(r, rows[plain])
                         aware = f"{m:+.1f} ± {se:.1f}"

@@ -105,7 +105,9 @@ def test_gated_schedule_acts_at_the_last_steps_only():
 
 
 def test_bounded_schedule_caps_the_variance():
-    guide = DADPGuide(forward_energy=Quadratic(), beta_forward=1.0, schedule="bounded", max_variance=0.05)
+    guide = DADPGuide(
+        forward_energy=Quadratic(), beta_forward=1.0, schedule="bounded", max_variance=0.05
+    )
     mu = torch.randn(2, 5, 4)
     # Σ = 0.8 would overshoot (1 − 2·0.8 < 0); capped at 0.05 the step contracts by 0.9
     torch.testing.assert_close(
@@ -180,7 +182,11 @@ def test_curvature_and_the_stable_bound():
     assert stable_max_variance(Quadratic(), x, beta=0.5, alpha=2.0) == pytest.approx(0.5)
     # at that bound a guided step on E lands on its minimum: no overshoot
     guide = DADPGuide(
-        forward_energy=Quadratic(), beta_forward=0.5, alpha=2.0, schedule="bounded", max_variance=0.5
+        forward_energy=Quadratic(),
+        beta_forward=0.5,
+        alpha=2.0,
+        schedule="bounded",
+        max_variance=0.5,
     )
     torch.testing.assert_close(
         guide(x, torch.ones(3, 1, 1), torch.tensor([5, 5, 5])), torch.zeros_like(x)
@@ -411,7 +417,10 @@ def test_guided_step_bound_from_the_config_and_old_planner_files():
     model, vaes = _trained_parts()
     old = PlannerSpec(horizon=8).to_dict()
     del old["max_shift"]
-    assert make_planner(PlannerSpec.from_dict(old), "dadp-i", model, {}, vaes=vaes).guide.max_shift is None
+    assert (
+        make_planner(PlannerSpec.from_dict(old), "dadp-i", model, {}, vaes=vaes).guide.max_shift
+        is None
+    )
     cfg = {
         "data": {"horizon": 8},
         "env": {"kind": "locomotion"},
@@ -491,8 +500,8 @@ def test_spec_builds_the_options_for_aligned_variants_only():
     assert isinstance(aligned.proposal.ranker, RolloutRanker)
     assert aligned.proposal.num_candidates == 3  # ranked by the rollout, though there is no J
     assert isinstance(aligned.action_rule, InverseDynamicsActions)
-    plain = make_planner(spec,
-        "diffuser", model, {}, vaes=vaes
+    plain = make_planner(
+        spec, "diffuser", model, {}, vaes=vaes
     )  # the ablation: same execution, no alignment
     assert (
         plain.proposal.x0_hook is None
@@ -501,7 +510,10 @@ def test_spec_builds_the_options_for_aligned_variants_only():
     )
     assert isinstance(plain.action_rule, InverseDynamicsActions)
     inverse_only = make_planner(spec.replace(rollout=None), "dadp-i", model, {}, vaes=vaes)
-    assert inverse_only.proposal.refine.beta_inverse == 1.0 and inverse_only.proposal.refine.beta_forward == 0.0
+    assert (
+        inverse_only.proposal.refine.beta_inverse == 1.0
+        and inverse_only.proposal.refine.beta_forward == 0.0
+    )
     torch.manual_seed(0)
     out = aligned(__import__("tensordict").TensorDict({"observation": torch.zeros(2, 4)}, [2]))
     assert torch.isfinite(out["action"]).all()
@@ -526,7 +538,10 @@ def test_spec_options_fail_clearly(changes, vaes, match):
 @pytest.mark.parametrize(
     "changes, match",
     [
-        ({"projection_hold": "velocities"}, r"projection_hold='velocities': expected one of \[None, 'positions'\]"),
+        (
+            {"projection_hold": "velocities"},
+            r"projection_hold='velocities': expected one of \[None, 'positions'\]",
+        ),
         ({"ranking": "value"}, r"ranking='value': expected one of \['return', 'rollout'\]"),
         ({"schedule": "gated"}, r"schedule='gated' needs gate_steps"),
         ({"guide_target": "x1"}, r"guide_target='x1': expected one of"),

@@ -549,7 +549,9 @@ def _check_loaded_planner(run, record):
             assert planner.horizon == cfg.data.horizon
             assert planner.replan_every == cfg.planner.replan_every
             assert planner.action_mode == cfg.planner.action_mode
-            assert (planner.guide is not None and planner.guide.beta_forward > 0) == (variant == "dadp-f")
+            assert (planner.guide is not None and planner.guide.beta_forward > 0) == (
+                variant == "dadp-f"
+            )
             torch.manual_seed(cfg.eval.seed)  # the app's common random numbers
             summary, _ = evaluate_batched(
                 functools.partial(task.make_env, None),
@@ -667,6 +669,7 @@ def test_dadp_planner_sections_are_the_planner_spec():
 
     from hydra.core.config_store import ConfigStore
     from hydra.errors import ConfigCompositionException
+
     from torchrl_dadp.modules import PlannerSpec
 
     utils = example_utils("dadp")

@@ -191,7 +191,9 @@ def test_every_loss_names_a_missing_key_and_lists_the_mask_it_reads():
             ReturnPredictor(6, 8, dim=8, dim_mults=(1, 4)), DiffusionProcess(num_steps=3), layout
         ),
         "DynamicsVAELoss": DynamicsVAELoss(ForwardDynamicsVAE(4, 2, hidden_dim=8, latent_dim=2)),
-        "DADPGuidanceLoss": DADPGuidanceLoss(DADPGuide(forward_energy=energy, beta_forward=0.1), layout),
+        "DADPGuidanceLoss": DADPGuidanceLoss(
+            DADPGuide(forward_energy=energy, beta_forward=0.1), layout
+        ),
     }
     batch = TensorDict({"obs": torch.zeros(2, 8, 4)}, [2, 8])
     for name, loss in losses.items():

@@ -49,7 +49,12 @@ def test_gradient_matches_finite_differences():
     fwd, inv = _energies(torch.float64)
     J = ReturnPredictor(6, 8, dim=8, dim_mults=(1, 4)).double()
     guide = DADPGuide(
-        return_predictor=J, forward_energy=fwd, inverse_energy=inv, lam=0.9, beta_forward=0.3, beta_inverse=0.2
+        return_predictor=J,
+        forward_energy=fwd,
+        inverse_energy=inv,
+        lam=0.9,
+        beta_forward=0.3,
+        beta_inverse=0.2,
     )
     mu = torch.randn(2, 8, 6, dtype=torch.float64)
     t = torch.tensor([4, 4])
@@ -239,7 +244,12 @@ def test_guidance_loss_parts_closed_form():
     fwd, inv = _energies()
     J = ReturnPredictor(6, 8, dim=8, dim_mults=(1, 4))
     guide = DADPGuide(
-        return_predictor=J, forward_energy=fwd, inverse_energy=inv, lam=0.8, beta_forward=0.3, beta_inverse=0.2
+        return_predictor=J,
+        forward_energy=fwd,
+        inverse_energy=inv,
+        lam=0.8,
+        beta_forward=0.3,
+        beta_inverse=0.2,
     )
     loss = DADPGuidanceLoss(guide, LAYOUT)
     x = torch.randn(5, 8, 6)
@@ -331,7 +341,12 @@ def test_compiled_guide_gradient_equals_eager():
     torch.manual_seed(2)
     J = ReturnPredictor(6, 8, dim=8, dim_mults=(1, 4))
     kwargs = dict(
-        return_predictor=J, forward_energy=fwd, inverse_energy=inv, lam=0.7, beta_forward=0.3, beta_inverse=0.2
+        return_predictor=J,
+        forward_energy=fwd,
+        inverse_energy=inv,
+        lam=0.7,
+        beta_forward=0.3,
+        beta_inverse=0.2,
     )
     eager, compiled = DADPGuide(**kwargs), DADPGuide(**kwargs, compile=True)
     mu, t = torch.randn(3, 8, 6), torch.tensor([4, 4, 4])

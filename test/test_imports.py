@@ -18,7 +18,17 @@ ROOT = Path(__file__).resolve().parents[1] / "torchrl_dadp"
 
 # lowest first: each may import only from its own layer and those before it
 LAYERS = [
-    {"_version", "_kernels", "_checks", "files", "mazes", "normalization", "scores", "runtime", "loggers"},
+    {
+        "_version",
+        "_kernels",
+        "_checks",
+        "files",
+        "mazes",
+        "normalization",
+        "scores",
+        "runtime",
+        "loggers",
+    },
     {"modules"},
     {"objectives", "envs"},
     {"data"},
@@ -140,7 +150,13 @@ SUBLAYERS = {
         {"factory"},
         {""},
     ],
-    "torchrl_dadp.pretrained": [{"codec", "digests"}, {"bundle"}, {"export"}, {"cli"}, {"", "__main__"}],
+    "torchrl_dadp.pretrained": [
+        {"codec", "digests"},
+        {"bundle"},
+        {"export"},
+        {"cli"},
+        {"", "__main__"},
+    ],
     "torchrl_dadp.data": [
         {"errors", "episodes", "returns", "windows", "formats"},
         {"readers"},

@@ -180,7 +180,9 @@ class TestDiffusionProcess:
         if prediction_type == "sample":
             from torchrl_dadp.modules import sample_loop
 
-            final = sample_loop(lambda x, t: torch.full_like(x, 3.0), DDPMSampler(clipped), (2, 4, 2))
+            final = sample_loop(
+                lambda x, t: torch.full_like(x, 3.0), DDPMSampler(clipped), (2, 4, 2)
+            )
             torch.testing.assert_close(final.trajectory, torch.full((2, 4, 2), 0.5))
             final = sample_loop(lambda x, t: torch.full_like(x, 3.0), DDPMSampler(free), (2, 4, 2))
             torch.testing.assert_close(final.trajectory, torch.full((2, 4, 2), 3.0))
@@ -679,6 +681,7 @@ class TestTrainedDynamics:
             assert action.abs().max() <= 1.0, name
             cosine = torch.nn.functional.cosine_similarity(action, west, dim=0)
             assert cosine > 0.7, (name, action)  # heads towards the goal, not just west-ish
+
             # and in the model the planned action brings the point nearer than doing nothing
             # or than the opposite action, over the planning horizon
             def distance_after(a):

@@ -766,7 +766,9 @@ def test_dadp_fi_through_the_spec_guides_with_both_energies():
         "inverse": InverseDynamicsVAE(4, 2, hidden_dim=32, latent_dim=8),
     }
     spec = PlannerSpec(horizon=8, beta_forward=0.3, beta_inverse=0.2, alpha=1.0)
-    planners = {v: make_planner(spec, v, model, None, vaes=vaes) for v in ("dadp-f", "dadp-i", "dadp-fi")}
+    planners = {
+        v: make_planner(spec, v, model, None, vaes=vaes) for v in ("dadp-f", "dadp-i", "dadp-fi")
+    }
     guide = planners["dadp-fi"].guide
     assert guide.forward_energy is not None and guide.inverse_energy is not None
     assert (guide.beta_forward, guide.beta_inverse) == (0.3, 0.2)

@@ -133,7 +133,11 @@ def test_float32_bundle_plans_exactly_as_the_run_folder(run, tmp_path):
     assert bundle.card["data"] == "toy" and sorted(bundle.planners) == ["", "fast"]
     assert bundle.code_version == __import__("torchrl_dadp").__version__
     assert set(bundle.architecture) == {"diffusion", "return", "forward", "inverse"}
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["b.pt", "b.pt.sha256", "run"]  # no temporary left
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "b.pt",
+        "b.pt.sha256",
+        "run",
+    ]  # no temporary left
 
 
 def test_half_precision_bundle_holds_the_ema_weights_rounded(run, tmp_path):

@@ -295,6 +295,9 @@ def test_readme_and_docs_tell_their_history_by_date_or_commit():
     offenders = []
     for path in [ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md"))]:
         for number, line in enumerate(path.read_text().splitlines(), 1):
-            if re.search(r"\b[Ss]essions?\b(?! ?-?scoped)(?!\")", line) and 'scope="session"' not in line:
+            if (
+                re.search(r"\b[Ss]essions?\b(?! ?-?scoped)(?!\")", line)
+                and 'scope="session"' not in line
+            ):
                 offenders.append(f"{path.relative_to(ROOT)}:{number}: {line.strip()[:80]}")
     assert not offenders, "\n".join(offenders)

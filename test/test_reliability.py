@@ -67,7 +67,10 @@ def _dadp_config(*overrides):
         ("threads=0", "threads=0: expected an integer >= 1"),
         ("logger.exp_name=../../x", "logger.exp_name='../../x'"),
         ("planner.goal_speed=-0.1", "planner.goal_speed=-0.1: expected a positive number"),
-        ("planner.goal_arrival=0 planner.warm_start=3", "planner.goal_arrival=0: expected a positive number"),
+        (
+            "planner.goal_arrival=0 planner.warm_start=3",
+            "planner.goal_arrival=0: expected a positive number",
+        ),
         (
             "diffusion.first_transition_weight=-2",
             "diffusion.first_transition_weight=-2: expected a finite non-negative number",

@@ -48,7 +48,6 @@ PAPER_TABLE4 = {  # (forward, inverse) held-out MSE, paper Table 4
 }
 
 
-
 @hydra.main(config_path="", config_name="config", version_base="1.3")
 def main(cfg):
     """Bad input ends the run with one line naming it and exit status 2 (in a sweep: in the job's

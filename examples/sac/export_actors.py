@@ -29,7 +29,9 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--run", required=True, help="SAC run folder (examples/sac/sac.py)")
     parser.add_argument("--env", required=True, help="Gymnasium id, e.g. HalfCheetah-v5")
-    parser.add_argument("--out", required=True, help="folder for medium.pt, expert.pt, selection.json")
+    parser.add_argument(
+        "--out", required=True, help="folder for medium.pt, expert.pt, selection.json"
+    )
     parser.add_argument("--episodes", type=int, default=SELECTION_EPISODES)
     parser.add_argument("--seed", type=int, default=20_000)
     parser.add_argument("--band", type=float, default=0.35, help="relative band around the target")
@@ -42,12 +44,16 @@ def main(argv=None) -> int:
     if args.all:
         frames = None
     else:
-        near = {e["frames"] for e in index if abs(e["eval_return"] - target) <= args.band * abs(target)}
+        near = {
+            e["frames"] for e in index if abs(e["eval_return"] - target) <= args.band * abs(target)
+        }
         best = {e["frames"] for e in sorted(index, key=lambda e: -e["eval_return"])[: args.top]}
         frames = sorted(near | best)
     evaluate_checkpoints(args.run, args.env, episodes=args.episodes, seed=args.seed, frames=frames)
     selection = export_actors(args.run, args.env, args.out)
-    print(f"{args.env}: medium target {target:.1f} (D4RL-normalized {normalized_score(args.env, target):.1f})")
+    print(
+        f"{args.env}: medium target {target:.1f} (D4RL-normalized {normalized_score(args.env, target):.1f})"
+    )
     for key in ("medium", "expert"):
         e = selection[key]
         print(

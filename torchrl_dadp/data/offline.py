@@ -316,7 +316,9 @@ def load_offline_dataset(
     frame_note = None
     if maze is not None:
         arrays, frame_note = _to_pointmaze_frame(arrays, origin, maze, maze2d_frame)
-    data, meta = assemble_transitions(origin, arrays, maze2d_goal=maze2d_goal, goal_radius=goal_radius)
+    data, meta = assemble_transitions(
+        origin, arrays, maze2d_goal=maze2d_goal, goal_radius=goal_radius
+    )
     if discount is not None:
         data["return_to_go"] = discounted_returns(
             data["next", "reward"],
@@ -369,4 +371,3 @@ def load_offline_dataset(
         batch_size=rb_batch,
         prefetch=prefetch,
     )
-

@@ -267,4 +267,3 @@ def transitions_from_tensordict(data: TensorDictBase, origin: str = "TensorDict"
             if ("next", key) in keys:
                 arrays[f"next_{key}"] = data["next", key].numpy()
     return arrays
-

@@ -277,4 +277,3 @@ def plan_inconsistency(
     err = (planned - rollout.get(("next", "observation"))).norm(dim=-1)
     rollout.set(("planner", "inconsistency"), err.unsqueeze(-1))
     return err
-

@@ -128,4 +128,3 @@ def plot_plan_check(checks: Mapping[str, Mapping[str, float]], path, *, title: s
     path = save_figure(fig, path)
     plt.close(fig)
     return path
-

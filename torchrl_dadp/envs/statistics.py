@@ -123,4 +123,3 @@ def pool_moments(means, stds, counts) -> tuple[float, float]:
     mean = sum(c * m for c, m in zip(counts, means)) / n
     ss = sum((c - 1) * s**2 + c * (m - mean) ** 2 for c, m, s in zip(counts, means, stds) if c)
     return mean, (math.sqrt(ss / (n - 1) / n) if n > 1 else float("nan"))
-

@@ -104,9 +104,7 @@ class ReturnLoss(KeyedLossModule):
         obs = self._get(tensordict, "observation")
         valid = self._input_mask(tensordict, obs.shape[:-1])
         obs = self._masked_input(obs, valid)
-        x0 = self.layout.pack(
-            obs, self._masked_input(self._get(tensordict, "action"), valid)
-        )
+        x0 = self.layout.pack(obs, self._masked_input(self._get(tensordict, "action"), valid))
         rtg = self._get(tensordict, "return_to_go")
         returns = rtg[..., 0, 0] if rtg.ndim == x0.ndim else rtg[..., 0]
         if valid is not None:

@@ -269,4 +269,3 @@ def card_summary(source) -> dict:
         # the simulator its scores were measured with (a run on another mujoco warns)
         "simulator": dict(SIMULATOR),
     }
-

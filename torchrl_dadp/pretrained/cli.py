@@ -137,4 +137,3 @@ def main(argv=None) -> int:
     except (ValueError, OSError, KeyError) as err:  # CheckpointError is a ValueError
         print(f"error: {err}", file=sys.stderr)
         return 2
-

@@ -36,4 +36,3 @@ def _encode_state(state: Mapping[str, torch.Tensor], dtype: torch.dtype, int8: b
         else:
             out[key] = value.to(dtype)
     return out
-

@@ -109,4 +109,3 @@ def record_digest(path: str | os.PathLike) -> str:
     with atomic_path(DIGESTS_FILE, overwrite=True) as tmp:
         tmp.write_text("".join(f"{d}  {n}\n" for n, d in sorted(digests.items())))
     return digests[path.name]
-

@@ -166,4 +166,3 @@ def _any_planner_folder(run) -> Path:
         f"{run.resolve()}: no planner.json or planner_<tag>.json there or in its checkpoints/; "
         "expected the run folder of examples/dadp/dadp.py after its evaluation stage"
     )
-

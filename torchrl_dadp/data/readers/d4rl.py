@@ -95,4 +95,3 @@ def read_d4rl_hdf5(path: str | os.PathLike, *, used_only: bool = False) -> dict[
             f"{list(D4RL_REQUIRED_KEYS)} (found {sorted(present)})"
         )
     return arrays
-

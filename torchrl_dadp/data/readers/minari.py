@@ -116,4 +116,3 @@ def read_minari(path_or_id: str | os.PathLike, root: str | os.PathLike | None = 
     arrays = {k: np.concatenate(v) for k, v in columns.items() if len(v) == n_episodes}
     arrays["_origin"] = origin
     return arrays
-

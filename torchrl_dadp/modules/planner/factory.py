@@ -99,9 +99,11 @@ def make_planner(
         **keys,  # observation_key, action_key, plan_key
     )
 
+
 def _alignment(spec, variant, layout, vaes, energies, normalization, action_spec) -> dict:
     """The guide options and feasibility objects of the alignment settings; all ``None`` for
     ``"diffuser"`` / ``"diffuser-value"``, which stay the paper's ablation."""
+
     def need(kind, what):
         if kind not in vaes:
             raise ValueError(f"{what} needs the run's {kind} dynamics VAE")

@@ -196,9 +196,7 @@ def parse_changes(items) -> dict:
         if "=" not in item:
             raise ValueError(f"planner change {item!r}: expected NAME=VALUE")
         name, text = item.split("=", 1)
-        value = {"none": None, "null": None, "true": True, "false": False}.get(
-            text.lower(), text
-        )
+        value = {"none": None, "null": None, "true": True, "false": False}.get(text.lower(), text)
         for cast in (int, float):
             if isinstance(value, str):
                 try:
