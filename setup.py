@@ -29,7 +29,10 @@ EXTRAS_ALL = [
     "minari>=0.5.3",
     *EXAMPLES,
 ]
-TEST_TOOLS = ["pytest>=8", "pytest-random-order>=1.1", "pytest-xdist>=3"]
+# the API reference (docs/api): Sphinx's autodoc, napoleon and intersphinx
+DOCS = ["sphinx>=7.2"]
+# the suite builds the API reference too (test/test_api_reference.py)
+TEST_TOOLS = ["pytest>=8", "pytest-random-order>=1.1", "pytest-xdist>=3", *DOCS]
 
 setup(
     name="torchrl_dadp",
@@ -59,6 +62,7 @@ setup(
         "minari": ["minari>=0.5.3"],
         "examples": EXAMPLES,
         "tensorboard": ["tensorboard"],  # logger.backend=tensorboard
+        "docs": DOCS,
         "all": EXTRAS_ALL,
         # the README's commands install ".[test]": everything the suite and the apps use
         "test": [*EXTRAS_ALL, *TEST_TOOLS],

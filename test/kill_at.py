@@ -12,6 +12,8 @@ POINT is one of
   preempt:<stage>:<n>  after update round n of that trainer, SIGUSR2 instead of SIGKILL: the
                        signal Slurm (and submitit's local executor) sends a job before its end,
                        on which submitit requeues it; once (``KILL_AT_ONCE``: a marker file)
+  stall:<stage>:<n>    after update round n of that trainer, sleep (10 min): a job that outlives
+                       its time limit, signalled by the launcher itself; once (``KILL_AT_ONCE``)
 
 The app then runs as ``python APP ARGS...`` would run it. The process dies by SIGKILL (no
 cleanup, no ``finally``), as a machine that loses power or an OOM kill would end it.
@@ -42,14 +44,25 @@ def _preempt() -> None:
     os.kill(os.getpid(), signal.SIGUSR2)
 
 
+def _stall() -> None:
+    import time
+
+    marker = os.environ.get("KILL_AT_ONCE")
+    if marker:
+        if os.path.exists(marker):
+            return
+        pathlib.Path(marker).write_text(str(os.getpid()))
+    time.sleep(600)
+
+
 def install(point: str) -> None:
     kind, *rest = point.split(":")
-    if kind in ("update", "preempt"):
+    if kind in ("update", "preempt", "stall"):
         stage, n = rest[0], int(rest[1])
         from torchrl_dadp.trainers import trainer as module
 
         original = module._OfflineTrainer.train
-        act = _die if kind == "update" else _preempt
+        act = {"update": _die, "preempt": _preempt, "stall": _stall}[kind]
 
         def train(self):
             if pathlib.Path(self.save_trainer_file or "").name == f"{stage}_trainer":

@@ -584,7 +584,10 @@ def _check_loaded_planner(run, record):
         load_planner(tagged, "dadp-f", tag="slow")
 
 
-DADP_TASKS = sorted(p.stem for p in (ROOT / "examples" / "dadp" / "task").glob("*.yaml"))
+# the paper's tasks; task/gym.yaml is a user's own env (test/test_own_env.py)
+DADP_TASKS = sorted(
+    p.stem for p in (ROOT / "examples" / "dadp" / "task").glob("*.yaml") if p.stem != "gym"
+)
 
 
 def _compose(overrides):

@@ -27,6 +27,15 @@ def test_a_missing_key_is_a_key_error_naming_it_and_the_keys_present():
     td["observation"] = torch.zeros(2, 4)
     with pytest.raises(KeyError, match=r"no 'goal' entry"):
         planner(td)
+    # printed as written: nested keys dotted, no escaped quotes, the planner's own state left out
+    td = TensorDict({"obs": torch.zeros(2, 4), "next": {"obs": torch.zeros(2, 4)}}, [2])
+    td["planner", "_plan"] = torch.zeros(2, 8, 6)
+    with pytest.raises(KeyError) as error:
+        planner(td)
+    assert str(error.value) == (
+        "DADPPlanner: the input has no 'observation' entry (it has ['next.obs', 'obs']); name "
+        "the entries with observation_key= / goal_key= / action_key="
+    )
 
 
 def test_a_planner_of_another_task_is_refused_with_both_sizes():

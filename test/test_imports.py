@@ -166,7 +166,7 @@ SUBLAYERS = {
         {""},
     ],
     "torchrl_dadp.envs": [
-        {"simulator", "reference_scores", "statistics", "plots", "locomotion", "maze2d"},
+        {"simulator", "reference_scores", "statistics", "plots", "locomotion", "maze2d", "custom"},
         {"evaluation", "plan_check", "tasks"},
         {"planner_evaluation"},
         {""},

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -158,11 +159,20 @@ def test_ddp_training_resumes_under_torchrun_after_a_kill(tmp_path):
     straight, killed = tmp_path / "straight", tmp_path / "killed"
     out = torchrun(straight)
     assert out.returncode == 0, out.stderr[-3000:]
+    assert "training from update 0" in out.stdout and "resuming" not in out.stdout
     out = torchrun(killed, "update:diffusion:5")
     assert out.returncode != 0 and not (killed / "diffusion.pt").exists(), out.stderr[-3000:]
     assert (killed / "diffusion_trainer").exists()  # saved before the kill
     out = torchrun(killed)
     assert out.returncode == 0, out.stderr[-3000:]
+    # one line, from rank 0: where it resumes from and at which update (the last state saved)
+    assert out.stdout.count("resuming from") == 1, out.stdout[-2000:]
+    resumed = re.search(
+        rf"resuming from {killed / 'diffusion_trainer'} after (\d) of 9 updates", out.stdout
+    )
+    assert resumed and 1 <= int(resumed[1]) <= 5, out.stdout[
+        -2000:
+    ]  # a state saved before the kill
     _same_weights(straight / "diffusion.pt", killed / "diffusion.pt")
     for rank in (0, 1):
         _same_weights(straight / f"diffusion.pt.rank{rank}", killed / f"diffusion.pt.rank{rank}")

@@ -233,11 +233,15 @@ def test_the_card_records_the_task_and_scores_and_evaluation_repeats_them(run, t
         main(["evaluate", str(path), "--variants", "dadp-f", "--json", str(tmp_path / "s.json")])
         == 0
     )
-    out = capsys.readouterr().out
-    assert (
-        f"| dadp-f | {first['score_mean']:.1f} ± {first['score_se']:.1f} | 2 | 1.5 ± 0.5 |" in out
-    )
-    assert json.loads((tmp_path / "s.json").read_text())["dadp-f"]["scores"] == first["scores"]
+    out, err = capsys.readouterr()
+    # not a shipped bundle: no shipped re-score to compare with; the training run's beside it
+    row = f"| dadp-f | {first['score_mean']:.1f} ± {first['score_se']:.1f} | 2 | — | 1.5 ± 0.5 |"
+    assert row in out
+    assert "dadp-f: scoring" in err and "episodes" in err  # what it does, and the bar, on stderr
+    record = json.loads((tmp_path / "s.json").read_text())
+    assert record["variants"]["dadp-f"]["scores"] == first["scores"]
+    assert (record["tag"], record["seed"], record["threads"]) == ("", 3, torch.get_num_threads())
+    assert record["variants"]["dadp-f"]["wall_clock_s"] > 0
     # the command line (python -m: the module is __main__ there), as sota-check/pretrained.sh runs it
     cli = subprocess.run(
         [
@@ -299,14 +303,60 @@ def test_shipped_bundle_plans_in_a_fresh_env_and_matches_its_card(name):
         assert rollout["planner", "step"].reshape(-1).tolist() == [t % every for t in range(5)]
 
 
+@pytest.mark.parametrize("name", SHIPPED)
+def test_shipped_bundle_ships_its_own_rescore_of_the_card_episodes(name):
+    """``<name>.scores.json``: ``evaluate --json`` of the shipped bundle itself on the card's
+    episodes, at the card's thread count, every variant the run evaluated."""
+    from torchrl_dadp.pretrained import card_summary, shipped_scores
+
+    summary = card_summary(f"pretrained:{name}")
+    shipped = shipped_scores(name)
+    assert (shipped["tag"], shipped["seed"], shipped["threads"]) == (
+        "",
+        summary["eval"]["seed"],
+        summary["eval"]["threads"],
+    )
+    assert sorted(shipped["variants"]) == sorted(summary["scores"])
+    for variant, entry in shipped["variants"].items():
+        assert entry["episodes"] == summary["eval"]["episodes"] == len(entry["scores"]), variant
+        assert entry["wall_clock_s"] > 0
+
+
+def test_pretrained_list_and_help_show_every_bundle_and_option(capsys):
+    from torchrl_dadp.pretrained import shipped_scores
+    from torchrl_dadp.pretrained.cli import _parser, main
+
+    assert main(["list"]) == 0
+    out = capsys.readouterr().out
+    for name in SHIPPED:
+        shipped = shipped_scores(name)["variants"]["dadp-f"]
+        row = next(line for line in out.splitlines() if f"pretrained:{name} " in line)
+        assert f"| {shipped['score_mean']:.1f} ± {shipped['score_se']:.1f} |" in row, row
+        assert f"docs/pretrained/{name}.md" in row
+    parser = _parser()
+    commands = parser._subparsers._group_actions[0].choices
+    assert sorted(commands) == ["evaluate", "export", "list"]
+    for command, sub in commands.items():
+        for action in sub._actions:
+            assert action.help, (command, action.dest)  # every option says what it does
+    with pytest.raises(SystemExit) as exit_:
+        main(["evaluate", "--help"])
+    assert exit_.value.code == 0
+    text = capsys.readouterr().out
+    for option in ("--variants", "--episodes", "--seed", "--tag", "--threads", "--json"):
+        assert option in text
+    for name in SHIPPED:  # the measured time of each shipped bundle's re-score
+        assert f"pretrained:{name}: 3 variants x" in text and "(measured)" in text
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("name", SHIPPED)
-def test_shipped_bundle_rescored_lands_within_its_card(name):
-    """The card's DADP-F episodes re-scored with the shipped (reduced-precision) weights: the mean
-    lies within two standard errors of the card's full-precision score. All of the card's episodes:
-    a batch of fewer draws other sampling noise, and one Hopper fall (a 5-point episode, measured
-    with three) puts a three-episode mean outside any normal interval."""
-    from torchrl_dadp.pretrained import card_summary
+def test_shipped_bundle_rescored_matches_its_shipped_scores(name):
+    """The card's DADP-F episodes re-scored with the shipped (reduced-precision) weights give the
+    shipped re-score's digits, within two standard errors of the card's full-precision score. All
+    of the card's episodes: a batch of fewer draws other sampling noise, and one Hopper fall (a
+    5-point episode, measured with three) puts a three-episode mean outside any normal interval."""
+    from torchrl_dadp.pretrained import card_summary, shipped_scores
 
     summary = card_summary(f"pretrained:{name}")
     threads = torch.get_num_threads()
@@ -316,7 +366,10 @@ def test_shipped_bundle_rescored_lands_within_its_card(name):
         got = evaluate_pretrained(f"pretrained:{name}", "dadp-f")
     finally:
         torch.set_num_threads(threads)
+    shipped = shipped_scores(name)["variants"]["dadp-f"]
     assert got["episodes"] == ref["episodes"]
+    for key in ("score_mean", "score_se"):
+        assert f"{got[key]:.1f}" == f"{shipped[key]:.1f}", (key, got["scores"], shipped["scores"])
     assert abs(got["score_mean"] - ref["score_mean"]) <= 2 * ref["score_se"], (got["scores"], ref)
 
 

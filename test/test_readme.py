@@ -99,11 +99,10 @@ def test_readme_planner_from_its_three_parts_is_the_trained_one():
     ``load_planner`` loads: the same actions under deterministic exploration."""
     from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-    from torchrl_dadp import load_planner
     from torchrl_dadp.envs import make_maze2d_env
 
     code = _blocks(ROOT / "README.md", "Plan with a trained DADP in your own loop")[1]
-    namespace: dict = {"load_planner": load_planner, "make_maze2d_env": make_maze2d_env}
+    namespace: dict = {}  # the block defines every name it uses
     with set_exploration_type(ExplorationType.DETERMINISTIC):
         exec(compile(code, "README.md", "exec"), namespace)
         planner, trained = namespace["planner"], namespace["trained"]

@@ -133,7 +133,9 @@ def test_baselines_app_multi2d_fails_in_one_line(tmp_path):
 
 
 def test_eval_task_rejects_unknown_kind_maze_and_env():
-    with pytest.raises(ValueError, match="task kind must be 'maze2d' or 'locomotion', got 'atari'"):
+    with pytest.raises(
+        ValueError, match=r"env.kind='atari': expected one of \['maze2d', 'locomotion'"
+    ):
         EvalTask("atari", "pong")
     with pytest.raises(ValueError, match="unknown maze 'tiny'"):
         EvalTask("maze2d", "tiny")
@@ -146,8 +148,10 @@ def test_cached_dataset_errors_name_the_path(tmp_path):
     blocker.write_text("")
     with pytest.raises(DatasetError, match="not_a_folder"):
         cached_dataset("maze2d", "umaze", cache=blocker / "datasets", steps=100)
-    with pytest.raises(ValueError, match="kind must be 'maze2d' or 'locomotion'"):
+    with pytest.raises(ValueError, match="the generator makes 'maze2d' or 'locomotion' data"):
         cached_dataset("atari", "pong", cache=tmp_path, steps=100)
+    with pytest.raises(ValueError, match=r"unknown maze 'umazee'; expected one of \['large'"):
+        cached_dataset("maze2d", "umazee", cache=tmp_path, steps=100)
     assert not list(tmp_path.rglob("*.hdf5"))
 
 

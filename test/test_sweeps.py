@@ -12,6 +12,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 from test_kill import _same_weights
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -207,6 +208,84 @@ def test_a_preempted_submitit_job_is_requeued_and_resumes_from_its_checkpoints(t
         for d in (straight, job)
     ]
     assert returns[0] == returns[1]
+
+
+def test_submitit_local_fits_a_table_job_and_a_job_past_its_limit_resumes(tmp_path):
+    """The apps' submitit_local: the plugin's launcher with a time limit of 240 min (the tables'
+    longest CPU job is ~110 min; the plugin's is 60). A job still running near its limit (here
+    stalled in the diffusion stage past a 1-minute limit) gets the launcher's own SIGUSR2, is
+    requeued and resumes from its stage checkpoints to its results."""
+    preview = _app(
+        ["hydra/launcher=submitit_local", "--cfg", "hydra", "-p", "hydra.launcher"], tmp_path
+    )
+    assert "timeout_min: 240" in preview.stdout and "LocalLauncher" in preview.stdout
+    runs, marker = tmp_path / "runs", tmp_path / "stalled"
+    env = _env(
+        PYTHONPATH=os.pathsep.join(
+            [str(ROOT / "test" / "preempt"), os.environ.get("PYTHONPATH", "")]
+        ),
+        KILL_AT="stall:diffusion:5",
+        KILL_AT_ONCE=str(marker),
+    )
+    common = [*SMOKE, "diffusion.steps=8", "checkpoint_interval=2", f"data.cache={tmp_path / 'c'}"]
+    limit = ["hydra.launcher.timeout_min=1"]  # SIGUSR2 at 30 s (submitit's local delay)
+    _app(
+        [
+            "-m",
+            *common,
+            "seed=0",
+            "hydra/launcher=submitit_local",
+            *limit,
+            f"hydra.sweep.dir={runs}",
+        ],
+        tmp_path,
+        env=env,
+    )
+    assert marker.exists()  # the job stalled once, mid-stage
+    job = runs / "maze2d-umaze" / "seed0"
+    logs = "".join(p.read_text() for p in (runs / ".submitit").glob("*/*_log.*"))
+    assert "Requeued job" in logs, logs[-3000:]
+    stages = (job / "dadp.log").read_text()
+    assert "resuming from the trainer state in" in stages, stages[-3000:]
+    assert (job / "results.json").exists()
+
+
+def test_a_cluster_jobs_threads_are_the_cpus_it_was_allotted(tmp_path, monkeypatch):
+    """``threads: null`` (the apps' default): Slurm's SLURM_CPUS_PER_TASK, else the launcher's
+    cpus_per_task, else 2; an explicit ``threads=`` wins. The app as a Slurm job of one CPU runs
+    torch at one thread."""
+    from torchrl_dadp.runtime import DEFAULT_THREADS, job_threads, usable_cpus
+
+    monkeypatch.setenv("SLURM_CPUS_PER_TASK", "8")
+    assert job_threads(None) == 8 and job_threads(None, {"cpus_per_task": 3}) == 8
+    assert job_threads(4) == 4
+    monkeypatch.setenv("SLURM_CPUS_PER_TASK", "eight")
+    with pytest.raises(ValueError, match="SLURM_CPUS_PER_TASK='eight': expected an integer"):
+        job_threads(None)
+    monkeypatch.delenv("SLURM_CPUS_PER_TASK")
+    assert job_threads(None, {"cpus_per_task": 3}) == 3
+    assert (
+        job_threads(None, {"n_jobs": 2}) == job_threads(None) == min(DEFAULT_THREADS, usable_cpus())
+    )
+    run = tmp_path / "run"
+    args = ["preset=smoke", "eval.variants=[diffuser]", f"data.cache={tmp_path / 'c'}"]
+    _app([*args, f"hydra.run.dir={run}"], tmp_path, env=_env(SLURM_CPUS_PER_TASK="1"))
+    machine = json.loads((run / "results.json").read_text())["machine"]
+    assert machine["threads_at_start"] == 1 and machine["threads"] == 1
+
+
+def test_the_slurm_preview_command_of_slurm_yaml_works():
+    """slurm.yaml's documented preview (Hydra's --cfg, without -m) prints what a job would ask for."""
+    text = (ROOT / "examples" / "hydra" / "launcher" / "slurm.yaml").read_text()
+    line = next(x for x in text.splitlines() if "--cfg hydra" in x)
+    command = line.lstrip("# ").split()
+    assert command[:2] == ["python", "examples/dadp/dadp.py"] and "-m" not in command
+    out = subprocess.run(
+        [sys.executable, *command[1:]], cwd=ROOT, env=_env(), capture_output=True, text=True
+    )
+    assert out.returncode == 0, out.stderr[-2000:]
+    for entry in ("partition: gpu", "cpus_per_task: 8", "timeout_min: 1440", "setup: null"):
+        assert entry in out.stdout, out.stdout
 
 
 def _log_time(line: str) -> float:

@@ -198,6 +198,7 @@ def save_return_checkpoint(
     normalization=None,
     extra=None,
 ):
+    """Write J's checkpoint (weights, hyperparameters, normalization, ``extra``) atomically."""
     hparams = {
         **predictor.hparams,
         "target_loc": float(target_loc),
@@ -235,6 +236,7 @@ def return_from_payload(ckpt, *, transition_dim=None, horizon=None):
 
 
 def save_dynamics_checkpoint(path, vae, *, normalization=None, extra=None):
+    """Write a dynamics VAE's checkpoint (its kind, weights, hyperparameters, normalization, ``extra``) atomically."""
     hparams = {**vae.hparams, "kind": vae.kind}
     return save_checkpoint(
         path,

@@ -121,6 +121,7 @@ class MazeSpec:
 
     @property
     def shape(self) -> tuple[int, int]:
+        """``(rows, columns)`` of the layout."""
         return self.walls.shape
 
     def cell_centre(self, cells) -> np.ndarray:
@@ -168,7 +169,7 @@ class MazeSpec:
 
     @property
     def eval_goal(self) -> np.ndarray:
-        """The fixed evaluation goal (x, y): the nominal point of the D4RL goal cell."""
+        """The fixed evaluation goal ``(x, y)``, the nominal point of the D4RL goal cell."""
         return self.nominal_point(self.goal_cell)
 
     def gym_map(self) -> list[list]:

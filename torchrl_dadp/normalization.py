@@ -242,7 +242,7 @@ class Normalization(Compose):
     its own.
 
     Args:
-        fields (Mapping[str, normalizer], optional): field name → :class:`GaussianNormalizer` or
+        fields (dict, optional): field name → :class:`GaussianNormalizer` or
             :class:`LimitsNormalizer` (anything with ``normalize`` / ``denormalize``).
 
     Keyword Args:
@@ -303,6 +303,7 @@ class Normalization(Compose):
         return super().__getitem__(item)
 
     def items(self):
+        """``(field, normalizer)`` pairs, as a mapping's ``items``."""
         return self.fields.items()
 
     def normalize(self, field: str, x: torch.Tensor) -> torch.Tensor:

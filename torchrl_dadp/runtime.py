@@ -44,6 +44,10 @@ __all__ = [
     "eval_seed",
     "start_process",
     "sweep_jobs",
+    "DEFAULT_THREADS",
+    "RECORDED_CPU_FLAGS",
+    "set_threads",
+    "job_threads",
     "threads_per_job",
 ]
 
@@ -126,6 +130,7 @@ def resolve_device(name: str | None) -> torch.device:
 RECORDED_PACKAGES = ("torch", "torchrl", "tensordict", "numpy", "mujoco", "gymnasium", "h5py")
 # the instruction sets that pick oneDNN's and MKL's kernels (a virtual machine's CPU model name
 # is often only the vendor's family, "AMD EPYC", whichever host it runs on)
+#: The CPU flags :func:`machine_record` records (those that choose torch's CPU kernels).
 RECORDED_CPU_FLAGS = (
     "avx2",
     "fma",
@@ -317,7 +322,7 @@ def deterministic() -> dict:
     """Pin the CPU kernels so that training and planning give the same bits on any x86-64 host.
 
     ATen's vectorized kernels run AVX2, oneDNN's convolutions at most AVX2 and MKL its
-    ``COMPATIBLE`` branch (:data:`torchrl_dadp._kernels.PINNED_KERNELS`, also set in
+    ``COMPATIBLE`` branch (``torchrl_dadp._kernels.PINNED_KERNELS``, also set in
     ``os.environ`` for child processes), whatever the host offers. The bits still depend on the
     thread count (a fixed part of a run's settings, kept by :func:`set_threads`) and on the
     package versions; CUDA is not covered. The cost is the speed of wider kernels on hosts that
@@ -424,6 +429,40 @@ def sweep_jobs(launcher=None) -> int:
     return max(1, usable_cpus() + 1 + n_jobs if n_jobs < 0 else n_jobs)
 
 
+#: :func:`job_threads` outside a cluster job: the thread count of the documented runs.
+DEFAULT_THREADS = 2
+
+
+def job_threads(threads: int | None = None, launcher=None) -> int:
+    """The torch threads of an app's job: ``threads`` when set, else the CPUs the job was
+    allotted: Slurm's ``SLURM_CPUS_PER_TASK``, else the launcher's ``cpus_per_task`` (submitit's
+    local executor, which sets no variable), else :data:`DEFAULT_THREADS` (at most the usable
+    CPUs): an unallotted run keeps the thread count whose floats the docs report.
+
+    Examples:
+        >>> job_threads(3), job_threads(None, {"cpus_per_task": 8})
+        (3, 8)
+        >>> job_threads(None, {"n_jobs": 2}) == min(DEFAULT_THREADS, usable_cpus())
+        True
+    """
+    import os
+
+    if threads is not None:
+        return threads
+    slurm = os.environ.get("SLURM_CPUS_PER_TASK")
+    if slurm:
+        try:
+            return max(1, int(slurm))
+        except ValueError:
+            raise ValueError(
+                f"SLURM_CPUS_PER_TASK={slurm!r}: expected an integer (the job's CPUs)"
+            ) from None
+    allotted = None if launcher is None else launcher.get("cpus_per_task")
+    if allotted:
+        return int(allotted)
+    return min(DEFAULT_THREADS, usable_cpus())
+
+
 def threads_per_job(threads: int, jobs: int = 1) -> int:
     """``threads``, or fewer where ``jobs`` processes at that many threads each would ask for
     more threads than the CPUs this process may use: two torch processes of two threads on two
@@ -495,7 +534,9 @@ def start_process(
     return resolve_device(device)
 
 
+#: ``"FOLDER:SLOTS"``: the sweep jobs of this machine share ``SLOTS`` job slots (:class:`JobSlots`).
 JOB_SLOTS_ENV = "TORCHRL_DADP_JOB_SLOTS"
+#: The priority of a sweep's jobs in the :class:`JobSlots` queue (its place in its table script).
 JOB_PRIORITY_ENV = "TORCHRL_DADP_JOB_PRIORITY"
 
 
@@ -613,8 +654,10 @@ class RunFolderInUse(RuntimeError):
     """Another process holds the run folder (two apps would share their trainer states)."""
 
 
+#: The lock file of a run folder in use (:func:`run_app`).
 RUN_LOCK = ".run.lock"
-RUN_WAIT_ENV = "TORCHRL_DADP_RUN_WAIT"  # seconds a sweep job waits for a busy run folder
+#: Seconds a sweep job waits for a run folder that another run holds.
+RUN_WAIT_ENV = "TORCHRL_DADP_RUN_WAIT"
 
 
 def _run_wait_seconds() -> float:

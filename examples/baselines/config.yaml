@@ -44,7 +44,8 @@ logger:
 checkpoint_interval: 5000
 seed: 0
 device: auto              # auto (CUDA when available, else CPU) | cpu | cuda | cuda:1 ...
-threads: 2
+threads: null              # torch threads; null: the CPUs a cluster job was allotted (SLURM_CPUS_PER_TASK,
+                          # the launcher's cpus_per_task), else 2 (torchrl_dadp.runtime.job_threads)
 deterministic: false      # true: the same bits on any x86-64 host (CPU kernels pinned to AVX2;
                           # runtime.deterministic, docs/reliability.md); on the command line
 keep_freed_memory: true   # keep freed memory in the process (glibc): faster planning on CPU

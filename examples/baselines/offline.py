@@ -28,6 +28,7 @@ sys.path.append(EXAMPLES)
 import apps  # noqa: E402
 
 apps.read_deterministic_flag()  # before torch's libraries choose their CPU kernels
+apps.register_launchers()  # submitit_local's time limit, before Hydra composes
 
 import json
 import logging

@@ -12,10 +12,12 @@ defaults:
   - override hydra/launcher: local   # sweeps (-m): local processes; slurm, submitit_local
 
 env:
-  kind: maze2d          # maze2d | locomotion (set by the task)
-  name: umaze           # maze name or Gymnasium id
+  kind: maze2d          # maze2d | locomotion (set by the task) | gym | custom (your env: task=gym)
+  name: umaze           # maze name, Gymnasium id, or (custom) a factory package.module:function
   multi_goal: false
-  max_episode_steps: null
+  max_episode_steps: null   # null: the task's (gym: the id's registered limit)
+  observation_key: observation  # gym / custom: the env's entry holding the state
+  goal_key: null        # gym / custom: the env's goal entry, inpainted as s_T (null: no goal)
 
 data:
   source: null          # null: generate (maze2d) or use the shipped SAC actors (locomotion); a
@@ -120,7 +122,8 @@ checkpoint_interval: 500   # updates between trainer checkpoints (resume after a
 
 seed: 0
 device: auto              # auto (CUDA when available, else CPU) | cpu | cuda | cuda:1 ...
-threads: 2
+threads: null              # torch threads; null: the CPUs a cluster job was allotted (SLURM_CPUS_PER_TASK,
+                          # the launcher's cpus_per_task), else 2 (torchrl_dadp.runtime.job_threads)
 deterministic: false      # true: the same bits on any x86-64 host (CPU kernels pinned to AVX2;
                           # runtime.deterministic, docs/reliability.md); on the command line
 keep_freed_memory: true   # keep freed memory in the process (glibc): faster planning on CPU

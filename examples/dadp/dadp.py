@@ -34,6 +34,7 @@ sys.path.append(EXAMPLES)
 import apps  # noqa: E402
 
 apps.read_deterministic_flag()  # before torch's libraries choose their CPU kernels
+apps.register_launchers()  # submitit_local's time limit, before Hydra composes
 sys.path.insert(0, APP_DIR)
 import utils  # noqa: E402
 
@@ -108,6 +109,7 @@ def run(cfg):
     ckpt = Path("checkpoints")
     ckpt.mkdir(exist_ok=True)
     rb, layout, normalization = load_data(cfg, device)
+    utils.check_task_env(cfg, layout)  # the evaluation env is the dataset's, before any training
     # finished stages are skipped: refuse any built with other settings before training anything
     utils.check_finished_stages(cfg, layout, rb, normalization)
     vaes, held_out = train_dynamics(cfg, rb, layout, normalization, device)
@@ -250,6 +252,9 @@ def evaluate_variants(cfg, model, normalization, layout, J, vaes):
     env = None if cfg.eval.batched else task.make_env(cfg.eval.seed)
     rows, series, checks = [], {}, {}
     simulator = make_simulator(cfg.env.kind, cfg.env.name)
+    check = cfg.eval.check_plans if simulator is not None else 0
+    if simulator is None and cfg.eval.check_plans != 0:
+        log.info(f"evaluation: env.kind={cfg.env.kind} has no simulator: plans are not replayed")
     energies = {k: DynamicsEnergy(v, layout) for k, v in vaes.items()}
     probe = task.make_env(None)
     action_spec = probe.action_spec  # the planner clamps its actions to the env's bounds
@@ -271,7 +276,7 @@ def evaluate_variants(cfg, model, normalization, layout, J, vaes):
             episodes=cfg.eval.episodes,
             seed=cfg.eval.seed,
             env=env,  # None: batched
-            check=cfg.eval.check_plans,  # every plan against the true dynamics and both VAEs
+            check=check,  # every plan against the true dynamics and both VAEs
             simulator=simulator,
             energies=energies,
         )
@@ -279,7 +284,7 @@ def evaluate_variants(cfg, model, normalization, layout, J, vaes):
             checks[variant] = summary["plan_check"]
         log.info(
             f"evaluation: {variant}: score {summary['score_mean']:.1f} ± {summary['score_se']:.1f} "
-            f"({task.score_name}) over {summary['episodes']} episodes, "
+            f"({task.score_name or 'return'}) over {summary['episodes']} episodes, "
             f"{time.perf_counter() - start:.0f} s"
         )
         if first is None:  # sequential evaluation: one more episode for E_eval and the plot
@@ -291,7 +296,11 @@ def evaluate_variants(cfg, model, normalization, layout, J, vaes):
             plot_maze_plans(
                 first, MAZES[cfg.env.name], layout, f"plans_{variant}.png", title=variant
             )
-        summary["d4rl_score"] = normalized_score(task.d4rl_score_name, summary["return_mean"])
+        summary["d4rl_score"] = (
+            normalized_score(task.d4rl_score_name, summary["return_mean"])
+            if task.d4rl_score_name is not None
+            else None
+        )
         summary["e_eval"] = float(sum(series[variant]))
         summary["fallbacks"] = planner.fallbacks  # non-finite actions replaced by zeros
         rows.append((variant, summary))
@@ -301,7 +310,8 @@ def evaluate_variants(cfg, model, normalization, layout, J, vaes):
             logger.log_scalar(f"{variant}/fallbacks", planner.fallbacks, step=0)
     if env is not None:
         env.close()
-    simulator.close()
+    if simulator is not None:
+        simulator.close()
     return rows, series, checks
 
 
@@ -309,7 +319,7 @@ def write_results(cfg, rows, series, checks, held_out, suffix):
     """The tables (log, ``results.md``), ``results.json`` and the plots."""
     import utils
 
-    name = EvalTask.from_config(cfg).score_name
+    name = EvalTask.from_config(cfg).score_name or "return"
     plot_inconsistency(series, "e_eval.png")
     if checks:
         plot_plan_check(checks, "plan_check.png", title=f"simulator check of every plan ({name})")
@@ -327,7 +337,8 @@ def write_results(cfg, rows, series, checks, held_out, suffix):
             delta = f"{m:+.1f} ± {se:.1f}"
         lines.append(
             f"| {variant} | {s['score_mean']:.1f} ± {s['score_se']:.1f} | {delta} | "
-            f"{s['d4rl_score']:.1f} | {s['e_eval']:.2f} | {s['episodes']} |"
+            f"{'–' if s['d4rl_score'] is None else format(s['d4rl_score'], '.1f')} | "
+            f"{s['e_eval']:.2f} | {s['episodes']} |"
         )
     if checks:
         lines += ["", utils.plan_check_table(checks)]

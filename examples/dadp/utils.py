@@ -22,7 +22,7 @@ from torchrl_dadp.checkpoints import (
 )
 from torchrl_dadp.data import fit_normalizers, load_offline_dataset
 from torchrl_dadp.data.generate import dataset_from_config
-from torchrl_dadp.envs import MAZES, EvalTask
+from torchrl_dadp.envs import KINDS, MAZES, EvalTask
 from torchrl_dadp.files import check_file_name
 from torchrl_dadp.loggers import check_logger_backend, make_stage_logger
 from torchrl_dadp.modules import (
@@ -36,6 +36,7 @@ from torchrl_dadp.modules import (
     TransitionLayout,
 )
 from torchrl_dadp.modules import planner as planning
+from torchrl_dadp.modules.planner import check_env_sizes
 from torchrl_dadp.objectives import DiffuserEMA
 from torchrl_dadp.runtime import resolve_device
 from torchrl_dadp.trainers import (
@@ -52,7 +53,7 @@ from torchrl_dadp.trainers import (
 
 
 CHOICES = {
-    "env.kind": ("maze2d", "locomotion"),
+    "env.kind": KINDS,
     "data.normalizer": ("limits", "gaussian"),
     "diffusion.prediction_type": ("epsilon", "sample"),
     "diffusion.autocast": (None, "bfloat16", "float16"),
@@ -66,6 +67,7 @@ def check_config(cfg) -> None:
         value = OmegaConf.select(cfg, key)
         if value not in allowed:
             raise ValueError(f"{key}={value!r}: expected one of {list(allowed)}")
+    check_env_config(cfg)
     if cfg.eval.tag:  # it names files: planner_<tag>.json, results_<tag>.md
         check_file_name(str(cfg.eval.tag), "eval.tag")
     make_planner_spec(cfg)  # the planner's settings, checked where they are defined
@@ -112,6 +114,64 @@ def check_config(cfg) -> None:
             f"{2 ** (len(cfg.diffusion.dim_mults) - 1)} (the U-Net halves it "
             f"{len(cfg.diffusion.dim_mults) - 1} times for dim_mults={list(cfg.diffusion.dim_mults)})"
         )
+
+
+def check_env_config(cfg) -> None:
+    """``env:`` names an env this process can build (an unknown maze or Gymnasium id fails with
+    its key), and a user's own env (``env.kind`` gym / custom) comes with its data and its goal
+    conditioning."""
+    if cfg.env.kind in ("gym", "custom"):
+        what = "a Gymnasium id" if cfg.env.kind == "gym" else "a factory 'package.module:function'"
+        if not cfg.env.name:
+            raise ValueError(f"env.name: env.kind={cfg.env.kind} needs {what}")
+        if cfg.data.source is None:
+            raise ValueError(
+                f"data.source: env.kind={cfg.env.kind} has no data generator; name a D4RL-format "
+                "HDF5 file, d4rl:<name> or minari:<id>"
+            )
+        goal = cfg.env.get("goal_key")
+        if bool(cfg.diffusion.condition_on_goal) != (goal is not None):
+            raise ValueError(
+                f"diffusion.condition_on_goal={cfg.diffusion.condition_on_goal} with "
+                f"env.goal_key={goal!r}: a goal is inpainted as s_T only when the model is "
+                "trained on it (set both, or neither)"
+            )
+        if cfg.env.kind == "custom":
+            from torchrl_dadp.envs import load_env_factory
+
+            load_env_factory(cfg.env.name)  # importable and callable
+        if cfg.env.kind == "gym":
+            import gymnasium
+
+            try:
+                gymnasium.spec(cfg.env.name)
+            except Exception as err:  # gymnasium raises several error types for unknown ids
+                raise ValueError(
+                    f"env.name={cfg.env.name!r}: not a registered Gymnasium id ({err})"
+                ) from err
+    # an unknown maze, a missing or bad episode length
+    if EvalTask.from_config(cfg).max_steps < 1:
+        raise ValueError(f"env.max_episode_steps={cfg.env.max_episode_steps}: expected >= 1")
+
+
+def check_task_env(cfg, layout) -> None:
+    """Before any training: the evaluation env passes TorchRL's ``check_env_specs`` and its
+    observation, goal and action sizes are the dataset's (``layout``)."""
+    from torchrl.envs.utils import check_env_specs
+
+    task = EvalTask.from_config(cfg)
+    env = task.make_env(0)
+    try:
+        try:
+            check_env_specs(env)
+        except (AssertionError, RuntimeError, KeyError) as err:
+            raise ValueError(
+                f"env {cfg.env.name!r}: TorchRL's check_env_specs fails: {err}"
+            ) from err
+        goal = make_planner_spec(cfg).goal_key
+        check_env_sizes(layout, env, goal_key=goal, task=f"the dataset {cfg.data.source}")
+    finally:
+        env.close()
 
 
 def make_device(cfg) -> torch.device:
@@ -561,7 +621,8 @@ def make_planner_spec(cfg) -> PlannerSpec:
     """The planner settings of an app config (saved as ``checkpoints/planner.json``): every entry
     of ``planner:``, ``guidance:`` and ``alignment:`` is the :class:`PlannerSpec` field of its
     name (a setting the config leaves out keeps the spec's default; an unknown name fails with
-    the known ones), with ``data.horizon``, ``env.kind`` (Maze2D plans to ``desired_goal``) and
+    the known ones), with ``data.horizon``, ``env.kind`` / ``env.goal_key`` (Maze2D, and a user's
+    env with a goal, plan to ``desired_goal``) and
     ``eval.seed``. A value out of its range fails with its config key. Works on an OmegaConf
     config or nested dicts."""
     entries, where = {}, {}
@@ -572,7 +633,7 @@ def make_planner_spec(cfg) -> PlannerSpec:
     seed = _section(cfg, "eval")["seed"]
     entries.update(
         horizon=_section(cfg, "data")["horizon"],
-        goal_key="desired_goal" if _section(cfg, "env")["kind"] == "maze2d" else None,
+        goal_key=_goal_key(_section(cfg, "env")),
         seed=runtime.eval_seed(seed, cfg["seed"] if seed is None else 0),
     )
     where.update(horizon="data.horizon", seed="eval.seed")
@@ -581,6 +642,14 @@ def make_planner_spec(cfg) -> PlannerSpec:
     except ValueError as err:  # "name=value: expected ..." -> "section.name=value: expected ..."
         field, _, rest = str(err).partition("=")
         raise ValueError(f"{where[field]}={rest}" if field in where else str(err)) from None
+
+
+def _goal_key(env: dict) -> str | None:
+    """The planner's goal entry: Maze2D's ``desired_goal``; a user's env's goal (``env.goal_key``)
+    is renamed to it by its evaluation env."""
+    if env["kind"] == "maze2d" or env.get("goal_key") is not None:
+        return "desired_goal"
+    return None
 
 
 def _section(cfg, name: str) -> dict:

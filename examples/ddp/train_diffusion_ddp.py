@@ -87,6 +87,8 @@ def main() -> None:
     loss = DiffusionLoss(model)
     ema = SoftUpdate(loss, eps=0.995)
     torch.manual_seed(args.seed + 1000 * (rank + 1))  # each rank its own windows
+    state = Path(args.state or Path(args.out).with_name("diffusion_trainer"))
+    resuming = state.exists()
     trainer = make_offline_trainer(
         loss,
         rb,
@@ -97,10 +99,13 @@ def main() -> None:
         normalization=norms,
         target_updater=ema,
         ddp=True,
-        save_file=args.state or Path(args.out).with_name("diffusion_trainer"),
+        save_file=state,
         save_interval=args.save_interval,
         settings={"data_steps": args.data_steps, "seed": args.seed, "maze": args.maze},
     )
+    if rank == 0:
+        done = f"resuming from {state} after {trainer.collected_frames} of {args.steps} updates"
+        print(done if resuming else f"training from update 0 ({state})")
     trainer.train()
     ema_state = loss.ema_state_dict()
     if rank == 0:

@@ -33,7 +33,8 @@ logger:
   exp_name: dynamics_${data.task}
 
 seed: 0
-threads: 2
+threads: null              # torch threads; null: the CPUs a cluster job was allotted (SLURM_CPUS_PER_TASK,
+                          # the launcher's cpus_per_task), else 2 (torchrl_dadp.runtime.job_threads)
 deterministic: false      # true: the same bits on any x86-64 host (CPU kernels pinned to AVX2;
                           # runtime.deterministic, docs/reliability.md); on the command line
 

@@ -26,6 +26,7 @@ import numpy as np
 from filelock import FileLock
 
 from torchrl_dadp.data.errors import DatasetError
+from torchrl_dadp.mazes import MAZES
 
 __all__ = ["main", "ASSETS", "sac_assets_dir", "cached_dataset", "resolve_source"]
 
@@ -420,6 +421,8 @@ def cached_dataset(
     """
     cache = Path(cache)
     if kind == "maze2d":
+        if name not in MAZES:
+            raise ValueError(f"unknown maze {name!r}; expected one of {sorted(MAZES)}")
         path = cache / f"maze2d-{name}-{steps}-seed{seed}.hdf5"
         argv = ["maze2d", "--maze", name]
     elif kind == "locomotion":
@@ -427,7 +430,10 @@ def cached_dataset(
         argv = ["locomotion", "--env", name, "--level", level]
         argv += [] if run is None else ["--run", str(run)]
     else:
-        raise ValueError(f"kind must be 'maze2d' or 'locomotion', got {kind!r}")
+        raise ValueError(
+            f"kind={kind!r}: the generator makes 'maze2d' or 'locomotion' data; a user's own env "
+            "needs its own file (data.source)"
+        )
     try:
         cache.mkdir(parents=True, exist_ok=True)
     except OSError as err:

@@ -276,7 +276,7 @@ def load_offline_dataset(
             Without it, transitions are sampled uniformly.
         batch_size (int, optional): windows (with ``horizon``) or transitions per
             ``sample()``.
-        pad (bool): window padding policy (see :mod:`torchrl_dadp.data.windows`).
+        pad (bool): window padding policy (see ``torchrl_dadp.data.windows``).
         maze2d_goal: fixed evaluation goal ``(x, y)``; when given, episodes are
             re-cut at goal departures (Diffuser's Maze2D preprocessing).
         goal_radius (float): radius for ``maze2d_goal``. Defaults to ``0.5``.

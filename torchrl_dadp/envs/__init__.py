@@ -1,5 +1,12 @@
-"""Evaluation environments: Maze2D / Multi2D on PointMaze v3, MuJoCo locomotion."""
+"""Evaluation environments: Maze2D / Multi2D on PointMaze v3, MuJoCo locomotion, a user's own
+Gymnasium or TorchRL env."""
 
+from torchrl_dadp.envs.custom import (
+    load_env_factory,
+    make_factory_env,
+    make_gym_env,
+    wrap_eval_env,
+)
 from torchrl_dadp.envs.evaluation import (
     evaluate_batched,
     evaluate_policy,
@@ -37,7 +44,7 @@ from torchrl_dadp.envs.statistics import (
     pool_moments,
     score_summary,
 )
-from torchrl_dadp.envs.tasks import EvalTask
+from torchrl_dadp.envs.tasks import KINDS, EvalTask
 
 __all__ = [
     "SIMULATOR",
@@ -47,6 +54,11 @@ __all__ = [
     "claim_verdict",
     "mean_se",
     "EvalTask",
+    "KINDS",
+    "load_env_factory",
+    "make_factory_env",
+    "make_gym_env",
+    "wrap_eval_env",
     "d4rl_maze2d_to_pointmaze",
     "maze2d_frame_of",
     "bootstrap_interval",

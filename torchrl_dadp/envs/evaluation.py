@@ -118,6 +118,7 @@ def evaluate_batched(
     max_steps: int,
     score_name: str,
     seed: int | None = 0,
+    progress: bool = False,
 ) -> tuple[dict[str, float], TensorDictBase]:
     """All ``num_episodes`` episodes at once, in one process: a TorchRL ``SerialEnv`` of that many envs.
 
@@ -132,6 +133,9 @@ def evaluate_batched(
     its entries repeat), so ``max_steps`` bounds it instead of fixing its length; the episodes
     are the ones a full-length rollout gives.
 
+    With ``progress``, a tqdm bar on stderr counts the episodes that have ended (the env steps
+    so far beside it).
+
     Returns:
         ``(summary, rollout)``: :func:`score_summary` of the first-episode returns (plus
         ``episode_length`` statistics) and the ``[num_episodes, T]`` rollout (``T <= max_steps``) with
@@ -143,6 +147,7 @@ def evaluate_batched(
         raise ValueError(f"num_episodes must be >= 1, got {num_episodes}")
     threads = torch.get_num_threads()  # SerialEnv.close() may raise it: kept as it was
     env = with_policy_state(SerialEnv(num_episodes, make_env), policy)
+    bar = _EpisodeBar(num_episodes, max_steps) if progress else None
     try:
         if seed is not None:
             env.set_seed(seed)
@@ -152,8 +157,11 @@ def evaluate_batched(
             break_when_any_done=False,
             break_when_all_done=True,
             auto_cast_to_device=True,
+            callback=bar,
         )
     finally:
+        if bar is not None:
+            bar.close()
         if not env.is_closed:
             env.close()
         torch.set_num_threads(threads)
@@ -165,6 +173,33 @@ def evaluate_batched(
     summary = score_summary(returns.tolist(), score_name)
     summary["episode_length_mean"] = float(first.sum(-1).double().mean())
     return summary, rollout
+
+
+class _EpisodeBar:
+    """``EnvBase.rollout``'s ``callback``: a tqdm bar (stderr) of the batch's first episodes ended."""
+
+    def __init__(self, num_episodes: int, max_steps: int):
+        from tqdm.auto import tqdm
+
+        self.bar = tqdm(total=num_episodes, desc="episodes", unit="episode", leave=False)
+        self.ended = torch.zeros(num_episodes, dtype=torch.bool)
+        self.max_steps = max_steps
+        self.steps = 0
+
+    def __call__(self, env, tensordict) -> None:
+        self.steps += 1
+        # the step's output, or (a rollout that stops when all are done) the next step's input
+        done = tensordict.get(("next", "done"), None)
+        done = tensordict.get("done") if done is None else done
+        done = done.reshape(-1).cpu()
+        new = int((done & ~self.ended).sum())
+        self.ended |= done
+        self.bar.set_postfix_str(f"step {self.steps}/{self.max_steps}", refresh=False)
+        self.bar.update(new)  # at most every tqdm's mininterval on screen
+
+    def close(self) -> None:
+        self.bar.update(int((~self.ended).sum()))  # the last step ends the rest (a time limit)
+        self.bar.close()
 
 
 def _seeded_env(make_env, seed: int, primer=None):

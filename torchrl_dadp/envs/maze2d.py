@@ -119,6 +119,7 @@ class Maze2DTask(gym.Wrapper):
 
     @property
     def point_env(self):
+        """gymnasium-robotics' inner point-mass env (its ``set_state``)."""
         return self.env.unwrapped.point_env
 
     def _sample_cell_point(self, rng: np.random.Generator) -> np.ndarray:
@@ -126,6 +127,7 @@ class Maze2DTask(gym.Wrapper):
         return self.spec_maze.nominal_point(cell) + rng.uniform(-0.1, 0.1, size=2)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Gymnasium's ``reset``: a start cell drawn as D4RL's, the observation and ``success``."""
         self.env.reset(seed=seed)
         rng = self.env.unwrapped.np_random
         options = options or {}
@@ -161,6 +163,7 @@ class Maze2DTask(gym.Wrapper):
         return float(np.linalg.norm(obs["achieved_goal"] - self.goal))
 
     def step(self, action):
+        """Gymnasium's ``step``: PointMaze's step, the reward and ``success`` by the goal radius."""
         _, _, _, truncated, info = self.env.step(action)
         obs = self._obs()
         obs["desired_goal"] = self.goal.copy()
@@ -207,9 +210,12 @@ def make_maze2d_env(
         (torch.Size([5, 4]), torch.bool)
         >>> env.close()
     """
+    import torch
+
     from torchrl_dadp.envs.simulator import check_simulator
 
     check_simulator()
+    from torchrl.data import Unbounded
     from torchrl.envs import (
         Compose,
         DoubleToFloat,
@@ -230,7 +236,9 @@ def make_maze2d_env(
         ),
         device=device,
     )
-    base.set_info_dict_reader(default_info_dict_reader(["success"]))
+    # a bool of shape [] per step (the reader would infer float32 from its first value's spec)
+    success = Unbounded(shape=(), dtype=torch.bool, device=base.device)
+    base.set_info_dict_reader(default_info_dict_reader(["success"], spec=[success]))
     env = TransformedEnv(base, Compose(DoubleToFloat(), StepCounter(), InitTracker(), RewardSum()))
     if seed is not None:
         env.set_seed(seed)

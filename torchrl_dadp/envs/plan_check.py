@@ -136,12 +136,14 @@ class MazeSimulator:
         self._env.reset(seed=0)
 
     def step(self, state: np.ndarray, action: np.ndarray) -> np.ndarray:
+        """The next observation from ``state`` under ``action`` (the true dynamics, one step)."""
         point = self._env.point_env
         point.set_state(np.asarray(state[:2], np.float64), np.asarray(state[2:4], np.float64))
         obs, *_ = point.step(np.asarray(action, np.float64))
         return np.asarray(obs, np.float64)[:4]
 
     def close(self) -> None:
+        """Close the simulator's env."""
         self._env.close()
 
 
@@ -164,6 +166,7 @@ class LocomotionSimulator:
         self.nq = self._env.model.nq
 
     def step(self, state: np.ndarray, action: np.ndarray) -> np.ndarray:
+        """The next observation from ``state`` under ``action`` (the true dynamics, one step)."""
         state = np.asarray(state, np.float64)
         qpos = np.concatenate([[0.0], state[: self.nq - 1]])
         self._env.set_state(qpos, state[self.nq - 1 :])
@@ -171,16 +174,20 @@ class LocomotionSimulator:
         return np.asarray(obs, np.float64)
 
     def close(self) -> None:
+        """Close the simulator's env."""
         self._env.close()
 
 
 def make_simulator(kind: str, name: str):
-    """The simulator of an :class:`~torchrl_dadp.envs.EvalTask`'s ``(kind, name)``."""
+    """The simulator of an :class:`~torchrl_dadp.envs.EvalTask`'s ``(kind, name)``; ``None`` for
+    a user's own env (``gym``, ``custom``): its plans cannot be replayed from a state."""
     if kind == "maze2d":
         return MazeSimulator(name)
     if kind == "locomotion":
         return LocomotionSimulator(name)
-    raise ValueError(f"kind must be 'maze2d' or 'locomotion', got {kind!r}")
+    if kind in ("gym", "custom"):
+        return None
+    raise ValueError(f"kind must be 'maze2d', 'locomotion', 'gym' or 'custom', got {kind!r}")
 
 
 def _segment_crosses_wall(spec, a: np.ndarray, b: np.ndarray, points: int) -> np.ndarray:
@@ -213,7 +220,7 @@ def check_plans(
             normalized-unit inconsistency and the space of the VAEs (``None``: raw units).
         energies: ``{"forward": DynamicsEnergy, "inverse": ...}``: E of the same plans under the
             VAEs (normalized units, Eqs. 16–17), for comparison with the simulator's.
-        episodes: :attr:`PlanRecorder.episodes`, for the success rate and time to the goal.
+        episodes: ``PlanRecorder.episodes``, for the success rate and time to the goal.
         segment_points: points per planned segment checked for walls (mazes).
 
     Returns:

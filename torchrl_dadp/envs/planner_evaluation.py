@@ -33,6 +33,7 @@ def evaluate_planner(
     check: int | None = 0,
     simulator=None,
     energies: Mapping[str, torch.nn.Module] | None = None,
+    progress: bool = False,
 ):
     """Evaluate ``planner`` on ``episodes`` episodes of an :class:`~torchrl_dadp.envs.EvalTask`.
 
@@ -41,12 +42,14 @@ def evaluate_planner(
         task: the :class:`~torchrl_dadp.envs.EvalTask` (envs, episode length, score name).
 
     Keyword Args:
-        episodes (int), seed (int): how many episodes, and their seed (TorchRL's seeds from it,
-            env by env; and the global RNG's, set first).
+        episodes (int): how many episodes.
+        seed (int): their seed (TorchRL's seeds from it, env by env; and the global RNG's, set
+            first).
         env: an env to run the episodes in one by one; ``None`` (default): all of them batched.
         check (int or None): how many of the plans made to replay in ``simulator`` (0: none,
             ``None``: all).
         simulator, energies: :func:`check_plans`' (the VAE energies of the same plans).
+        progress (bool): a tqdm bar of the episodes ended, on stderr (batched evaluation).
 
     Returns:
         ``(summary, first, record)``: the score summary (``score_mean``, ``score_se``, ``scores``,
@@ -64,7 +67,7 @@ def evaluate_planner(
     with PlanRecorder(planner) as record:
         if env is None:  # every episode's plans in one denoiser batch
             make_env = functools.partial(task.make_env, None)
-            summary, rollout = evaluate_batched(make_env, planner, **settings)
+            summary, rollout = evaluate_batched(make_env, planner, progress=progress, **settings)
             steps = rollout.numel()
             first = rollout[0][rollout[0].get(("collector", "mask"))]  # env 0's episode
         else:

@@ -2,7 +2,7 @@
 
 MuJoCo changes can move an env's dynamics, hence its returns: the references of our PointMaze envs
 (``assets/maze2d_reference_scores.json``) and every card's scores hold for the ``mujoco`` they were
-measured with. :data:`SIMULATOR` records it (the test suite recomputes the U-Maze references to the
+measured with. ``SIMULATOR`` records it (the test suite recomputes the U-Maze references to the
 last digit with it); :func:`check_simulator`, called by the env factories, warns once per process
 when another ``mujoco`` runs.
 """
@@ -30,7 +30,7 @@ def simulator_versions() -> dict[str, str | None]:
 
 def check_simulator() -> bool:
     """Warn once when the installed ``mujoco`` is another major.minor release than
-    :data:`SIMULATOR`'s; returns whether it matches."""
+    ``SIMULATOR``'s; returns whether it matches."""
     global _warned
     have = simulator_versions()["mujoco"]
     want = SIMULATOR["mujoco"]

@@ -30,7 +30,7 @@ def bootstrap_interval(
     return float(lo), float(hi)
 
 
-def score_summary(returns, name: str) -> dict[str, float]:
+def score_summary(returns, name: str | None) -> dict[str, float]:
     """Mean ± standard error of normalized scores (Diffuser's ``read_results``), with a bootstrap interval.
 
     Examples:

@@ -1,17 +1,22 @@
 """One task description for every example: its evaluation env, episode length and score names.
 
-A task is ``(kind, name)``: ``("maze2d", "umaze")`` (``multi_goal`` for Multi2D)
-or ``("locomotion", "Hopper-v5")``. The DADP example and the baselines build
-their evaluation from these, so they run the same episodes and report the same
-normalized score.
+A task is ``(kind, name)``: ``("maze2d", "umaze")`` (``multi_goal`` for Multi2D),
+``("locomotion", "Hopper-v5")``, a user's own Gymnasium env ``("gym", "Pendulum-v1")``
+or TorchRL env ``("custom", "package.module:make_env")``. The DADP example and the
+baselines build their evaluation from these, so they run the same episodes and report the
+same normalized score (the raw return for ``gym`` and ``custom``, which have no reference
+scores).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+from torchrl_dadp.envs.custom import make_factory_env, make_gym_env
 from torchrl_dadp.envs.locomotion import make_locomotion_env
 from torchrl_dadp.envs.maze2d import make_maze2d_env, maze_spec
+
+KINDS = ("maze2d", "locomotion", "gym", "custom")
 
 __all__ = ["EvalTask"]
 
@@ -33,44 +38,82 @@ class EvalTask:
     multi_goal: bool = False
     level: str = "medium"
     max_episode_steps: int | None = None
+    # gym / custom: the env's entries that hold the state and the goal (renamed to the
+    # planner's "observation" and "desired_goal")
+    observation_key: str = "observation"
+    goal_key: str | None = None
 
     @classmethod
     def from_config(cls, cfg) -> EvalTask:
-        """From an app config with ``env.{kind, name, multi_goal, max_episode_steps}`` and ``data.level``."""
-        return cls(
-            cfg.env.kind,
-            cfg.env.name,
-            multi_goal=cfg.env.multi_goal,
-            level=cfg.data.level,
-            max_episode_steps=cfg.env.max_episode_steps,
-        )
+        """From an app config with ``env.{kind, name, multi_goal, max_episode_steps}`` (and
+        ``env.{observation_key, goal_key}`` for ``gym`` / ``custom``) and ``data.level``; a bad
+        entry fails naming its ``env.`` key."""
+        try:
+            return cls(
+                cfg.env.kind,
+                cfg.env.name,
+                multi_goal=cfg.env.multi_goal,
+                level=cfg.data.level,
+                max_episode_steps=cfg.env.max_episode_steps,
+                observation_key=cfg.env.get("observation_key") or "observation",
+                goal_key=cfg.env.get("goal_key"),
+            )
+        except ValueError as err:
+            message = str(err)
+            raise ValueError(
+                message if message.startswith("env.") else f"env.name={cfg.env.name!r}: {message}"
+            ) from None
 
     def __post_init__(self):
-        if self.kind not in ("maze2d", "locomotion"):
-            raise ValueError(f"task kind must be 'maze2d' or 'locomotion', got {self.kind!r}")
+        if self.kind not in KINDS:
+            raise ValueError(f"env.kind={self.kind!r}: expected one of {list(KINDS)}")
         if self.kind == "maze2d":
             maze_spec(self.name)  # unknown mazes fail here, naming the known ones
+        if self.kind == "custom" and self.max_episode_steps is None:
+            raise ValueError(
+                f"env.max_episode_steps: an env of kind 'custom' ({self.name}) needs its "
+                "evaluation episode length"
+            )
+        if self.kind != "gym" and self.kind != "custom":
+            if (self.observation_key, self.goal_key) != ("observation", None):
+                raise ValueError(
+                    f"env.observation_key / env.goal_key are for env.kind gym or custom; "
+                    f"{self.kind!r} names its own"
+                )
 
     @property
     def max_steps(self) -> int:
-        """Evaluation episode length (D4RL's 300 / 600 / 800 for the mazes, 1000 for MuJoCo)."""
+        """Evaluation episode length (D4RL's 300 / 600 / 800 for the mazes, 1000 for MuJoCo,
+        the registered limit of a Gymnasium id)."""
         if self.max_episode_steps is not None:
             return int(self.max_episode_steps)
+        if self.kind == "gym":
+            import gymnasium
+
+            limit = gymnasium.spec(self.name).max_episode_steps
+            if limit is None:
+                raise ValueError(
+                    f"env.max_episode_steps: {self.name!r} registers no episode limit; set one"
+                )
+            return int(limit)
         return maze_spec(self.name).horizon if self.kind == "maze2d" else 1000
 
     @property
-    def score_name(self) -> str:
-        """The normalized-score name: our PointMaze references for the mazes, D4RL's for MuJoCo."""
+    def score_name(self) -> str | None:
+        """The name of the normalized score (our PointMaze references for the mazes, D4RL's for
+        MuJoCo); ``None`` (the raw return) for ``gym`` and ``custom``."""
         if self.kind == "maze2d":
             return f"{'multi2d' if self.multi_goal else 'maze2d'}-{self.name}-pointmaze"
         return self.d4rl_score_name
 
     @property
-    def d4rl_score_name(self) -> str:
-        """The D4RL dataset whose constants give the "D4RL-constant" score."""
+    def d4rl_score_name(self) -> str | None:
+        """The D4RL dataset whose constants give the "D4RL-constant" score (``None``: none)."""
         if self.kind == "maze2d":
             return f"maze2d-{self.name}-v1"
-        return f"{self.name.split('-')[0].lower()}-{self.level}-v2"
+        if self.kind == "locomotion":
+            return f"{self.name.split('-')[0].lower()}-{self.level}-v2"
+        return None
 
     def make_env(self, seed: int | None = None):
         """The TorchRL evaluation env."""
@@ -81,4 +124,9 @@ class EvalTask:
                 max_episode_steps=self.max_episode_steps,
                 seed=seed,
             )
-        return make_locomotion_env(self.name, seed=seed)
+        if self.kind == "locomotion":
+            return make_locomotion_env(self.name, seed=seed)
+        keys = dict(observation_key=self.observation_key, goal_key=self.goal_key)
+        if self.kind == "gym":
+            return make_gym_env(self.name, seed=seed, max_episode_steps=self.max_steps, **keys)
+        return make_factory_env(self.name, seed=seed, max_episode_steps=self.max_steps, **keys)

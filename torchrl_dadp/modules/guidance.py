@@ -173,7 +173,7 @@ class DADPGuide(nn.Module):
             constraints re-imposed (jannerm/diffuser's ``n_guide_steps``). Defaults to ``1``.
         final_step (str): ``"zero"`` (default): the last step's variance is 0, so the finished
             plan is not guided. ``"clipped"``: the last step is guided with improved DDPM's clipped
-            variance (Σ of step 1; :func:`~torchrl_dadp.modules.diffusion.final_step_variance`).
+            variance (Σ of step 1; ``torchrl_dadp.modules.diffusion.final_step_variance``).
         max_shift (float or None): a bound on each entry of one guided step αΣ^i g, in the
             model's normalized units. ``None`` (default: the paper's form, Eq. 19) leaves it
             unbounded. A bound keeps a finite but huge gradient (an untrained VAE, a large α·β)
@@ -310,6 +310,7 @@ class DADPGuide(nn.Module):
 
     @property
     def active(self) -> bool:
+        """Whether any term guides (λ with J, or a β with its energy)."""
         return self.alpha > 0 and (self.lam > 0 or self.beta_forward > 0 or self.beta_inverse > 0)
 
     @property
@@ -413,7 +414,7 @@ class DADPGuide(nn.Module):
     ) -> torch.Tensor:
         """The guided mean ``μ + αΣ^i g`` (Eq. 19); ``mean`` itself when the guide is inactive.
 
-        With ``context`` (:class:`~torchrl_dadp.modules.diffusion.StepContext`, passed by
+        With ``context`` (``torchrl_dadp.modules.diffusion.StepContext``, passed by
         :func:`~torchrl_dadp.modules.sample_loop`) the options of the constructor apply."""
         if not self.active:
             return mean

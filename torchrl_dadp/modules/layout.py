@@ -21,6 +21,7 @@ class Inpainting:
     values: torch.Tensor
 
     def apply(self, x: torch.Tensor) -> torch.Tensor:
+        """``x`` with the conditioned entries replaced by their values (s_0, and s_T when given)."""
         return torch.where(self.mask, self.values.to(x.dtype), x)
 
 
@@ -58,16 +59,19 @@ class TransitionLayout:
 
     @property
     def transition_dim(self) -> int:
+        """The channels of a plan (observation plus action size)."""
         return self.observation_dim + self.action_dim
 
     @property
     def observation_slice(self) -> slice:
+        """The channels of the observation in a packed transition."""
         if self.order == "action_first":
             return slice(self.action_dim, self.transition_dim)
         return slice(0, self.observation_dim)
 
     @property
     def action_slice(self) -> slice:
+        """The channels of the action in a packed transition."""
         if self.order == "action_first":
             return slice(0, self.action_dim)
         return slice(self.observation_dim, self.transition_dim)
@@ -90,6 +94,7 @@ class TransitionLayout:
             )
 
     def pack(self, observation: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """``[..., transition_dim]`` from observation and action (this layout's order)."""
         if observation.shape[-1] != self.observation_dim or action.shape[-1] != self.action_dim:
             raise ValueError(
                 f"expected observation [..., {self.observation_dim}] and action [..., {self.action_dim}], "
@@ -99,6 +104,7 @@ class TransitionLayout:
         return torch.cat(parts, dim=-1)
 
     def unpack(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(observation, action)`` of packed transitions ``x``."""
         return x[..., self.observation_slice], x[..., self.action_slice]
 
     def inpainting(

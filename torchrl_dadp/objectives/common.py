@@ -16,6 +16,8 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.objectives import LossModule
 
+from torchrl_dadp._checks import MissingEntryError, entry_names
+
 __all__ = ["KeyedLossModule", "reduce_loss"]
 
 
@@ -51,10 +53,9 @@ class KeyedLossModule(LossModule):
         key = getattr(self.tensor_keys, field)
         value = tensordict.get(key, None)
         if value is None:
-            have = sorted(map(str, tensordict.keys(include_nested=True, leaves_only=True)))
-            raise KeyError(
+            raise MissingEntryError(
                 f"{type(self).__name__}: the input has no {key!r} entry (its {field!r} key; the "
-                f"input has {have}); point the loss at another with "
+                f"input has {entry_names(tensordict)}); point the loss at another with "
                 f"loss.set_keys({field}=...)"
             )
         return value

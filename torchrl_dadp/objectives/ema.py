@@ -58,6 +58,8 @@ class DiffuserEMA(SoftUpdate):
         self._copy = False
 
     def step(self) -> None:
+        """One call per update: every ``update_every`` calls the EMA weights move towards the
+        online ones (before ``start_step`` they are copied)."""
         k, self.counter = self.counter, self.counter + 1
         if k % self.update_every:
             return

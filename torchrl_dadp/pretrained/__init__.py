@@ -14,14 +14,15 @@ their cards (data, training command, protocol, scores) are in ``docs/pretrained/
 
 Command line::
 
+    python -m torchrl_dadp.pretrained list
     python -m torchrl_dadp.pretrained export RUN_FOLDER out.pt [--int8 diffusion] [--card extra.json]
     python -m torchrl_dadp.pretrained evaluate pretrained:hopper-medium [--variants diffuser dadp-f]
         [--episodes 10] [--seed 0] [--json scores.json]
 
-The parts: :mod:`~torchrl_dadp.pretrained.bundle` (reading), :mod:`~torchrl_dadp.pretrained.export`
-(writing), :mod:`~torchrl_dadp.pretrained.codec` (the weights' codec),
-:mod:`~torchrl_dadp.pretrained.digests` (the recorded digests) and
-:mod:`~torchrl_dadp.pretrained.cli` (re-scoring, the command line).
+The parts: ``bundle`` (reading), ``export``
+(writing), ``codec`` (the weights' codec),
+``digests`` (the recorded digests) and
+``cli`` (re-scoring, the command line).
 
 Examples:
     >>> from torchrl_dadp.pretrained import quantize_int8, dequantize
@@ -42,7 +43,7 @@ from torchrl_dadp.pretrained.bundle import (
     is_bundle_source,
     read_pretrained,
 )
-from torchrl_dadp.pretrained.cli import evaluate_pretrained
+from torchrl_dadp.pretrained.cli import evaluate_pretrained, shipped_scores
 from torchrl_dadp.pretrained.codec import dequantize, quantize_int8
 from torchrl_dadp.pretrained.digests import (
     DIGESTS_FILE,
@@ -71,6 +72,7 @@ __all__ = [
     "export_pretrained",
     "read_pretrained",
     "evaluate_pretrained",
+    "shipped_scores",
     "card_summary",
     "is_bundle_source",
     "quantize_int8",

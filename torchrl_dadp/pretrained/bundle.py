@@ -87,6 +87,7 @@ class PretrainedBundle:
     card: dict
 
     def planner_payload(self, tag: str = "") -> dict:
+        """The planner settings of evaluation ``tag`` (``""``: the main one); a ``KeyError`` names the tags there are."""
         if tag not in self.planners:
             raise KeyError(
                 f"{self.origin}: no planner settings tagged {tag!r}; it holds {sorted(self.planners)}"

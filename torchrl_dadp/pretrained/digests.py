@@ -37,7 +37,7 @@ def _digest_lines(file: Path) -> dict[str, str]:
 
 
 def recorded_digests() -> dict[str, str]:
-    """``{file name: SHA-256}`` of the shipped bundles (:data:`DIGESTS_FILE`)."""
+    """``{file name: SHA-256}`` of the shipped bundles (``DIGESTS_FILE``)."""
     return _digest_lines(DIGESTS_FILE) if DIGESTS_FILE.is_file() else {}
 
 
@@ -98,8 +98,8 @@ def check_shipped_digest(path: Path) -> None:
 
 
 def record_digest(path: str | os.PathLike) -> str:
-    """Record a bundle's SHA-256 in :data:`DIGESTS_FILE` (shipping it: the bundle must lie in
-    :data:`PRETRAINED_DIR`); returns the digest."""
+    """Record a bundle's SHA-256 in ``DIGESTS_FILE`` (shipping it: the bundle must lie in
+    ``PRETRAINED_DIR``); returns the digest."""
     from torchrl_dadp.files import atomic_path
 
     path = Path(path)

@@ -48,6 +48,7 @@ class OfflineUpdates:
         return self.total
 
     def set_seed(self, seed: int, static_seed: bool = False) -> int:
+        """Seed torch's global RNG (the batches' sampling), as a collector's ``set_seed``."""
         torch.manual_seed(seed)
         return seed
 
@@ -58,9 +59,11 @@ class OfflineUpdates:
         """Nothing to release."""
 
     def state_dict(self) -> dict[str, Any]:
+        """What the trainer checkpoint keeps of this hook (TorchRL's ``state_dict`` protocol)."""
         return {"completed": self.completed, "total": self.total}
 
     def load_state_dict(self, state_dict: Mapping[str, Any]) -> None:
+        """Restore what :meth:`state_dict` returned (a resumed trainer)."""
         self.completed = int(state_dict["completed"])
 
 
@@ -114,9 +117,11 @@ class WindowBatchHook(TrainerHookBase):
         return sample.to(self.device) if self.device is not None else sample
 
     def state_dict(self) -> dict[str, Any]:
+        """What the trainer checkpoint keeps of this hook (TorchRL's ``state_dict`` protocol)."""
         return {}
 
     def load_state_dict(self, state_dict: Mapping[str, Any]) -> None:
+        """Restore what :meth:`state_dict` returned (a resumed trainer)."""
         pass
 
     def register(self, trainer: Trainer, name: str = "window_batch") -> None:
@@ -196,9 +201,11 @@ class PlannerEvaluationHook(TrainerHookBase):
             trainer.logger.log_scalar(f"{self.name}/return", summary["return_mean"], step=step)
 
     def state_dict(self) -> dict[str, Any]:
+        """What the trainer checkpoint keeps of this hook (TorchRL's ``state_dict`` protocol)."""
         return {"history": json.dumps(self.history)}  # a string: any checkpoint format keeps it
 
     def load_state_dict(self, state_dict: Mapping[str, Any]) -> None:
+        """Restore what :meth:`state_dict` returned (a resumed trainer)."""
         self.history = [(int(s), dict(v)) for s, v in json.loads(state_dict.get("history", "[]"))]
 
     def register(self, trainer: Trainer, name: str | None = None) -> None:
@@ -245,9 +252,11 @@ class SnapshotHook(TrainerHookBase):
                 self.saved.append(step)
 
     def state_dict(self) -> dict[str, Any]:
+        """What the trainer checkpoint keeps of this hook (TorchRL's ``state_dict`` protocol)."""
         return {"saved": json.dumps(self.saved)}
 
     def load_state_dict(self, state_dict: Mapping[str, Any]) -> None:
+        """Restore what :meth:`state_dict` returned (a resumed trainer)."""
         self.saved = [int(u) for u in json.loads(state_dict.get("saved", "[]"))]
 
     def register(self, trainer: Trainer, name: str = "snapshots") -> None:
@@ -267,7 +276,7 @@ class BestValidationHook(TrainerHookBase):
         key (str): the entry of ``metric()`` that ranks evaluations. Defaults to ``"mse_normalized"``.
 
     Every float of ``metric()`` is logged as ``validation/<name>``. :meth:`restore` loads the best
-    weights into ``module`` (:attr:`best_step`, :attr:`best` say which); the best weights and the
+    weights into ``module`` (``best_step``, ``best`` say which); the best weights and the
     history are part of the trainer's checkpoint, so a resumed stage keeps them.
     """
 
@@ -311,6 +320,7 @@ class BestValidationHook(TrainerHookBase):
             self.module.load_state_dict(self.best_state)
 
     def state_dict(self) -> dict[str, Any]:
+        """What the trainer checkpoint keeps of this hook (TorchRL's ``state_dict`` protocol)."""
         return {
             "history": json.dumps(self.history),
             "best": self.best,
@@ -319,6 +329,7 @@ class BestValidationHook(TrainerHookBase):
         }
 
     def load_state_dict(self, state_dict: Mapping[str, Any]) -> None:
+        """Restore what :meth:`state_dict` returned (a resumed trainer)."""
         self.history = [(int(s), dict(v)) for s, v in json.loads(state_dict.get("history", "[]"))]
         self.best = float(state_dict.get("best", float("inf")))
         self.best_step = int(state_dict.get("best_step", -1))

@@ -100,6 +100,7 @@ class RNGState(TrainerHookBase):
     """
 
     def state_dict(self) -> dict[str, Any]:
+        """The RNG states to checkpoint (TorchRL's ``state_dict`` protocol)."""
         import random
 
         import numpy as np
@@ -115,6 +116,7 @@ class RNGState(TrainerHookBase):
         return state
 
     def load_state_dict(self, state_dict: Mapping[str, Any]) -> None:
+        """Restore the RNG states of :meth:`state_dict` (a resumed trainer)."""
         import ast
         import random
 
@@ -151,6 +153,7 @@ class DistributedRNGState(RNGState):
             super().load_state_dict(self._loaded)
 
     def state_dict(self) -> dict[str, Any]:
+        """The RNG states to checkpoint (TorchRL's ``state_dict`` protocol)."""
         import torch.distributed as dist
 
         states = [None] * dist.get_world_size()
@@ -158,6 +161,7 @@ class DistributedRNGState(RNGState):
         return {f"rank{rank}": state for rank, state in enumerate(states)}
 
     def load_state_dict(self, state_dict: Mapping[str, Any]) -> None:
+        """Restore the RNG states of :meth:`state_dict` (a resumed trainer)."""
         import torch.distributed as dist
 
         key = f"rank{dist.get_rank()}"

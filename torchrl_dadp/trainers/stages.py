@@ -162,14 +162,17 @@ class ResumableStage:
 
     @property
     def checkpoint(self) -> Path:
+        """The stage's finished checkpoint file."""
         return self.folder / f"{self.name}.pt"
 
     @property
     def trainer_state(self) -> Path:
+        """The folder of the stage's trainer state (resumed when it exists)."""
         return self.folder / f"{self.name}_trainer"
 
     @property
     def finished(self) -> bool:
+        """Whether the stage's checkpoint exists."""
         return self.checkpoint.exists()
 
     @property
@@ -204,7 +207,7 @@ class ResumableStage:
         A finished stage: ``load(checkpoint) -> (module, saved data_statistics)`` is compared
         with the module the config builds (``build()``, :func:`check_reused`) and today's data
         (``today()``, :func:`check_trained_on`, ``dataset`` naming it). An interrupted stage: its
-        trainer state's record against :attr:`settings` (:func:`check_trainer_state`). A write of
+        trainer state's record against ``settings`` (:func:`check_trainer_state`). A write of
         the checkpoint killed mid-way leaves a hidden temporary beside it: it is dropped."""
         for partial in self.folder.glob(f".{self.checkpoint.name}.*.tmp"):
             partial.unlink(missing_ok=True)

@@ -108,9 +108,11 @@ class PerNetworkStepper(OptimizationStepper):
         return losses.detach()
 
     def state_dict(self) -> dict[str, Any]:
+        """Every optimizer's state (TorchRL's ``state_dict`` protocol)."""
         return {"updates": self.updates, **{g.name: g.optimizer.state_dict() for g in self.groups}}
 
     def load_state_dict(self, state_dict: Mapping[str, Any]) -> None:
+        """Restore every optimizer's state of :meth:`state_dict`."""
         self.updates = int(state_dict.get("updates", 0))
         for g in self.groups:
             if g.name in state_dict:

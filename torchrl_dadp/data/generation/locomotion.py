@@ -141,7 +141,7 @@ def medium_target(env_name: str) -> float:
 
 
 def select_checkpoints(index: Sequence[dict], env_name: str) -> dict:
-    """Pick the medium checkpoint (mean return nearest :func:`medium_target`) and the best one.
+    """Pick the medium checkpoint (mean return nearest ``medium_target``) and the best one.
 
     Args:
         index: entries with ``frames`` and ``eval_return`` (the run's ``index.json``). When some

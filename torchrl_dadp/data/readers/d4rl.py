@@ -58,7 +58,7 @@ def read_d4rl_hdf5(path: str | os.PathLike, *, used_only: bool = False) -> dict[
     """Read a D4RL-format HDF5 file into a dict of arrays (``"infos/qpos"``-style keys).
 
     ``used_only=True`` (what :func:`load_offline_dataset` reads) reads only the fields the loader
-    uses (:data:`D4RL_USED_KEYS` and the numeric ``infos/*``, which travel with the transitions);
+    uses (``D4RL_USED_KEYS`` and the numeric ``infos/*``, which travel with the transitions);
     any other field, a string ``infos/`` field included, is not read into memory.
 
     Raises:

@@ -209,12 +209,15 @@ class Sampler:
     process: DiffusionProcess
 
     def steps(self) -> list[tuple[int, int]]:
+        """The reverse steps' ``(t, t_prev)`` pairs, in order (``t_prev = -1``: the last)."""
         raise NotImplementedError
 
     def step_from_x0(self, x0, x_t, t: torch.Tensor, t_prev: int) -> ReverseStep:
+        """The :class:`ReverseStep` from ``x_t`` at ``t`` to ``t_prev`` for a predicted τ̂^0."""
         raise NotImplementedError
 
     def step(self, model_output, x_t, t: torch.Tensor, t_prev: int) -> ReverseStep:
+        """The :class:`ReverseStep` for the denoiser's output (τ̂^0 or ε̂, by ``prediction_type``)."""
         return self.step_from_x0(self.process.predict_start(x_t, t, model_output), x_t, t, t_prev)
 
 

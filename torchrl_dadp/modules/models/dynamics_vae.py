@@ -45,7 +45,8 @@ class DynamicsVAE(nn.Module):
     """A Gaussian VAE from inputs ``x`` to targets ``y``: ``q(z|x)``, ``p(y|z)``.
 
     Args:
-        input_dim (int), target_dim (int).
+        input_dim (int): size of ``x``.
+        target_dim (int): size of ``y``.
 
     Keyword Args:
         hidden_dim (int): Defaults to ``256``.
@@ -86,10 +87,12 @@ class DynamicsVAE(nn.Module):
         self.decoder = _mlp(latent_dim, 2 * target_dim, hidden_dim, num_layers)
 
     def encode(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``q(z|x)``: its mean and clamped log-std."""
         mean, log_std = self.encoder(x).chunk(2, dim=-1)
         return mean, log_std.clamp(*self.log_std_range)
 
     def decode(self, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``p(y|z)``: its mean and clamped log-std."""
         mean, log_std = self.decoder(z).chunk(2, dim=-1)
         return mean, log_std.clamp(*self.log_std_range)
 
@@ -167,6 +170,7 @@ class ForwardDynamicsVAE(DynamicsVAE):
         return x, y
 
     def to_prediction(self, decoded: torch.Tensor, observation, action) -> torch.Tensor:
+        """``s_{t+1}`` from the decoded target (``s + Δ`` when residual)."""
         return observation + decoded if self.residual else decoded
 
     def predict(self, observation: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
@@ -197,9 +201,11 @@ class InverseDynamicsVAE(DynamicsVAE):
         self.hparams.update(observation_dim=observation_dim, action_dim=action_dim)
 
     def inputs_targets(self, observation, action, next_observation):
+        """``(x, y)`` for training: ``x = (s_t, s_{t+1})``, ``y = a_t``."""
         return torch.cat([observation, next_observation], dim=-1), action
 
     def to_prediction(self, decoded, observation, action):
+        """``a_t``: the decoded target itself."""
         return decoded
 
     def predict(self, observation: torch.Tensor, next_observation: torch.Tensor) -> torch.Tensor:

@@ -38,6 +38,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
 
+from torchrl_dadp._checks import MissingEntryError, entry_names
 from torchrl_dadp.modules.defaults import PLANNER
 from torchrl_dadp.modules.planner.action_rules import ActionRule, make_action_rule
 from torchrl_dadp.modules.planner.proposal import PlanProposal
@@ -124,11 +125,13 @@ class DADPPlanner(TensorDictModuleBase):
         self.fallbacks, self._warned = 0, set()
 
     # the proposal's parts, read through the planner
-    layout = property(lambda self: self.proposal.layout)
-    horizon = property(lambda self: self.proposal.horizon)
-    guide = property(lambda self: self.proposal.guide)
-    normalization = property(lambda self: self.proposal.normalization)
-    action_mode = property(lambda self: self.action_rule.mode)
+    layout = property(lambda self: self.proposal.layout, doc="The plans' transition layout.")
+    horizon = property(lambda self: self.proposal.horizon, doc="The plans' length H.")
+    guide = property(lambda self: self.proposal.guide, doc="The proposal's guide (Eqs. 18–20).")
+    normalization = property(
+        lambda self: self.proposal.normalization, doc="Raw units ↔ the models' units."
+    )
+    action_mode = property(lambda self: self.action_rule.mode, doc="The action rule's name.")
 
     def make_tensordict_primer(self):
         """The TorchRL ``TensorDictPrimer`` that gives an env this planner's state entries:
@@ -213,10 +216,9 @@ def _entry(tensordict, key: NestedKey):
     """``tensordict[key]``, or a ``KeyError`` naming the key and the keys the input has."""
     value = tensordict.get(key, None)
     if value is None:
-        have = sorted(map(str, tensordict.keys(include_nested=True, leaves_only=True)))
-        raise KeyError(
-            f"DADPPlanner: the input has no {key!r} entry (it has {have}); name the entries "
-            "with observation_key= / goal_key= / action_key="
+        raise MissingEntryError(
+            f"DADPPlanner: the input has no {key!r} entry (it has {entry_names(tensordict)}); "
+            "name the entries with observation_key= / goal_key= / action_key="
         )
     return value
 

@@ -134,6 +134,7 @@ class PlanProposal(nn.Module):
         self.seed = int(seed)
 
     def normalize_observation(self, x: torch.Tensor) -> torch.Tensor:
+        """Raw observations in the diffusion model's units (its normalization)."""
         return self.normalization.normalize("observation", x)
 
     def normalize_plans(self, plans: torch.Tensor) -> torch.Tensor:
@@ -141,6 +142,7 @@ class PlanProposal(nn.Module):
         return self.normalization.normalize_plans(plans, self.layout)
 
     def denormalize_plans(self, plans: torch.Tensor) -> torch.Tensor:
+        """Plans ``[..., H, transition_dim]`` from the model's units back to raw units."""
         return self.normalization.denormalize_plans(plans, self.layout)
 
     def goal_index(

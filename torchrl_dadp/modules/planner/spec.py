@@ -157,12 +157,14 @@ class PlannerSpec:
             )
 
     def to_dict(self) -> dict:
+        """The settings as a JSON-ready dict (what ``planner.json`` stores)."""
         out = dataclasses.asdict(self)
         out["follow_gains"] = list(self.follow_gains)
         return out
 
     @classmethod
     def from_dict(cls, entries: dict) -> PlannerSpec:
+        """The spec of ``entries`` (the other fields at their defaults); an unknown name or a value out of range raises a ``ValueError`` naming it."""
         names = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(entries) - names)
         if unknown:
