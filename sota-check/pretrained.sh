@@ -18,8 +18,7 @@ source "$(dirname "$0")/common.sh"
 OUT=${OUT:-$RESULTS/pretrained/$NAME.pt}
 case "$NAME" in
   hopper-medium)
-    DATA_STEPS=$HOPPER_DATA_STEPS
-    THREADS=${THREADS:-2}
+    DATA_STEPS=$HOPPER_DATA_STEPS  # the app's own threads (2) unless THREADS is set, as the minis
     dadp hopper-medium 0 "${HOPPER_RECIPE[@]}" eval.episodes=10
     INT8=(--int8 diffusion) ;;
   maze2d-umaze)
@@ -32,4 +31,5 @@ case "$NAME" in
 esac
 python -m torchrl_dadp.pretrained export "$RUNS/$NAME/seed0" "$OUT" "${INT8[@]}" \
   --card "sota-check/pretrained/$NAME.json" --overwrite
-OMP_NUM_THREADS=$THREADS python -m torchrl_dadp.pretrained evaluate "$OUT" --threads "$THREADS" --json "${OUT%.pt}.scores.json"
+OMP_NUM_THREADS=${THREADS:-2} python -m torchrl_dadp.pretrained evaluate "$OUT" --threads "${THREADS:-2}" \
+  --json "${OUT%.pt}.scores.json"

@@ -60,7 +60,8 @@ def test_readme_trainer_composition_runs(tmp_path, monkeypatch):
     step, summary = namespace["evaluation"].history[-1]
     assert step == 200 and summary["episodes"] == 2
     assert namespace["trainer"]._optim_count == 200
-    assert list((tmp_path / "logs" / "dadp" / "scalars").glob("loss_diffusion*"))
+    (scalars,) = (tmp_path / "logs" / "dadp" / "scalars").glob("loss_diffusion*")
+    assert scalars.read_text().splitlines()[0] == f"step,{scalars.stem}"  # says what it holds
 
 
 def test_readme_plan_with_a_trained_planner_runs(tmp_path, monkeypatch):

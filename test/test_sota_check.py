@@ -183,7 +183,7 @@ def test_locomotion_minis_run_the_protocol_of_docs_locomotion(tmp_path):
     in_order = app_jobs(calls)
     # planners, then IQL / TD3+BC (each seed's two), then BC
     assert [c.seed for c in in_order] == [0, 1, 2, 0, 0, 1, 1, 2, 2, 0, 1, 2]
-    assert {c.threads for c in in_order} == {2}
+    assert {c.threads for c in in_order} == {None}  # the apps' default: 2 outside a cluster job
     assert [c[1] for c in calls if c[0] == "sota-check/collect.py"] == ["table3", "table2", "seeds"]
     # ALGOS="": the planners only
     calls, _ = dry_run("table3_mini.sh", tmp_path, ALGOS="", RUNS=str(tmp_path / "runs3"))
@@ -407,7 +407,7 @@ def test_pretrained_recipes_are_the_runs_of_their_tables(tmp_path):
         assert ("--int8" in export) == (name == "hopper-medium")
         assert evaluate[2:4] == ["evaluate", export[4]]
         threads = evaluate[evaluate.index("--threads") + 1]  # the training run's
-        assert threads == str(select(train[0], "threads")), name
+        assert threads == str(select(train[0], "threads") or 2), name  # null: the app's 2
     out = subprocess.run(
         ["bash", str(ROOT / "sota-check" / "pretrained.sh"), "walker2d-medium"],
         capture_output=True,
