@@ -156,7 +156,22 @@ def check_env_config(cfg) -> None:
 
 def check_task_env(cfg, layout) -> None:
     """Before any training: the evaluation env passes TorchRL's ``check_env_specs`` and its
-    observation, goal and action sizes are the dataset's (``layout``)."""
+    observation, goal and action sizes are the dataset's (``layout``). The check's random
+    actions draw from forked RNGs: the run's training draws what it drew without the check."""
+    import random
+
+    import numpy as np
+
+    states = random.getstate(), np.random.get_state()
+    with torch.random.fork_rng(devices=[]):
+        try:
+            _check_task_env(cfg, layout)
+        finally:
+            random.setstate(states[0])
+            np.random.set_state(states[1])
+
+
+def _check_task_env(cfg, layout) -> None:
     from torchrl.envs.utils import check_env_specs
 
     task = EvalTask.from_config(cfg)
