@@ -35,24 +35,26 @@ def _die() -> None:
     os.kill(os.getpid(), signal.SIGKILL)
 
 
-def _preempt() -> None:
+def _first_time() -> bool:
+    """Whether this point acts now: always, or once per ``KILL_AT_ONCE`` marker file."""
     marker = os.environ.get("KILL_AT_ONCE")
     if marker:
         if os.path.exists(marker):
-            return
+            return False
         pathlib.Path(marker).write_text(str(os.getpid()))
-    os.kill(os.getpid(), signal.SIGUSR2)
+    return True
+
+
+def _preempt() -> None:
+    if _first_time():
+        os.kill(os.getpid(), signal.SIGUSR2)
 
 
 def _stall() -> None:
     import time
 
-    marker = os.environ.get("KILL_AT_ONCE")
-    if marker:
-        if os.path.exists(marker):
-            return
-        pathlib.Path(marker).write_text(str(os.getpid()))
-    time.sleep(600)
+    if _first_time():
+        time.sleep(600)
 
 
 def install(point: str) -> None:

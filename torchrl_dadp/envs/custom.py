@@ -110,12 +110,18 @@ def make_gym_env(
         raise ValueError(
             f"env.name={env_id!r}: not a Gymnasium env this process can make ({err})"
         ) from err
-    env = wrap_eval_env(
-        base,
-        observation_key=observation_key,
-        goal_key=goal_key,
-        max_episode_steps=max_episode_steps,
+    return _seeded(
+        wrap_eval_env(
+            base,
+            observation_key=observation_key,
+            goal_key=goal_key,
+            max_episode_steps=max_episode_steps,
+        ),
+        seed,
     )
+
+
+def _seeded(env, seed: int | None):
     if seed is not None:
         env.set_seed(seed)
     return env
@@ -139,12 +145,5 @@ def make_factory_env(
             f"env factory {path!r} returned a {type(env).__name__}; expected a TorchRL env "
             "(torchrl.envs.EnvBase: wrap a Gymnasium env in GymWrapper)"
         )
-    env = wrap_eval_env(
-        env,
-        observation_key=observation_key,
-        goal_key=goal_key,
-        max_episode_steps=max_episode_steps,
-    )
-    if seed is not None:
-        env.set_seed(seed)
-    return env
+    keys = dict(observation_key=observation_key, goal_key=goal_key)
+    return _seeded(wrap_eval_env(env, max_episode_steps=max_episode_steps, **keys), seed)
