@@ -117,9 +117,9 @@ def check_config(cfg) -> None:
 
 
 def check_env_config(cfg) -> None:
-    """``env:`` names an env this process can build (an unknown maze or Gymnasium id fails with
-    its key), and a user's own env (``env.kind`` gym / custom) comes with its data and its goal
-    conditioning."""
+    """``env:`` names an env this process can build (an unknown maze or Gymnasium id, or a
+    factory that does not import, fails with its key: :class:`EvalTask`'s checks), and a user's
+    own env (``env.kind`` gym / custom) comes with its data and its goal conditioning."""
     if cfg.env.kind in ("gym", "custom"):
         what = "a Gymnasium id" if cfg.env.kind == "gym" else "a factory 'package.module:function'"
         if not cfg.env.name:
@@ -136,20 +136,7 @@ def check_env_config(cfg) -> None:
                 f"env.goal_key={goal!r}: a goal is inpainted as s_T only when the model is "
                 "trained on it (set both, or neither)"
             )
-        if cfg.env.kind == "custom":
-            from torchrl_dadp.envs import load_env_factory
-
-            load_env_factory(cfg.env.name)  # importable and callable
-        if cfg.env.kind == "gym":
-            import gymnasium
-
-            try:
-                gymnasium.spec(cfg.env.name)
-            except Exception as err:  # gymnasium raises several error types for unknown ids
-                raise ValueError(
-                    f"env.name={cfg.env.name!r}: not a registered Gymnasium id ({err})"
-                ) from err
-    # an unknown maze, a missing or bad episode length
+    # the env itself, and a missing or bad episode length
     if EvalTask.from_config(cfg).max_steps < 1:
         raise ValueError(f"env.max_episode_steps={cfg.env.max_episode_steps}: expected >= 1")
 

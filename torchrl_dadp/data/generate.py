@@ -26,7 +26,7 @@ import numpy as np
 from filelock import FileLock
 
 from torchrl_dadp.data.errors import DatasetError
-from torchrl_dadp.mazes import MAZES
+from torchrl_dadp.mazes import maze_spec
 
 __all__ = ["main", "ASSETS", "sac_assets_dir", "cached_dataset", "resolve_source"]
 
@@ -421,8 +421,7 @@ def cached_dataset(
     """
     cache = Path(cache)
     if kind == "maze2d":
-        if name not in MAZES:
-            raise ValueError(f"unknown maze {name!r}; expected one of {sorted(MAZES)}")
+        maze_spec(name)  # an unknown maze fails here, naming the known ones
         path = cache / f"maze2d-{name}-{steps}-seed{seed}.hdf5"
         argv = ["maze2d", "--maze", name]
     elif kind == "locomotion":

@@ -2,6 +2,7 @@
 Gymnasium or TorchRL env."""
 
 from torchrl_dadp.envs.custom import (
+    gym_spec,
     load_env_factory,
     make_factory_env,
     make_gym_env,
@@ -55,6 +56,7 @@ __all__ = [
     "mean_se",
     "EvalTask",
     "KINDS",
+    "gym_spec",
     "load_env_factory",
     "make_factory_env",
     "make_gym_env",

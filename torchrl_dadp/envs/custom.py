@@ -11,7 +11,23 @@ import importlib
 OBSERVATION = "observation"
 GOAL = "desired_goal"
 
-__all__ = ["load_env_factory", "make_factory_env", "make_gym_env", "wrap_eval_env"]
+__all__ = ["gym_spec", "load_env_factory", "make_factory_env", "make_gym_env", "wrap_eval_env"]
+
+
+def gym_spec(env_id: str):
+    """Gymnasium's registered spec of ``env_id`` (its episode limit, ...), or a ``ValueError``
+    naming the id ("module:Id" imports ``module`` first, as ``gymnasium.make`` does).
+
+    Examples:
+        >>> gym_spec("Pendulum-v1").max_episode_steps
+        200
+    """
+    import gymnasium
+
+    try:
+        return gymnasium.spec(env_id)
+    except Exception as err:  # gymnasium raises several error types for unknown ids
+        raise ValueError(f"not a registered Gymnasium id: {env_id!r} ({err})") from err
 
 
 def load_env_factory(path: str):
@@ -107,9 +123,7 @@ def make_gym_env(
     try:
         base = GymEnv(env_id, device=device)
     except Exception as err:  # gymnasium raises several error types for unknown ids
-        raise ValueError(
-            f"env.name={env_id!r}: not a Gymnasium env this process can make ({err})"
-        ) from err
+        raise ValueError(f"Gymnasium env {env_id!r}: this process cannot make it ({err})") from err
     return _seeded(
         wrap_eval_env(
             base,

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from torchrl_dadp.envs.custom import make_factory_env, make_gym_env
+from torchrl_dadp.envs.custom import gym_spec, load_env_factory, make_factory_env, make_gym_env
 from torchrl_dadp.envs.locomotion import make_locomotion_env
 from torchrl_dadp.envs.maze2d import make_maze2d_env, maze_spec
 
@@ -67,14 +67,19 @@ class EvalTask:
     def __post_init__(self):
         if self.kind not in KINDS:
             raise ValueError(f"env.kind={self.kind!r}: expected one of {list(KINDS)}")
+        # an unknown maze or Gymnasium id, or a factory that does not import, fails here
         if self.kind == "maze2d":
-            maze_spec(self.name)  # unknown mazes fail here, naming the known ones
+            maze_spec(self.name)
+        if self.kind == "gym":
+            gym_spec(self.name)
+        if self.kind == "custom":
+            load_env_factory(self.name)
         if self.kind == "custom" and self.max_episode_steps is None:
             raise ValueError(
                 f"env.max_episode_steps: an env of kind 'custom' ({self.name}) needs its "
                 "evaluation episode length"
             )
-        if self.kind != "gym" and self.kind != "custom":
+        if self.kind not in ("gym", "custom"):
             if (self.observation_key, self.goal_key) != ("observation", None):
                 raise ValueError(
                     f"env.observation_key / env.goal_key are for env.kind gym or custom; "
@@ -88,9 +93,7 @@ class EvalTask:
         if self.max_episode_steps is not None:
             return int(self.max_episode_steps)
         if self.kind == "gym":
-            import gymnasium
-
-            limit = gymnasium.spec(self.name).max_episode_steps
+            limit = gym_spec(self.name).max_episode_steps
             if limit is None:
                 raise ValueError(
                     f"env.max_episode_steps: {self.name!r} registers no episode limit; set one"

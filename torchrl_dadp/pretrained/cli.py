@@ -17,7 +17,6 @@ from torchrl_dadp.pretrained import digests
 from torchrl_dadp.pretrained.bundle import (
     PARTS,
     PREFIX,
-    PretrainedBundle,
     available_pretrained,
     read_pretrained,
 )
@@ -248,7 +247,7 @@ def _evaluate(args) -> int:
     bundle = read_pretrained(args.source)
     variants = args.variants or bundle.planner_payload(args.tag).get("variants") or ["dadp-f"]
     training = bundle.card.get("results", {}).get(args.tag, {})
-    name = _shipped_name(args.source) if not isinstance(args.source, PretrainedBundle) else None
+    name = _shipped_name(args.source)
     shipped = shipped_scores(name) if name else None
     print(
         "| variant | score | episodes | shipped bundle (reference) | training run (full precision) |"

@@ -22,6 +22,7 @@ Three pieces, each usable alone:
 
 from __future__ import annotations
 
+import abc
 import contextlib
 import functools
 from collections.abc import Callable
@@ -200,7 +201,7 @@ def final_step_variance(process: DiffusionProcess, like: torch.Tensor) -> torch.
     return process.posterior_variance[index].expand_as(like)
 
 
-class Sampler:
+class Sampler(abc.ABC):
     """A reverse chain over a trained :class:`DiffusionProcess`: :meth:`steps` lists its
     ``(t, t_prev)`` pairs (``t_prev = -1``: the last), :meth:`step_from_x0` gives the
     :class:`ReverseStep` for a predicted τ̂^0, and :meth:`step` the one for the denoiser's
@@ -208,13 +209,13 @@ class Sampler:
 
     process: DiffusionProcess
 
+    @abc.abstractmethod
     def steps(self) -> list[tuple[int, int]]:
         """The reverse steps' ``(t, t_prev)`` pairs, in order (``t_prev = -1``: the last)."""
-        raise NotImplementedError
 
+    @abc.abstractmethod
     def step_from_x0(self, x0, x_t, t: torch.Tensor, t_prev: int) -> ReverseStep:
         """The :class:`ReverseStep` from ``x_t`` at ``t`` to ``t_prev`` for a predicted τ̂^0."""
-        raise NotImplementedError
 
     def step(self, model_output, x_t, t: torch.Tensor, t_prev: int) -> ReverseStep:
         """The :class:`ReverseStep` for the denoiser's output (τ̂^0 or ε̂, by ``prediction_type``)."""
