@@ -60,6 +60,9 @@ R4 = {"replan_every": 4, "warm_start": QUARTER}
 ROWS = {
     "diffuser": ("diffuser", {}),  # the run's own execution: follow the planned path (PD)
     "dadp-f": ("dadp-f", {}),  # Eq. 19 at the run's beta_F
+    # DADP-I at the run's beta_I: added after the 2k-32k points, for the card's shipping rule (the
+    # pooled validation score of diffuser, dadp-f and dadp-i, docs/pretrained/maze2d-umaze.md)
+    "dadp-i": ("dadp-i", {}),
     "dadp-f-final": ("dadp-f-final", {}),  # the alignment option of the main job
     "diffuser/plan": ("diffuser", {"action_mode": "plan", **R4}),  # the plan's own actions
     "diffuser/inverse": ("diffuser", {"action_mode": "inverse", **R4}),  # a = M_i(s, ŝ_next)
@@ -178,6 +181,10 @@ def _write(path: Path, record: dict) -> None:
     tmp = path.with_name(f".{path.name}.tmp")
     tmp.write_text(json.dumps(record, indent=1) + "\n")
     tmp.replace(path)
+
+
+# the variants whose validation scores the card's shipping rule pools
+CARD_VARIANTS = ("diffuser", "dadp-f", "dadp-i")
 
 
 def measure_run(args) -> int:
@@ -372,6 +379,23 @@ def report(paths, out: Path, kind: str = "report", against: int | None = None) -
                         m, se = _paired(row, ref)
                         cells.append(f"{int(update):,}: {m:+.1f} ± {se:.1f}")
                 lines.append(f"- {which}: " + "; ".join(cells))
+            # the card's shipping rule (docs/pretrained/maze2d-umaze.md): the validation scores of
+            # diffuser, dadp-f and dadp-i pooled, paired by variant and episode with that point's
+            ref = run["points"].get(str(against), {}).get("validation", {})
+            for update, point in points:
+                rows = point.get("validation", {})
+                names = [n for n in CARD_VARIANTS if n in rows and n in ref]
+                if int(update) == against or len(names) < len(CARD_VARIANTS):
+                    continue
+                pooled = {
+                    "scores": [s for n in names for s in rows[n]["scores"]],
+                }
+                m, se = _paired(pooled, {"scores": [s for n in names for s in ref[n]["scores"]]})
+                lines.append(
+                    f"- validation, pooled {'/'.join(names)} ({len(pooled['scores'])} paired), "
+                    f"{int(update):,} − {against:,}: {m:+.1f} ± {se:.1f}"
+                    f" ({'ships' if m > se else 'does not ship'} by the card's rule: Δ > 1 s.e.)"
+                )
         lines.append("")
     text = "\n".join(lines)
     tmp = out.with_name(f".{out.name}.tmp")
