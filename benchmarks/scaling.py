@@ -60,9 +60,6 @@ R4 = {"replan_every": 4, "warm_start": QUARTER}
 ROWS = {
     "diffuser": ("diffuser", {}),  # the run's own execution: follow the planned path (PD)
     "dadp-f": ("dadp-f", {}),  # Eq. 19 at the run's beta_F
-    # DADP-I at the run's beta_I: added after the 2k-32k points, for the card's shipping rule (the
-    # pooled validation score of diffuser, dadp-f and dadp-i, docs/pretrained/maze2d-umaze.md)
-    "dadp-i": ("dadp-i", {}),
     "dadp-f-final": ("dadp-f-final", {}),  # the alignment option of the main job
     "diffuser/plan": ("diffuser", {"action_mode": "plan", **R4}),  # the plan's own actions
     "diffuser/inverse": ("diffuser", {"action_mode": "inverse", **R4}),  # a = M_i(s, ŝ_next)
@@ -80,6 +77,9 @@ ROWS = {
         "diffuser",
         {"action_mode": "inverse", "goal_hold": 0.5, "goal_arrival": 0.5, **R4},
     ),
+    # DADP-I at the run's beta_I: added after the 2k-32k points, for the card's shipping rule (the
+    # pooled validation score of diffuser, dadp-f and dadp-i, docs/pretrained/maze2d-umaze.md)
+    "dadp-i": ("dadp-i", {}),
 }
 
 
@@ -209,6 +209,8 @@ def measure_run(args) -> int:
             "report_seed": args.report_seed,
         }
     )
+    if args.label:
+        record["label"] = args.label
     record.setdefault("points", {})
     task = EvalTask.from_config(cfg)
     simulator = make_simulator(cfg.env.kind, cfg.env.name)
@@ -303,7 +305,7 @@ def report(paths, out: Path, kind: str = "report", against: int | None = None) -
     for run in runs:
         points = sorted(run["points"].items(), key=lambda kv: int(kv[0]))
         lines += [
-            f"### H {run['horizon']}, training seed {run['seed']} ({run['run']})",
+            f"### H {run['horizon']}, training seed {run['seed']} ({run.get('label') or run['run']})",
             "",
             "Probes (no episodes; training windows / held-out windows):",
             "",
@@ -418,7 +420,7 @@ def plot(runs, path: Path, kind: str = "report") -> None:
     arm_styles = ("-", "--", "-.", ":")
     for arm, run in enumerate(runs):
         points = sorted(run["points"].items(), key=lambda kv: int(kv[0]))
-        tag = f"H{run['horizon']} s{run['seed']}"
+        tag = run.get("label") or f"H{run['horizon']} s{run['seed']}"
         line = arm_styles[arm % len(arm_styles)]
         xs = [int(u) for u, p in points if "probes" in p]
         for s, marker in (("train", "o"), ("heldout", "x")):
@@ -490,6 +492,9 @@ def main(argv=None) -> int:
     m.add_argument("--heldout-seed", type=int, default=1, help="the held-out dataset's seed")
     m.add_argument("--check-plans", type=int, default=60, help="plans replayed per row")
     m.add_argument("--threads", type=int, default=2)
+    m.add_argument(
+        "--label", help="the run's name in the tables and the figure (default: H<h> s<seed>)"
+    )
     r = sub.add_parser("report", help="the table and figure of measured runs")
     r.add_argument("results", nargs="+")
     r.add_argument("--out", required=True, type=Path)
