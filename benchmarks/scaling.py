@@ -467,7 +467,7 @@ def plot(runs, path: Path, kind: str = "report") -> None:
         ax.set_xlabel("diffusion updates")
         ax.set_title(title, fontsize=9)
     axes[1].axhline(1.0, color="gray", lw=0.8)
-    axes[2].legend(fontsize=6)
+    axes[2].legend(fontsize=6, loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=2)
     axes[0].legend(fontsize=6)
     tmp = path.with_name(f".{path.stem}.tmp.png")
     fig.savefig(tmp, dpi=110, bbox_inches="tight")
