@@ -116,7 +116,12 @@ SCRIPTS = {
 }
 
 
-@pytest.mark.parametrize("script", list(SCRIPTS))
+@pytest.mark.parametrize(
+    "script",
+    # table2.sh (~70 s) the slowest: its sweeps are also dry-run in the launcher test below, and
+    # the pairing this test checks is the same code path for every script
+    [pytest.param(s, marks=pytest.mark.slow) if s == "table2.sh" else s for s in SCRIPTS],
+)
 def test_sota_scripts_compose_and_pair_baselines_with_dadp(script, tmp_path):
     # medium-replay tasks need a SAC run folder: a recorded one, so no SAC re-run is planned
     sac = {f"SAC_RUN_{e}": str(tmp_path / e) for e in ("Hopper", "Walker2d", "HalfCheetah")}

@@ -62,6 +62,7 @@ def _pooled(runs: Path, task: str, variant: str) -> str:
     return f"{m:.1f} ± {se:.1f} ({len(means)} seeds)"
 
 
+@pytest.mark.slow  # ~50 s: submitit_local jobs also run in the timeout test, collect.py in test_examples
 def test_a_2x2_sweep_on_submitit_local_is_collected_into_a_table(tmp_path):
     runs = tmp_path / "runs"
     _app(
@@ -163,6 +164,7 @@ def test_jobs_of_one_run_folder_wait_for_it_and_reuse_its_stages(tmp_path):
     assert "Jobs without results" not in _collect("sweep", runs, tmp_path / "sweep.md")
 
 
+@pytest.mark.slow  # ~50 s: a SIGUSR2 requeue and resume also runs in the timeout test
 def test_a_preempted_submitit_job_is_requeued_and_resumes_from_its_checkpoints(tmp_path):
     """SIGUSR2 in the middle of the diffusion stage (the signal Slurm sends before a job's time
     limit or a preemption): submitit requeues the job, which resumes in its run folder from the
@@ -309,6 +311,7 @@ def _table_script(path: Path, *lines: str) -> Path:
     return path
 
 
+@pytest.mark.slow  # ~50 s: JobSlots' order and limit also in test_runtime's job-slot test
 def test_sweeps_of_two_apps_share_the_machines_job_slots(tmp_path):
     """sota-check's local launcher with JOBS=2: a DADP sweep and a baseline sweep (two jobs each)
     start at once in the background and their jobs share the machine's two job slots, in one
