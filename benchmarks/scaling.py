@@ -288,6 +288,11 @@ def _paired(row, ref):
     return m, se
 
 
+def _pooled(rows) -> dict:
+    """The card's variants' episode scores in one row, variant after variant (for ``_paired``)."""
+    return {"scores": [s for name in CARD_VARIANTS for s in rows[name]["scores"]]}
+
+
 def d4rl_constant_score(
     score: float, ours: str = "maze2d-umaze-pointmaze", d4rl: str = "maze2d-umaze-v1"
 ) -> float:
@@ -386,15 +391,13 @@ def report(paths, out: Path, kind: str = "report", against: int | None = None) -
             ref = run["points"].get(str(against), {}).get("validation", {})
             for update, point in points:
                 rows = point.get("validation", {})
-                names = [n for n in CARD_VARIANTS if n in rows and n in ref]
-                if int(update) == against or len(names) < len(CARD_VARIANTS):
+                if int(update) == against or not all(n in rows and n in ref for n in CARD_VARIANTS):
                     continue
-                pooled = {
-                    "scores": [s for n in names for s in rows[n]["scores"]],
-                }
-                m, se = _paired(pooled, {"scores": [s for n in names for s in ref[n]["scores"]]})
+                pooled = _pooled(rows)
+                m, se = _paired(pooled, _pooled(ref))
                 lines.append(
-                    f"- validation, pooled {'/'.join(names)} ({len(pooled['scores'])} paired), "
+                    f"- validation, pooled {'/'.join(CARD_VARIANTS)} "
+                    f"({len(pooled['scores'])} paired), "
                     f"{int(update):,} − {against:,}: {m:+.1f} ± {se:.1f}"
                     f" ({'ships' if m > se else 'does not ship'} by the card's rule: Δ > 1 s.e.)"
                 )

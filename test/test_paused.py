@@ -9,6 +9,7 @@ import time
 from pathlib import Path
 
 import pytest
+from conftest import module_from_file
 
 PAUSED = Path(__file__).resolve().parents[1] / "benchmarks" / "paused.py"
 pytestmark = pytest.mark.skipif(not Path("/proc/1/stat").exists(), reason="Linux /proc")
@@ -34,16 +35,8 @@ def _state(pid: int) -> str:
 
 
 def _children(pid: int) -> list[int]:
-    out = []
-    for entry in Path("/proc").iterdir():
-        if entry.name.isdigit():
-            try:
-                stat = (entry / "stat").read_text()
-            except OSError:
-                continue
-            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
-                out.append(int(entry.name))
-    return out
+    """Every process below ``pid``: the script's own walk of ``/proc``."""
+    return module_from_file("benchmarks/paused.py").descendants(pid)[1:]
 
 
 def test_the_job_and_its_children_are_stopped_during_the_command_and_continue_after(tmp_path):

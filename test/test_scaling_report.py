@@ -39,18 +39,26 @@ def _run(points, label=None):
     return run
 
 
-def test_the_pooled_validation_rule_pairs_the_three_variants_by_episode(scaling, tmp_path):
-    base = {"diffuser": [10.0, 20.0], "dadp-f": [30.0, 40.0], "dadp-i": [50.0, 60.0]}
-    # 64k: every episode up by 1, 2, 3, 4, 5, 6: paired mean 3.5, s.e. sd(1..6) / sqrt(6)
-    later = {"diffuser": [11.0, 22.0], "dadp-f": [33.0, 44.0], "dadp-i": [55.0, 66.0]}
+BASE = {"diffuser": [10.0, 20.0], "dadp-f": [30.0, 40.0], "dadp-i": [50.0, 60.0]}
+
+
+def _report(scaling, tmp_path, update, later, extra=None, label=None):
+    """The report of a run measured at 8k (BASE) and at ``update`` (``later``), against 8k."""
     points = {
-        "8000": {"validation": {k: _row(v) for k, v in base.items()}},
-        "64000": {"validation": {k: _row(v) for k, v in later.items()}},
-        "16000": {"validation": {"diffuser": _row([0.0, 0.0])}},  # not every variant: no line
+        "8000": {"validation": {k: _row(v) for k, v in BASE.items()}},
+        str(update): {"validation": {k: _row(v) for k, v in later.items()}},
+        **(extra or {}),
     }
     path = tmp_path / "run.json"
-    path.write_text(json.dumps(_run(points, label="H128 (64k run)")))
-    text = scaling.report([path], tmp_path / "out.md", against=8000)
+    path.write_text(json.dumps(_run(points, label=label)))
+    return scaling.report([path], tmp_path / "out.md", against=8000)
+
+
+def test_the_pooled_validation_rule_pairs_the_three_variants_by_episode(scaling, tmp_path):
+    # 64k: every episode up by 1, 2, 3, 4, 5, 6: paired mean 3.5, s.e. sd(1..6) / sqrt(6)
+    later = {"diffuser": [11.0, 22.0], "dadp-f": [33.0, 44.0], "dadp-i": [55.0, 66.0]}
+    extra = {"16000": {"validation": {"diffuser": _row([0.0, 0.0])}}}  # not every variant: no line
+    text = _report(scaling, tmp_path, 64000, later, extra, label="H128 (64k run)")
     se = (sum((d - 3.5) ** 2 for d in range(1, 7)) / 5) ** 0.5 / 6**0.5
     want = (
         f"- validation, pooled diffuser/dadp-f/dadp-i (6 paired), 64,000 − 8,000: +3.5 ± {se:.1f} "
@@ -63,15 +71,8 @@ def test_the_pooled_validation_rule_pairs_the_three_variants_by_episode(scaling,
 
 
 def test_a_later_point_within_one_standard_error_does_not_ship(scaling, tmp_path):
-    base = {"diffuser": [10.0, 20.0], "dadp-f": [30.0, 40.0], "dadp-i": [50.0, 60.0]}
     later = {"diffuser": [11.0, 19.0], "dadp-f": [31.0, 39.0], "dadp-i": [52.0, 58.0]}
-    points = {
-        "8000": {"validation": {k: _row(v) for k, v in base.items()}},
-        "32000": {"validation": {k: _row(v) for k, v in later.items()}},
-    }
-    path = tmp_path / "run.json"
-    path.write_text(json.dumps(_run(points)))
-    text = scaling.report([path], tmp_path / "out.md", against=8000)
+    text = _report(scaling, tmp_path, 32000, later)
     (line,) = [x for x in text.splitlines() if "pooled" in x]
     assert "32,000 − 8,000: +0.0 ±" in line and line.endswith(
         "(does not ship by the card's rule: Δ > 1 s.e.)"
