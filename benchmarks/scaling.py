@@ -24,7 +24,13 @@ so an interrupted call resumes where it stopped):
   the simulator check of the plans made).
 
 ``report`` builds the markdown table of one or more such files and a figure of the curves against
-updates (log axis) beside it (``<out>.png``).
+updates (log axis) beside it (``<out>.png``). ``seeds`` reads several training seeds' files of one
+arm at one update count: every row against ``diffuser`` over the seeds and over all paired episodes,
+with the project's claim rule (both beyond 2 s.e.) and the consistency target (sim E at least 50 %
+below ``diffuser``'s at a score the claim rule does not call worse):
+
+    python benchmarks/scaling.py seeds H128-seed0.json H128-seed1.json H128-seed2.json \
+        --updates 32000 --out seeds.md
 """
 
 from __future__ import annotations
@@ -410,6 +416,76 @@ def report(paths, out: Path, kind: str = "report", against: int | None = None) -
     return text
 
 
+def seeds_table(paths, updates: int, which: str = "report", reference: str = "diffuser") -> str:
+    """Several training seeds of one arm at ``updates``: per row the mean ± s.e. over seeds of the
+    seeds' scores, success and sim E, the paired difference to ``reference`` (each seed's, then
+    over seeds; and over all paired episodes) with :func:`claim_verdict`, and sim E relative to
+    ``reference``'s (per seed, then over seeds) with the consistency target's verdict: at least
+    50 % below at a score the claim rule does not call worse. Then the probes over seeds."""
+    from torchrl_dadp.envs.statistics import claim_verdict, mean_se
+
+    runs = [json.loads(Path(p).read_text()) for p in paths]
+    if len({r["horizon"] for r in runs}) != 1 or len({r["seed"] for r in runs}) != len(runs):
+        raise ValueError(
+            f"{list(map(str, paths))}: expected one horizon and one file per training seed, got "
+            f"horizons {[r['horizon'] for r in runs]} and seeds {[r['seed'] for r in runs]}"
+        )
+    points = []
+    for path, run in zip(paths, runs):
+        rows = run["points"].get(str(updates), {}).get(which)
+        if not rows or reference not in rows:
+            raise ValueError(f"{path}: no {which!r} episodes of {reference!r} at {updates} updates")
+        points.append(rows)
+    names = [n for n in points[0] if all(n in rows for rows in points)]
+    episodes = sorted({len(rows[reference]["scores"]) for rows in points})
+    lines = [
+        f"H {runs[0]['horizon']}, {updates:,} updates, training seeds "
+        f"{', '.join(str(r['seed']) for r in runs)} x {'/'.join(map(str, episodes))} {which} "
+        f"episodes (eval.seed={runs[0][f'{which}_seed']}); paired Δ to {reference!r}",
+        "",
+        "| row | score | paired Δ (over seeds) | paired Δ (over episodes) | better / worse "
+        "| verdict | success | sim E | Δ sim E | consistency target |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for name in names:
+        per = [rows[name] for rows in points]
+        refs = [rows[reference] for rows in points]
+        score = mean_se([r["score_mean"] for r in per])
+        seed_diffs = [r["score_mean"] - b["score_mean"] for r, b in zip(per, refs)]
+        diffs = [a - b for r, b in zip(per, refs) for a, b in zip(r["scores"], b["scores"])]
+        d_seed, d_ep = mean_se(seed_diffs), mean_se(diffs)
+        success = mean_se([100 * r["plan_check"].get("success_rate", math.nan) for r in per])
+        sim = mean_se([r["plan_check"]["sim_e_normalized"] for r in per])
+        rel = mean_se(
+            [
+                r["plan_check"]["sim_e_normalized"] / b["plan_check"]["sim_e_normalized"] - 1
+                for r, b in zip(per, refs)
+            ]
+        )
+        verdict = target = ""
+        if name != reference:
+            verdict = claim_verdict(seed_diffs, diffs)
+            consistent = rel[0] <= -0.5 and verdict in ("better", "no difference")
+            target = "–" if verdict == "–" else "met" if consistent else "not met"
+        lines.append(
+            f"| {name} | {score[0]:.1f} ± {score[1]:.1f} | {d_seed[0]:+.1f} ± {d_seed[1]:.1f} "
+            f"| {d_ep[0]:+.1f} ± {d_ep[1]:.1f} | {sum(d > 0 for d in diffs)} / "
+            f"{sum(d < 0 for d in diffs)} | {verdict} | {success[0]:.0f} ± {success[1]:.0f} % "
+            f"| {sim[0]:.3f} ± {sim[1]:.3f} | {100 * rel[0]:+.0f} ± {100 * rel[1]:.0f} % | {target} |"
+        )
+    probes = [r["points"][str(updates)].get("probes") for r in runs]
+    if all(probes):
+        lines += ["", "Probes over the seeds (training windows; mean ± s.e.):", ""]
+        for key, label in (
+            ("first_step", "first planned step"),
+            ("mid_step_ratio", "mid-plan step / data's"),
+            ("sim_e", "sim E of the probe plans"),
+        ):
+            m, se = mean_se([pr["train"][key] for pr in probes])
+            lines.append(f"- {label}: {m:.3f} ± {se:.3f}")
+    return "\n".join(lines)
+
+
 def plot(runs, path: Path, kind: str = "report") -> None:
     """Four panels against updates (log axis): first planned step, mid-plan step / data's,
     score per row, sim E of the follow rows' plans."""
@@ -503,7 +579,20 @@ def main(argv=None) -> int:
     r.add_argument("--out", required=True, type=Path)
     r.add_argument("--episodes", default="report", choices=("report", "validation"))
     r.add_argument("--against", type=int, help="pair every point's diffuser with this point's")
+    sd = sub.add_parser("seeds", help="several training seeds of one arm at one update count")
+    sd.add_argument("results", nargs="+", help="one measured JSON per training seed")
+    sd.add_argument("--updates", type=int, required=True, help="the snapshot compared")
+    sd.add_argument("--episodes", default="report", choices=("report", "validation"))
+    sd.add_argument("--out", type=Path, help="also write the table here (markdown)")
     args = parser.parse_args(argv)
+    if args.command == "seeds":
+        text = seeds_table(args.results, args.updates, args.episodes)
+        if args.out is not None:
+            tmp = args.out.with_name(f".{args.out.name}.tmp")
+            tmp.write_text(text + "\n")
+            tmp.replace(args.out)
+        print(text)
+        return 0
     if args.command == "report":
         print(report(args.results, args.out, args.episodes, args.against))
         return 0

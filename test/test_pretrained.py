@@ -205,6 +205,18 @@ def test_a_bundle_the_code_builds_differently_is_one_clear_error(run, tmp_path):
     assert isinstance(available_pretrained(), list)
 
 
+def test_the_card_records_the_threads_the_app_chose_for_threads_null(run, tmp_path):
+    """A run at ``threads=null`` (the app's own count, runtime.job_threads) records the count it
+    ran with in results.json's machine record: the card's evaluation threads are that number, the
+    one ``evaluate --threads`` must repeat, not null."""
+    record = json.loads((run / "results.json").read_text())
+    record["config"]["threads"] = None
+    record["machine"] = {"threads": 2}
+    (run / "results.json").write_text(json.dumps(record))
+    card = read_pretrained(export_pretrained(run, tmp_path / "b.pt")).card
+    assert card["results"][""]["eval"] == {"seed": 3, "episodes": 2, "threads": 2}
+
+
 def test_the_card_records_the_task_and_scores_and_evaluation_repeats_them(run, tmp_path, capsys):
     from torchrl_dadp.pretrained.cli import main
 

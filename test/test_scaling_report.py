@@ -78,3 +78,60 @@ def test_a_later_point_within_one_standard_error_does_not_ship(scaling, tmp_path
         "(does not ship by the card's rule: Δ > 1 s.e.)"
     )
     assert "### H 128, training seed 0 (runs/H128/seed0)" in text  # no label: the run's folder
+
+
+def _seed_file(tmp_path, seed, rows):
+    """One training seed's measured file: ``rows`` maps a row to (scores, sim E) at 32k."""
+    measured = {}
+    for name, (scores, sim_e) in rows.items():
+        measured[name] = _row(scores)
+        measured[name]["plan_check"]["sim_e_normalized"] = sim_e
+    run = _run({"32000": {"report": measured}})
+    run["seed"] = seed
+    path = tmp_path / f"seed{seed}.json"
+    path.write_text(json.dumps(run))
+    return path
+
+
+def test_seeds_pools_every_row_against_diffuser_with_the_claim_rule(scaling, tmp_path):
+    base = {0: [10.0, 20.0], 1: [30.0, 40.0], 2: [50.0, 60.0]}
+    up = {0: [2.0, 4.0], 1: [3.0, 3.0], 2: [1.0, 5.0]}  # +3 every seed; episodes 2, 4, 3, 3, 1, 5
+    even = {0: [-1.0, 1.0], 1: [0.0, 0.0], 2: [1.0, -1.0]}  # 0 every seed
+    paths = [
+        _seed_file(
+            tmp_path,
+            s,
+            {
+                "diffuser": (base[s], 1.0),
+                "dadp-f": ([b + d for b, d in zip(base[s], up[s])], 0.9),
+                "dadp-f-final": ([b + d for b, d in zip(base[s], even[s])], 0.4),
+                "worse": ([b - 10 for b in base[s]], 0.3),
+            },
+        )
+        for s in (0, 1, 2)
+    ]
+    text = scaling.seeds_table(paths, 32000)
+    se = (2 / 6) ** 0.5  # sd of 2, 4, 3, 3, 1, 5 is sqrt(2)
+    lines = text.splitlines()
+    assert lines[0].startswith("H 128, 32,000 updates, training seeds 0, 1, 2 x 2 report episodes")
+    assert "| diffuser | 35.0 ± 11.5 | +0.0 ± 0.0 | +0.0 ± 0.0 | 0 / 0 |  | 100 ± 0 % |" in text
+    assert (
+        f"| dadp-f | 38.0 ± 11.5 | +3.0 ± 0.0 | +3.0 ± {se:.1f} | 6 / 0 | better | 100 ± 0 % "
+        "| 0.900 ± 0.000 | -10 ± 0 % | not met |"
+    ) in lines
+    # consistent (sim E -60 %) at a score the rule does not call worse: the target is met
+    assert (
+        "| dadp-f-final | 35.0 ± 11.5 | +0.0 ± 0.0 | +0.0 ± 0.4 | 2 / 2 | no difference "
+        "| 100 ± 0 % | 0.400 ± 0.000 | -60 ± 0 % | met |"
+    ) in lines
+    (worse,) = [x for x in lines if x.startswith("| worse |")]
+    assert "| worse | " in worse and "| 0 / 6 | worse |" in worse and worse.endswith("| not met |")
+    with pytest.raises(ValueError, match="one file per training seed"):
+        scaling.seeds_table([paths[0], paths[0]], 32000)
+    with pytest.raises(
+        ValueError, match=r"seed1\.json: no 'report' episodes of 'diffuser' at 64000"
+    ):
+        scaling.seeds_table(paths[1:], 64000)
+    assert scaling.main(["seeds", *map(str, paths), "--updates", "32000", "--out",
+                         str(tmp_path / "s.md")]) == 0  # fmt: skip
+    assert (tmp_path / "s.md").read_text() == text + "\n"

@@ -141,7 +141,8 @@ def _card_from_results(folder: Path, planners: Mapping[str, dict]) -> dict:
             "eval": {
                 "seed": cfg["eval"]["seed"],
                 "episodes": cfg["eval"]["episodes"],
-                "threads": cfg.get("threads"),
+                # threads=null: the count the app chose (runtime.job_threads), as it recorded it
+                "threads": cfg.get("threads") or record.get("machine", {}).get("threads"),
             },
             "score_name": record["score_name"],
             **{
