@@ -416,12 +416,20 @@ def report(paths, out: Path, kind: str = "report", against: int | None = None) -
     return text
 
 
-def seeds_table(paths, updates: int, which: str = "report", reference: str = "diffuser") -> str:
+def seeds_table(
+    paths,
+    updates: int,
+    which: str = "report",
+    reference: str = "diffuser",
+    against: int | None = None,
+) -> str:
     """Several training seeds of one arm at ``updates``: per row the mean ± s.e. over seeds of the
     seeds' scores, success and sim E, the paired difference to ``reference`` (each seed's, then
     over seeds; and over all paired episodes) with :func:`claim_verdict`, and sim E relative to
     ``reference``'s (per seed, then over seeds) with the consistency target's verdict: at least
-    50 % below at a score the claim rule does not call worse. Then the probes over seeds."""
+    50 % below at a score the claim rule does not call worse. Then the probes over seeds; with
+    ``against``, every row measured at both points on every seed paired with itself at
+    ``against`` updates (what the updates between them bought), with the claim rule."""
     from torchrl_dadp.envs.statistics import claim_verdict, mean_se
 
     runs = [json.loads(Path(p).read_text()) for p in paths]
@@ -473,6 +481,27 @@ def seeds_table(paths, updates: int, which: str = "report", reference: str = "di
             f"{sum(d < 0 for d in diffs)} | {verdict} | {success[0]:.0f} ± {success[1]:.0f} % "
             f"| {sim[0]:.3f} ± {sim[1]:.3f} | {100 * rel[0]:+.0f} ± {100 * rel[1]:.0f} % | {target} |"
         )
+    if against is not None:
+        earlier = [r["points"].get(str(against), {}).get(which, {}) for r in runs]
+        both = [n for n in names if all(n in rows for rows in earlier)]
+        lines += [
+            "",
+            f"{updates:,} − {against:,} updates, each row paired with itself (same episodes):",
+            "",
+            "| row | per seed | over seeds | over episodes | verdict |",
+            "|---|---|---|---|---|",
+        ]
+        for name in both:
+            late = [rows[name] for rows in points]
+            early = [rows[name] for rows in earlier]
+            seed_diffs = [a["score_mean"] - b["score_mean"] for a, b in zip(late, early)]
+            diffs = [x - y for a, b in zip(late, early) for x, y in zip(a["scores"], b["scores"])]
+            (m, se), (me, see) = mean_se(seed_diffs), mean_se(diffs)
+            per_seed = ", ".join(f"{d:+.1f}" for d in seed_diffs)
+            lines.append(
+                f"| {name} | {per_seed} | {m:+.1f} ± {se:.1f} | {me:+.1f} ± {see:.1f} "
+                f"| {claim_verdict(seed_diffs, diffs)} |"
+            )
     probes = [r["points"][str(updates)].get("probes") for r in runs]
     if all(probes):
         lines += ["", "Probes over the seeds (training windows; mean ± s.e.):", ""]
@@ -584,9 +613,10 @@ def main(argv=None) -> int:
     sd.add_argument("--updates", type=int, required=True, help="the snapshot compared")
     sd.add_argument("--episodes", default="report", choices=("report", "validation"))
     sd.add_argument("--out", type=Path, help="also write the table here (markdown)")
+    sd.add_argument("--against", type=int, help="also pair every row with itself at this point")
     args = parser.parse_args(argv)
     if args.command == "seeds":
-        text = seeds_table(args.results, args.updates, args.episodes)
+        text = seeds_table(args.results, args.updates, args.episodes, against=args.against)
         if args.out is not None:
             tmp = args.out.with_name(f".{args.out.name}.tmp")
             tmp.write_text(text + "\n")

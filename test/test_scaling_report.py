@@ -135,3 +135,11 @@ def test_seeds_pools_every_row_against_diffuser_with_the_claim_rule(scaling, tmp
     assert scaling.main(["seeds", *map(str, paths), "--updates", "32000", "--out",
                          str(tmp_path / "s.md")]) == 0  # fmt: skip
     assert (tmp_path / "s.md").read_text() == text + "\n"
+    for s, path in zip((0, 1, 2), paths):  # diffuser at 8k: every episode 1 lower than at 32k
+        run = json.loads(path.read_text())
+        run["points"]["8000"] = {"report": {"diffuser": _row([b - 1 for b in base[s]])}}
+        path.write_text(json.dumps(run))
+    later = scaling.seeds_table(paths, 32000, against=8000).splitlines()
+    assert "32,000 − 8,000 updates, each row paired with itself (same episodes):" in later
+    assert "| diffuser | +1.0, +1.0, +1.0 | +1.0 ± 0.0 | +1.0 ± 0.0 | better |" in later
+    assert not [x for x in later if x.startswith("| dadp-f | +")]  # not measured at 8k
