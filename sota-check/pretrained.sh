@@ -11,7 +11,10 @@
 # comparison UMAZE_STEPS=16000 reproduces), the EMA model scored on the validation episodes every 8000
 # updates and at the end (eval.tag=validation), then on the main job's 50 episodes. The bundle is
 # re-scored with the run's thread count.
-NAME=${1:?usage: bash sota-check/pretrained.sh NAME   (hopper-medium | maze2d-umaze)}
+# maze2d-umaze-32k: the README main job itself (the app's two threads) at UMAZE_STEPS=32000 diffusion
+# updates, the point the compute curve's rule picks (docs/scaling.md), the same validation curve every
+# 8000 updates and the 50 reported episodes: docs/pretrained/maze2d-umaze-32k.md.
+NAME=${1:?usage: bash sota-check/pretrained.sh NAME   (hopper-medium | maze2d-umaze | maze2d-umaze-32k)}
 PRESET=cpu
 RUNS=${RUNS:-sota-check/runs/pretrained}
 source "$(dirname "$0")/common.sh"
@@ -21,15 +24,23 @@ case "$NAME" in
     DATA_STEPS=$HOPPER_DATA_STEPS  # the app's own threads (2) unless THREADS is set, as the minis
     dadp hopper-medium 0 "${HOPPER_RECIPE[@]}" eval.episodes=10
     INT8=(--int8 diffusion) ;;
-  maze2d-umaze)
-    THREADS=1
-    UMAZE=(diffusion.steps="${UMAZE_STEPS:-8000}" eval.every=8000 eval.every_episodes=20)
-    OMP_NUM_THREADS=$THREADS dadp maze2d-umaze 0 "${UMAZE[@]}" eval.seed=100 eval.episodes=20 eval.tag=validation
-    OMP_NUM_THREADS=$THREADS dadp maze2d-umaze 0 "${UMAZE[@]}"
+  maze2d-umaze | maze2d-umaze-32k)
+    if [ "$NAME" = maze2d-umaze ]; then
+      THREADS=1 && export OMP_NUM_THREADS=1
+      STEPS=${UMAZE_STEPS:-8000}
+    else  # its own folder beside maze2d-umaze's: $RUNS/maze2d-umaze-32k/maze2d-umaze/seed0
+      STEPS=${UMAZE_STEPS:-32000}
+      RUNS=$RUNS/$NAME
+    fi
+    UMAZE=(diffusion.steps="$STEPS" eval.every=8000 eval.every_episodes=20)
+    dadp maze2d-umaze 0 "${UMAZE[@]}" eval.seed=100 eval.episodes=20 eval.tag=validation
+    dadp maze2d-umaze 0 "${UMAZE[@]}"
     INT8=() ;;
-  *) echo "error: no pretrained recipe named $NAME (hopper-medium, maze2d-umaze)" >&2; exit 2 ;;
+  *) echo "error: no pretrained recipe named $NAME (hopper-medium, maze2d-umaze, maze2d-umaze-32k)" >&2
+    exit 2 ;;
 esac
-python -m torchrl_dadp.pretrained export "$RUNS/$NAME/seed0" "$OUT" "${INT8[@]}" \
+FOLDER=$RUNS/${NAME%-32k}/seed0
+python -m torchrl_dadp.pretrained export "$FOLDER" "$OUT" "${INT8[@]}" \
   --card "sota-check/pretrained/$NAME.json" --overwrite
 OMP_NUM_THREADS=${THREADS:-2} python -m torchrl_dadp.pretrained evaluate "$OUT" --threads "${THREADS:-2}" \
   --json "${OUT%.pt}.scores.json"

@@ -282,7 +282,7 @@ def test_the_card_records_the_task_and_scores_and_evaluation_repeats_them(run, t
 # The bundles that ship with the package
 
 ROOT = __import__("pathlib").Path(__file__).resolve().parents[1]
-SHIPPED = ["hopper-medium", "maze2d-umaze"]
+SHIPPED = ["hopper-medium", "maze2d-umaze", "maze2d-umaze-32k"]
 
 
 def _card_block(name):
@@ -358,7 +358,8 @@ def test_pretrained_list_and_help_show_every_bundle_and_option(capsys):
     for option in ("--variants", "--episodes", "--seed", "--tag", "--threads", "--json"):
         assert option in text
     for name in SHIPPED:  # the measured time of each shipped bundle's re-score
-        assert f"pretrained:{name}: 3 variants x" in text and "(measured)" in text
+        count = len(shipped_scores(name)["variants"])
+        assert f"pretrained:{name}: {count} variants x" in text and "(measured)" in text
 
 
 @pytest.mark.slow

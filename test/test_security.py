@@ -181,13 +181,17 @@ def test_an_altered_shipped_bundle_is_refused(tmp_path, monkeypatch):
     monkeypatch.setattr(pretrained.digests, "PRETRAINED_DIR", assets)
     monkeypatch.setattr(pretrained.digests, "DIGESTS_FILE", assets / "SHA256SUMS")
     pretrained.read_pretrained("pretrained:maze2d-umaze")  # the recorded bytes load
+    # by its path in the package too (what `evaluate` gets from pretrained.sh): SHA256SUMS, no
+    # .sha256 beside it
+    pretrained.read_pretrained(assets / "maze2d-umaze.pt")
     data = bytearray((assets / "maze2d-umaze.pt").read_bytes())
     data[len(data) // 2] ^= 0x01
     (assets / "maze2d-umaze.pt").write_bytes(bytes(data))
-    with pytest.raises(
-        CheckpointError, match="is not the .* recorded in .*corrupted or was replaced"
-    ):
-        pretrained.read_pretrained("pretrained:maze2d-umaze")
+    for source in ("pretrained:maze2d-umaze", str(assets / "maze2d-umaze.pt")):
+        with pytest.raises(
+            CheckpointError, match="is not the .* recorded in .*corrupted or was replaced"
+        ):
+            pretrained.read_pretrained(source)
     (assets / "other.pt").write_bytes(bytes(data))  # shipped without a digest
     with pytest.raises(CheckpointError, match="without a recorded SHA-256"):
         pretrained.read_pretrained("pretrained:other")

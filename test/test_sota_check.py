@@ -390,23 +390,43 @@ def test_alignment_hopper_trains_the_pretrained_recipe_and_measures_every_row(tm
 
 
 def test_pretrained_recipes_are_the_runs_of_their_tables(tmp_path):
-    """pretrained.sh trains exactly table3_mini.sh's seed 0 (hopper-medium) and the README main job
-    at one thread (maze2d-umaze: validated on eval.seed=100, reported on the main job's episodes),
-    then exports and evaluates the bundle with its card's entries."""
+    """pretrained.sh trains exactly table3_mini.sh's seed 0 (hopper-medium), the README main job
+    at one thread (maze2d-umaze) and the main job itself at 32000 updates (maze2d-umaze-32k, the
+    compute curve's pick), the U-Maze ones validated on eval.seed=100 and reported on the main
+    job's episodes, then exports and evaluates the bundle with its card's entries."""
     calls, _ = dry_run("table3_mini.sh", tmp_path, SEEDS="0", ALGOS="", JOBS="1")
     (table3_seed0,) = app_jobs(calls, "dadp")
-    umaze = ["diffusion.steps=8000", "eval.every=8000", "eval.every_episodes=20", "threads=1"]
     app = "examples/dadp/dadp.py"
-    umaze_runs = [
-        compose(Call([app, *umaze, "eval.seed=100", "eval.episodes=20", "eval.tag=validation"]))[1],
-        compose(Call([app, *umaze]))[1],  # the main job's 50 episodes
-    ]
-    for name, reference in (("hopper-medium", [table3_seed0]), ("maze2d-umaze", umaze_runs)):
-        calls, _ = dry_run("pretrained.sh", tmp_path, name, RUNS=str(tmp_path / "pre"))
+
+    def umaze_runs(*umaze):
+        return [
+            compose(
+                Call([app, *umaze, "eval.seed=100", "eval.episodes=20", "eval.tag=validation"])
+            )[1],
+            compose(Call([app, *umaze]))[1],  # the main job's 50 episodes
+        ]
+
+    every = ["eval.every=8000", "eval.every_episodes=20"]
+    pre = tmp_path / "pre"
+    recipes = {
+        "hopper-medium": ([table3_seed0], pre / "hopper-medium"),
+        "maze2d-umaze": (
+            umaze_runs("diffusion.steps=8000", *every, "threads=1"),
+            pre / "maze2d-umaze",
+        ),
+        "maze2d-umaze-32k": (
+            umaze_runs("diffusion.steps=32000", *every),
+            pre / "maze2d-umaze-32k" / "maze2d-umaze",
+        ),
+    }
+    for name, (reference, folder) in recipes.items():
+        calls, _ = dry_run("pretrained.sh", tmp_path, name, RUNS=str(pre))
         train = app_jobs(calls, "dadp")
         assert train == reference, name
+        runs = [c for c in calls if c[0] == app]
+        assert all(f"hydra.run.dir={folder / 'seed0'}" in c for c in runs), name  # the exported one
         export, evaluate = [c for c in calls if c[0] == "-m"]
-        assert export[2:4] == ["export", str(tmp_path / "pre" / name / "seed0")]
+        assert export[2:4] == ["export", str(folder / "seed0")]
         card = export[export.index("--card") + 1]
         assert json.loads((ROOT / card).read_text())["name"] == name
         assert ("--int8" in export) == (name == "hopper-medium")

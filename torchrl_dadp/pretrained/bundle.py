@@ -139,7 +139,9 @@ def read_pretrained(source) -> PretrainedBundle:
         return source
     path = _resolve(source)
     origin = f"{source} ({path})" if str(source).startswith(PREFIX) else str(path)
+    # a shipped bundle, by name or by its path in the package: its digest is in SHA256SUMS
     shipped = isinstance(source, str) and source.startswith(PREFIX)
+    shipped = shipped or path.resolve().parent == digests.PRETRAINED_DIR.resolve()
     if shipped:
         check_shipped_digest(path)
     raw = read_checkpoint_payload(path)  # weights only: nothing in it runs
