@@ -55,6 +55,7 @@ from torchrl_dadp.checkpoints import snapshots_of  # noqa: E402
 from torchrl_dadp.data import load_offline_dataset  # noqa: E402
 from torchrl_dadp.data.generate import cached_dataset, dataset_from_config  # noqa: E402
 from torchrl_dadp.envs import MAZES, EvalTask, check_plans, make_simulator  # noqa: E402
+from torchrl_dadp.files import write_text_atomic  # noqa: E402
 from torchrl_dadp.runtime import set_threads  # noqa: E402
 
 # the own-action rules' replanning (docs/alignment.md): every 4 steps, warm-started from the shifted
@@ -409,11 +410,16 @@ def report(paths, out: Path, kind: str = "report", against: int | None = None) -
                 )
         lines.append("")
     text = "\n".join(lines)
-    tmp = out.with_name(f".{out.name}.tmp")
-    tmp.write_text(text + "\n")
-    tmp.replace(out)
+    write_text_atomic(out, text + "\n")
     plot(runs, out.with_suffix(".png"), kind)
     return text
+
+
+def _seed_and_episode_diffs(rows, refs) -> tuple[list[float], list[float]]:
+    """Each seed's mean paired difference ``rows − refs`` and every episode's (seed by seed)."""
+    seed_diffs = [r["score_mean"] - b["score_mean"] for r, b in zip(rows, refs)]
+    diffs = [x - y for r, b in zip(rows, refs) for x, y in zip(r["scores"], b["scores"])]
+    return seed_diffs, diffs
 
 
 def seeds_table(
@@ -459,8 +465,7 @@ def seeds_table(
         per = [rows[name] for rows in points]
         refs = [rows[reference] for rows in points]
         score = mean_se([r["score_mean"] for r in per])
-        seed_diffs = [r["score_mean"] - b["score_mean"] for r, b in zip(per, refs)]
-        diffs = [a - b for r, b in zip(per, refs) for a, b in zip(r["scores"], b["scores"])]
+        seed_diffs, diffs = _seed_and_episode_diffs(per, refs)
         d_seed, d_ep = mean_se(seed_diffs), mean_se(diffs)
         success = mean_se([100 * r["plan_check"].get("success_rate", math.nan) for r in per])
         sim = mean_se([r["plan_check"]["sim_e_normalized"] for r in per])
@@ -492,10 +497,9 @@ def seeds_table(
             "|---|---|---|---|---|",
         ]
         for name in both:
-            late = [rows[name] for rows in points]
-            early = [rows[name] for rows in earlier]
-            seed_diffs = [a["score_mean"] - b["score_mean"] for a, b in zip(late, early)]
-            diffs = [x - y for a, b in zip(late, early) for x, y in zip(a["scores"], b["scores"])]
+            seed_diffs, diffs = _seed_and_episode_diffs(
+                [rows[name] for rows in points], [rows[name] for rows in earlier]
+            )
             (m, se), (me, see) = mean_se(seed_diffs), mean_se(diffs)
             per_seed = ", ".join(f"{d:+.1f}" for d in seed_diffs)
             lines.append(
@@ -618,9 +622,7 @@ def main(argv=None) -> int:
     if args.command == "seeds":
         text = seeds_table(args.results, args.updates, args.episodes, against=args.against)
         if args.out is not None:
-            tmp = args.out.with_name(f".{args.out.name}.tmp")
-            tmp.write_text(text + "\n")
-            tmp.replace(args.out)
+            write_text_atomic(args.out, text + "\n")
         print(text)
         return 0
     if args.command == "report":
