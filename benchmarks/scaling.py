@@ -84,10 +84,32 @@ ROWS = {
         "diffuser",
         {"action_mode": "inverse", "goal_hold": 0.5, "goal_arrival": 0.5, **R4},
     ),
+    # ... with the target read from the planned state nearest the agent (progress never going
+    # back), not the step count: added after benchmarks/inverse_swap.py found the inverse rule's
+    # targets behind the agent (docs/scaling.md), measured at 32k on the three training seeds
+    "diffuser/inverse-place-nearest": (
+        "diffuser",
+        {
+            "action_mode": "inverse",
+            "inverse_index": "nearest",
+            "goal_hold": 0.5,
+            "goal_speed": 0.03,
+            **R4,
+        },
+    ),
     # DADP-I at the run's beta_I: added after the 2k-32k points, for the card's shipping rule (the
     # pooled validation score of diffuser, dadp-f and dadp-i, docs/pretrained/maze2d-umaze.md)
     "dadp-i": ("dadp-i", {}),
 }
+
+
+def row_settings(name: str, cfg) -> tuple[str, dict]:
+    """``(variant, PlannerSpec changes)`` of the row ``name`` for a run of config ``cfg``: the
+    warm start of a quarter of its diffusion steps made a step count."""
+    variant, settings = ROWS[name]
+    if settings.get("warm_start") == QUARTER:
+        settings = {**settings, "warm_start": max(cfg.diffusion.num_steps // 4 - 1, 0)}
+    return variant, settings
 
 
 def run_config(run: Path):
@@ -260,9 +282,7 @@ def measure_run(args) -> int:
             bar.set_postfix_str(f"{update} {kind} {name}")
             if energies is None:  # E of the plans made under the run's VAEs
                 energies = run_energies(run)
-            variant, settings = ROWS[name]
-            if settings.get("warm_start") == QUARTER:
-                settings = {**settings, "warm_start": max(cfg.diffusion.num_steps // 4 - 1, 0)}
+            variant, settings = row_settings(name, cfg)
             start = time.perf_counter()
             row = measure(
                 run,
