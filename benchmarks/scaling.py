@@ -84,8 +84,11 @@ ROWS = {
         "diffuser",
         {"action_mode": "inverse", "goal_hold": 0.5, "goal_arrival": 0.5, **R4},
     ),
-    # ... with the target read from the planned state nearest the agent (progress never going
-    # back), not the step count: added after benchmarks/inverse_swap.py found the inverse rule's
+    # DADP-I at the run's beta_I: added after the 2k-32k points, for the card's shipping rule (the
+    # pooled validation score of diffuser, dadp-f and dadp-i, docs/pretrained/maze2d-umaze.md)
+    "dadp-i": ("dadp-i", {}),
+    # inverse-place with the target read from the planned state nearest the agent (progress never
+    # going back), not the step count: added after benchmarks/inverse_swap.py found the inverse rule's
     # targets behind the agent (docs/scaling.md), measured at 32k on the three training seeds
     "diffuser/inverse-place-nearest": (
         "diffuser",
@@ -97,9 +100,6 @@ ROWS = {
             **R4,
         },
     ),
-    # DADP-I at the run's beta_I: added after the 2k-32k points, for the card's shipping rule (the
-    # pooled validation score of diffuser, dadp-f and dadp-i, docs/pretrained/maze2d-umaze.md)
-    "dadp-i": ("dadp-i", {}),
 }
 
 
@@ -548,7 +548,8 @@ def plot(runs, path: Path, kind: str = "report") -> None:
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 4, figsize=(17, 3.8))
-    colors = {name: f"C{k % 10}" for k, name in enumerate(ROWS)}  # a row's color in every arm
+    palette = [f"C{k}" for k in range(10)] + ["black", "darkgoldenrod", "teal"]
+    colors = {name: palette[k % len(palette)] for k, name in enumerate(ROWS)}  # in every arm
     arm_styles = ("-", "--", "-.", ":")
     for arm, run in enumerate(runs):
         points = sorted(run["points"].items(), key=lambda kv: int(kv[0]))
