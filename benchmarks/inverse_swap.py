@@ -41,10 +41,10 @@ import torch
 from tqdm import tqdm
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from scaling import ROWS, row_settings, run_config, windows_of  # noqa: E402
+from scaling import ROWS, heldout_dataset, row_settings, run_config, windows_of  # noqa: E402
 
 from torchrl_dadp import load_planner  # noqa: E402
-from torchrl_dadp.data.generate import cached_dataset, dataset_from_config  # noqa: E402
+from torchrl_dadp.data.generate import dataset_from_config  # noqa: E402
 from torchrl_dadp.envs import EvalTask, make_simulator  # noqa: E402
 from torchrl_dadp.envs.evaluation import evaluate_batched  # noqa: E402
 from torchrl_dadp.files import write_text_atomic  # noqa: E402
@@ -206,13 +206,7 @@ def measure_swap(args) -> int:
     ]
     rules = [p.action_rule for p in planners]
     plain = [load_planner(r, "diffuser", snapshot=args.updates) for r in runs]  # the probes'
-    heldout = cached_dataset(
-        cfg.env.kind,
-        cfg.env.name,
-        cache=Path(cfg.data.cache),
-        steps=cfg.data.steps,
-        seed=args.heldout_seed,
-    )
+    heldout = heldout_dataset(cfg, args.heldout_seed)
     s, a, s1 = _pairs(*windows_of(cfg, heldout, args.windows, args.probe_seed))
     steps = np.linalg.norm((s1 - s)[:, :2].numpy(), axis=-1)
     record["data_step"] = float(steps.mean())
@@ -316,42 +310,31 @@ def table(record: dict) -> str:
         f"`{record['row']}` on {record['episodes']} episodes of seed {record['seed']} "
         "(score ± s.e., episodes that reach the goal):",
         "",
-        f"| plans of | {head} |",
-        "|" + "---|" * (n + 1),
-    ]
-    for i in range(n):
-        cells = []
-        for j in range(n):
-            r = record["swap"].get(f"{i}-{j}")
-            if r is None:
-                cells.append("–")
-                continue
-            cells.append(
-                f"{r['score_mean']:.1f} ± {r['score_se']:.1f} ({100 * r['success_share']:.0f} %)"
-            )
-        lines.append(f"| {label[i]} | {' | '.join(cells)} |")
-    lines += [
+        *_matrix(record, label, lambda r: f"{r['score_mean']:.1f} ± {r['score_se']:.1f} "
+                 f"({100 * r['success_share']:.0f} %)"),
         "",
         "The same episodes, every step: the share touching a wall, the first planned step of the "
-        "plans made and the target gap (the planned state the rule "
-        "steers to, from the agent; both against the data's step above), and the share of steps whose "
-        "target is farther from the goal through the maze than the agent:",
+        "plans made and the target gap (the planned state the rule steers to, from the agent; "
+        "both against the data's step above), and the share of steps whose target is farther "
+        "from the goal through the maze than the agent:",
         "",
-        f"| plans of | {head} |",
-        "|" + "---|" * (n + 1),
-    ]
-    for i in range(n):
-        cells = []
-        for j in range(n):
-            r = record["swap"].get(f"{i}-{j}")
-            cells.append(
-                "–"
-                if r is None
-                else f"{100 * r['wall_contact']:.0f} % / {r['first_step']:.3f} / "
-                f"{r['target_gap']:.3f} / {100 * r['target_backward']:.0f} %"
-            )
-        lines.append(f"| {label[i]} | {' | '.join(cells)} |")
+        *_matrix(record, label, lambda r: f"{100 * r['wall_contact']:.0f} % / "
+                 f"{r['first_step']:.3f} / {r['target_gap']:.3f} / "
+                 f"{100 * r['target_backward']:.0f} %"),
+    ]  # fmt: skip
     return "\n".join(lines)
+
+
+def _matrix(record: dict, label: list[str], cell) -> list[str]:
+    """The markdown rows of the swap matrix: plans of run i (rows) by M_i of run j (columns),
+    ``cell(row)`` of each measured pair, "–" where a pair is not measured yet."""
+    lines = [f"| plans of | {' | '.join(f'M_i of {lab}' for lab in label)} |"]
+    lines.append("|" + "---|" * (len(label) + 1))
+    for i in range(len(label)):
+        cells = [record["swap"].get(f"{i}-{j}") for j in range(len(label))]
+        cells = ["–" if r is None else cell(r) for r in cells]
+        lines.append(f"| {label[i]} | {' | '.join(cells)} |")
+    return lines
 
 
 def main(argv=None) -> int:

@@ -112,6 +112,13 @@ def row_settings(name: str, cfg) -> tuple[str, dict]:
     return variant, settings
 
 
+def heldout_dataset(cfg, seed: int) -> Path:
+    """A dataset generated as the run's was (its env, size and cache) with another ``seed``."""
+    return cached_dataset(
+        cfg.env.kind, cfg.env.name, cache=Path(cfg.data.cache), steps=cfg.data.steps, seed=seed
+    )
+
+
 def run_config(run: Path):
     """The composed config of an app run folder (``.hydra/config.yaml``)."""
     path = run / ".hydra" / "config.yaml"
@@ -244,13 +251,7 @@ def measure_run(args) -> int:
     task = EvalTask.from_config(cfg)
     simulator = make_simulator(cfg.env.kind, cfg.env.name)
     train_path = dataset_from_config(cfg, Path.cwd())
-    heldout_path = cached_dataset(
-        cfg.env.kind,
-        cfg.env.name,
-        cache=Path(cfg.data.cache),
-        steps=cfg.data.steps,
-        seed=args.heldout_seed,
-    )
+    heldout_path = heldout_dataset(cfg, args.heldout_seed)
     sets = {
         "train": windows_of(cfg, train_path, args.windows, args.probe_seed),
         "heldout": windows_of(cfg, heldout_path, args.windows, args.probe_seed),
