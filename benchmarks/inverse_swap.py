@@ -202,7 +202,8 @@ def measure_swap(args) -> int:
     action_spec = task.make_env(None).action_spec
     settings = [row_settings(args.row, c) for c in cfgs]
     planners = [
-        load_planner(r, variant, snapshot=args.updates, **s) for r, (_, s) in zip(runs, settings)
+        load_planner(r, variant, action_spec=action_spec, snapshot=args.updates, **s)
+        for r, (_, s) in zip(runs, settings)
     ]
     rules = [p.action_rule for p in planners]
     plain = [load_planner(r, "diffuser", snapshot=args.updates) for r in runs]  # the probes'
@@ -242,9 +243,7 @@ def measure_swap(args) -> int:
             if args.episodes <= 0:
                 continue
             start = time.perf_counter()
-            planner = load_planner(
-                runs[i], variant, action_spec=action_spec, snapshot=args.updates, **settings[i][1]
-            )
+            planner = planners[i]
             planner.action_rule = rules[j]  # run i's plans executed by run j's M_i
             torch.manual_seed(args.seed)  # common random numbers, as scaling.py's rows
             summary, rollout = evaluate_batched(
@@ -255,6 +254,7 @@ def measure_swap(args) -> int:
                 score_name=task.score_name,
                 seed=args.seed,
             )
+            planner.action_rule = rules[i]
             set_threads(args.threads)  # SerialEnv.close() raises torch's threads
             row = {k: summary[k] for k in ("score_mean", "score_se", "scores")}
             row.update(episode_ends(rollout, spec, planner.layout))
