@@ -256,13 +256,21 @@ def measure_plans(source, name, variant, settings, *, starts, seed, energies, si
     }
 
 
-def _task_of(source) -> EvalTask:
+def _task_of(source, trust_code: bool = False) -> EvalTask:
+    """The task of a bundle, or of a run folder (its ``results.json``, else its Hydra config);
+    one that would import a module named in the file needs ``--trust-code``."""
     if str(source).startswith("pretrained:") or str(source).endswith(".pt"):
-        return EvalTask(**read_pretrained(source).card["task"])
-    results = Path(source) / "results.json"
-    if results.is_file():
-        return EvalTask.from_config(OmegaConf.create(json.loads(results.read_text())["config"]))
-    return EvalTask.from_config(OmegaConf.load(Path(source) / ".hydra" / "config.yaml"))
+        bundle = read_pretrained(source)
+        return EvalTask.from_record(
+            bundle.card["task"], source=bundle.origin, trust_code=trust_code
+        )
+    path = Path(source) / "results.json"
+    if path.is_file():
+        cfg = OmegaConf.create(json.loads(path.read_text())["config"])
+    else:
+        path = Path(source) / ".hydra" / "config.yaml"
+        cfg = OmegaConf.load(path)
+    return EvalTask.from_config(cfg, source=path, trust_code=trust_code)
 
 
 def measure(source, name, variant, settings, *, task, episodes, seed, check, energies, simulator):
@@ -386,6 +394,9 @@ def pool(paths: list[Path], reference: str = "diffuser") -> str:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--source", default="pretrained:maze2d-umaze")
+    parser.add_argument(
+        "--trust-code", action="store_true", help="let the source's task import what it names"
+    )
     parser.add_argument("--episodes", type=int, default=20)
     parser.add_argument("--seed", type=int, default=100, help="episode seed (100: validation)")
     parser.add_argument(
@@ -419,7 +430,7 @@ def main(argv=None) -> int:
         parser.error(f"unknown rows {unknown}; expected names from {list(ROWS)}")
     torch.set_num_threads(args.threads)
 
-    task = _task_of(args.source)
+    task = _task_of(args.source, args.trust_code)
     sample = parse_changes(args.sample)
     starts = None
     if args.plans_only is not None:

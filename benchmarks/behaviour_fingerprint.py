@@ -55,7 +55,7 @@ EXTRA = [
 def fingerprint(name: str, steps: int) -> dict:
     source = f"pretrained:{name}"
     bundle = read_pretrained(source)
-    task = EvalTask(**bundle.card["task"])
+    task = EvalTask.from_record(bundle.card["task"], source=bundle.origin)
     payload = bundle.planner_payload()
     variants = payload.get("variants") or ["diffuser", "dadp-f", "dadp-i"]
     out = {}

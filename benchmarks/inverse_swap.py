@@ -52,11 +52,11 @@ from torchrl_dadp.mazes import maze_spec  # noqa: E402
 from torchrl_dadp.runtime import set_threads  # noqa: E402
 
 
-def check_runs(runs: list[Path]) -> list:
+def check_runs(runs: list[Path], trust_code: bool = False) -> list:
     """The runs' configs; refuse fewer than two runs, or runs of another horizon or dataset."""
     if len(runs) < 2:
         raise SystemExit(f"expected two or more run folders, got {[str(r) for r in runs]}")
-    cfgs = [run_config(r) for r in runs]
+    cfgs = [run_config(r, trust_code) for r in runs]
     for key in ("data.horizon", "data.seed", "data.steps", "env.name"):
         values = {str(r): _get(c, key) for r, c in zip(runs, cfgs)}
         if len(set(values.values())) > 1:
@@ -184,7 +184,7 @@ def _pairs(obs: torch.Tensor, act: torch.Tensor):
 
 def measure_swap(args) -> int:
     runs = [Path(r) for r in args.runs]
-    cfgs = check_runs(runs)
+    cfgs = check_runs(runs, args.trust_code)
     names = [str(r) for r in runs]
     variant, _ = ROWS[args.row]
     out = Path(args.out)
@@ -350,6 +350,9 @@ def main(argv=None) -> int:
     parser.add_argument("--probe-seed", type=int, default=0, help="the windows' draw and noise")
     parser.add_argument("--heldout-seed", type=int, default=1, help="the held-out dataset's seed")
     parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument(
+        "--trust-code", action="store_true", help="let the runs' tasks import what they name"
+    )
     args = parser.parse_args(argv)
     if args.row not in ROWS:
         raise SystemExit(f"unknown row {args.row!r}; expected a name from {list(ROWS)}")

@@ -54,7 +54,13 @@ from torchrl_dadp import load_planner  # noqa: E402
 from torchrl_dadp.checkpoints import snapshots_of  # noqa: E402
 from torchrl_dadp.data import load_offline_dataset  # noqa: E402
 from torchrl_dadp.data.generate import cached_dataset, dataset_from_config  # noqa: E402
-from torchrl_dadp.envs import MAZES, EvalTask, check_plans, make_simulator  # noqa: E402
+from torchrl_dadp.envs import (  # noqa: E402
+    MAZES,
+    EvalTask,
+    check_plans,
+    check_trusted,
+    make_simulator,
+)
 from torchrl_dadp.files import write_text_atomic  # noqa: E402
 from torchrl_dadp.runtime import set_threads  # noqa: E402
 
@@ -119,12 +125,15 @@ def heldout_dataset(cfg, seed: int) -> Path:
     )
 
 
-def run_config(run: Path):
-    """The composed config of an app run folder (``.hydra/config.yaml``)."""
+def run_config(run: Path, trust_code: bool = False):
+    """The composed config of an app run folder (``.hydra/config.yaml``); one whose task would
+    import a module it names is refused unless ``trust_code`` (``--trust-code``)."""
     path = run / ".hydra" / "config.yaml"
     if not path.is_file():
         raise FileNotFoundError(f"{path}: not found; expected an examples/dadp/dadp.py run folder")
-    return OmegaConf.load(path)
+    cfg = OmegaConf.load(path)
+    check_trusted(cfg.env.kind, cfg.env.name, source=path, trust_code=trust_code)
+    return cfg
 
 
 def windows_of(cfg, path, count: int, seed: int):
@@ -214,9 +223,7 @@ def run_energies(run: Path) -> dict:
 
 
 def _write(path: Path, record: dict) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(record, indent=1) + "\n")
-    tmp.replace(path)
+    write_text_atomic(path, json.dumps(record, indent=1) + "\n")
 
 
 # the variants whose validation scores the card's shipping rule pools
@@ -225,7 +232,7 @@ CARD_VARIANTS = ("diffuser", "dadp-f", "dadp-i")
 
 def measure_run(args) -> int:
     run = Path(args.run)
-    cfg = run_config(run)
+    cfg = run_config(run, args.trust_code)
     updates = args.updates or snapshots_of(run)
     if not updates:
         raise SystemExit(f"{run}: no snapshots (train it with diffusion.snapshots=[...])")
@@ -626,6 +633,9 @@ def main(argv=None) -> int:
     m.add_argument("--heldout-seed", type=int, default=1, help="the held-out dataset's seed")
     m.add_argument("--check-plans", type=int, default=60, help="plans replayed per row")
     m.add_argument("--threads", type=int, default=2)
+    m.add_argument(
+        "--trust-code", action="store_true", help="let the run's task import what it names"
+    )
     m.add_argument(
         "--label", help="the run's name in the tables and the figure (default: H<h> s<seed>)"
     )

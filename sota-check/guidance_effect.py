@@ -26,7 +26,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from torchrl_dadp import load_planner
 from torchrl_dadp.checkpoints import load_dynamics_checkpoint
-from torchrl_dadp.envs import LocomotionSimulator, check_plans
+from torchrl_dadp.envs import LocomotionSimulator, check_plans, check_trusted
 from torchrl_dadp.modules import DynamicsEnergy
 from torchrl_dadp.modules.planner import parse_changes
 
@@ -40,10 +40,15 @@ def main(argv=None) -> int:
     parser.add_argument("--betas", type=float, nargs="+", default=[0.1, 1.0, 10.0])
     parser.add_argument("--set", nargs="*", default=[], help="planner settings, e.g. sampler=ddim")
     parser.add_argument("--out", type=Path)
+    parser.add_argument(
+        "--trust-code", action="store_true", help="let the run's env id import what it names"
+    )
     args = parser.parse_args(argv)
 
-    record = json.loads((args.run / "results.json").read_text())
+    results = args.run / "results.json"
+    record = json.loads(results.read_text())
     env_id = record["config"]["env"]["name"]
+    check_trusted("locomotion", env_id, source=results, trust_code=args.trust_code)
     overrides = parse_changes(args.set)
     with h5py.File(args.data, "r") as f:
         observations = torch.as_tensor(f["observations"][:], dtype=torch.float32)

@@ -487,3 +487,114 @@ def _tiny_trainer(save_file, steps):
         save_file=save_file,
         progress_bar=False,
     )
+
+
+# --- nothing runs from a file a user is handed (bundles, run folders, results files) -----------
+
+PLANTED = """
+import pathlib
+pathlib.Path({marker!r}).write_text("imported")
+
+
+def make_env():
+    from torchrl_dadp.envs import make_maze2d_env
+
+    pathlib.Path({marker!r}).write_text("called")
+    return make_maze2d_env("umaze")
+"""
+
+
+@pytest.fixture
+def planted(tmp_path, monkeypatch):
+    """A module ``planted_mod`` on the path that writes its marker when it is imported and when
+    its factory is called: what a hostile file would name."""
+    import sys
+
+    marker = tmp_path / "marker"
+    (tmp_path / "planted_mod.py").write_text(PLANTED.format(marker=str(marker)))
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.delitem(sys.modules, "planted_mod", raising=False)
+    yield marker
+    sys.modules.pop("planted_mod", None)
+
+
+def test_a_bundle_never_imports_the_module_its_card_names(tmp_path, planted, capsys):
+    """The shipped U-Maze bundle re-saved with a ``custom`` task naming the planted module (its
+    digest rewritten: it proves integrity, not origin): ``evaluate`` refuses it before any import,
+    in the library and on the command line; ``--trust-code`` runs it."""
+    from torchrl_dadp.envs import UntrustedCodeError
+    from torchrl_dadp.pretrained.cli import evaluate_pretrained, main
+
+    raw = _bundle_entries()
+    task = {"kind": "custom", "name": "planted_mod:make_env", "max_episode_steps": 2}
+    raw["card"]["task"] = task
+    path = tmp_path / "bundle.pt"
+    _save_bundle(raw, path)
+    with pytest.raises(
+        UntrustedCodeError, match=r"bundle.pt: .*import the module 'planted_mod'.*trust_code=True"
+    ):
+        evaluate_pretrained(path, "diffuser", episodes=1)
+    assert main(["evaluate", str(path), "--variants", "diffuser", "--episodes", "1"]) == 2
+    err = capsys.readouterr().err
+    assert "error: " in err and "'planted_mod'" in err and "--trust-code" in err
+    assert not planted.exists()
+    summary = evaluate_pretrained(path, "diffuser", episodes=1, trust_code=True)
+    assert planted.read_text() == "called" and summary["episodes"] == 1
+
+
+@pytest.mark.parametrize(
+    "kind, name",
+    [
+        ("custom", "planted_mod:make_env"),
+        ("custom", "planted_mod.make_env"),
+        ("gym", "planted_mod:Pendulum-v1"),
+        ("locomotion", "planted_mod:Hopper-v5"),
+    ],
+)
+def test_a_run_folder_or_results_file_never_imports_the_module_it_names(
+    tmp_path, planted, kind, name
+):
+    """A run folder's Hydra config (what the benchmarks read) and a results file's task are
+    refused without the opt-in; the user's own config (no file) and the opt-in import it."""
+    import sys
+
+    from conftest import module_from_file
+    from omegaconf import OmegaConf
+
+    from torchrl_dadp.envs import EvalTask, UntrustedCodeError
+
+    run = tmp_path / "run"
+    (run / ".hydra").mkdir(parents=True)
+    cfg = example_config_of(kind, name)
+    OmegaConf.save(cfg, run / ".hydra" / "config.yaml")
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    try:
+        scaling = module_from_file("benchmarks/scaling.py")
+    finally:
+        sys.path.remove(str(ROOT / "benchmarks"))
+    with pytest.raises(UntrustedCodeError, match=r"config.yaml: .*'planted_mod'"):
+        scaling.run_config(run)
+    record = {"kind": kind, "name": name, "max_episode_steps": 2}
+    with pytest.raises(UntrustedCodeError, match=r"results.json: .*'planted_mod'"):
+        EvalTask.from_record(record, source="results.json")
+    with pytest.raises(UntrustedCodeError, match=r"'planted_mod'"):
+        EvalTask.from_config(cfg, source=run / ".hydra" / "config.yaml")
+    assert not planted.exists()
+    assert scaling.run_config(run, trust_code=True).env.name == name  # checked, not built
+    assert not planted.exists()
+    trusted = EvalTask.from_record(record, source="results.json", trust_code=True)
+    own = EvalTask.from_config(cfg)  # the user's own config: trusted
+    assert own == trusted
+    own.make_env(0).close()
+    assert planted.read_text() == ("called" if kind == "custom" else "imported")
+
+
+def example_config_of(kind, name):
+    from omegaconf import OmegaConf
+
+    return OmegaConf.create(
+        {
+            "env": {"kind": kind, "name": name, "multi_goal": False, "max_episode_steps": 2},
+            "data": {"level": "medium"},
+        }
+    )

@@ -45,7 +45,13 @@ from torchrl_dadp.envs.statistics import (
     pool_moments,
     score_summary,
 )
-from torchrl_dadp.envs.tasks import KINDS, EvalTask
+from torchrl_dadp.envs.tasks import (
+    KINDS,
+    EvalTask,
+    UntrustedCodeError,
+    check_trusted,
+    module_imported_by,
+)
 
 __all__ = [
     "SIMULATOR",
@@ -56,6 +62,9 @@ __all__ = [
     "mean_se",
     "EvalTask",
     "KINDS",
+    "UntrustedCodeError",
+    "check_trusted",
+    "module_imported_by",
     "gym_spec",
     "load_env_factory",
     "make_factory_env",

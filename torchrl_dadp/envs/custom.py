@@ -24,8 +24,11 @@ def gym_spec(env_id: str):
     """
     import gymnasium
 
+    module, sep, registered = env_id.partition(":")
     try:
-        return gymnasium.spec(env_id)
+        if sep:  # what gymnasium.make does with such an id (gymnasium.spec does not)
+            importlib.import_module(module)
+        return gymnasium.spec(registered if sep else env_id)
     except Exception as err:  # gymnasium raises several error types for unknown ids
         raise ValueError(f"not a registered Gymnasium id: {env_id!r} ({err})") from err
 

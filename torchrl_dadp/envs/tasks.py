@@ -17,8 +17,56 @@ from torchrl_dadp.envs.locomotion import make_locomotion_env
 from torchrl_dadp.envs.maze2d import make_maze2d_env, maze_spec
 
 KINDS = ("maze2d", "locomotion", "gym", "custom")
+FIELDS = (
+    "kind",
+    "name",
+    "multi_goal",
+    "level",
+    "max_episode_steps",
+    "observation_key",
+    "goal_key",
+)
 
-__all__ = ["EvalTask"]
+__all__ = ["EvalTask", "UntrustedCodeError", "check_trusted", "module_imported_by"]
+
+
+class UntrustedCodeError(ValueError):
+    """A task read from a file (a bundle's card, a run folder's config, a results file) names a
+    module that building it would import: refused unless the user trusts that file's code."""
+
+
+def module_imported_by(kind: str, name: str) -> str | None:
+    """The module that building the task ``(kind, name)`` imports by its name, or ``None``:
+    ``custom`` imports its factory's module, and a Gymnasium id with a module prefix
+    (``"module:Id"``, kinds ``gym`` and ``locomotion``) imports ``module`` first, as
+    ``gymnasium.make`` does. A registered id, a maze or a locomotion name imports nothing new.
+
+    Examples:
+        >>> module_imported_by("custom", "my_envs.pendulum:make_env")
+        'my_envs.pendulum'
+        >>> module_imported_by("gym", "my_envs:Pendulum-v1"), module_imported_by("gym", "Pendulum-v1")
+        ('my_envs', None)
+    """
+    name = str(name)
+    if kind == "custom":
+        module, sep, _ = name.partition(":")
+        return module if sep else name.rpartition(".")[0] or name
+    if kind in ("gym", "locomotion") and ":" in name:
+        return name.partition(":")[0]
+    return None
+
+
+def check_trusted(kind, name, *, source, trust_code: bool) -> None:
+    """Refuse a task read from ``source`` (a file) that would import a module named in it,
+    unless ``trust_code``: one :class:`UntrustedCodeError` naming the file, the module and the
+    opt-in. The user's own config and command line are trusted (no ``source``)."""
+    module = module_imported_by(str(kind), name)
+    if module is not None and source is not None and not trust_code:
+        raise UntrustedCodeError(
+            f"{source}: its task (kind {kind!r}, name {name!r}) would import the module "
+            f"{module!r}; a file's task imports no code unless you trust the file: pass "
+            "trust_code=True (command line: --trust-code)"
+        )
 
 
 @dataclass(frozen=True)
@@ -44,10 +92,45 @@ class EvalTask:
     goal_key: str | None = None
 
     @classmethod
-    def from_config(cls, cfg) -> EvalTask:
+    def from_record(cls, record, *, source, trust_code: bool = False) -> EvalTask:
+        """The task a file describes (``record``: :class:`EvalTask`'s fields, e.g. a bundle's
+        ``card["task"]``), read from ``source`` (named in every error). A task that would import
+        a module named in the file (:func:`module_imported_by`) is an
+        :class:`UntrustedCodeError` unless ``trust_code``; an entry that is not a field fails
+        naming it.
+
+        Examples:
+            >>> EvalTask.from_record({"kind": "maze2d", "name": "umaze"}, source="card.json").name
+            'umaze'
+            >>> EvalTask.from_record({"kind": "custom", "name": "m:f"}, source="b.pt")  # doctest: +ELLIPSIS
+            Traceback (most recent call last):
+            ...
+            torchrl_dadp.envs.tasks.UntrustedCodeError: b.pt: its task (kind 'custom', name 'm:f') would import the module 'm'; ...
+        """
+        if not isinstance(record, dict) or not {"kind", "name"} <= set(record):
+            raise ValueError(f"{source}: its task is not a dict with 'kind' and 'name': {record!r}")
+        unknown = sorted(set(record) - set(FIELDS))
+        if unknown:
+            raise ValueError(f"{source}: its task has unknown entries {unknown}; expected {FIELDS}")
+        check_trusted(record["kind"], record["name"], source=source, trust_code=trust_code)
+        try:
+            return cls(**record)
+        except ValueError as err:
+            raise ValueError(f"{source}: {err}") from None
+
+    def to_record(self) -> dict:
+        """The fields as a JSON-ready dict (what :meth:`from_record` reads)."""
+        return {name: getattr(self, name) for name in FIELDS}
+
+    @classmethod
+    def from_config(cls, cfg, *, source=None, trust_code: bool = False) -> EvalTask:
         """From an app config with ``env.{kind, name, multi_goal, max_episode_steps}`` (and
         ``env.{observation_key, goal_key}`` for ``gym`` / ``custom``) and ``data.level``; a bad
-        entry fails naming its ``env.`` key."""
+        entry fails naming its ``env.`` key. ``source``: the file the config was read from (a run
+        folder's ``.hydra/config.yaml``, a ``results.json``): its task imports no module it
+        names unless ``trust_code`` (:func:`check_trusted`); without ``source`` the config is
+        the user's own (the apps' command line), trusted."""
+        check_trusted(cfg.env.kind, cfg.env.name, source=source, trust_code=trust_code)
         try:
             return cls(
                 cfg.env.kind,

@@ -36,12 +36,16 @@ def evaluate_pretrained(
     tag: str = "",
     device=None,
     progress: bool = False,
+    trust_code: bool = False,
 ) -> dict:
     """Evaluate a bundle as the DADP app evaluated its run: the card's task, all episodes at once
     (:func:`~torchrl_dadp.envs.evaluate_batched`), ``torch.manual_seed(seed)`` before them (the
     app's common random numbers). ``episodes`` / ``seed`` default to the card's evaluation of
     settings ``tag``; with the card's values (and its thread count) the scores are the card's.
-    ``progress``: a tqdm bar of the episodes ended, on stderr.
+    ``progress``: a tqdm bar of the episodes ended, on stderr. A card whose task would import a
+    module it names (a ``custom`` env factory, a ``"module:Id"`` Gymnasium id) is an
+    :class:`~torchrl_dadp.envs.UntrustedCodeError` unless ``trust_code``: a bundle's digest says
+    it was not altered since it was written, not who wrote it.
 
     Returns:
         :func:`~torchrl_dadp.envs.evaluate_batched`'s summary (``score_mean``, ``score_se``,
@@ -56,7 +60,7 @@ def evaluate_pretrained(
             f"{bundle.origin}: its card names no task (export it from a run folder "
             "that holds results.json)"
         )
-    task = EvalTask(**bundle.card["task"])
+    task = EvalTask.from_record(bundle.card["task"], source=bundle.origin, trust_code=trust_code)
     reference = bundle.card.get("results", {}).get(tag, {}).get("eval", {})
     episodes = int(reference.get("episodes", 10) if episodes is None else episodes)
     seed = int(reference.get("seed", 0) if seed is None else seed)
@@ -211,6 +215,12 @@ def _parser():
     )
     evaluate.add_argument("--device", default=None, help="torch device (default: cpu)")
     evaluate.add_argument(
+        "--trust-code",
+        action="store_true",
+        help="let the card's task import the module it names (an env factory, a 'module:Id' "
+        "Gymnasium id); refused without it",
+    )
+    evaluate.add_argument(
         "--json", help="also write the scores here (the record shipped beside each bundle)"
     )
     return parser
@@ -266,6 +276,7 @@ def _evaluate(args) -> int:
             tag=args.tag,
             device=args.device,
             progress=True,
+            trust_code=args.trust_code,
         )
         summary["wall_clock_s"] = time.perf_counter() - start
         out[variant] = summary

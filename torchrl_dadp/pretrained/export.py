@@ -135,6 +135,8 @@ def _card_from_results(folder: Path, planners: Mapping[str, dict]) -> dict:
                 "multi_goal": bool(cfg["env"].get("multi_goal", False)),
                 "level": cfg["data"]["level"],
                 "max_episode_steps": cfg["env"].get("max_episode_steps"),
+                "observation_key": cfg["env"].get("observation_key") or "observation",
+                "goal_key": cfg["env"].get("goal_key"),
             },
         )
         card["results"][tag] = {
