@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ctypes
+import re
 import subprocess
 import sys
 import textwrap
@@ -391,3 +392,109 @@ def torch_has_onednn():
     import torch
 
     return torch.backends.mkldnn.is_available()
+
+
+class _FakeMKL:
+    """MKL's cbwr pair: ``branch`` is what get answers; set changes it unless ``frozen``."""
+
+    def __init__(self, branch: int, frozen: bool = False):
+        self.branch, self.frozen = branch, frozen
+
+    def get(self, _):
+        return self.branch
+
+    def set(self, value):
+        if not self.frozen:
+            self.branch = value
+        return 0  # "success", whatever it did: the mode must read it back
+
+
+_PINNED_MKL = runtime._MKL_CBWR_PINNED
+
+
+@pytest.mark.parametrize(
+    "aten, onednn, mkl, refused",
+    [
+        ("AVX2", "jit:avx2", _FakeMKL(_PINNED_MKL), None),
+        ("AVX2", None, _FakeMKL(2), None),  # no oneDNN in this torch; MKL set from AUTO
+        ("AVX2", "jit:sse41", _FakeMKL(_PINNED_MKL), "oneDNN's convolutions run jit:sse41"),
+        ("AVX2", "jit:avx512_core", _FakeMKL(_PINNED_MKL), "run jit:avx512_core, not an avx2"),
+        ("AVX2", "gemm:jit", _FakeMKL(_PINNED_MKL), "oneDNN's convolutions run gemm:jit"),
+        ("DEFAULT", "jit:avx2", _FakeMKL(_PINNED_MKL), "ATen's vectorized kernels run DEFAULT"),
+        ("AVX512", "jit:avx2", _FakeMKL(_PINNED_MKL), "ATen's vectorized kernels run AVX512"),
+        ("AVX2", "jit:avx2", _FakeMKL(2, frozen=True), "MKL's code path is AUTO"),
+        ("AVX2", "jit:avx2", _FakeMKL(10, frozen=True), "MKL's code path is AVX2"),
+        ("AVX2", "jit:avx2", _FakeMKL(3, frozen=True), "MKL's code path is COMPATIBLE"),
+        ("AVX2", "jit:avx2", None, "MKL is not found"),
+        ("AVX2", "jit:avx2", "no mkl", "MKL is not in this build"),
+    ],
+)
+def test_deterministic_reads_back_every_kernel_it_pinned(monkeypatch, aten, onednn, mkl, refused):
+    """Each library alone at another kernel than the pin (faked: this process has chosen its
+    own), MKL included: the mode refuses naming it, or returns the pinned record; a set call
+    that "succeeds" without changing MKL's branch is caught by the read-back."""
+    import torch
+
+    for key in runtime._kernels.PINNED_KERNELS:
+        monkeypatch.setenv(key, "unset-by-test")  # restored after deterministic() pins them
+    monkeypatch.setattr(runtime, "_DETERMINISTIC", False)
+    monkeypatch.setattr(runtime, "_cpu_info", lambda: ("test", ["avx2"]))
+    monkeypatch.setattr(runtime.platform, "machine", lambda: "x86_64")
+    monkeypatch.setattr(torch.backends.cpu, "get_cpu_capability", lambda: aten)
+    monkeypatch.setattr(runtime, "_onednn_convolution", lambda: onednn)
+    monkeypatch.setattr(torch.backends.mkl, "is_available", lambda: mkl != "no mkl")
+    pair = (mkl.get, mkl.set) if isinstance(mkl, _FakeMKL) else None
+    monkeypatch.setattr(runtime, "_mkl_cbwr", lambda: pair)
+    if refused is None:
+        record = runtime.deterministic()
+        assert record == {
+            "aten": "AVX2",
+            "onednn": onednn,
+            "mkl": "COMPATIBLE,STRICT",
+            "deterministic": True,
+        }
+        return
+    with pytest.raises(RuntimeError, match=re.escape(refused)) as err:
+        runtime.deterministic()
+    assert runtime.is_deterministic() is False
+    if "too late" in str(err.value):  # that library alone is named
+        assert str(err.value).split(" (expected")[0].count("; ") == 0, err.value
+
+
+# each library lowered alone in a real process, before torchrl_dadp is imported (the others at
+# their pins): the mode must refuse it
+_LOWERED = """
+import os, torch, json
+import tensordict  # ATen and MKL choose here
+torch.nn.functional.conv1d(torch.ones(1, 4, 8), torch.ones(4, 4, 3))  # oneDNN chooses here
+from torchrl_dadp import runtime
+try:
+    runtime.deterministic()
+    print("ACCEPTED", json.dumps(runtime.kernel_record()))
+except RuntimeError as err:
+    print("REFUSED", err)
+"""
+
+
+@pytest.mark.skipif(not _X86_AVX2, reason="the mode pins x86-64 AVX2 kernels")
+@pytest.mark.parametrize(
+    "lowered, named",
+    [
+        ({"ONEDNN_MAX_CPU_ISA": "SSE41"}, "oneDNN's convolutions run jit:sse41"),
+        ({"ATEN_CPU_CAPABILITY": "default"}, "ATen's vectorized kernels run DEFAULT"),
+        ({"MKL_CBWR": "AUTO"}, "MKL's code path is AUTO"),
+    ],
+)
+def test_deterministic_refuses_a_process_with_one_library_lowered(lowered, named):
+    import os
+
+    env = {k: v for k, v in os.environ.items() if k not in _KERNEL_VARIABLES}
+    env.pop("TORCHRL_DADP_DETERMINISTIC", None)
+    env.update(runtime._kernels.PINNED_KERNELS)
+    env.update(lowered)
+    out = subprocess.run(
+        [sys.executable, "-c", _LOWERED], env=env, capture_output=True, text=True, timeout=300
+    )
+    assert out.returncode == 0, out.stderr[-3000:]
+    verdict = out.stdout.strip().splitlines()[-1]
+    assert verdict.startswith("REFUSED deterministic(): too late") and named in verdict, verdict

@@ -245,7 +245,6 @@ def _mkl_value(setting: str) -> int:
 
 
 _MKL_CBWR_PINNED = _mkl_value(_kernels.PINNED_KERNELS["MKL_CBWR"])
-_MKL_CBWR_MODE_CHANGE_FAILURE = -8
 
 
 @functools.cache
@@ -301,13 +300,25 @@ def kernel_record() -> dict:
     (``aten``), oneDNN's convolution kernel (``onednn``, probed with one small convolution),
     MKL's code path (``mkl``: ``OFF`` picks by CPU, ``COMPATIBLE`` runs alike everywhere) and
     whether :func:`deterministic` pinned them (``deterministic``)."""
-    cbwr = _mkl_cbwr()
     return {
         "aten": torch.backends.cpu.get_cpu_capability(),
         "onednn": _onednn_convolution(),
-        "mkl": _mkl_branch(cbwr[0](-1)) if cbwr else None,
+        "mkl": _mkl_state(),
         "deterministic": _DETERMINISTIC,
     }
+
+
+MKL_NOT_BUILT = "not in this build"
+MKL_NOT_FOUND = "not found (torch links MKL; mkl_serv_cbwr_get/set are not among its symbols)"
+
+
+def _mkl_state() -> str:
+    """MKL's code path read back from MKL itself (e.g. ``COMPATIBLE,STRICT``), or why it cannot
+    be: :data:`MKL_NOT_BUILT`, :data:`MKL_NOT_FOUND`."""
+    if not torch.backends.mkl.is_available():
+        return MKL_NOT_BUILT
+    cbwr = _mkl_cbwr()
+    return _mkl_branch(cbwr[0](-1)) if cbwr else MKL_NOT_FOUND
 
 
 _DETERMINISTIC = False
@@ -332,7 +343,10 @@ def deterministic() -> dict:
     imported (torch alone leaves them open): set ``TORCHRL_DADP_DETERMINISTIC=1`` in the
     environment and import ``torchrl_dadp`` before them (its import pins the kernels; the apps'
     ``deterministic=true`` does this), or start Python with the pinned variables. A library that
-    already chose other kernels is a ``RuntimeError`` naming it. Returns :func:`kernel_record`.
+    already chose other kernels is a ``RuntimeError`` naming it: each library's kernel is read
+    back after the pins and must equal them (ATen's capability, oneDNN's dispatched convolution,
+    MKL's branch from MKL itself; a torch without MKL, or whose MKL cannot be read back, is
+    refused too). Returns :func:`kernel_record`.
     """
     global _DETERMINISTIC
     if platform.machine().lower() not in ("x86_64", "amd64"):
@@ -344,16 +358,25 @@ def deterministic() -> dict:
         raise RuntimeError("deterministic(): the mode pins AVX2 kernels; this CPU has no AVX2")
     _kernels.pin_environment()
     late = []
-    cbwr = _mkl_cbwr()
+    cbwr = _mkl_cbwr() if torch.backends.mkl.is_available() else None
     if cbwr is not None and cbwr[0](-1) != _MKL_CBWR_PINNED:
-        if cbwr[1](_MKL_CBWR_PINNED) == _MKL_CBWR_MODE_CHANGE_FAILURE:
-            late.append(f"MKL's code path is {_mkl_branch(cbwr[0](-1))} (OFF: by CPU)")
+        cbwr[1](_MKL_CBWR_PINNED)  # refused (a mode change failure) once MKL has chosen
+    mkl = _mkl_state()  # read back from MKL, whatever the set call answered
+    if mkl in (MKL_NOT_BUILT, MKL_NOT_FOUND):
+        raise RuntimeError(
+            f"deterministic(): MKL is {mkl}: its code path (torch's Linear layers) cannot be "
+            "pinned or read back, so the mode cannot vouch for it; it needs a torch with MKL "
+            "(the supported stack: torch==2.13.0 for x86-64)"
+        )
+    if mkl != _kernels.PINNED_KERNELS["MKL_CBWR"]:
+        late.append(f"MKL's code path is {mkl}" + (" (OFF: by CPU)" if mkl == "OFF" else ""))
     aten = torch.backends.cpu.get_cpu_capability()
-    if aten != "AVX2":
+    if aten != _kernels.PINNED_KERNELS["ATEN_CPU_CAPABILITY"].upper():
         late.append(f"ATen's vectorized kernels run {aten}")
-    onednn = _onednn_convolution()
-    if onednn is not None and any(isa in onednn for isa in ("avx512", "amx", "avx10")):
-        late.append(f"oneDNN's convolutions run {onednn}")
+    onednn = _onednn_convolution()  # None: this torch has no oneDNN (ATen's own convolutions)
+    isa = _kernels.PINNED_KERNELS["ONEDNN_MAX_CPU_ISA"].lower()
+    if onednn is not None and onednn.rpartition(":")[2] != isa:
+        late.append(f"oneDNN's convolutions run {onednn}, not an {isa} kernel")
     if late:
         pins = " ".join(f"{key}={value}" for key, value in _kernels.PINNED_KERNELS.items())
         raise RuntimeError(
