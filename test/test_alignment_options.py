@@ -549,7 +549,7 @@ def test_spec_options_fail_clearly(changes, vaes, match):
         ({"eta": 1.5}, r"eta=1.5: expected a number in \[0, 1\]"),
         ({"warm_start": -1}, r"warm_start=-1: expected an integer >= 0"),
         ({"n_guide_steps": 0}, r"n_guide_steps=0: expected an integer >= 1"),
-        ({"max_shift": 0.0}, r"max_shift=0.0: expected a positive number or None"),
+        ({"max_shift": 0.0}, r"max_shift=0.0: expected a positive number, or None"),
         ({"projection_lr": -1.0}, r"projection_lr=-1.0: expected a positive number"),
     ],
 )

@@ -57,7 +57,7 @@ def _dadp_config(*overrides):
             "diffusion.steps=5",
         ),
         ("diffusion.snapshots=[2,2]", "diffusion.snapshots=[2, 2]: expected distinct"),
-        ("planner.goal_hold=0", "planner.goal_hold=0: expected a positive number or None"),
+        ("planner.goal_hold=0", "planner.goal_hold=0: expected a positive number, or None"),
         ("guidance.beta_inverse=-1", "guidance.beta_inverse=-1: expected a finite non-negative"),
         ("guidance.beta_forward=nan", "guidance.beta_forward=nan: expected a finite non-negative"),
         ("eval.episodes=0", "eval.episodes=0: expected an integer >= 1"),

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import math
 
+from torchrl_dadp.files import is_plain_name
+
 
 def is_count(value, least: int = 1) -> bool:
     """Whether ``value`` is an integer (not a bool) >= ``least``."""
@@ -18,6 +20,70 @@ def is_finite_non_negative(value) -> bool:
         and math.isfinite(value)
         and value >= 0
     )
+
+
+def _positive(value) -> bool:
+    return is_finite_non_negative(value) and value > 0
+
+
+def _gains(value) -> bool:
+    return (
+        isinstance(value, (tuple, list))
+        and len(value) == 2
+        and all(map(is_finite_non_negative, value))
+    )
+
+
+# The one table of value rules: the library's settings checks (PlannerSpec, the losses' and
+# apps' entry points) and the apps' config checks name a rule here, so one key has one meaning
+# and one message everywhere. A rule name ending in "?" also accepts None.
+RULES = {
+    "count": (is_count, "an integer >= 1"),
+    "count0": (lambda v: is_count(v, 0), "an integer >= 0"),
+    "non_negative": (is_finite_non_negative, "a finite non-negative number"),
+    "positive": (_positive, "a positive number"),
+    "unit": (lambda v: is_finite_non_negative(v) and v <= 1, "a number in [0, 1]"),
+    "fraction": (lambda v: _positive(v) and v <= 1, "a number in (0, 1]"),
+    "open_fraction": (lambda v: _positive(v) and v < 1, "a number in (0, 1)"),
+    "bool": (lambda v: isinstance(v, bool), "true or false"),
+    "seed": (lambda v: is_count(v, 0), "an integer >= 0 (a seed)"),
+    "gains": (_gains, "two finite non-negative numbers"),
+    "key": (lambda v: isinstance(v, str) and bool(v), "a non-empty entry name"),
+    "name": (
+        is_plain_name,
+        "a plain name (letters, digits, '.', '_', '-'; not starting with '.'), not a path",
+    ),
+}
+
+
+def check_value(key: str, value, rule: str, *, none: str = "None") -> None:
+    """``value`` of the setting ``key`` against :data:`RULES`'s ``rule`` (``"count?"``: None too,
+    described as ``none``), or one ``ValueError`` ``"key=value: expected ..."``.
+
+    Examples:
+        >>> check_value("optim.steps", 5, "count")
+        >>> check_value("optim.steps", 0, "count")
+        Traceback (most recent call last):
+        ...
+        ValueError: optim.steps=0: expected an integer >= 1
+        >>> check_value("planner.replan_every", 0, "count?", none="None (plan once)")
+        Traceback (most recent call last):
+        ...
+        ValueError: planner.replan_every=0: expected an integer >= 1, or None (plan once)
+    """
+    optional = rule.endswith("?")
+    accepts, what = RULES[rule.rstrip("?")]
+    if (optional and value is None) or accepts(value):
+        return
+    raise ValueError(f"{key}={value!r}: expected {what}" + (f", or {none}" if optional else ""))
+
+
+def check_settings(lookup, rules) -> None:
+    """Every ``key: rule`` of ``rules`` (:func:`check_value`), the value of ``key`` read by
+    ``lookup(key)`` (an app's config: ``lambda k: OmegaConf.select(cfg, k)``); the first bad
+    value raises."""
+    for key, rule in rules.items():
+        check_value(key, lookup(key), rule)
 
 
 class MissingEntryError(KeyError):

@@ -303,6 +303,7 @@ def check_named_planners(spec: PlannerSpec, named: Mapping[str, Mapping] | None)
 
     out = {}
     for name, entry in (named or {}).items():
+        check_file_name(name, "named planner")  # it names files and logger folders
         entry = dict(entry)
         if name in VARIANTS:
             raise ValueError(f"named planner {name!r}: the name of a variant; choose another name")

@@ -127,6 +127,11 @@ def save_torch_atomic(obj, path: str | os.PathLike, *, overwrite: bool = True) -
     return Path(path)
 
 
+def is_plain_name(value) -> bool:
+    """Whether ``value`` can name a file inside a folder (:func:`check_file_name`)."""
+    return isinstance(value, str) and bool(_NAME.fullmatch(value))
+
+
 def check_file_name(value: str, what: str) -> str:
     """``value`` if it can name a file inside a folder (letters, digits, ``.``, ``_``, ``-``, not
     starting with a dot: no ``/``, no ``..``), else a ``ValueError`` naming ``what``.
@@ -142,7 +147,7 @@ def check_file_name(value: str, what: str) -> str:
         ...
         ValueError: eval.tag='../secrets': expected a plain name (letters, digits, '.', '_', '-'; not starting with '.'), not a path
     """
-    if not isinstance(value, str) or not _NAME.fullmatch(value):
+    if not is_plain_name(value):
         raise ValueError(
             f"{what}={value!r}: expected a plain name (letters, digits, '.', '_', '-'; not "
             "starting with '.'), not a path"

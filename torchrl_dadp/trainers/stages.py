@@ -23,6 +23,7 @@ from typing import Any
 import torch
 
 from torchrl_dadp.checkpoints import CheckpointError
+from torchrl_dadp.files import check_file_name
 from torchrl_dadp.modules import TrajectoryDiffusion
 from torchrl_dadp.trainers.resume import _record_path, check_trainer_state
 from torchrl_dadp.trainers.trainer import make_offline_trainer
@@ -155,7 +156,7 @@ class ResumableStage:
         title: str | None = None,
         log: logging.Logger | None = None,
     ):
-        self.folder, self.name = Path(folder), name
+        self.folder, self.name = Path(folder), check_file_name(name, "stage name")
         self.settings = dict(settings)
         self.title = title or name
         self.log = log or logging.getLogger(__name__)

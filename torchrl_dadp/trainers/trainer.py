@@ -79,6 +79,12 @@ def refuse_code_in_state(save_file: pathlib.Path) -> None:
     as a :class:`~torchrl_dadp.checkpoints.CheckpointError` naming it."""
     from torchrl_dadp.checkpoints import CheckpointError
 
+    if save_file.is_symlink():  # its files would be read (and written) wherever it points
+        raise CheckpointError(
+            f"{save_file.absolute()}: a trainer state that is a link (to "
+            f"{save_file.resolve()}); a state is a folder of the run itself: delete the link to "
+            "train from the start, or use another run folder"
+        )
     if not save_file.is_dir():
         raise CheckpointError(
             f"{save_file.resolve()}: a trainer state is a folder (TorchRL's Checkpoint), found a "
@@ -306,7 +312,7 @@ def make_offline_trainer(
             _write_record(save_file, record, shapes)
         if rank == 0:
             dist.barrier()
-        if save_file.exists():
+        if save_file.exists() or save_file.is_symlink():  # a dangling link too
             refuse_code_in_state(save_file)
             try:
                 trainer.load_from_file(save_file)

@@ -9,9 +9,8 @@ DADP app reads it from its config and writes it next to its checkpoints
 from __future__ import annotations
 
 import dataclasses
-import math
 
-from torchrl_dadp._checks import is_count, is_finite_non_negative
+from torchrl_dadp._checks import check_value
 from torchrl_dadp.modules.defaults import PLANNER
 from torchrl_dadp.modules.guidance import SCHEDULES, TARGETS
 from torchrl_dadp.modules.planner.action_rules import ACTION_MODES
@@ -30,6 +29,49 @@ CHOICES = {
     "projection_hold": (None, "positions"),
     "ranking": ("return", "rollout"),
     "energy_dtype": (None, "float32", "bfloat16"),
+}
+
+
+# every other field's rule (torchrl_dadp._checks.RULES: the table the apps' checks share); "?"
+# accepts None, described as NONE_MEANS says
+RULES = {
+    "horizon": "count",
+    "goal_key": "key?",
+    "num_candidates": "count",
+    "replan_every": "count?",
+    "follow_gains": "gains",
+    "lookahead": "non_negative",
+    "warm_start": "count0?",
+    "num_sample_steps": "count?",
+    "eta": "unit",
+    "seed": "seed",
+    "alpha": "non_negative",
+    "lam": "non_negative",
+    "beta": "non_negative",
+    "beta_forward": "non_negative?",
+    "beta_inverse": "non_negative?",
+    "compile": "bool",
+    "gate_steps": "count?",
+    "max_variance": "positive?",
+    "n_guide_steps": "count",
+    "max_shift": "positive?",
+    "rollout_steps": "count",
+    "rollout_mix": "fraction",
+    "projection_steps": "count0",
+    "projection_lr": "positive",
+    "projection_beta": "non_negative",
+    "projection_proximity": "non_negative",
+    "goal_speed": "positive?",
+    "goal_hold": "positive?",
+    "goal_arrival": "positive?",
+}
+NONE_MEANS = {
+    "replan_every": "None (plan once)",
+    "num_sample_steps": "None (every diffusion step)",
+    "warm_start": "None (no warm start)",
+    "beta_forward": "None (beta)",
+    "beta_inverse": "None (beta)",
+    "goal_key": "None (no goal)",
 }
 
 
@@ -111,41 +153,8 @@ class PlannerSpec:
 
     def __post_init__(self) -> None:
         """Refuse counts, weights and names that would fail, or plan nonsense, only once planning."""
-        for name in ("horizon", "num_candidates", "n_guide_steps", "rollout_steps"):
-            if not is_count(getattr(self, name)):
-                raise ValueError(f"{name}={getattr(self, name)!r}: expected an integer >= 1")
-        for name, what in (
-            ("replan_every", "None (plan once)"),
-            ("num_sample_steps", "None (every diffusion step)"),
-            ("gate_steps", "None"),
-        ):
-            value = getattr(self, name)
-            if value is not None and not is_count(value):
-                raise ValueError(f"{name}={value!r}: expected an integer >= 1, or {what}")
-        for name in ("warm_start", "projection_steps"):
-            value = getattr(self, name)
-            if not (value is None and name == "warm_start") and not (
-                isinstance(value, int) and not isinstance(value, bool) and value >= 0
-            ):
-                raise ValueError(f"{name}={value!r}: expected an integer >= 0")
-        weights = ("alpha", "lam", "beta", "beta_forward", "beta_inverse", "lookahead")
-        for name in (*weights, "projection_beta", "projection_proximity"):
-            value = getattr(self, name)
-            if not (value is None and name.startswith("beta_")) and not is_finite_non_negative(
-                value
-            ):
-                raise ValueError(f"{name}={value!r}: expected a finite non-negative number")
-        for name in ("goal_speed", "goal_hold", "goal_arrival", "max_variance", "max_shift"):
-            value = getattr(self, name)
-            if value is not None and not _positive(value):
-                raise ValueError(f"{name}={value!r}: expected a positive number or None")
-        for name in ("projection_lr",):
-            if not _positive(getattr(self, name)):
-                raise ValueError(f"{name}={getattr(self, name)!r}: expected a positive number")
-        if not (_positive(self.rollout_mix) and self.rollout_mix <= 1):
-            raise ValueError(f"rollout_mix={self.rollout_mix!r}: expected a number in (0, 1]")
-        if not (is_finite_non_negative(self.eta) and self.eta <= 1):
-            raise ValueError(f"eta={self.eta!r}: expected a number in [0, 1]")
+        for name, rule in RULES.items():
+            check_value(name, getattr(self, name), rule, none=NONE_MEANS.get(name, "None"))
         for name, choices in CHOICES.items():
             if getattr(self, name) not in choices:
                 raise ValueError(f"{name}={getattr(self, name)!r}: expected one of {list(choices)}")
@@ -207,7 +216,3 @@ def parse_changes(items) -> dict:
                     pass
         out[name] = value
     return out
-
-
-def _positive(value) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and 0 < value < math.inf
