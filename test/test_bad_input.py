@@ -174,9 +174,17 @@ def test_planner_spec_refuses_counts_and_weights_where_it_enters():
         ({"beta_forward": float("nan")}, "beta_forward=nan: expected a finite"),
         ({"alpha": True}, "alpha=True: expected a finite"),
         ({"horizon": 0}, "horizon=0: expected an integer >= 1"),
+        ({"follow_gains": (1.0, float("inf"))}, r"follow_gains=\(1.0, inf\): expected two finite"),
+        ({"follow_gains": (1.0,)}, r"follow_gains=\(1.0,\): expected two finite"),
+        ({"seed": 1.5}, r"seed=1.5: expected an integer >= 0 \(a seed\)"),
+        ({"seed": True}, r"seed=True: expected an integer >= 0"),
+        ({"compile": "yes"}, r"compile='yes': expected true or false"),
+        ({"goal_key": ""}, r"goal_key='': expected a non-empty entry name, or None"),
     ]:
         with pytest.raises(ValueError, match=message):
             PlannerSpec(**{"horizon": 32, **change})
+    with pytest.raises(ValueError, match=r"follow_gains=\(1.0, nan\): expected two finite"):
+        PlannerSpec.from_dict({"horizon": 32, "follow_gains": [1, "nan"]})
 
 
 def test_evaluations_refuse_no_episodes():

@@ -104,9 +104,69 @@ def test_dadp_app_bad_input_ends_in_one_line_and_writes_nothing(tmp_path):
         ],
         tmp_path,
     )
-    assert "/nonexistent/hopper.hdf5" in message
-    assert not (run / "checkpoints" / "diffusion.pt").exists()
-    assert not (tmp_path / "cache").exists()
+    assert "data.source='/nonexistent/hopper.hdf5'" in message
+    assert written(run) == [] and not (tmp_path / "cache").exists()
+
+
+def written(run):
+    """What a run wrote into its folder, beside Hydra's own record (``.hydra/``, the log) and the
+    run lock."""
+    ignored = {".hydra", ".run.lock", "dadp.log", "offline.log", "train_dynamics.log"}
+    return sorted(p.name for p in run.iterdir() if p.name not in ignored) if run.exists() else []
+
+
+@pytest.mark.parametrize(
+    "app, override, expected",
+    [
+        ("baselines", "optim.lr=0", "optim.lr=0: expected a positive number"),
+        ("baselines", "optim.steps=-5", "optim.steps=-5: expected an integer >= 1"),
+        ("baselines", "algo=mppi algo.top_k=0", "algo.top_k=0: expected an integer >= 1"),
+        (
+            "baselines",
+            "algo=iql algo.expectile=1.0",
+            "algo.expectile=1.0: expected a number in (0, 1)",
+        ),
+        ("baselines", "logger.exp_name=a/b", "logger.exp_name='a/b': expected a plain name"),
+        ("baselines", "logger.backend=nope", "nope"),
+        ("baselines", "eval.seed=-1", "eval.seed=-1: expected an integer >= 0"),
+        ("baselines", "env.name=tiny", "unknown maze 'tiny'"),
+        ("baselines", "data.source=missing.hdf5", "data.source='missing.hdf5'"),
+        ("dynamics", "logger.backend=nope", "nope"),
+        (
+            "dynamics",
+            "data.test_fraction=1.0",
+            "data.test_fraction=1.0: expected a number in (0, 1)",
+        ),
+        ("dynamics", "data.task=maze2d", "data.task='maze2d': expected maze2d-"),
+        ("dynamics", "data.normalizer=minmax", "data.normalizer='minmax': expected one of"),
+        ("dynamics", "optim.batch_size=0", "optim.batch_size=0: expected an integer >= 1"),
+        ("dadp", "data.source=missing.hdf5", "data.source='missing.hdf5'"),
+        ("dadp", "seed=1.5", "seed=1.5: expected an integer >= 0"),
+    ],
+)
+def test_every_app_checks_its_whole_config_first(app, override, expected):
+    """Each app's ``check_config`` (its first call) on the composed config: the defaults pass,
+    each bad key fails naming it."""
+    utils = example_utils(app)
+    base = (
+        ["preset=smoke", "data.horizon=16", "diffusion.dim_mults=[1,2,4,8]"]
+        if app == "dadp"
+        else []
+    )
+    utils.check_config(example_config(app, base))
+    with pytest.raises((ValueError, FileNotFoundError)) as err:
+        utils.check_config(example_config(app, [*base, *override.split()]))
+    assert expected in str(err.value)
+
+
+def test_a_named_planner_is_a_plain_name():
+    """It names files (``plans_<name>.png``) and logger folders: a path is refused."""
+    from omegaconf import OmegaConf
+
+    cfg = _dadp_config()
+    OmegaConf.update(cfg, "planners", {"../x": {"variant": "dadp-f"}}, force_add=True)
+    with pytest.raises(ValueError, match=r"named planner='\.\./x': expected a plain name"):
+        example_utils("dadp").check_config(cfg)
 
 
 def test_a_level_without_shipped_sac_actors_fails_naming_the_env(tmp_path):

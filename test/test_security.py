@@ -598,3 +598,21 @@ def example_config_of(kind, name):
             "data": {"level": "medium"},
         }
     )
+
+
+def test_a_stage_name_is_a_plain_name_and_a_linked_trainer_state_is_refused(tmp_path):
+    """A stage's name becomes ``<name>.pt`` and ``<name>_trainer``; a trainer state that is a
+    link would be read and written wherever it points (a dangling one too)."""
+    from torchrl_dadp.trainers import ResumableStage
+
+    with pytest.raises(ValueError, match=r"stage name='\.\./x': expected a plain name"):
+        ResumableStage(tmp_path, "../x", settings={})
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    (tmp_path / "trainer").symlink_to(elsewhere)
+    with pytest.raises(CheckpointError, match=r"trainer: a trainer state that is a link"):
+        _tiny_trainer(tmp_path / "trainer", 2)
+    elsewhere.rmdir()  # dangling
+    with pytest.raises(CheckpointError, match=r"a trainer state that is a link"):
+        _tiny_trainer(tmp_path / "trainer", 2)
+    assert not elsewhere.exists()

@@ -56,6 +56,16 @@ RULES = {
 }
 
 
+# the settings every example app has (dadp, baselines, dynamics), each app adding its own
+APP_RULES = {
+    "seed": "seed",
+    "threads": "count?",
+    "deterministic": "bool",
+    "logger.exp_name": "name",
+    "logger.log_interval": "count",
+}
+
+
 def check_value(key: str, value, rule: str, *, none: str = "None") -> None:
     """``value`` of the setting ``key`` against :data:`RULES`'s ``rule`` (``"count?"``: None too,
     described as ``none``), or one ``ValueError`` ``"key=value: expected ..."``.

@@ -61,6 +61,7 @@ def run(cfg):
     import utils
 
     cfg.eval.seed = runtime.eval_seed(cfg.eval.seed, cfg.seed)  # null: 1000 * seed
+    utils.check_config(cfg)
     device = apps.start(cfg)
     logger = make_stage_logger(cfg.logger.backend, cfg.logger.exp_name)  # checked before training
     task = EvalTask.from_config(cfg)

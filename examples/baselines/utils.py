@@ -17,9 +17,11 @@ from torch import nn
 from torchrl.modules import MLP, ProbabilisticActor, TanhModule, TanhNormal, ValueOperator
 from torchrl.objectives import BCLoss, CQLLoss, IQLLoss, SoftUpdate, TD3BCLoss
 
+from torchrl_dadp._checks import APP_RULES, check_settings
 from torchrl_dadp.data import fit_normalizers, load_offline_dataset
-from torchrl_dadp.data.generate import dataset_from_config
-from torchrl_dadp.envs import MAZES
+from torchrl_dadp.data.generate import check_source, dataset_from_config
+from torchrl_dadp.envs import MAZES, EvalTask
+from torchrl_dadp.loggers import check_logger_backend
 from torchrl_dadp.modules import (
     ForwardDynamicsVAE,
     GoalReward,
@@ -31,6 +33,58 @@ from torchrl_dadp.objectives import DynamicsVAELoss
 from torchrl_dadp.trainers import OptimizerGroup, settings_record
 
 ALGOS = ("iql", "cql", "td3bc", "bc", "mppi")
+
+# this app's settings beside torchrl_dadp._checks.APP_RULES; each algorithm's own (algo.*) below
+RULES = {
+    "optim.steps": "count",
+    "optim.batch_size": "count",
+    "optim.lr": "positive",
+    "optim.gamma": "unit",
+    "optim.tau": "fraction",
+    "network.hidden": "count",
+    "network.layers": "count",
+    "eval.episodes": "count",
+    "eval.seed": "seed?",  # null: 1000 * seed
+    "checkpoint_interval": "count",
+}
+ALGO_RULES = {
+    "iql": {"algo.expectile": "open_fraction", "algo.temperature": "positive"},
+    "mppi": {
+        "algo.vae_hidden": "count",
+        "algo.vae_latent": "count",
+        "algo.kl_weight": "non_negative",
+        "algo.vae_steps": "count",
+        "algo.vae_batch_size": "count",
+        "algo.vae_lr": "positive",
+        "algo.temperature": "positive",
+        "algo.planning_horizon": "count",
+        "algo.optim_steps": "count",
+        "algo.num_candidates": "count",
+        "algo.top_k": "count",
+    },
+}
+
+
+def check_config(cfg) -> None:
+    """The whole config, before any work (the app's first call, after ``eval.seed`` is
+    resolved): one ``ValueError`` naming the first bad key."""
+    check_logger_backend(cfg.logger.backend)
+    if cfg.algo.name not in ALGOS:
+        raise ValueError(f"algo.name={cfg.algo.name!r}: expected one of {list(ALGOS)}")
+    rules = {**APP_RULES, **RULES, **ALGO_RULES.get(cfg.algo.name, {})}
+    check_settings(lambda key: OmegaConf.select(cfg, key), rules)
+    if cfg.env.multi_goal:
+        raise ValueError(
+            "env.multi_goal=true: the baselines are single-task (their networks see the "
+            "observation only); Multi2D needs goal-conditioned networks"
+        )
+    EvalTask.from_config(cfg)  # an env this process can build
+    try:
+        root = get_original_cwd()
+    except ValueError:  # outside a Hydra run (a composed config)
+        root = "."
+    check_source(cfg.data.source, root)
+
 
 # ====================================================================
 # Data and evaluation task

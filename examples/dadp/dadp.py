@@ -106,12 +106,12 @@ def run(cfg):
     cfg.eval.seed = runtime.eval_seed(cfg.eval.seed, cfg.seed)  # null: 1000 * seed
     utils.check_config(cfg)
     device = apps.start(cfg)
-    ckpt = Path("checkpoints")
-    ckpt.mkdir(exist_ok=True)
     rb, layout, normalization = load_data(cfg, device)
     utils.check_task_env(cfg, layout)  # the evaluation env is the dataset's, before any training
     # finished stages are skipped: refuse any built with other settings before training anything
     utils.check_finished_stages(cfg, layout, rb, normalization)
+    ckpt = Path("checkpoints")  # the run's first file: after every check
+    ckpt.mkdir(exist_ok=True)
     vaes, held_out = train_dynamics(cfg, rb, layout, normalization, device)
     J = train_return(cfg, rb, layout, normalization, device)
     # the settings load_planner(run folder, variant) rebuilds this evaluation's planners from,

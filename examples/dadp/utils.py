@@ -13,7 +13,7 @@ from hydra.utils import get_original_cwd
 from omegaconf import OmegaConf
 
 from torchrl_dadp import runtime
-from torchrl_dadp._checks import is_count, is_finite_non_negative
+from torchrl_dadp._checks import APP_RULES, check_settings, is_finite_non_negative
 from torchrl_dadp.checkpoints import (
     check_named_planners,
     named_planner,
@@ -21,7 +21,7 @@ from torchrl_dadp.checkpoints import (
     snapshot_path,
 )
 from torchrl_dadp.data import fit_normalizers, load_offline_dataset
-from torchrl_dadp.data.generate import dataset_from_config
+from torchrl_dadp.data.generate import check_source, dataset_from_config
 from torchrl_dadp.envs import KINDS, MAZES, EvalTask
 from torchrl_dadp.files import check_file_name
 from torchrl_dadp.loggers import check_logger_backend, make_stage_logger
@@ -60,9 +60,28 @@ CHOICES = {
 }
 
 
+# this app's settings beside torchrl_dadp._checks.APP_RULES (the planner's: PlannerSpec.RULES)
+RULES = {
+    "eval.episodes": "count",
+    "eval.every_episodes": "count?",
+    "checkpoint_interval": "count",
+    "data.horizon": "count",
+}
+
+
+def original_cwd() -> Path:
+    """The directory the app was started in (Hydra's), or this one outside a Hydra run."""
+    try:
+        return Path(get_original_cwd())
+    except ValueError:
+        return Path.cwd()
+
+
 def check_config(cfg) -> None:
     """Fail before any training on settings that would only fail at evaluation."""
     check_logger_backend(cfg.logger.backend)
+    check_settings(lambda key: OmegaConf.select(cfg, key), {**APP_RULES, **RULES})
+    check_source(cfg.data.source, original_cwd())
     for key, allowed in CHOICES.items():
         value = OmegaConf.select(cfg, key)
         if value not in allowed:
@@ -71,11 +90,6 @@ def check_config(cfg) -> None:
     if cfg.eval.tag:  # it names files: planner_<tag>.json, results_<tag>.md
         check_file_name(str(cfg.eval.tag), "eval.tag")
     make_planner_spec(cfg)  # the planner's settings, checked where they are defined
-    for key, least in (("eval.episodes", 1), ("threads", 1), ("eval.every_episodes", 1)):
-        value = OmegaConf.select(cfg, key)
-        if value is not None and not is_count(value, least):
-            raise ValueError(f"{key}={value!r}: expected an integer >= {least}")
-    check_file_name(str(cfg.logger.exp_name), "logger.exp_name")  # a folder of the run
     named = named_planners(cfg)  # raises on a bad entry of planners:
     for key in ("eval.variants", "eval.curve_variants"):
         unknown = [
@@ -183,7 +197,7 @@ def make_device(cfg) -> torch.device:
 
 def make_dataset_path(cfg) -> Path:
     """The dataset file: ``cfg.data.source``, or one generated once into the cache."""
-    return dataset_from_config(cfg, get_original_cwd())
+    return dataset_from_config(cfg, original_cwd())
 
 
 def make_replay_buffer(cfg, path, batch_size: int | None = None):

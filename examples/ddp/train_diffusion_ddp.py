@@ -25,13 +25,44 @@ import torch
 import torch.distributed as dist
 from torchrl.objectives import SoftUpdate
 
+from torchrl_dadp._checks import check_value
 from torchrl_dadp.checkpoints import save_diffusion_checkpoint
 from torchrl_dadp.data import fit_normalizers, load_offline_dataset
-from torchrl_dadp.data.generate import cached_dataset
+from torchrl_dadp.data.generate import cached_dataset, check_source
 from torchrl_dadp.envs import MAZES
 from torchrl_dadp.modules import TemporalUnet, TrajectoryDiffusion, TransitionLayout
 from torchrl_dadp.objectives import DiffusionLoss
 from torchrl_dadp.trainers import make_offline_trainer
+
+# every numeric flag and its rule (torchrl_dadp._checks.RULES, the table the apps share)
+RULES = {
+    "data_steps": "count",
+    "horizon": "count",
+    "dim": "count",
+    "num_steps": "count",
+    "steps": "count",
+    "batch_size": "count",
+    "lr": "positive",
+    "seed": "seed",
+    "threads": "count",
+    "save_interval": "count",
+}
+
+
+def check_args(args) -> None:
+    """Every flag before any work: one error naming the first bad one."""
+    for name, rule in RULES.items():
+        check_value("--" + name.replace("_", "-"), getattr(args, name), rule)
+    for mult in args.dim_mults:
+        check_value("--dim-mults", mult, "count")
+    if args.horizon % 2 ** (len(args.dim_mults) - 1):
+        raise ValueError(
+            f"--horizon={args.horizon}: expected a multiple of {2 ** (len(args.dim_mults) - 1)} "
+            f"(the U-Net halves it for --dim-mults {args.dim_mults})"
+        )
+    if args.maze not in MAZES:  # its goal segments the windows, --source or not
+        raise ValueError(f"--maze={args.maze!r}: expected one of {sorted(MAZES)}")
+    check_source(args.source, ".")
 
 
 def main() -> None:
@@ -58,6 +89,10 @@ def main() -> None:
         "--save-every-rank", action="store_true", help="also write <out>.rank<k> (sync checks)"
     )
     args = parser.parse_args()
+    try:
+        check_args(args)
+    except (ValueError, FileNotFoundError) as err:
+        parser.error(str(err))  # one line, exit status 2, before any process group
 
     cuda = torch.cuda.is_available()
     dist.init_process_group("nccl" if cuda else "gloo")

@@ -64,6 +64,7 @@ def run(cfg):
     import apps
     import utils
 
+    utils.check_config(cfg)  # the whole config (the logger too) before the dataset
     apps.start(cfg)
     data = utils.make_dataset(cfg)
     normalization = utils.make_normalization(cfg, data)

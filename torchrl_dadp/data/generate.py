@@ -50,6 +50,17 @@ def resolve_source(source: str, base) -> str | Path:
     return path if path.is_absolute() else (Path(base) / path).resolve()
 
 
+def check_source(source, base) -> None:
+    """A dataset source an app was given (``data.source``): a path must be an existing file or
+    folder (a ``FileNotFoundError`` naming it and its key, before any work); ``d4rl:`` /
+    ``minari:`` names and ``None`` (generate) are read later."""
+    if source is None:
+        return
+    path = resolve_source(source, base)
+    if isinstance(path, Path) and not path.exists():
+        raise FileNotFoundError(f"data.source={str(source)!r}: {path}: file not found")
+
+
 def sac_assets_dir(env_name: str) -> Path:
     """Where the shipped SAC actors of ``env_name`` live."""
     return ASSETS / "sac" / env_name

@@ -69,6 +69,19 @@ class _SyncedCheckpoint(Checkpoint):
 _STATE_SUFFIXES = (".json", ".memmap")
 
 
+def refuse_linked_state(save_file: pathlib.Path) -> None:
+    """Refuse a trainer state that is a link (a dangling one too): its files would be read and
+    written wherever it points. A :class:`~torchrl_dadp.checkpoints.CheckpointError` naming it."""
+    from torchrl_dadp.checkpoints import CheckpointError
+
+    if save_file.is_symlink():
+        raise CheckpointError(
+            f"{save_file.absolute()}: a trainer state that is a link (to "
+            f"{save_file.resolve()}); a state is a folder of the run itself: delete the link to "
+            "train from the start, or use another run folder"
+        )
+
+
 def refuse_code_in_state(save_file: pathlib.Path) -> None:
     """Refuse a trainer state that holds anything but JSON and raw tensors.
 
@@ -79,12 +92,7 @@ def refuse_code_in_state(save_file: pathlib.Path) -> None:
     as a :class:`~torchrl_dadp.checkpoints.CheckpointError` naming it."""
     from torchrl_dadp.checkpoints import CheckpointError
 
-    if save_file.is_symlink():  # its files would be read (and written) wherever it points
-        raise CheckpointError(
-            f"{save_file.absolute()}: a trainer state that is a link (to "
-            f"{save_file.resolve()}); a state is a folder of the run itself: delete the link to "
-            "train from the start, or use another run folder"
-        )
+    refuse_linked_state(save_file)
     if not save_file.is_dir():
         raise CheckpointError(
             f"{save_file.resolve()}: a trainer state is a folder (TorchRL's Checkpoint), found a "
@@ -288,6 +296,7 @@ def make_offline_trainer(
         trainer.ddp_rank = rank
         trainer.rng_state = DistributedRNGState() if ddp else RNGState()
         trainer.rng_state.register(trainer)
+        refuse_linked_state(save_file)  # before anything reads through it
         if rank:  # rank 0 recovers an interrupted save and records the settings first
             dist.barrier()
         else:
