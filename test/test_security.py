@@ -616,3 +616,82 @@ def test_a_stage_name_is_a_plain_name_and_a_linked_trainer_state_is_refused(tmp_
     with pytest.raises(CheckpointError, match=r"a trainer state that is a link"):
         _tiny_trainer(tmp_path / "trainer", 2)
     assert not elsewhere.exists()
+
+
+_KILLED_WRITE = """
+import os, signal, sys
+
+from torchrl_dadp import files
+from torchrl_dadp.data import write_minari_dataset
+
+point, root, value = sys.argv[1], sys.argv[2], float(sys.argv[3])
+real_sync, real_exchange = files.sync_tree, files._exchange
+
+
+def die():
+    os.kill(os.getpid(), signal.SIGKILL)
+
+
+if point == "staged":  # the new dataset complete and synced, not yet in place
+    files.sync_tree = lambda path: (real_sync(path), die())
+else:  # swapped in, the old one not yet removed
+    files._exchange = lambda a, b: (real_exchange(a, b), die())
+sys.path.insert(0, os.path.dirname(sys.argv[4]))
+from test_security import _minari_episodes, _MINARI_SPACES
+
+write_minari_dataset("test/kill/data-v0", _minari_episodes(value), root=root, overwrite=True, **_MINARI_SPACES())
+"""
+
+
+def _MINARI_SPACES():
+    import gymnasium as gym
+    import numpy as np
+
+    box = gym.spaces.Box(-np.inf, np.inf, (3,), np.float32)
+    return {"observation_space": box, "action_space": gym.spaces.Box(-1, 1, (2,), np.float32)}
+
+
+def _minari_episodes(value: float):
+    """Two short episodes whose observations all equal ``value`` (which write is on disk)."""
+    import numpy as np
+
+    return [
+        {
+            "observations": np.full((6, 3), value, np.float32),
+            "actions": np.zeros((5, 2), np.float32),
+            "rewards": np.zeros(5),
+            "terminations": np.zeros(5, bool),
+            "truncations": np.eye(5, dtype=bool)[-1],
+        }
+        for _ in range(2)
+    ]
+
+
+def test_an_interrupted_minari_write_leaves_the_old_dataset_readable(tmp_path, monkeypatch):
+    """SIGKILL while the new dataset is staged (synced, not in place), and right after the swap:
+    the dataset under its name is always a whole one, the old or the new; without the atomic
+    exchange (another OS or file system) the old one is moved aside and removed after."""
+    import os
+    import subprocess
+    import sys
+
+    from torchrl_dadp import files
+    from torchrl_dadp.data import load_offline_dataset, write_minari_dataset
+
+    def observed():
+        rb = load_offline_dataset("minari:test/kill/data-v0", root=tmp_path)
+        return set(rb.transitions["observation"].flatten().tolist())
+
+    write_minari_dataset("test/kill/data-v0", _minari_episodes(1.0), root=tmp_path, **_MINARI_SPACES())
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    for point, value, expected in (("staged", 2.0, {1.0}), ("exchanged", 3.0, {3.0})):
+        args = [sys.executable, "-c", _KILLED_WRITE, point, str(tmp_path), str(value), __file__]
+        out = subprocess.run(args, env=env, capture_output=True, text=True, timeout=120)
+        assert out.returncode == -9, out.stderr[-2000:]  # killed where it was told
+        assert observed() == expected, point
+    monkeypatch.setattr(files, "_exchange", lambda a, b: False)
+    write_minari_dataset(
+        "test/kill/data-v0", _minari_episodes(4.0), root=tmp_path, overwrite=True, **_MINARI_SPACES()
+    )
+    assert observed() == {4.0}
+    assert not list((tmp_path / "test" / "kill").glob(".data-v0.old-*"))

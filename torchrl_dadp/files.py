@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import contextlib
+import errno
 import hashlib
 import os
 import re
+import shutil
+import sys
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
@@ -13,6 +16,8 @@ from pathlib import Path
 __all__ = [
     "atomic_path",
     "check_file_name",
+    "is_plain_name",
+    "publish_folder",
     "save_torch_atomic",
     "sha256_of",
     "sync_tree",
@@ -51,6 +56,56 @@ def sync_tree(path: str | os.PathLike) -> None:
             if not os.path.islink(os.path.join(folder, name)):
                 _fsync(Path(folder, name))
         _fsync(Path(folder), directory=True)
+
+
+_AT_FDCWD = -100
+_RENAME_EXCHANGE = 2  # <linux/fs.h>
+
+
+def _exchange(a: Path, b: Path) -> bool:
+    """Swap the paths ``a`` and ``b`` in one step (Linux ``renameat2(RENAME_EXCHANGE)``); ``False``
+    where the OS or the file system has no such call (nothing was changed then)."""
+    if not sys.platform.startswith("linux"):
+        return False
+    import ctypes
+
+    renameat2 = getattr(ctypes.CDLL(None, use_errno=True), "renameat2", None)
+    if renameat2 is None:  # glibc < 2.28
+        return False
+    if renameat2(_AT_FDCWD, os.fsencode(a), _AT_FDCWD, os.fsencode(b), _RENAME_EXCHANGE) == 0:
+        return True
+    code = ctypes.get_errno()
+    if code in (errno.ENOSYS, errno.EINVAL, errno.EOPNOTSUPP):
+        return False
+    raise OSError(code, os.strerror(code), str(a), None, str(b))
+
+
+def publish_folder(staged: str | os.PathLike, final: str | os.PathLike) -> Path:
+    """Put the complete folder ``staged`` in the place of ``final`` (same file system).
+
+    Every file of ``staged`` is flushed to disk first (:func:`sync_tree`); a new ``final`` takes
+    the name in one rename; an existing one is swapped with it in one atomic step (Linux's
+    ``renameat2`` exchange) and removed only afterwards, so that at every instant ``final`` is the
+    whole old folder or the whole new one, a kill or power loss included. Where the exchange is
+    not available, the old folder is moved aside to ``.<name>.old-<pid>`` and removed once the
+    new one is in place (a crash between the two renames leaves it there, under that name).
+    """
+    staged, final = Path(staged), Path(final)
+    sync_tree(staged)
+    final.parent.mkdir(parents=True, exist_ok=True)
+    if not final.exists():
+        os.rename(staged, final)
+    elif _exchange(staged, final):
+        _fsync(final.parent, directory=True)
+        shutil.rmtree(staged)  # the old folder, now under the staged name
+    else:
+        aside = final.with_name(f".{final.name}.old-{os.getpid()}")
+        os.rename(final, aside)
+        os.rename(staged, final)
+        _fsync(final.parent, directory=True)
+        shutil.rmtree(aside)
+    _fsync(final.parent, directory=True)
+    return final
 
 
 @contextlib.contextmanager

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from torchrl_dadp.files import atomic_path
+from torchrl_dadp.files import atomic_path, publish_folder
 
 __all__ = ["write_d4rl_hdf5", "write_minari_dataset", "atomic_path", "d4rl_arrays_from_transitions"]
 
@@ -115,6 +115,10 @@ def write_minari_dataset(
             ``observation_space`` and ``action_space`` are required.
         overwrite (bool): replace an existing dataset. Defaults to ``False``.
 
+    The dataset is written into a staging folder beside it, flushed to disk, then swapped in
+    (:func:`~torchrl_dadp.files.publish_folder`): an interrupted write leaves the old dataset
+    whole and readable, and the old one is removed only once the new one is in place.
+
     Returns:
         The dataset's ``data`` folder.
     """
@@ -163,10 +167,8 @@ def write_minari_dataset(
             if not target.exists():
                 target.parent.mkdir(parents=True, exist_ok=True)
                 shutil.copy2(meta, target)
-        if final.exists():
-            shutil.rmtree(final)
-        final.parent.mkdir(parents=True, exist_ok=True)
-        os.replace(staging / dataset_id, final)
+        # synced, then swapped in: an interrupted write leaves the old dataset whole
+        publish_folder(staging / dataset_id, final)
     finally:
         if previous is None:
             os.environ.pop("MINARI_DATASETS_PATH", None)
