@@ -3,10 +3,11 @@ outside their folder, malformed or altered bundles are one CheckpointError, writ
 
 from __future__ import annotations
 
-import ast
 import shutil
+import textwrap
 from pathlib import Path
 
+import loader_audit
 import pytest
 import torch
 from conftest import example_utils
@@ -16,75 +17,77 @@ from torchrl_dadp.checkpoints import CheckpointError, read_run_planner
 from torchrl_dadp.files import atomic_path, check_file_name, sha256_of
 
 ROOT = Path(__file__).resolve().parents[1]
-SOURCES = [
-    p
-    for folder in ("torchrl_dadp", "examples", "benchmarks", "sota-check", "test")
-    for p in (ROOT / folder).rglob("*.py")
-]
 
 
-def test_no_file_is_loaded_with_pickle():
-    """Every ``torch.load`` passes ``weights_only=True`` (a crafted checkpoint in a run folder
-    would otherwise run code when it is read); nothing passes the other value."""
-    unsafe = "weights_only=" + "False"
-    offenders, unpinned = [], []
-    for path in SOURCES:
-        text = path.read_text()
-        if unsafe in text:
-            offenders.append(str(path.relative_to(ROOT)))
-        for node in ast.walk(ast.parse(text)):
-            if (
-                isinstance(node, ast.Call)
-                and isinstance(node.func, ast.Attribute)
-                and node.func.attr == "load"
-                and isinstance(node.func.value, ast.Name)
-                and node.func.value.id == "torch"
-            ):
-                flag = {k.arg: k.value for k in node.keywords}.get("weights_only")
-                if not (isinstance(flag, ast.Constant) and flag.value is True):
-                    unpinned.append(f"{path.relative_to(ROOT)}:{node.lineno}")
-    assert not offenders, offenders
-    assert not unpinned, f"torch.load without weights_only=True: {unpinned}"
-
-
-# the loaders that read pickles unless told not to, and where each may appear: right after the
-# check that refuses pickled entries (refuse_code_in_state), or with pickle turned off
-PICKLING_LOADERS = ("load_from_file", "load_memmap", "load", "loads", "load_state_dict_from_url")
-ALLOWED_LOADS = {("torchrl_dadp/trainers/trainer.py", "load_from_file")}
-
-
-def test_every_loader_that_can_unpickle_is_guarded():
-    """Beyond ``torch.load``: TorchRL's ``Trainer.load_from_file`` and tensordict's loads
-    (``tensordict.load``, ``TensorDict.load_memmap``: ``other.pickle``), ``pickle`` / ``numpy``
-    loads with pickle on. Each call is either allowed above (its file guards it) or passes
-    ``allow_pickle=False``; ``pickle`` itself is never imported by the package."""
-    found = []
-    for path in SOURCES:
-        rel = str(path.relative_to(ROOT))
-        if rel.startswith("test/"):
-            continue
-        tree = ast.parse(path.read_text())
-        for node in ast.walk(tree):
-            if isinstance(node, (ast.Import, ast.ImportFrom)):
-                names = [a.name for a in node.names] + [getattr(node, "module", None) or ""]
-                assert not {"pickle", "cloudpickle", "dill"} & set(names), f"{rel}:{node.lineno}"
-            if not (isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute)):
-                continue
-            name, owner = node.func.attr, node.func.value
-            owner_name = owner.id if isinstance(owner, ast.Name) else getattr(owner, "attr", "")
-            if name not in PICKLING_LOADERS or owner_name in ("torch", "json", "yaml", "OmegaConf"):
-                continue  # torch.load: the test above; JSON and YAML (OmegaConf) run no code
-            flag = {k.arg: k.value for k in node.keywords}.get("allow_pickle")
-            if isinstance(flag, ast.Constant) and flag.value is False:
-                continue
-            found.append((rel, name, node.lineno))
-    unguarded = [f for f in found if (f[0], f[1]) not in ALLOWED_LOADS]
-    assert not unguarded, f"loaders that can unpickle, unguarded: {unguarded}"
-    assert {(f[0], f[1]) for f in found} == ALLOWED_LOADS  # the guarded call is still there
+def test_the_loader_audit_passes_over_the_whole_repository():
+    """No call in the repository's Python (shell scripts' included) can run code from a file it
+    reads, except at the allowed sites, each of which is still there (no stale allowance)."""
+    unallowed, allowed = loader_audit.audit()
+    assert not unallowed, "\n".join(map(str, unallowed))
+    assert {(f.path, f.call) for f in allowed} == set(loader_audit.ALLOWED)
+    sources = {path for path, _, _ in loader_audit.repository_sources()}
+    assert {"setup.py", "docs/api/conf.py", "sota-check/common.sh"} <= sources
     guarded = (ROOT / "torchrl_dadp/trainers/trainer.py").read_text()
     check, load = "refuse_code_in_state(save_file)", "trainer.load_from_file(save_file)"
-    assert check in guarded and load in guarded
-    assert guarded.index(check) < guarded.index(load)
+    assert guarded.index(check) < guarded.index(load)  # the allowed load follows its guard
+
+
+@pytest.mark.parametrize(
+    "source, call",
+    [
+        ("import torch\ntorch.load(p)", "torch.load"),
+        ("from torch import load\nload(p, weights_only=True)\nload(p)", "torch.load"),
+        ("import torch as T\nT.load(p, weights_only=False)", "torch.load"),
+        ("import torch\ntorch.serialization.load(p)", "torch.serialization.load"),
+        ("import torch\ntorch.hub.load('a/b', 'm')", "torch.hub.load"),
+        ("import pickle\npickle.loads(b)", "pickle"),
+        ("from pickle import loads as l\nl(b)", "pickle"),
+        ("import dill", "dill"),
+        ("import joblib\njoblib.load(p)", "joblib"),
+        ("import numpy as np\nnp.load(p, allow_pickle=True)", "numpy.load"),
+        ("import yaml\nyaml.load(f)", "yaml.load"),
+        ("import yaml\nyaml.load(f, Loader=yaml.Loader)", "yaml.Loader"),
+        ("from yaml import unsafe_load\nunsafe_load(f)", "yaml.unsafe_load"),
+        ("import yaml\nyaml.full_load(f)", "yaml.full_load"),
+        ("from yaml import FullLoader, load\nload(f, FullLoader)", "yaml.load"),
+        ("import tensordict\ntensordict.load(p)", "tensordict.load"),
+        (
+            "from tensordict import TensorDict\nTensorDict.load_memmap(p)",
+            "tensordict.TensorDict.load_memmap",
+        ),
+        ("trainer.load_from_file(p)", "?.load_from_file"),
+        ("buffer.loads(p)", "?.loads"),
+        ("import importlib\nimportlib.import_module(card['module'])", "importlib.import_module"),
+        ("from importlib import import_module as im\nim(name)", "importlib.import_module"),
+        ("__import__(name)", "__import__"),
+        ("exec(text)", "exec"),
+        ("from hydra.utils import instantiate\ninstantiate(cfg)", "hydra.utils.instantiate"),
+        ("import pydoc\npydoc.locate(name)", "pydoc.locate"),
+    ],
+)
+def test_the_loader_audit_fails_on_each_planted_pattern(source, call):
+    found = loader_audit.audit_source(source, "planted.py")
+    assert any(f.call.startswith(call) for f in found), found
+
+
+def test_the_loader_audit_reads_the_python_of_shell_scripts():
+    script = textwrap.dedent(
+        """\
+        x=$(python -c "import pickle; pickle.loads(b'')")
+        python3 - "$1" <<'EOF'
+        import torch
+        torch.load("a.pt")
+        EOF
+        """
+    )
+    code = loader_audit.shell_python(script)
+    assert [line for line, _ in code] == [1, 3]
+    found = [f for line, text in code for f in loader_audit.audit_source(text, "x.sh")]
+    assert {f.call for f in found} == {"pickle", "pickle.loads", "torch.load"}
+    safe = (
+        "import torch\ntorch.load(p, weights_only=True)\nimport yaml\nyaml.load(f, yaml.SafeLoader)"
+    )
+    assert loader_audit.audit_source(safe, "safe.py") == []
 
 
 @pytest.mark.parametrize("name", ["../maze2d-umaze", "a/b", "..", ".hidden", "", "x\\y", "~root"])
@@ -682,7 +685,9 @@ def test_an_interrupted_minari_write_leaves_the_old_dataset_readable(tmp_path, m
         rb = load_offline_dataset("minari:test/kill/data-v0", root=tmp_path)
         return set(rb.transitions["observation"].flatten().tolist())
 
-    write_minari_dataset("test/kill/data-v0", _minari_episodes(1.0), root=tmp_path, **_MINARI_SPACES())
+    write_minari_dataset(
+        "test/kill/data-v0", _minari_episodes(1.0), root=tmp_path, **_MINARI_SPACES()
+    )
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     for point, value, expected in (("staged", 2.0, {1.0}), ("exchanged", 3.0, {3.0})):
         args = [sys.executable, "-c", _KILLED_WRITE, point, str(tmp_path), str(value), __file__]
@@ -691,7 +696,11 @@ def test_an_interrupted_minari_write_leaves_the_old_dataset_readable(tmp_path, m
         assert observed() == expected, point
     monkeypatch.setattr(files, "_exchange", lambda a, b: False)
     write_minari_dataset(
-        "test/kill/data-v0", _minari_episodes(4.0), root=tmp_path, overwrite=True, **_MINARI_SPACES()
+        "test/kill/data-v0",
+        _minari_episodes(4.0),
+        root=tmp_path,
+        overwrite=True,
+        **_MINARI_SPACES(),
     )
     assert observed() == {4.0}
     assert not list((tmp_path / "test" / "kill").glob(".data-v0.old-*"))
