@@ -46,6 +46,18 @@ CORE_FIRST = [
 ]
 
 
+# the tests that catch this mutants, run first (one each: --maxfail 1 stops there)
+RELIABILITY_TEST = "test/test_reliability.py::test_dadp_app_rejects_bad_settings_before_training"
+SECURITY_TEST = "test/test_security.py::test_a_bundle_never_imports_the_module_its_card_names"
+DETERMINISM_TEST = "test/test_runtime.py::test_deterministic_reads_back_every_kernel_it_pinned"
+LINK_TEST = (
+    "test/test_security.py::test_a_stage_name_is_a_plain_name_and_a_linked_trainer_state_is_refused"
+)
+CONFIG_TEST = "test/test_reliability.py::test_every_app_checks_its_whole_config_first"
+MINARI_TEST = (
+    "test/test_security.py::test_an_interrupted_minari_write_leaves_the_old_dataset_readable"
+)
+
 RELIABILITY_FIRST = [
     "test/test_security.py",
     "test/test_reliability.py",
@@ -205,11 +217,149 @@ MUTATIONS = [
     ),
     Mutation(
         "input-check",
-        "the app lets eval.episodes=0, num_candidates=0 and threads=0 through to training",
+        "the app lets eval.episodes=0, threads=0 and seed=1.5 through to training",
         "examples/dadp/utils.py",
-        "if value is not None and not is_count(value, least):",
-        "if value is not None and not is_count(value, least - 1):",
-        tuple(RELIABILITY_FIRST),
+        "    check_settings(lambda key: OmegaConf.select(cfg, key), {**APP_RULES, **RULES})\n",
+        "",
+        (RELIABILITY_TEST,),
+    ),
+    # nothing runs from a file a user is handed; checks that cannot be fooled (docs/reliability.md)
+    Mutation(
+        "trust-code",
+        "a task read from a bundle or a run folder imports the module it names",
+        "torchrl_dadp/envs/tasks.py",
+        "if module is not None and source is not None and not trust_code:",
+        "if False:",
+        (SECURITY_TEST,),
+    ),
+    Mutation(
+        "onednn-pin",
+        "the mode refuses only wider oneDNN kernels (AVX-512, AMX), not another one",
+        "torchrl_dadp/runtime.py",
+        'if onednn is not None and onednn.rpartition(":")[2] != isa:',
+        'if onednn is not None and any(x in onednn for x in ("avx512", "amx", "avx10")):',
+        (DETERMINISM_TEST,),
+    ),
+    Mutation(
+        "aten-pin",
+        "the mode takes ATen's AVX-512 kernels for the pinned AVX2 ones",
+        "torchrl_dadp/runtime.py",
+        'if aten != _kernels.PINNED_KERNELS["ATEN_CPU_CAPABILITY"].upper():',
+        'if aten not in ("AVX2", "AVX512"):',
+        (DETERMINISM_TEST,),
+    ),
+    Mutation(
+        "mkl-readback",
+        "MKL's branch is not read back after it is set",
+        "torchrl_dadp/runtime.py",
+        'if mkl != _kernels.PINNED_KERNELS["MKL_CBWR"]:',
+        "if False:",
+        (DETERMINISM_TEST,),
+    ),
+    Mutation(
+        "mkl-missing",
+        "a torch whose MKL cannot be read back passes the mode silently",
+        "torchrl_dadp/runtime.py",
+        "    if mkl in (MKL_NOT_BUILT, MKL_NOT_FOUND):\n",
+        "    if mkl in (MKL_NOT_BUILT, MKL_NOT_FOUND):\n        mkl = _kernels.PINNED_KERNELS['MKL_CBWR']\n    if False:\n",
+        (DETERMINISM_TEST,),
+    ),
+    Mutation(
+        "spec-seed",
+        "PlannerSpec takes a float (or a bool) as its seed",
+        "torchrl_dadp/modules/planner/spec.py",
+        '"seed": "seed",',
+        '"seed": "non_negative",',
+        ("test/test_bad_input.py::test_planner_spec_refuses_counts_and_weights_where_it_enters",),
+    ),
+    Mutation(
+        "gains-rule",
+        "follow_gains may hold infinite or missing gains",
+        "torchrl_dadp/_checks.py",
+        "        and len(value) == 2\n        and all(map(is_finite_non_negative, value))\n",
+        "        and len(value) > 0\n",
+        ("test/test_bad_input.py::test_planner_spec_refuses_counts_and_weights_where_it_enters",),
+    ),
+    Mutation(
+        "named-planner-name",
+        "a named planner's name may be a path (it names files and logger folders)",
+        "torchrl_dadp/checkpoints.py",
+        '        check_file_name(name, "named planner")  # it names files and logger folders\n',
+        "",
+        ("test/test_reliability.py::test_a_named_planner_is_a_plain_name",),
+    ),
+    Mutation(
+        "stage-name",
+        "a stage's name may be a path",
+        "torchrl_dadp/trainers/stages.py",
+        'check_file_name(name, "stage name")',
+        "name",
+        (LINK_TEST,),
+    ),
+    Mutation(
+        "linked-state",
+        "a trainer state that is a link is read through (its settings record first)",
+        "torchrl_dadp/trainers/trainer.py",
+        "        refuse_linked_state(save_file)  # before anything reads through it\n",
+        "",
+        (LINK_TEST,),
+    ),
+    Mutation(
+        "baselines-config",
+        "the baselines app checks none of its numbers before training",
+        "examples/baselines/utils.py",
+        "    check_settings(lambda key: OmegaConf.select(cfg, key), rules)\n",
+        "",
+        (CONFIG_TEST,),
+    ),
+    Mutation(
+        "dynamics-config",
+        "the dynamics app checks none of its numbers before training",
+        "examples/dynamics/utils.py",
+        "    check_settings(lambda key: OmegaConf.select(cfg, key), {**APP_RULES, **RULES})\n",
+        "",
+        (CONFIG_TEST,),
+    ),
+    Mutation(
+        "source-check",
+        "a missing data.source is found only once the run has begun writing",
+        "torchrl_dadp/data/generate.py",
+        "    if isinstance(path, Path) and not path.exists():",
+        "    if False:",
+        ("test/test_reliability.py::test_dadp_app_bad_input_ends_in_one_line_and_writes_nothing",),
+    ),
+    Mutation(
+        "minari-publish",
+        "the Minari writer deletes the old dataset, then moves an unsynced one in",
+        "torchrl_dadp/data/formats.py",
+        "        publish_folder(staging / dataset_id, final)",
+        "        if final.exists():\n            shutil.rmtree(final)\n"
+        "        os.replace(staging / dataset_id, final)",
+        (MINARI_TEST,),
+    ),
+    Mutation(
+        "publish-sync",
+        "a published folder is not flushed to disk first",
+        "torchrl_dadp/files.py",
+        "    sync_tree(staged)\n",
+        "",
+        (MINARI_TEST,),
+    ),
+    Mutation(
+        "publish-exchange",
+        "an existing folder is replaced by two renames (a moment with no dataset)",
+        "torchrl_dadp/files.py",
+        "    elif _exchange(staged, final):",
+        "    elif False:",
+        (MINARI_TEST,),
+    ),
+    Mutation(
+        "audit-torch-load",
+        "the loader audit takes any torch.load",
+        "test/loader_audit.py",
+        'return None if _is_constant(flag, True) else "torch.load without weights_only=True"',
+        "return None",
+        (SECURITY_TEST.split("::")[0] + "::test_the_loader_audit_fails_on_each_planted_pattern",),
     ),
 ]
 
