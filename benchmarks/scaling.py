@@ -132,7 +132,8 @@ def run_config(run: Path, trust_code: bool = False):
     if not path.is_file():
         raise FileNotFoundError(f"{path}: not found; expected an examples/dadp/dadp.py run folder")
     cfg = OmegaConf.load(path)
-    check_trusted(cfg.env.kind, cfg.env.name, source=path, trust_code=trust_code)
+    env = (OmegaConf.select(cfg, "env.kind"), OmegaConf.select(cfg, "env.name"))
+    check_trusted(*env, source=path, trust_code=trust_code)
     return cfg
 
 

@@ -232,6 +232,8 @@ def test_the_card_records_the_task_and_scores_and_evaluation_repeats_them(run, t
         "multi_goal": False,
         "level": "medium",
         "max_episode_steps": 20,
+        "observation_key": "observation",
+        "goal_key": None,
     }
     assert card["data"] == "generated U-Maze" and card["task_name"] == "maze2d-umaze"
     assert card["results"][""]["eval"] == {"seed": 3, "episodes": 2, "threads": 1}

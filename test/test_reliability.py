@@ -190,6 +190,7 @@ def test_baselines_app_multi2d_fails_in_one_line(tmp_path):
         tmp_path,
     )
     assert "single-task" in message
+    assert written(tmp_path / "run") == [] and not (tmp_path / "datasets").exists()
 
 
 def test_eval_task_rejects_unknown_kind_maze_and_env():

@@ -80,8 +80,6 @@ def original_cwd() -> Path:
 def check_config(cfg) -> None:
     """Fail before any training on settings that would only fail at evaluation."""
     check_logger_backend(cfg.logger.backend)
-    check_settings(lambda key: OmegaConf.select(cfg, key), {**APP_RULES, **RULES})
-    check_source(cfg.data.source, original_cwd())
     for key, allowed in CHOICES.items():
         value = OmegaConf.select(cfg, key)
         if value not in allowed:
@@ -90,6 +88,8 @@ def check_config(cfg) -> None:
     if cfg.eval.tag:  # it names files: planner_<tag>.json, results_<tag>.md
         check_file_name(str(cfg.eval.tag), "eval.tag")
     make_planner_spec(cfg)  # the planner's settings, checked where they are defined
+    check_settings(lambda key: OmegaConf.select(cfg, key), {**APP_RULES, **RULES})
+    check_source(cfg.data.source, original_cwd())
     named = named_planners(cfg)  # raises on a bad entry of planners:
     for key in ("eval.variants", "eval.curve_variants"):
         unknown = [

@@ -116,7 +116,7 @@ def write_minari_dataset(
         overwrite (bool): replace an existing dataset. Defaults to ``False``.
 
     The dataset is written into a staging folder beside it, flushed to disk, then swapped in
-    (:func:`~torchrl_dadp.files.publish_folder`): an interrupted write leaves the old dataset
+    (``torchrl_dadp.files.publish_folder``): an interrupted write leaves the old dataset
     whole and readable, and the old one is removed only once the new one is in place.
 
     Returns:
