@@ -444,14 +444,27 @@ def run_suite(
     tests: list[str] | None = None,
 ) -> tuple[list, list, float]:
     """Run the suite on a copy of the tree (mutated, or not with ``None``): ``(tests that failed an
-    assertion, other failures, seconds)``. ``tests``: only these (pytest node ids)."""
+    assertion, other failures, seconds)``. ``tests``: only these (pytest node ids). A mutation
+    whose first tests are node ids (``module.py::test``) runs them alone first: pytest would merge
+    a node id with its module given later, and lose the order."""
+    first = list(mutation.first) if mutation is not None else []
+    if tests is None and any("::" in t for t in first):
+        caught, other, seconds = run_suite(mutation, timeout, maxfail, workers, tests=first)
+        if caught:
+            return caught, other, seconds
+        more = run_suite(mutation, timeout, maxfail, workers, tests=[])
+        return more[0], other + more[1], seconds + more[2]
     label = mutation.name if mutation is not None else "unmutated"
     with tempfile.TemporaryDirectory(prefix=f"mutation-{label}-") as tmp:
         tree = Path(tmp)
         env = _prepare(tree, mutation)
         rest = sorted(str(p.relative_to(tree)) for p in (tree / "test").glob("test_*.py"))
         first = list(mutation.first) if mutation is not None else CORE_FIRST
-        order = list(tests) if tests is not None else first + [p for p in rest if p not in first]
+        if tests:
+            order = list(tests)
+        else:  # the whole suite, the mutation's modules first (tests=[]: node ids already run)
+            modules = [t for t in first if "::" not in t]
+            order = modules + [p for p in rest if p not in modules]
         report = tree / "report.xml"
         start = time.perf_counter()
         try:
@@ -472,7 +485,7 @@ def run_suite(
                     *(["-n", str(workers)] if workers else []),
                     f"--junitxml={report}",
                     *order,
-                    *(["torchrl_dadp", "--doctest-modules"] if tests is None else []),
+                    *(["torchrl_dadp", "--doctest-modules"] if not tests else []),
                 ],
                 cwd=tree,
                 env=env,

@@ -705,7 +705,9 @@ def test_dadp_planner_sections_are_the_planner_spec():
         utils.make_planner_spec(_compose(["+guidance.bta=1"]))
 
 
-@pytest.mark.parametrize("algo", ["iql", "cql", "td3bc", "bc", "mppi"])
+@pytest.mark.parametrize(
+    "algo", ["iql", "cql", "td3bc", "bc", "diffusion_bc", "fql", "mppi", "cem"]
+)
 def test_offline_baselines_share_the_dadp_data(tmp_path, algo):
     cache = tmp_path / "cache"
     args = [
@@ -716,7 +718,7 @@ def test_offline_baselines_share_the_dadp_data(tmp_path, algo):
         f"data.cache={cache}",
         "optim.steps=10",
         "optim.batch_size=32",
-        "algo.vae_steps=10" if algo == "mppi" else "network.layers=1",
+        "algo.vae_steps=10" if algo in ("mppi", "cem") else "network.layers=1",
         "eval.episodes=2",
         "env.max_episode_steps=10",
         f"hydra.run.dir={tmp_path / 'run'}",
@@ -974,6 +976,140 @@ def test_td3bc_updates_the_actor_and_targets_every_second_update(tmp_path):
         "critic": ("loss_qvalue", "loss_cql"),
         "alpha": ("loss_alpha",),
     }
+
+
+def _torchrl_algo(name: str, **algo):
+    """The baselines app's loss, policy and target updater of ``algo=name`` on U-Maze's sizes
+    (4 observations, 2 actions in [-1, 1]), small networks."""
+    from omegaconf import OmegaConf
+
+    from torchrl_dadp.envs import make_maze2d_env
+
+    defaults = {
+        "diffusion_bc": {"num_steps": 20},
+        "fql": {
+            "alpha": 100.0,
+            "flow_steps": 10,
+            "q_aggregation": "mean",
+            "normalize_q_loss": False,
+        },
+    }[name]
+    cfg = OmegaConf.create(
+        {
+            "algo": {"name": name, **defaults, **algo},
+            "network": {"hidden": 32, "layers": 2},
+            "optim": {"gamma": 0.99, "tau": 0.005},
+        }
+    )
+    env = make_maze2d_env("umaze")
+    spec = env.action_spec
+    env.close()
+    return (*example_utils("baselines").make_loss(cfg, 4, spec), spec)
+
+
+def _fit(loss, batch, steps, lr=3e-3):
+    import torch
+
+    opt = torch.optim.Adam(loss.parameters(), lr=lr)
+    for _ in range(steps):
+        out = loss(batch.clone())
+        total = sum(v for k, v in out.items() if k.startswith("loss_"))
+        opt.zero_grad()
+        total.backward()
+        opt.step()
+    return out
+
+
+def test_torchrl_diffusion_policy_reproduces_a_batch_it_has_overfit():
+    """TorchRL's DiffusionActor trained by DiffusionBCLoss on 4 (observation, action) pairs: the
+    app's deterministic evaluation (the reverse chain from a zero latent, no noise) returns those
+    actions, within the action bounds; untrained, it does not."""
+    import torch
+    from tensordict import TensorDict
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    torch.manual_seed(0)
+    loss, policy, updater, spec = _torchrl_algo("diffusion_bc")
+    assert updater is None
+    obs, act = torch.randn(4, 4), torch.rand(4, 2) * 1.6 - 0.8
+
+    def error():
+        with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+            out = policy(TensorDict({"observation": obs}, [4]))["action"]
+        assert spec.is_in(out)
+        return (out - act).abs()
+
+    before = error()
+    _fit(loss, TensorDict({"observation": obs, "action": act}, [4]), 2000, lr=1e-3)
+    after = error()
+    assert before.mean() > 0.3 and after.mean() < 0.05 and after.max() < 0.15, (before, after)
+
+
+def test_fql_distils_its_flow_policy_and_its_critics_learn_the_terminal_reward():
+    """FQLLoss as the app builds it, on 8 terminal transitions: the one-step actor comes close to
+    the flow policy for the same noise (the distillation term, alpha 100), and both critics to the
+    reward (a terminal step's TD target is its reward, in closed form)."""
+    import torch
+    from tensordict import TensorDict
+
+    torch.manual_seed(0)
+    loss, policy, updater, _ = _torchrl_algo("fql")
+    n = 8
+    obs, act, reward = torch.randn(n, 4), torch.rand(n, 2) * 1.6 - 0.8, torch.rand(n, 1)
+    done = torch.ones(n, 1, dtype=torch.bool)
+    nxt = {"observation": torch.randn(n, 4), "reward": reward, "done": done, "terminated": done}
+    batch = TensorDict({"observation": obs, "action": act, "next": nxt}, [n])
+    noise = torch.randn(n, 2)
+    probe = TensorDict({"observation": obs, "noise": noise}, [n])
+
+    def gap():
+        with torch.no_grad(), loss.flow_policy_params.to_module(loss.flow_policy):
+            flow = loss.flow_policy(probe.clone())["action"]
+        with torch.no_grad():
+            return (policy(probe.clone())["action"] - flow).abs().max().item()
+
+    before = gap()
+    _fit(loss, batch, 300)
+    assert gap() < before / 3, (before, gap())
+    with torch.no_grad():
+        q = loss.qvalue_vmap(batch.select("observation", "action"), loss.qvalue_network_params)
+    torch.testing.assert_close(q["state_action_value"], reward.expand(2, n, 1), atol=0.1, rtol=0)
+
+
+@pytest.mark.parametrize("algo", ["diffusion_bc", "fql"])
+def test_a_torchrl_algo_resumes_to_the_weights_of_a_straight_run(tmp_path, algo):
+    import torch
+
+    from torchrl_dadp.data import load_offline_dataset
+    from torchrl_dadp.data.generation.maze2d import generate_maze2d
+    from torchrl_dadp.trainers import make_offline_trainer
+
+    arrays, _ = generate_maze2d("umaze", steps=1000, seed=0, progress=False)
+    rb = load_offline_dataset(arrays)
+
+    def train(steps, folder):
+        torch.manual_seed(0)
+        loss, _, updater, _ = _torchrl_algo(algo)
+        make_offline_trainer(
+            loss,
+            rb,
+            batch_size=16,
+            horizon=None,
+            steps=steps,
+            lr=1e-3,
+            target_updater=updater,
+            progress_bar=False,
+            save_file=tmp_path / folder,
+            save_interval=2,
+        ).train()
+        return loss.state_dict()
+
+    straight = train(4, "straight")
+    train(2, "resumed")
+    resumed = train(4, "resumed")
+    assert straight.keys() == resumed.keys()
+    for key in straight:
+        assert torch.equal(straight[key], resumed[key]), key
 
 
 def test_logger_backend_is_checked_before_training():

@@ -131,6 +131,10 @@ def written(run):
         ("baselines", "eval.seed=-1", "eval.seed=-1: expected an integer >= 0"),
         ("baselines", "env.name=tiny", "unknown maze 'tiny'"),
         ("baselines", "data.source=missing.hdf5", "data.source='missing.hdf5'"),
+        ("baselines", "algo=cem task=hopper-medium", "algo=cem needs a known reward model"),
+        ("baselines", "algo=fql algo.q_aggregation=max", "algo.q_aggregation='max': expected"),
+        ("baselines", "algo=fql algo.flow_steps=0", "algo.flow_steps=0: expected an integer"),
+        ("baselines", "algo=diffusion_bc algo.num_steps=0", "algo.num_steps=0: expected an"),
         ("dynamics", "logger.backend=nope", "nope"),
         (
             "dynamics",

@@ -1,20 +1,25 @@
-"""TorchRL offline baselines on DADP's data and evaluation: IQL, CQL, TD3+BC, BC, MPPI.
+"""TorchRL offline baselines on DADP's data and evaluation: IQL, CQL, TD3+BC, BC, TorchRL's
+diffusion policy, Flow Q-Learning, MPPI and CEM.
 
     python examples/baselines/offline.py algo=iql                 # task=maze2d-umaze
-    python examples/baselines/offline.py algo=mppi
+    python examples/baselines/offline.py algo=diffusion_bc        # DiffusionActor + DiffusionBCLoss
+    python examples/baselines/offline.py algo=fql                 # FQLLoss (flow + one-step policy)
+    python examples/baselines/offline.py algo=mppi                # or algo=cem
     python examples/baselines/offline.py algo=td3bc task=hopper-medium
 
 The dataset is the DADP example's (same ``data.cache`` file: same generator,
 size and seed), the evaluation is the same (:class:`~torchrl_dadp.envs.EvalTask`:
-same env, seeded episodes, normalized score). IQL, CQL, TD3+BC and BC are
-TorchRL's loss modules, trained in TorchRL's ``Trainer`` through
-:func:`~torchrl_dadp.trainers.make_offline_trainer` (single transitions,
+same env, seeded episodes, normalized score). IQL, CQL, TD3+BC, BC, the diffusion policy
+(``DiffusionActor`` trained by ``DiffusionBCLoss``) and FQL (``FQLLoss`` over
+``FlowMatchingPolicy`` and ``OneStepPolicy``) are TorchRL's loss modules, trained in TorchRL's
+``Trainer`` through :func:`~torchrl_dadp.trainers.make_offline_trainer` (single transitions,
 target networks by ``SoftUpdate``) with one Adam per network as TorchRL's sota
 scripts (TD3+BC: the actor and the targets every second update;
-``utils.make_optimizer_groups``); MPPI is TorchRL's ``MPPIPlanner`` over the
+``utils.make_optimizer_groups``; one Adam for all in BC, the diffusion policy and FQL, as their
+papers); MPPI and CEM are TorchRL's ``MPPIPlanner`` / ``CEMPlanner`` over the
 forward VAE M_f trained here on the same data. Prints one table row and writes
 ``results.md`` and ``results.json`` in the run folder. ``device=cuda`` trains (and evaluates the
-policy) on a GPU, the simulator staying on the CPU; MPPI plans on the CPU.
+policy) on a GPU, the simulator staying on the CPU; the planners plan on the CPU.
 """
 
 from __future__ import annotations
@@ -96,7 +101,7 @@ def run(cfg):
             save_interval=cfg.checkpoint_interval,
         )
 
-    if cfg.algo.name == "mppi":
+    if cfg.algo.name in utils.PLANNERS:
         policy = utils.make_mppi(
             cfg,
             rb,
@@ -117,7 +122,7 @@ def run(cfg):
             loss, cfg.optim.steps, cfg.optim.batch_size, cfg.optim.lr, target_updater, groups=groups
         )
 
-    if device.type != "cpu" and cfg.algo.name != "mppi":
+    if device.type != "cpu" and cfg.algo.name not in utils.PLANNERS:
         env = env.to(device)  # the simulator stays on the CPU; TorchRL moves its tensors
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
         summary, _ = evaluate_policy(

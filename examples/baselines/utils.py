@@ -1,6 +1,8 @@
 """Factories for the offline baselines (TorchRL sota-implementations layout): TorchRL's own
-IQL, CQL, TD3+BC and BC losses, and MPPI through TorchRL's ``MPPIPlanner`` over the learned
-forward VAE -- on the DADP example's dataset, evaluated on the same episodes."""
+IQL, CQL, TD3+BC, BC, diffusion-policy (``DiffusionActor`` + ``DiffusionBCLoss``) and Flow
+Q-Learning (``FQLLoss``) losses, and MPPI and CEM through TorchRL's ``MPPIPlanner`` /
+``CEMPlanner`` over the learned forward VAE -- on the DADP example's dataset, evaluated on the
+same episodes."""
 
 from __future__ import annotations
 
@@ -14,8 +16,25 @@ from tensordict.nn import (
     TensorDictSequential,
 )
 from torch import nn
-from torchrl.modules import MLP, ProbabilisticActor, TanhModule, TanhNormal, ValueOperator
-from torchrl.objectives import BCLoss, CQLLoss, IQLLoss, SoftUpdate, TD3BCLoss
+from torchrl.modules import (
+    MLP,
+    DiffusionActor,
+    FlowMatchingPolicy,
+    OneStepPolicy,
+    ProbabilisticActor,
+    TanhModule,
+    TanhNormal,
+    ValueOperator,
+)
+from torchrl.objectives import (
+    BCLoss,
+    CQLLoss,
+    DiffusionBCLoss,
+    FQLLoss,
+    IQLLoss,
+    SoftUpdate,
+    TD3BCLoss,
+)
 
 from torchrl_dadp._checks import APP_RULES, check_settings
 from torchrl_dadp.data import fit_normalizers, load_offline_dataset
@@ -32,7 +51,8 @@ from torchrl_dadp.modules import (
 from torchrl_dadp.objectives import DynamicsVAELoss
 from torchrl_dadp.trainers import OptimizerGroup, settings_record
 
-ALGOS = ("iql", "cql", "td3bc", "bc", "mppi")
+ALGOS = ("iql", "cql", "td3bc", "bc", "diffusion_bc", "fql", "mppi", "cem")
+PLANNERS = ("mppi", "cem")  # MPC over the learned forward VAE: Maze2D's known goal reward
 
 # this app's settings beside torchrl_dadp._checks.APP_RULES; each algorithm's own (algo.*) below
 RULES = {
@@ -47,21 +67,29 @@ RULES = {
     "eval.seed": "seed?",  # null: 1000 * seed
     "checkpoint_interval": "count",
 }
+# the planners' budget and their forward VAE (MPPI's temperature besides)
+_PLANNER_RULES = {
+    "algo.vae_hidden": "count",
+    "algo.vae_latent": "count",
+    "algo.kl_weight": "non_negative",
+    "algo.vae_steps": "count",
+    "algo.vae_batch_size": "count",
+    "algo.vae_lr": "positive",
+    "algo.planning_horizon": "count",
+    "algo.optim_steps": "count",
+    "algo.num_candidates": "count",
+    "algo.top_k": "count",
+}
 ALGO_RULES = {
     "iql": {"algo.expectile": "open_fraction", "algo.temperature": "positive"},
-    "mppi": {
-        "algo.vae_hidden": "count",
-        "algo.vae_latent": "count",
-        "algo.kl_weight": "non_negative",
-        "algo.vae_steps": "count",
-        "algo.vae_batch_size": "count",
-        "algo.vae_lr": "positive",
-        "algo.temperature": "positive",
-        "algo.planning_horizon": "count",
-        "algo.optim_steps": "count",
-        "algo.num_candidates": "count",
-        "algo.top_k": "count",
+    "diffusion_bc": {"algo.num_steps": "count"},
+    "fql": {
+        "algo.alpha": "non_negative",
+        "algo.flow_steps": "count",
+        "algo.normalize_q_loss": "bool",
     },
+    "mppi": {**_PLANNER_RULES, "algo.temperature": "positive"},
+    "cem": _PLANNER_RULES,
 }
 
 
@@ -73,6 +101,13 @@ def check_config(cfg) -> None:
         raise ValueError(f"algo.name={cfg.algo.name!r}: expected one of {list(ALGOS)}")
     rules = {**APP_RULES, **RULES, **ALGO_RULES.get(cfg.algo.name, {})}
     check_settings(lambda key: OmegaConf.select(cfg, key), rules)
+    if cfg.algo.name in PLANNERS and cfg.env.kind != "maze2d":
+        raise ValueError(
+            f"algo={cfg.algo.name} needs a known reward model; it is provided for Maze2D (the "
+            f"goal reward), not for env.kind={cfg.env.kind!r}"
+        )
+    if cfg.algo.name == "fql" and cfg.algo.q_aggregation not in ("mean", "min"):
+        raise ValueError(f"algo.q_aggregation={cfg.algo.q_aggregation!r}: expected mean or min")
     if cfg.env.multi_goal:
         raise ValueError(
             "env.multi_goal=true: the baselines are single-task (their networks see the "
@@ -221,6 +256,35 @@ def make_loss(cfg, obs_dim, action_spec, device=None):
         return loss, actor, SoftUpdate(loss, tau=cfg.optim.tau)
     if name == "bc":
         return BCLoss(actor, loss_function="l2"), actor, None
+    low, high = action_spec.space.low, action_spec.space.high
+    if name == "diffusion_bc":
+        # TorchRL's own score MLP; its raw DDPM output is projected onto the bounds (safe=True)
+        diffusion = DiffusionActor(
+            act_dim, obs_dim, num_steps=a.num_steps, spec=action_spec, safe=True
+        ).to(device)
+        return DiffusionBCLoss(diffusion), diffusion, None
+    if name == "fql":
+        flow = FlowMatchingPolicy(
+            _mlp(cfg, obs_dim + act_dim + 1, act_dim, device),
+            act_dim,
+            num_steps=a.flow_steps,
+            low=low,
+            high=high,
+        )
+        one_step = OneStepPolicy(
+            _mlp(cfg, obs_dim + act_dim, act_dim, device), act_dim, low=low, high=high
+        )
+        loss = FQLLoss(
+            flow,
+            one_step,
+            qvalue,
+            num_qvalue_nets=2,
+            alpha=a.alpha,
+            q_aggregation=a.q_aggregation,
+            normalize_q_loss=a.normalize_q_loss,
+        )
+        loss.make_value_estimator(gamma=cfg.optim.gamma)
+        return loss, one_step, SoftUpdate(loss, tau=cfg.optim.tau)
     raise ValueError(f"unknown algo {name!r}; expected one of {ALGOS}")
 
 
@@ -284,14 +348,15 @@ def make_optimizer_groups(cfg, loss):
 
 
 def make_mppi(cfg, rb, vae_steps_fn, real_env):
-    """TorchRL's ``MPPIPlanner`` in an imagined env stepping M_f (trained here on the same data),
-    scored by the known Maze2D goal reward (dense: minus the distance to the goal)."""
-    from torchrl.modules import MPPIPlanner
+    """TorchRL's ``MPPIPlanner`` (``algo=mppi``) or ``CEMPlanner`` (``algo=cem``) in an imagined
+    env stepping M_f (trained here on the same data), scored by the known Maze2D goal reward
+    (dense: minus the distance to the goal)."""
+    from torchrl.modules import CEMPlanner, MPPIPlanner
 
     if cfg.env.kind != "maze2d":
         raise ValueError(
-            "mppi needs a known reward model; it is provided for Maze2D (the goal reward), "
-            f"not for {cfg.env.name!r}"
+            f"{cfg.algo.name} needs a known reward model; it is provided for Maze2D (the goal "
+            f"reward), not for {cfg.env.name!r}"
         )
     data = rb.transitions
     obs_dim, act_dim = data["observation"].shape[-1], data["action"].shape[-1]
@@ -300,7 +365,7 @@ def make_mppi(cfg, rb, vae_steps_fn, real_env):
         obs_dim, act_dim, hidden_dim=cfg.algo.vae_hidden, latent_dim=cfg.algo.vae_latent
     )
     vae_steps_fn(DynamicsVAELoss(vae, kl_weight=cfg.algo.kl_weight), normalization)
-    vae = vae.cpu()  # trained on the app's device; MPPI plans on the CPU beside the simulator
+    vae = vae.cpu()  # trained on the app's device; the planner runs on the CPU beside the simulator
     goal = torch.as_tensor(MAZES[cfg.env.name].eval_goal, dtype=torch.float32)
     world = make_vae_world_model(
         vae,
@@ -308,13 +373,13 @@ def make_mppi(cfg, rb, vae_steps_fn, real_env):
         normalization=normalization,
     )
     env = VAEWorldModelEnv(world, env=real_env)  # the real env's specs
-    planner = MPPIPlanner(
-        env,
-        ReturnAdvantage(),
-        temperature=cfg.algo.temperature,
+    budget = dict(
         planning_horizon=cfg.algo.planning_horizon,
         optim_steps=cfg.algo.optim_steps,
         num_candidates=cfg.algo.num_candidates,
         top_k=cfg.algo.top_k,
     )
+    if cfg.algo.name == "cem":
+        return CEMPlanner(env, **budget)
+    planner = MPPIPlanner(env, ReturnAdvantage(), temperature=cfg.algo.temperature, **budget)
     return planner
