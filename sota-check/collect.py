@@ -116,7 +116,16 @@ PAPER_T2 = {
     },
 }
 VARIANTS = {"diffuser": "Diffuser", "dadp-f": "DADP-F", "dadp-i": "DADP-I"}
-BASELINES = {"iql": "IQL", "cql": "CQL", "td3bc": "TD3+BC", "bc": "BC", "mppi": "MPPI"}
+BASELINES = {
+    "iql": "IQL",
+    "cql": "CQL",
+    "td3bc": "TD3+BC",
+    "bc": "BC",
+    "diffusion_bc": "Diffusion policy (TorchRL's DiffusionActor)",
+    "fql": "FQL",
+    "mppi": "MPPI",
+    "cem": "CEM",
+}
 
 
 def _load(path: Path) -> dict:

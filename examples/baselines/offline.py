@@ -37,6 +37,7 @@ apps.register_launchers()  # submitit_local's time limit, before Hydra composes
 
 import json
 import logging
+import time
 
 import hydra
 import torch
@@ -65,6 +66,7 @@ def run(cfg):
     import apps
     import utils
 
+    start = time.perf_counter()
     cfg.eval.seed = runtime.eval_seed(cfg.eval.seed, cfg.seed)  # null: 1000 * seed
     utils.check_config(cfg)
     device = apps.start(cfg)
@@ -146,6 +148,7 @@ def run(cfg):
     write_text_atomic("results.md", header + "\n" + row + "\n")
     record = {"algo": cfg.algo.name, "score_name": task.score_name, "d4rl_score": d4rl, **summary}
     record["machine"] = runtime.machine_record()
+    record["wall_clock_s"] = time.perf_counter() - start  # this process: a resumed run's last part
     write_text_atomic("results.json", json.dumps(record, indent=1) + "\n")
 
 
