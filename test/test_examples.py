@@ -705,8 +705,20 @@ def test_dadp_planner_sections_are_the_planner_spec():
         utils.make_planner_spec(_compose(["+guidance.bta=1"]))
 
 
+# CQL's and BC's app runs are the IQL run's path with another TorchRL loss (their losses and
+# optimizer groups are built in process by test_td3bc_updates_the_actor_and_targets_every_second_update)
 @pytest.mark.parametrize(
-    "algo", ["iql", "cql", "td3bc", "bc", "diffusion_bc", "fql", "mppi", "cem"]
+    "algo",
+    [
+        "iql",
+        pytest.param("cql", marks=pytest.mark.slow),
+        "td3bc",
+        pytest.param("bc", marks=pytest.mark.slow),
+        "diffusion_bc",
+        "fql",
+        "mppi",
+        "cem",
+    ],
 )
 def test_offline_baselines_share_the_dadp_data(tmp_path, algo):
     cache = tmp_path / "cache"

@@ -462,7 +462,7 @@ def test_deterministic_reads_back_every_kernel_it_pinned(monkeypatch, aten, oned
 
 
 # each library lowered alone in a real process, before torchrl_dadp is imported (the others at
-# their pins): the mode must refuse it
+# their pins): the mode must refuse it (MKL chosen too early for real: the too-late test above)
 _LOWERED = """
 import os, torch, json
 import tensordict  # ATen and MKL choose here
@@ -482,7 +482,6 @@ except RuntimeError as err:
     [
         ({"ONEDNN_MAX_CPU_ISA": "SSE41"}, "oneDNN's convolutions run jit:sse41"),
         ({"ATEN_CPU_CAPABILITY": "default"}, "ATen's vectorized kernels run DEFAULT"),
-        ({"MKL_CBWR": "AUTO"}, "MKL's code path is AUTO"),
     ],
 )
 def test_deterministic_refuses_a_process_with_one_library_lowered(lowered, named):
