@@ -705,8 +705,9 @@ def test_dadp_planner_sections_are_the_planner_spec():
         utils.make_planner_spec(_compose(["+guidance.bta=1"]))
 
 
-# CQL's and BC's app runs are the IQL run's path with another TorchRL loss (their losses and
-# optimizer groups are built in process by test_td3bc_updates_the_actor_and_targets_every_second_update)
+# CQL's and BC's app runs are the IQL run's path with another TorchRL loss: CQL's loss and optimizer
+# groups are built in process by test_td3bc_updates_the_actor_and_targets_every_second_update, BC is
+# TorchRL's BCLoss on TD3+BC's actor (slow: pytest -m slow runs both)
 @pytest.mark.parametrize(
     "algo",
     [
