@@ -118,10 +118,6 @@ class EvalTask:
         except ValueError as err:
             raise ValueError(f"{source}: {err}") from None
 
-    def to_record(self) -> dict:
-        """The fields as a JSON-ready dict (what :meth:`from_record` reads)."""
-        return {name: getattr(self, name) for name in FIELDS}
-
     @classmethod
     def from_config(cls, cfg, *, source=None, trust_code: bool = False) -> EvalTask:
         """From an app config with ``env.{kind, name, multi_goal, max_episode_steps}`` (and
