@@ -1056,6 +1056,12 @@ def test_torchrl_diffusion_policy_reproduces_a_batch_it_has_overfit():
     _fit(loss, TensorDict({"observation": obs, "action": act}, [4]), 2000, lr=1e-3)
     after = error()
     assert before.mean() > 0.3 and after.mean() < 0.05 and after.max() < 0.15, (before, after)
+    # algo.sample=true: the chain sampled from noise although the evaluation is DETERMINISTIC
+    sampled = example_utils("baselines").SampledPolicy(policy)
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        draws = [sampled(TensorDict({"observation": obs}, [4]))["action"] for _ in range(2)]
+    assert not torch.equal(*draws) and all(spec.is_in(d) for d in draws)
+    assert error().max() == after.max()  # the plain policy: deterministic still
 
 
 def test_fql_distils_its_flow_policy_and_its_critics_learn_the_terminal_reward():

@@ -13,7 +13,9 @@ from tensordict.nn import (
     InteractionType,
     NormalParamExtractor,
     TensorDictModule,
+    TensorDictModuleBase,
     TensorDictSequential,
+    set_interaction_type,
 )
 from torch import nn
 from torchrl.modules import (
@@ -82,7 +84,7 @@ _PLANNER_RULES = {
 }
 ALGO_RULES = {
     "iql": {"algo.expectile": "open_fraction", "algo.temperature": "positive"},
-    "diffusion_bc": {"algo.num_steps": "count"},
+    "diffusion_bc": {"algo.num_steps": "count", "algo.sample": "bool"},
     "fql": {
         "algo.alpha": "non_negative",
         "algo.flow_steps": "count",
@@ -167,6 +169,22 @@ def _mlp(cfg, in_features, out_features, device=None):
         activation_class=nn.ReLU,
         device=device,
     )
+
+
+class SampledPolicy(TensorDictModuleBase):
+    """``policy`` run under ``RANDOM`` interaction whatever the caller's (``algo.sample=true``):
+    the diffusion policy's reverse chain sampled from Gaussian noise, as Diffusion Policy samples,
+    instead of TorchRL's deterministic chain from a zero latent under the evaluation's
+    ``DETERMINISTIC``."""
+
+    def __init__(self, policy):
+        super().__init__()
+        self.policy = policy
+        self.in_keys, self.out_keys = policy.in_keys, policy.out_keys
+
+    def forward(self, tensordict):
+        with set_interaction_type(InteractionType.RANDOM):
+            return self.policy(tensordict)
 
 
 def make_stochastic_actor(cfg, obs_dim, action_spec):
@@ -262,7 +280,8 @@ def make_loss(cfg, obs_dim, action_spec, device=None):
         diffusion = DiffusionActor(
             act_dim, obs_dim, num_steps=a.num_steps, spec=action_spec, safe=True
         ).to(device)
-        return DiffusionBCLoss(diffusion), diffusion, None
+        policy = SampledPolicy(diffusion) if a.get("sample", False) else diffusion
+        return DiffusionBCLoss(diffusion), policy, None
     if name == "fql":
         flow = FlowMatchingPolicy(
             _mlp(cfg, obs_dim + act_dim + 1, act_dim, device),

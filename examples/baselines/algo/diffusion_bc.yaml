@@ -4,3 +4,4 @@
 # from a zero latent without noise); actions projected onto the env's bounds (the actor's spec).
 name: diffusion_bc
 num_steps: 100          # DDPM steps N (Diffusion Policy's 100)
+sample: false           # true: the reverse chain sampled from noise at evaluation (Diffusion Policy's)
