@@ -29,6 +29,7 @@ def test_the_loader_audit_passes_over_the_whole_repository():
     assert {"setup.py", "docs/api/conf.py", "sota-check/common.sh"} <= sources
     guarded = (ROOT / "torchrl_dadp/trainers/trainer.py").read_text()
     check, load = "refuse_code_in_state(save_file)", "trainer.load_from_file(save_file)"
+    assert check in guarded and load in guarded
     assert guarded.index(check) < guarded.index(load)  # the allowed load follows its guard
 
 

@@ -103,24 +103,35 @@ def check_config(cfg) -> None:
         raise ValueError(f"algo.name={cfg.algo.name!r}: expected one of {list(ALGOS)}")
     rules = {**APP_RULES, **RULES, **ALGO_RULES.get(cfg.algo.name, {})}
     check_settings(lambda key: OmegaConf.select(cfg, key), rules)
-    if cfg.algo.name in PLANNERS and cfg.env.kind != "maze2d":
-        raise ValueError(
-            f"algo={cfg.algo.name} needs a known reward model; it is provided for Maze2D (the "
-            f"goal reward), not for env.kind={cfg.env.kind!r}"
-        )
+    if cfg.algo.name in PLANNERS:
+        check_planner_task(cfg)
     if cfg.algo.name == "fql" and cfg.algo.q_aggregation not in ("mean", "min"):
         raise ValueError(f"algo.q_aggregation={cfg.algo.q_aggregation!r}: expected mean or min")
-    if cfg.env.multi_goal:
-        raise ValueError(
-            "env.multi_goal=true: the baselines are single-task (their networks see the "
-            "observation only); Multi2D needs goal-conditioned networks"
-        )
+    check_single_task(cfg)
     EvalTask.from_config(cfg)  # an env this process can build
     try:
         root = get_original_cwd()
     except ValueError:  # outside a Hydra run (a composed config)
         root = "."
     check_source(cfg.data.source, root)
+
+
+def check_single_task(cfg) -> None:
+    """The baselines' networks see the observation only: Multi2D is refused."""
+    if cfg.env.multi_goal:
+        raise ValueError(
+            "env.multi_goal=true: the baselines are single-task (their networks see the "
+            "observation only); Multi2D needs goal-conditioned networks"
+        )
+
+
+def check_planner_task(cfg) -> None:
+    """MPPI and CEM plan with a known reward: Maze2D's goal reward, nothing else."""
+    if cfg.env.kind != "maze2d":
+        raise ValueError(
+            f"algo={cfg.algo.name} needs a known reward model; it is provided for Maze2D (the "
+            f"goal reward), not for env.kind={cfg.env.kind!r}"
+        )
 
 
 # ====================================================================
@@ -143,11 +154,7 @@ def trainer_settings(cfg, rb) -> dict:
 
 def make_replay_buffer(cfg):
     """Single transitions of the same file the DADP example trains on (same cache, name, seed)."""
-    if cfg.env.multi_goal:
-        raise ValueError(
-            "the baselines are single-task (their networks see the observation only); "
-            "Multi2D needs goal-conditioned networks"
-        )
+    check_single_task(cfg)
     return load_offline_dataset(
         dataset_from_config(cfg, get_original_cwd()),
         batch_size=cfg.optim.batch_size,
@@ -372,11 +379,7 @@ def make_mppi(cfg, rb, vae_steps_fn, real_env):
     (dense: minus the distance to the goal)."""
     from torchrl.modules import CEMPlanner, MPPIPlanner
 
-    if cfg.env.kind != "maze2d":
-        raise ValueError(
-            f"{cfg.algo.name} needs a known reward model; it is provided for Maze2D (the goal "
-            f"reward), not for {cfg.env.name!r}"
-        )
+    check_planner_task(cfg)
     data = rb.transitions
     obs_dim, act_dim = data["observation"].shape[-1], data["action"].shape[-1]
     normalization = fit_normalizers(data, {"observation": "gaussian", "action": "gaussian"})
@@ -400,5 +403,4 @@ def make_mppi(cfg, rb, vae_steps_fn, real_env):
     )
     if cfg.algo.name == "cem":
         return CEMPlanner(env, **budget)
-    planner = MPPIPlanner(env, ReturnAdvantage(), temperature=cfg.algo.temperature, **budget)
-    return planner
+    return MPPIPlanner(env, ReturnAdvantage(), temperature=cfg.algo.temperature, **budget)

@@ -92,7 +92,6 @@ def refuse_code_in_state(save_file: pathlib.Path) -> None:
     as a :class:`~torchrl_dadp.checkpoints.CheckpointError` naming it."""
     from torchrl_dadp.checkpoints import CheckpointError
 
-    refuse_linked_state(save_file)
     if not save_file.is_dir():
         raise CheckpointError(
             f"{save_file.resolve()}: a trainer state is a folder (TorchRL's Checkpoint), found a "
@@ -321,7 +320,7 @@ def make_offline_trainer(
             _write_record(save_file, record, shapes)
         if rank == 0:
             dist.barrier()
-        if save_file.exists() or save_file.is_symlink():  # a dangling link too
+        if save_file.exists():  # a link, dangling or not, was refused above
             refuse_code_in_state(save_file)
             try:
                 trainer.load_from_file(save_file)
